@@ -5,6 +5,7 @@ Unknown keys fail listing the valid ones; values are type-checked against the fi
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
 import typing
 from pathlib import Path
@@ -24,7 +25,9 @@ def _coerce(value, annotation, where: str):
     if dataclasses.is_dataclass(annotation):
         if not isinstance(value, dict):
             raise ConfigError(f"{where} must be a mapping of keys, got {value!r}")
-        return build(annotation, value, where)
+        # a section whose keys depend on one of its values (input.kind) names its class by that value
+        variant = getattr(annotation, "config_variant", None)
+        return build(variant(value, where) if variant else annotation, value, where)
     if origin in (list, tuple):
         if not isinstance(value, (list, tuple)):
             raise ConfigError(f"{where} must be a list, got {value!r}")
@@ -37,11 +40,19 @@ def _coerce(value, annotation, where: str):
         return tuple(items) if origin is tuple else items
     if annotation is typing.Any:
         return value
+    if origin is typing.Literal:
+        allowed = typing.get_args(annotation)
+        if value not in allowed or isinstance(value, bool) != any(isinstance(a, bool) for a in allowed):
+            raise ConfigError(f"{where}={value!r} is not one of {list(allowed)}", kind="bad_value")
+        return value
+    if annotation is float and isinstance(value, float) and not math.isfinite(value):
+        raise ConfigError(f"{where} must be a finite number, got {value!r}", kind="bad_value")
     if annotation is float and isinstance(value, str):
         try:  # YAML 1.1 reads 1e-3 (no dot) as a string
-            return float(value)
+            number = float(value)
         except ValueError:
             raise ConfigError(f"{where} must be a number, got {value!r}") from None
+        return _coerce(number, float, where)
     checks = {bool: ((bool,), "true or false"), int: ((int,), "an integer"), float: ((int, float), "a number"),
               str: ((str,), "a string")}
     if annotation not in checks:
@@ -59,8 +70,9 @@ def build(cls, data: dict, where: str = ""):
     unknown = sorted(set(data) - set(names))
     if unknown:
         prefix = f"{where}." if where else ""
+        section = f"{where} with kind={data['kind']}" if "kind" in names and "kind" in data else where
         raise ConfigError(f"unknown config key(s) {[prefix + k for k in unknown]}",
-                          hint=f"valid keys of {where}: {', '.join(names)}" if where
+                          hint=f"valid keys of {section}: {', '.join(names)}" if where
                           else f"valid sections: {', '.join(names)}", kind="unknown_key")
     kwargs = {k: _coerce(v, hints[k], f"{where}.{k}" if where else k) for k, v in data.items()}
     try:

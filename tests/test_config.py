@@ -22,10 +22,24 @@ def test_build_checks_types_keys_and_reads_exponent_floats():
         build(RunConfig, {"spec": {"normalize": "zscore"}})
 
 
-def test_keys_the_input_kind_never_reads_are_reported():
-    from labelgen.engine.config import load_run_config, unused_input_keys
+def test_keys_the_input_kind_never_reads_are_an_error_naming_the_valid_ones():
+    from labelgen.engine.config import load_run_config
 
-    config = load_run_config(None, ["input.kind=folder", "input.root=/data", "input.moge=moge",
-                                    "input.seg_index_base=1"])
-    assert unused_input_keys(config) == ["input.moge"]
-    assert unused_input_keys(load_run_config(None, ["input.kind=demo"])) == []
+    with pytest.raises(ConfigError, match=r"input\.moge") as err:
+        load_run_config(None, ["input.kind=folder", "input.root=/data", "input.moge=moge", "input.seg_index_base=1"])
+    assert "seg_index_base" in err.value.hint and "scene_info" not in err.value.hint
+    assert load_run_config(None, ["input.kind=demo", "input.demo.n_images=2"]).input.demo.n_images == 2
+    with pytest.raises(ConfigError, match="not an input kind") as err:
+        load_run_config(None, ["input.kind=colmap"])
+    assert "megadepth" in err.value.hint
+
+
+def test_input_kind_picks_the_config_class():
+    from labelgen.demo.kind import DemoInput
+    from labelgen.engine.config import load_run_config
+    from labelgen.io.megadepth import MegaDepthInput
+
+    assert type(load_run_config(None, ["input.root=/d"]).input) is MegaDepthInput
+    assert type(load_run_config(None, ["input.kind=demo"]).input) is DemoInput
+    with pytest.raises(ConfigError, match="not one of"):
+        load_run_config(None, ["input.kind=folder", "input.root=/d", "input.seg_index_base=2"])

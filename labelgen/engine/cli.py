@@ -30,16 +30,13 @@ def _run_overrides(args) -> dict:
 
 
 def _cmd_run(args) -> int:
-    from .config import load_run_config, unused_input_keys
+    from .config import load_run_config
     from .run import run
 
     recipe = Path(args.pipeline)
     if not recipe.is_file():
         raise ConfigError("no such recipe file", path=recipe, hint="see pipelines/*.yaml")
     config = load_run_config(recipe, args.set, extra=_run_overrides(args))
-    source = "--manifest" if config.input.manifest else f"input.kind={config.input.kind}"
-    for key in unused_input_keys(config):
-        print(f"labelgen run: warning: {key} is set but {source} does not read it", file=sys.stderr)
     result = run(config, args.out, overwrite=args.overwrite, progress=not args.no_progress)
     report = result.report
     print(f"labelgen run: {report['samples_written']}/{report['samples_total']} samples in "

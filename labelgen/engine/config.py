@@ -4,44 +4,18 @@ from __future__ import annotations
 import hashlib
 import json
 from dataclasses import dataclass, field
+from typing import Literal
 
 from ..config import load_structured, to_plain
 from ..errors import ConfigError
 from ..ops.keypoints import KeypointConfig
-from ..shards.schema import COMPRESSIONS
+from ..io.input_config import InputConfig
+from ..io.input_kinds import input_kind
+from ..io.megadepth import MegaDepthInput
+from ..shards.schema import Compression
 from ..spec import LabelSpec
 
-INPUT_KINDS = ("megadepth", "folder", "manifest", "demo")
 SCHEDULERS = ("threads", "processes")
-
-
-@dataclass(frozen=True)
-class DemoConfig:
-    """The embedded synthetic scene set (labelgen.demo.synthetic)."""
-
-    n_scenes: int = 2
-    n_images: int = 4
-    size: tuple[int, int] = (240, 320)
-    seed: int = 0
-
-
-@dataclass(frozen=True)
-class InputConfig:
-    """Where samples come from. Paths are relative to `root` unless absolute."""
-
-    kind: str = "megadepth"             # megadepth | folder | manifest | demo
-    root: str | None = None             # data root (--root)
-    manifest: str | None = None         # an existing manifest (--manifest); skips indexing
-    scene_info: str | None = None       # D2-Net / LoFTR npz folder (MegaDepth)
-    trust_pickle: bool = False          # allow loading scene_info object arrays (pickle)
-    scenes: list[str] | None = None
-    exclude_test: bool = False          # leave out MegaDepth-1500's scenes 0015 and 0022
-    moge: str | None = None             # folder of MoGe-2 outputs <scene>/<stem>/
-    segmentation: str | None = None     # folder of per-scene segmentations
-    seg_index_base: int | None = None   # semantic-PNG convention: 1 (ADE, 0 = void) or 0
-    min_overlap: float = 0.1            # scene_info pairs with overlap <= this are not kept
-    normals: str = "given"              # given: use normal inputs where present | depth: always from depth
-    demo: DemoConfig = field(default_factory=DemoConfig)
 
 
 @dataclass(frozen=True)
@@ -49,7 +23,7 @@ class OutputConfig:
     long_side: int | None = 1024        # stored grid's long side (never upscaled); null = native
     shard_size: int = 64
     jpeg_quality: int = 95
-    compression: str = "zstd"           # zstd | lz4 | gzip
+    compression: Compression = "zstd"
 
 
 @dataclass(frozen=True)
@@ -61,7 +35,7 @@ class SemanticsConfig:
 class ClusterConfig:
     """dask-jobqueue SLURMCluster settings (engine.cluster.kind: slurm)."""
 
-    kind: str | None = None             # null | slurm
+    kind: Literal["slurm"] | None = None
     queue: str | None = None
     account: str | None = None
     cores: int = 8
@@ -91,7 +65,7 @@ class EngineConfig:
 
 @dataclass(frozen=True)
 class RunConfig:
-    input: InputConfig = field(default_factory=InputConfig)
+    input: InputConfig = field(default_factory=MegaDepthInput)   # the class of input.kind
     output: OutputConfig = field(default_factory=OutputConfig)
     spec: LabelSpec = field(default_factory=LabelSpec)
     semantics: SemanticsConfig = field(default_factory=SemanticsConfig)
@@ -112,45 +86,26 @@ class RunConfig:
 
 def validate(config: RunConfig) -> RunConfig:
     checks = [
-        (config.input.kind in INPUT_KINDS, f"input.kind must be one of {list(INPUT_KINDS)}"),
-        (config.input.normals in ("given", "depth"), "input.normals must be 'given' or 'depth'"),
-        (config.input.seg_index_base in (None, 0, 1), "input.seg_index_base must be 0, 1 or null"),
         (config.output.long_side is None or config.output.long_side >= 16, "output.long_side must be >= 16 or null"),
         (config.output.shard_size >= 1, "output.shard_size must be >= 1"),
         (90 <= config.output.jpeg_quality <= 100, "output.jpeg_quality must be in [90, 100] (the read contract)"),
-        (config.output.compression in COMPRESSIONS, f"output.compression must be one of {list(COMPRESSIONS)}"),
         (config.engine.scheduler in SCHEDULERS or config.engine.scheduler.startswith("tcp://"),
          "engine.scheduler must be threads, processes or tcp://HOST:PORT"),
         (config.engine.workers >= 1 and config.engine.batch_size >= 1 and config.engine.retries >= 0,
          "engine.workers and engine.batch_size must be >= 1, engine.retries >= 0"),
         (config.engine.device in ("auto", "cpu") or config.engine.device.startswith("cuda"),
          "engine.device must be auto, cpu or cuda[:N]"),
-        (config.engine.cluster.kind in (None, "slurm"), "engine.cluster.kind must be null or slurm"),
         (config.engine.limit is None or config.engine.limit >= 1, "engine.limit must be >= 1"),
     ]
     for ok, message in checks:
         if not ok:
             raise ConfigError(message)
-    if config.input.kind in ("megadepth", "folder") and not (config.input.root or config.input.manifest):
-        raise ConfigError(f"input.kind={config.input.kind} needs a data root", hint="pass --root DIR")
-    if config.input.kind == "manifest" and not config.input.manifest:
+    kind = input_kind(config.input.kind)
+    if kind.needs_root and not (config.input.root or config.input.manifest):
+        raise ConfigError(f"input.kind={kind.name} needs a data root", hint="pass --root DIR")
+    if kind.name == "manifest" and not config.input.manifest:
         raise ConfigError("input.kind=manifest needs input.manifest", hint="pass --manifest FILE.jsonl")
     return config
-
-
-# input keys each kind reads (beyond kind, root, manifest, normals, min_overlap for scene_info pairs)
-_KIND_KEYS = {"megadepth": {"scene_info", "trust_pickle", "scenes", "exclude_test", "moge", "segmentation",
-                            "seg_index_base"},
-              "folder": {"seg_index_base"}, "demo": {"demo"}, "manifest": set()}
-
-
-def unused_input_keys(config: RunConfig) -> list[str]:
-    """input.* keys set away from their defaults that the chosen input kind never reads (a likely mistake)."""
-    used = _KIND_KEYS["manifest" if config.input.manifest else config.input.kind]
-    defaults = to_plain(InputConfig())
-    current = to_plain(config.input)
-    return [f"input.{key}" for key in sorted(_KIND_KEYS["megadepth"] | {"demo"})
-            if key not in used and current[key] != defaults[key]]
 
 
 def load_run_config(path=None, overrides=(), extra: dict | None = None) -> RunConfig:

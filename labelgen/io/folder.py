@@ -12,12 +12,15 @@ Files are matched by stem; depth/ and normals/ win over moge/, cameras.json over
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 from ..errors import ConfigError, InputError
 from . import moge
 from .images import image_size
 from .indexing import IMAGE_SUFFIXES, IndexResult, SegmentationFolder, add_checked
+from .input_config import InputConfig
 from .manifest import SampleRecord
 
 DEPTH_SUFFIXES = {".h5": "h5", ".npy": "npy", ".npz": "npz", ".exr": "exr", ".png": "png16"}
@@ -111,3 +114,15 @@ def index_folder(root, *, seg_index_base: int | None = None) -> IndexResult:
     result.pairs = _read_pair_lines(root)
     result.keep_pairs_between_records()
     return result
+
+
+@dataclass(frozen=True)
+class FolderInput(InputConfig):
+    """input.* of kind folder (the layout in this module's docstring)."""
+
+    seg_index_base: Literal[0, 1] | None = None   # semantic-PNG convention: 1 (ADE, 0 = void) or 0
+
+
+def index_folder_input(cfg: FolderInput, out_dir: Path) -> tuple[Path, IndexResult]:
+    root = Path(cfg.root)
+    return root, index_folder(root, seg_index_base=cfg.seg_index_base)

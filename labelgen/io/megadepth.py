@@ -2,10 +2,13 @@
 from __future__ import annotations
 
 import re
+from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
+from typing import Literal
 
 from ..errors import ConfigError, InputError
 from .indexing import IMAGE_SUFFIXES, IndexResult, SegmentationFolder, add_checked
+from .input_config import InputConfig
 from .manifest import SampleRecord
 from .scene_info import SceneInfo, load_scene_info, scene_of
 
@@ -183,3 +186,23 @@ def index_megadepth(root, *, scene_info=None, scenes=None, exclude_test: bool = 
                             if i in names and j in names)
     result.keep_pairs_between_records()
     return result
+
+
+@dataclass(frozen=True)
+class MegaDepthInput(InputConfig):
+    """input.* of kind megadepth (see index_megadepth)."""
+
+    scene_info: str | None = None       # D2-Net / LoFTR npz folder
+    trust_pickle: bool = False          # allow loading scene_info object arrays (pickle)
+    scenes: list[str] | None = None
+    exclude_test: bool = False          # leave out MegaDepth-1500's scenes 0015 and 0022
+    moge: str | None = None             # folder of MoGe-2 outputs <scene>/<stem>/
+    segmentation: str | None = None     # folder of per-scene segmentations
+    seg_index_base: Literal[0, 1] | None = None   # semantic-PNG convention: 1 (ADE, 0 = void) or 0
+
+
+def index_megadepth_input(cfg: MegaDepthInput, out_dir: Path) -> tuple[Path, IndexResult]:
+    root = Path(cfg.root)
+    return root, index_megadepth(root, scene_info=cfg.scene_info, scenes=cfg.scenes, exclude_test=cfg.exclude_test,
+                                 trust_pickle=cfg.trust_pickle, moge=cfg.moge, segmentation=cfg.segmentation,
+                                 seg_index_base=cfg.seg_index_base, min_overlap=cfg.min_overlap)

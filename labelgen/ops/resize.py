@@ -15,10 +15,14 @@ def stored_size(native_hw: tuple[int, int], long_side: int | None) -> tuple[int,
 
 
 def scale_K(K: np.ndarray, native_hw: tuple[int, int], stored_hw: tuple[int, int]) -> np.ndarray:
-    """K' = diag(sx, sy, 1) K with sx = W / W0, sy = H / H0. K: (3, 3) -> (3, 3) float64."""
+    """Intrinsics on the resized grid, OpenCV's pixel-centre form (docs/labels.md section 1): fx' = sx fx,
+    cx' = (cx + 0.5) sx - 0.5 (likewise y), sx = W / W0, sy = H / H0. K: (3, 3) -> (3, 3) float64."""
     sx = stored_hw[1] / native_hw[1]
     sy = stored_hw[0] / native_hw[0]
-    return np.diag([sx, sy, 1.0]) @ np.asarray(K, dtype=np.float64)
+    K = np.diag([sx, sy, 1.0]) @ np.asarray(K, dtype=np.float64)
+    K[0, 2] += 0.5 * sx - 0.5
+    K[1, 2] += 0.5 * sy - 0.5
+    return K
 
 
 def resize_nearest(array: np.ndarray, hw: tuple[int, int]) -> np.ndarray:

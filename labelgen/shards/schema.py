@@ -19,6 +19,8 @@ Masks and classes share one byte per pixel because each HDF5 dataset costs a com
 """
 from __future__ import annotations
 
+from typing import Literal
+
 import hdf5plugin
 
 SCHEMA_VERSION = 1
@@ -48,7 +50,7 @@ CONTRACT = {
     "keypoint_scores": ("float32 N", "float32 N", "optional"),
 }
 STORED_MAPS = ("depth", "flags", "stability")
-COMPRESSIONS = ("zstd", "lz4", "gzip")
+Compression = Literal["zstd", "lz4", "gzip"]
 
 
 def filter_kwargs(compression: str, dtype_kind: str) -> dict:

@@ -104,7 +104,7 @@ def test_distributed_local_cluster_gives_the_same_arrays(demo_tree, tmp_path):
 def test_kill_9_mid_run_then_rerun_equals_uninterrupted(demo_tree, tmp_path):
     root, manifest = demo_tree
     args = ["run", "pipelines/demo.yaml", "--manifest", str(manifest), "--root", str(root), "--scheduler",
-            "processes", "--workers", "1", "--no-progress", "--set", "input.kind=manifest",
+            "processes", "--workers", "1", "--no-progress",
             "--set", "output.shard_size=1", "--set", "keypoints.num_homographies=2"]
     baseline = tmp_path / "baseline"
     assert main(args + ["--out", str(baseline)]) == 0
@@ -148,7 +148,8 @@ def test_stored_grid_is_scaled_with_K(demo_tree, tmp_path):
     sample = labelgen.read_sample(out, 0)
     native = json.loads(manifest.read_text().splitlines()[0])
     assert sample["depth"].shape == (30, 40)
-    np.testing.assert_allclose(sample["K"][0], np.array(native["K"][0]) * 0.5)
+    fx, _, cx = native["K"][0]
+    np.testing.assert_allclose(sample["K"][0], [fx * 0.5, 0.0, (cx + 0.5) * 0.5 - 0.5])  # spec v2 pixel centres
     with h5py.File(out / "shards/shard-00000.h5") as handle:
         assert list(handle["samples/00000"].attrs["native_hw"]) == [60, 80]
 
@@ -229,6 +230,5 @@ def test_run_exits_nonzero_when_nothing_could_be_labelled(demo_copy, tmp_path):
     first = json.loads(manifest.read_text().splitlines()[0])
     (root / first["image"]).write_bytes(b"not a jpeg")
     args = ["run", "pipelines/demo.yaml", "--manifest", str(manifest), "--root", str(root), "--out",
-            str(tmp_path / "out"), "--scheduler", "threads", "--workers", "1", "--limit", "1", "--no-progress",
-            "--set", "input.kind=manifest"]
+            str(tmp_path / "out"), "--scheduler", "threads", "--workers", "1", "--limit", "1", "--no-progress"]
     assert main(args) == 1

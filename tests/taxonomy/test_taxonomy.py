@@ -8,11 +8,12 @@ from labelgen.spec import IGNORE_CLASS
 from labelgen.taxonomy import default_taxonomy, load_taxonomy
 from labelgen.taxonomy.names import normalize_name
 
-# SFD2's object150_info_ext.csv `Label` column, ADE index 1..150 (regression guard for the copy)
-SFD2_ADE_CLASSES = ("110131111311211103012011110000111111101111111100111111111111011111310011011121112100"
+# SFD2's object150_info_ext.csv `Label` column, ADE index 1..150 (regression guard for the copy), with the
+# label spec version 2 deviation: truck (ADE index 84) is dynamic (2), not SFD2's volatile (0)
+SFD2_ADE_CLASSES = ("110131111311211103012011110000111111101111111100111111111111011111310011011121112102"
                     "111111201101111111220111101110112111211111220111121111121111101111")
 
-# the `name` column of shared/taxonomy/ade20k150_sfd2.csv (SFD2's first word of each ADE20K name)
+# the `name` column of SFD2's ADE20K-150 class table (its first word of each ADE20K name)
 SFD2_ADE_NAMES_TEXT = """
 wall building sky floor tree ceiling road bed windowpane grass cabinet sidewalk person earth door
 table mountain plant curtain chair car water painting sofa shelf house sea mirror rug field armchair
@@ -116,7 +117,7 @@ def test_spot_checks(taxonomy, name, expected):
     ("plant-other", 3, "suffix", "plant"),
     ("Trees", 3, "plural", "tree"),
     ("wall-concrete", 1, "hyphen_head", "wall"),             # COCO-stuff style head word
-    ("pickup_truck", 0, "head_noun", "truck"),               # LVIS style, head noun
+    ("pickup_truck", 2, "head_noun", "truck"),               # LVIS style, head noun (v2: vehicles dynamic)
     ("tree trunk", 3, "keyword", "trunk"),
     ("tourists", 2, "keyword", "tourist"),
 ])
