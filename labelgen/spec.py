@@ -1,4 +1,4 @@
-"""LabelSpec: every constant and option of shared/LABELSPEC.md, defaults = the spec (version 1)."""
+"""LabelSpec: every constant and option of docs/labels.md, defaults = the spec (version 1)."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field

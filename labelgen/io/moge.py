@@ -1,6 +1,6 @@
 """MoGe-2 output folders (`moge infer --maps`): depth.exr, mask.png, normal.png, fov.json.
 
-normal.png stores RGB = (0.5 nx + 0.5, -0.5 ny + 0.5, -0.5 nz + 0.5) * 255 (LABELSPEC section 2), written by
+normal.png stores RGB = (0.5 nx + 0.5, -0.5 ny + 0.5, -0.5 nz + 0.5) * 255 (docs/labels.md section 2), written by
 OpenCV, so the file's channel order is BGR.
 """
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""ODISE-style segmentations (shared/FORMATS.md) -> reliability classes on the image grid.
+"""ODISE-style segmentations (docs/formats.md section 5) -> reliability classes on the image grid.
 
 The manifest's "segmentation" entry picks the format; paths are relative to the data root:
   {"format": "coco_panoptic", "path": PNG, "json": JSON}
@@ -69,12 +69,12 @@ def read_segmentation(seg: dict, root, image_hw: tuple[int, int], taxonomy, unkn
     fmt = seg.get("format") if isinstance(seg, dict) else None
     if fmt not in readers:
         raise InputError(f"segmentation format {fmt!r} is not one of {list(readers)}", kind="bad_segmentation_entry",
-                         hint="see shared/FORMATS.md for the three accepted layouts")
+                         hint="see docs/formats.md section 5 for the three accepted layouts")
     try:
         labels = readers[fmt](seg, root, trust_pickle=trust_pickle)
     except KeyError as err:
         raise InputError(f"segmentation entry {seg} lacks key {err}", path=seg.get("path"),
-                         kind="bad_segmentation_entry", hint="see shared/FORMATS.md for each format's keys") from None
+                         kind="bad_segmentation_entry", hint="see docs/formats.md section 5 for each format's keys") from None
     return _classify(labels, image_hw, taxonomy, unknown_class)
 
 

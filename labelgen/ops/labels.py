@@ -1,4 +1,4 @@
-"""compute_labels: every label of the read contract (LABELSPEC section 7) from depth, K, classes, normals."""
+"""compute_labels: every label of the read contract (docs/labels.md section 7) from depth, K, classes, normals."""
 from __future__ import annotations
 
 import numpy as np
@@ -121,7 +121,7 @@ def compute_labels(depth, K, *, classes=None, normals=None, spec: LabelSpec | No
 
     depth: (H, W) float (invalid where <= 0 or not finite); K: (3, 3) on that grid;
     classes: (H, W) uint8 in {0,1,2,3,255} or None; normals: (H, W, 3) or None.
-    Returns exactly LABEL_KEYS (LABELSPEC section 7).
+    Returns exactly LABEL_KEYS (docs/labels.md section 7).
     """
     depth = _host(depth, "depth")
     if depth.ndim != 2:

@@ -1,4 +1,4 @@
-"""Surface normals from depth + K (LABELSPEC section 4), and checks for given normals.
+"""Surface normals from depth + K (docs/labels.md section 4), and checks for given normals.
 
 With P = d K^-1 [u, v, 1], Pu = P(u+1) - P(u-1), Pv = P(v+1) - P(v-1) (the spec's 1/2 factors do not
 change the direction) and a zero-skew K, the cross product Pv x Pu reduces exactly to

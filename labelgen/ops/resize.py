@@ -1,4 +1,4 @@
-"""Resizing onto the stored grid (LABELSPEC section 1): area for images, nearest for everything else."""
+"""Resizing onto the stored grid (docs/labels.md section 1): area for images, nearest for everything else."""
 from __future__ import annotations
 
 import cv2

@@ -1,4 +1,4 @@
-"""Semantic weights and the semantic-normal vector V* (LABELSPEC sections 5-6). numpy (CPU kernel) or torch."""
+"""Semantic weights and the semantic-normal vector V* (docs/labels.md sections 5-6). numpy (CPU kernel) or torch."""
 from __future__ import annotations
 
 import numpy as np

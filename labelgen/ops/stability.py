@@ -1,4 +1,4 @@
-"""Depth-stability target s* and its valid mask (LABELSPEC section 3, paper eq. 5).
+"""Depth-stability target s* and its valid mask (docs/labels.md section 3, paper eq. 5).
 
 Two kernels, one definition: numpy maps run through numba passes (ops/cpu_kernels.py) and OpenCV's
 separable Gaussian and SIMD exp (the CPU path), torch tensors through batched torch ops (the GPU path). tests/ops prove they agree.

@@ -12,7 +12,7 @@ One shard file holds N samples as groups /samples/<k> (k = 0..N-1, zero-padded).
   keypoints       float32 (N, 2)    xy on the stored grid (only when the keypoints stage ran)
   keypoint_scores float32 (N,)
 and attributes name, K (3, 3), pose (4, 4) or absent, native_hw, sources (JSON), normal_source.
-semantic_weight, sn_vector and sn_valid are exact functions of semantic and normal (LABELSPEC 5-6) and are
+semantic_weight, sn_vector and sn_valid are exact functions of semantic and normal (docs/labels.md sections 5-6) and are
 derived on read: semantic_weight is exact, sn_vector inherits the normal's 1/254 step.
 Masks and classes share one byte per pixel because each HDF5 dataset costs a compression pass (~10 ms per
 1600x1200 map here); not storing derivable normals saves ~40 % of a sample's bytes and write time.

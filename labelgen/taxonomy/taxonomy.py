@@ -1,4 +1,4 @@
-"""Category name -> reliability class (0 volatile, 1 stable, 2 dynamic, 3 short_term), LABELSPEC section 5.
+"""Category name -> reliability class (0 volatile, 1 stable, 2 dynamic, 3 short_term), docs/labels.md section 5.
 
 Resolution of one name, first hit wins (rule names as reported by `labelgen taxonomy check`):
 a name may list alternatives separated by commas ("palm, palm tree"); the *strict* rules are tried on

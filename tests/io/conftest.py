@@ -1,4 +1,4 @@
-"""Tiny fixtures in the real layouts (shared/FORMATS.md), written by the tests themselves."""
+"""Tiny fixtures in the real layouts (docs/formats.md), written by the tests themselves."""
 from pathlib import Path
 
 import cv2

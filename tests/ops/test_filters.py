@@ -1,4 +1,4 @@
-"""The OpenCV (numpy) and torch kernels must agree to 1e-5 (LABELSPEC tolerances are far looser)."""
+"""The OpenCV (numpy) and torch kernels must agree to 1e-5 (the docs/labels.md tolerances are far looser)."""
 import numpy as np
 import pytest
 import torch

@@ -12,7 +12,7 @@ from labelgen.taxonomy.names import normalize_name
 SFD2_ADE_CLASSES = ("110131111311211103012011110000111111101111111100111111111111011111310011011121112100"
                     "111111201101111111220111101110112111211111220111121111121111101111")
 
-# the `name` column of shared/taxonomy/ade20k150_sfd2.csv (SFD2's first word of each ADE20K name)
+# the `name` column of SFD2's ADE20K-150 table, object150_info_ext.csv (its first word of each ADE20K name)
 SFD2_ADE_NAMES_TEXT = """
 wall building sky floor tree ceiling road bed windowpane grass cabinet sidewalk person earth door
 table mountain plant curtain chair car water painting sofa shelf house sea mirror rug field armchair

@@ -2,7 +2,7 @@
 
 Pixel convention: centres at integer xy (OpenCV). A resize by s maps x to (x + 0.5) s - 0.5, so
 K' has fx' = s fx and cx' = (cx + 0.5) s - 0.5 — the mapping cv2.resize and INTER_NEAREST_EXACT
-actually apply (LABELSPEC's K' = diag(sx, sy, 1) K differs from it by (s - 1) / 2 px).
+actually apply (docs/labels.md section 1; version 1's K' = diag(sx, sy, 1) K was off by (s - 1) / 2 px).
 """
 from __future__ import annotations
 

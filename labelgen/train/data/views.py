@@ -1,6 +1,6 @@
 """A view: one sample's arrays while it is being cropped, flipped or warped, and its tensor form.
 
-The working form is the read contract (LABELSPEC section 7, H x W (x C) numpy) plus:
+The working form is the read contract (docs/labels.md section 7, H x W (x C) numpy) plus:
   keypoints (M, 2) f32 xy | None   stored keypoint targets, moved with every transform; None = not stored
   inside    (H, W) bool            True on real image pixels, False where a crop or warp padded
 The tensor form ``V`` is what the trainer reads (channels first, float images in [0, 1]).
