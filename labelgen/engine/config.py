@@ -8,10 +8,10 @@ from typing import Literal
 
 from ..config import load_structured, to_plain
 from ..errors import ConfigError
-from ..ops.keypoints import KeypointConfig
 from ..io.input_config import InputConfig
 from ..io.input_kinds import input_kind
 from ..io.megadepth import MegaDepthInput
+from ..ops.keypoints import KeypointConfig
 from ..shards.schema import Compression
 from ..spec import LabelSpec
 

@@ -19,9 +19,10 @@ from typing import Literal
 from ..errors import ConfigError, InputError
 from . import moge
 from .images import image_size
-from .indexing import IMAGE_SUFFIXES, IndexResult, SegmentationFolder, add_checked
+from .indexing import IMAGE_SUFFIXES, IndexResult, add_checked
 from .input_config import InputConfig
 from .manifest import SampleRecord
+from .segmentation import SegmentationFolder
 
 DEPTH_SUFFIXES = {".h5": "h5", ".npy": "npy", ".npz": "npz", ".exr": "exr", ".png": "png16"}
 NORMAL_SUFFIXES = {".npy": "npy", ".npz": "npz", ".png": "png"}

@@ -8,13 +8,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConfigError, InputError
+from ..errors import InputError
 from .depth import depth_size
 from .grid import check_aspect, validate_K, validate_pose
 from .images import image_size
 from .manifest import SampleRecord, pairs_path, problems_path, write_manifest, write_pairs
 
-VOCABULARY_FILE = "vocabulary.txt"
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
 
 
@@ -86,42 +85,6 @@ def check_record(root: Path, record: SampleRecord) -> tuple[np.ndarray, np.ndarr
                          path=image_path, kind="bad_intrinsics",
                          hint="K does not belong to this image size (resized image?)")
     return K, pose
-
-
-class SegmentationFolder:
-    """Finds the segmentation of each image stem in one folder, in the format the folder's files reveal:
-    coco_panoptic (<stem>.png + exactly one .json), detectron2 (<stem>.npz + vocabulary.txt) or semantic
-    (<stem>.png + vocabulary.txt; needs index_base, since the convention can't be guessed)."""
-
-    def __init__(self, folder: Path, root: Path, index_base: int | None = None):
-        self.folder, self.root, self.index_base = folder, root, index_base
-        jsons = sorted(folder.glob("*.json")) if folder.is_dir() else []
-        if len(jsons) > 1:
-            raise ConfigError(f"{folder}: found {len(jsons)} JSON files; a COCO-panoptic folder holds exactly one",
-                              hint="keep one panoptic JSON (annotations + categories) per folder")
-        self.panoptic_json = jsons[0] if jsons else None
-        vocabulary = folder / VOCABULARY_FILE
-        self.vocabulary = vocabulary if vocabulary.is_file() else None
-
-    def _rel(self, path: Path) -> str:
-        return str(path.relative_to(self.root))
-
-    def entry(self, stem: str) -> dict | None:
-        """The manifest segmentation entry for `stem`, or None when the folder has nothing for it."""
-        png, npz = self.folder / f"{stem}.png", self.folder / f"{stem}.npz"
-        if self.panoptic_json is not None and png.is_file():
-            return {"format": "coco_panoptic", "path": self._rel(png), "json": self._rel(self.panoptic_json)}
-        if self.vocabulary is not None and npz.is_file():
-            return {"format": "detectron2", "path": self._rel(npz), "vocabulary": self._rel(self.vocabulary)}
-        if self.vocabulary is not None and png.is_file():
-            if self.index_base not in (0, 1):
-                raise ConfigError(
-                    f"{self.folder}: semantic label PNGs need their index base",
-                    hint="pass --seg-index-base 1 for ADE20K SceneParsing PNGs (0 = void) or 0 for "
-                         "mmsegmentation/detectron2 predictions")
-            return {"format": "semantic", "path": self._rel(png), "vocabulary": self._rel(self.vocabulary),
-                    "index_base": self.index_base}
-        return None
 
 
 def add_checked(result: IndexResult, root: Path, record: SampleRecord) -> None:

@@ -17,14 +17,10 @@ from ..errors import InputError
 from .depth import DEPTH_FORMATS
 from .grid import validate_K, validate_pose
 from .normals import NORMAL_FORMATS
+from .segmentation import SEGMENTATION_FORMATS
 
 REQUIRED_KEYS = ("name", "image", "K")
 OPTIONAL_KEYS = ("depth", "depth_format", "pose", "normals", "segmentation", "source")
-SEGMENTATION_KEYS = {  # format -> keys its entry must hold besides "format"
-    "coco_panoptic": ("path", "json"),
-    "detectron2": ("path", "vocabulary"),
-    "semantic": ("path", "vocabulary", "index_base"),
-}
 
 
 @dataclass(eq=False)
@@ -75,7 +71,8 @@ class SampleRecord:
         if depth is not None and (not isinstance(depth, str) or depth_format not in DEPTH_FORMATS):
             fail(f"'depth' must be a path string with 'depth_format' one of {list(DEPTH_FORMATS)}")
         _check_entry(data.get("normals"), "normals", {fmt: ("path",) for fmt in NORMAL_FORMATS}, fail)
-        _check_entry(data.get("segmentation"), "segmentation", SEGMENTATION_KEYS, fail)
+        _check_entry(data.get("segmentation"), "segmentation",
+                     {name: fmt.keys for name, fmt in SEGMENTATION_FORMATS.items()}, fail)
         segmentation = data.get("segmentation")
         if segmentation and segmentation["format"] == "semantic" and segmentation["index_base"] not in (0, 1):
             fail("segmentation 'index_base' must be 0 or 1 (ADE20K SceneParsing PNGs: 1, 0 = void)")

@@ -7,10 +7,11 @@ from pathlib import Path, PurePosixPath
 from typing import Literal
 
 from ..errors import ConfigError, InputError
-from .indexing import IMAGE_SUFFIXES, IndexResult, SegmentationFolder, add_checked
+from .indexing import IMAGE_SUFFIXES, IndexResult, add_checked
 from .input_config import InputConfig
 from .manifest import SampleRecord
 from .scene_info import SceneInfo, load_scene_info, scene_of
+from .segmentation import SegmentationFolder
 
 MEGADEPTH_DIR = PurePosixPath("phoenix/S6/zl548/MegaDepth_v1")
 MEGADEPTH1500_TEST_SCENES = ("0015", "0022")

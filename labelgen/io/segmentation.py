@@ -20,6 +20,7 @@ import functools
 import json
 import zipfile
 from collections import defaultdict
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,12 +28,13 @@ import cv2
 import numpy as np
 from PIL import Image, UnidentifiedImageError
 
-from ..errors import InputError, ShapeError
+from ..errors import ConfigError, InputError, ShapeError
 from ..spec import IGNORE_CLASS
 from ..taxonomy.vocabulary import read_vocabulary
 from .grid import resample_to_grid
 
 ZIP_MAGIC = b"PK\x03\x04"
+VOCABULARY_FILE = "vocabulary.txt"
 
 
 @dataclass(frozen=True)
@@ -65,13 +67,13 @@ def read_segmentation(seg: dict, root, image_hw: tuple[int, int], taxonomy, unkn
     untrusted_pickle, aspect_mismatch, bad_segmentation_entry) naming the offending file.
     """
     root = Path(root)
-    readers = {"coco_panoptic": _read_coco_panoptic, "detectron2": _read_detectron2, "semantic": _read_semantic}
     fmt = seg.get("format") if isinstance(seg, dict) else None
-    if fmt not in readers:
-        raise InputError(f"segmentation format {fmt!r} is not one of {list(readers)}", kind="bad_segmentation_entry",
+    if fmt not in SEGMENTATION_FORMATS:
+        raise InputError(f"segmentation format {fmt!r} is not one of {list(SEGMENTATION_FORMATS)}",
+                         kind="bad_segmentation_entry",
                          hint="see docs/formats.md section 5 for the three accepted layouts")
     try:
-        labels = readers[fmt](seg, root, trust_pickle=trust_pickle)
+        labels = SEGMENTATION_FORMATS[fmt].read(seg, root, trust_pickle=trust_pickle)
     except KeyError as err:
         raise InputError(f"segmentation entry {seg} lacks key {err}", path=seg.get("path"),
                          kind="bad_segmentation_entry", hint="see docs/formats.md section 5 for each format's keys") from None
@@ -257,3 +259,74 @@ def _read_semantic(seg: dict, root: Path, **_) -> _Labels:
     return _Labels(ids, names, void, png, "vocabulary_length",
                    f"indices exceed the {len(vocabulary)}-entry vocabulary {seg['vocabulary']} "
                    f"(index_base {base}): wrong vocabulary or index_base")
+
+
+# --- the formats: manifest keys, detection in a folder, reader ------------------------------------------
+class SegmentationFolder:
+    """Finds the segmentation of each image stem in one folder, in the format the folder's files reveal
+    (each format's `detect`, tried in SEGMENTATION_FORMATS order). Folder-level facts the formats share:
+    its one panoptic JSON, its vocabulary.txt, the semantic-PNG index base given by the user."""
+
+    def __init__(self, folder: Path, root: Path, index_base: int | None = None):
+        self.folder, self.root, self.index_base = folder, root, index_base
+        jsons = sorted(folder.glob("*.json")) if folder.is_dir() else []
+        if len(jsons) > 1:
+            raise ConfigError(f"{folder}: found {len(jsons)} JSON files; a COCO-panoptic folder holds exactly one",
+                              hint="keep one panoptic JSON (annotations + categories) per folder")
+        self.panoptic_json = jsons[0] if jsons else None
+        vocabulary = folder / VOCABULARY_FILE
+        self.vocabulary = vocabulary if vocabulary.is_file() else None
+
+    def rel(self, path: Path) -> str:
+        return str(path.relative_to(self.root))
+
+    def entry(self, stem: str) -> dict | None:
+        """The manifest segmentation entry for `stem`, or None when the folder has nothing for it."""
+        for name, fmt in SEGMENTATION_FORMATS.items():
+            found = fmt.detect(self, stem)
+            if found is not None:
+                return {"format": name, **found}
+        return None
+
+
+def _detect_coco_panoptic(folder: SegmentationFolder, stem: str) -> dict | None:
+    png = folder.folder / f"{stem}.png"
+    if folder.panoptic_json is None or not png.is_file():
+        return None
+    return {"path": folder.rel(png), "json": folder.rel(folder.panoptic_json)}
+
+
+def _detect_detectron2(folder: SegmentationFolder, stem: str) -> dict | None:
+    npz = folder.folder / f"{stem}.npz"
+    if folder.vocabulary is None or not npz.is_file():
+        return None
+    return {"path": folder.rel(npz), "vocabulary": folder.rel(folder.vocabulary)}
+
+
+def _detect_semantic(folder: SegmentationFolder, stem: str) -> dict | None:
+    png = folder.folder / f"{stem}.png"
+    if folder.vocabulary is None or not png.is_file():
+        return None
+    if folder.index_base not in (0, 1):
+        raise ConfigError(f"{folder.folder}: semantic label PNGs need their index base",
+                          hint="pass --seg-index-base 1 for ADE20K SceneParsing PNGs (0 = void) or 0 for "
+                               "mmsegmentation/detectron2 predictions")
+    return {"path": folder.rel(png), "vocabulary": folder.rel(folder.vocabulary), "index_base": folder.index_base}
+
+
+@dataclass(frozen=True)
+class SegmentationFormat:
+    """One segmentation format. keys: what its manifest entry holds besides "format"; detect: its entry for
+    an image stem in a SegmentationFolder, or None; read: (entry, root, trust_pickle=) -> decoded labels."""
+
+    keys: tuple[str, ...]
+    detect: Callable[[SegmentationFolder, str], dict | None]
+    read: Callable[..., _Labels]
+
+
+# detection order matters: a folder with one JSON is panoptic even when it also holds a vocabulary
+SEGMENTATION_FORMATS = {
+    "coco_panoptic": SegmentationFormat(("path", "json"), _detect_coco_panoptic, _read_coco_panoptic),
+    "detectron2": SegmentationFormat(("path", "vocabulary"), _detect_detectron2, _read_detectron2),
+    "semantic": SegmentationFormat(("path", "vocabulary", "index_base"), _detect_semantic, _read_semantic),
+}
