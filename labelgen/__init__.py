@@ -1,6 +1,5 @@
 """labelgen: GESS pseudo-labels from MegaDepth, MoGe-2 and ODISE-style inputs, sharded HDF5, and a trainer."""
-__version__ = "0.1.0"
-
+from ._version import __version__
 from .errors import ConfigError, InputError, LabelgenError, SchemaError, ShapeError
 from .ops.labels import LABEL_KEYS, compute_labels, compute_labels_batch
 from .shards.reader import open_dataset, read_sample

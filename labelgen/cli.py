@@ -19,7 +19,7 @@ COMMAND_MODULES = (
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import __version__
+    from ._version import __version__
 
     parser = argparse.ArgumentParser(prog="labelgen", description="GESS pseudo-labels: index, run, verify, train.")
     parser.add_argument("--version", action="version", version=f"labelgen {__version__}")

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from .. import __version__
+from .._version import __version__
 from ..errors import ConfigError
 from ..report.html import write_report
 from ..shards.index import SHARDS_DIR, dataset_meta

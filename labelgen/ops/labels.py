@@ -5,13 +5,9 @@ import numpy as np
 import torch
 
 from ..errors import ShapeError
+from ..fields import label_fields
 from ..spec import IGNORE_CLASS, LabelSpec
-from .normals import clean_normals, normals_from_depth
-from .semantics import semantic_labels
-from .stability import depth_stability
 
-LABEL_KEYS = ("normal", "normal_valid", "semantic", "semantic_weight",
-              "stability", "stability_valid", "sn_vector", "sn_valid")
 _INTEGER_DTYPES = (np.uint8, np.int8, np.uint16, np.int16, np.uint32, np.int32, np.int64, np.uint64)
 
 
@@ -55,34 +51,49 @@ def _check_classes(classes: np.ndarray, shape) -> np.ndarray:
     return classes.astype(np.uint8, copy=False)
 
 
+def _needed_ops(keys) -> list:
+    """The label ops that produce `keys` and what they read, in table order (each op once)."""
+    fields = label_fields()
+    needed, ops = set(keys), []
+    for field in reversed(fields):
+        if field.name in needed and field.op not in ops:
+            ops.append(field.op)
+            needed.update(field.op.inputs)
+    order = {f.op: i for i, f in reversed(list(enumerate(fields)))}
+    return sorted(ops, key=order.__getitem__)
+
+
 def _labels(depth, K, classes, normals, spec, keys):
-    """The label math on one array kind (numpy or torch); inputs already checked. Only `keys` are returned
-    (and the semantic-vector work is skipped when none of its keys is asked for)."""
-    if normals is None:
-        normal, normal_valid = normals_from_depth(depth, K)
-    else:
-        normal, normal_valid = clean_normals(normals)
-    out = {"normal": normal, "normal_valid": normal_valid, "semantic": classes}
-    out["stability"], out["stability_valid"] = depth_stability(depth, spec)
-    if {"semantic_weight", "sn_vector", "sn_valid"} & set(keys):
-        out["semantic_weight"], out["sn_vector"], out["sn_valid"] = semantic_labels(classes, normal, normal_valid,
-                                                                                    spec)
-    return {key: out[key] for key in keys}
+    """The label math on one array kind (numpy or torch); inputs already checked. Only the ops that `keys`
+    need run (the run skips the semantic-vector work: the reader derives it), and only `keys` are returned."""
+    context = {"depth": depth, "K": K, "classes": classes, "normals": normals, "spec": spec}
+    for op in _needed_ops(keys):
+        context.update(zip(op.outputs, op.fn(*(context[name] for name in op.inputs))))
+    return {key: context[key] for key in keys}
+
+
+def label_keys() -> tuple[str, ...]:
+    """Every label compute_labels returns: the fields with a label op, in table order (labelgen.fields)."""
+    return tuple(f.name for f in label_fields())
+
+
+LABEL_KEYS = label_keys()  # the built-in labels; register_field may add more, which label_keys() then lists
 
 
 def compute_labels_batch(depth, K, *, classes=None, normals=None, spec: LabelSpec | None = None,
-                         device=None, backend: str | None = None, keys=LABEL_KEYS) -> dict:
+                         device=None, backend: str | None = None, keys=None) -> dict:
     """Labels for B same-size maps.
 
     depth: (B, H, W) float; K: (B, 3, 3); classes: (B, H, W) uint8 in {0,1,2,3,255} or None (all 255);
     normals: (B, H, W, 3) or None (computed from depth). Math runs on `device`, else on depth's device;
-    CPU work runs as numpy + OpenCV unless backend='torch'. Returns the LABEL_KEYS as float32/bool/uint8
+    CPU work runs as numpy + OpenCV unless backend='torch'. Returns the label keys as float32/bool/uint8
     arrays of depth's kind: numpy in -> numpy out, tensor in -> tensors on depth's device.
-    keys: the subset of LABEL_KEYS to return (the shard writer derives the semantic ones on read).
+    keys: the subset of label_keys() to return, default all (the run stores fewer: the reader derives the rest).
     """
-    unknown = set(keys) - set(LABEL_KEYS)
+    keys = label_keys() if keys is None else tuple(keys)
+    unknown = set(keys) - set(label_keys())
     if unknown:
-        raise ValueError(f"unknown label keys {sorted(unknown)}; valid: {list(LABEL_KEYS)}")
+        raise ValueError(f"unknown label keys {sorted(unknown)}; valid: {list(label_keys())}")
     spec = spec or LabelSpec()
     out_device = depth.device if isinstance(depth, torch.Tensor) else None
     device = torch.device(device) if device is not None else (out_device or torch.device("cpu"))
@@ -121,7 +132,7 @@ def compute_labels(depth, K, *, classes=None, normals=None, spec: LabelSpec | No
 
     depth: (H, W) float (invalid where <= 0 or not finite); K: (3, 3) on that grid;
     classes: (H, W) uint8 in {0,1,2,3,255} or None; normals: (H, W, 3) or None.
-    Returns exactly LABEL_KEYS (docs/labels.md section 7).
+    Returns every label_keys() entry (docs/labels.md section 7).
     """
     depth = _host(depth, "depth")
     if depth.ndim != 2:

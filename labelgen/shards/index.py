@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import __version__
+from .._version import __version__
 from ..config import to_plain
 from ..spec import LabelSpec
 from .reader import INDEX_FILE

@@ -5,21 +5,22 @@ built before DataLoader workers start and used inside them.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 from pathlib import Path
 
-import cv2
 import h5py
 import numpy as np
 
 from ..config import build
 from ..errors import SchemaError
-from ..ops.normals import normals_from_depth
-from ..spec import IGNORE_CLASS, LabelSpec
+from ..fields import FIELDS, derived_ops
+from ..spec import LabelSpec
 from .coarse import coarse_grid, coarse_K
-from .encoding import unpack_flags
-from .schema import COARSE_STRIDE, SAMPLES_GROUP, SCHEMA_VERSION, STABILITY_SCALE
+from .codecs import shift_K, stored_groups, window_keypoints  # noqa: F401 (re-exported for the trainer data)
+from .integrity import attrs_crc32
+from .schema import COARSE_STRIDE, SAMPLES_GROUP, SCHEMA_VERSION
 
 INDEX_FILE = "index.json"
 
@@ -43,45 +44,12 @@ def read_index(out_dir) -> dict:
     return index
 
 
-def shift_K(K: np.ndarray, y0: int, x0: int) -> np.ndarray:
-    """Intrinsics of a crop whose top-left corner is (y0, x0)."""
-    K = K.copy()
-    K[0, 2] -= x0
-    K[1, 2] -= y0
-    return K
-
-
 def check_window(window, hw: tuple[int, int]) -> tuple[int, int, int, int]:
     """window (y0, x0, h, w) as ints, which must lie inside the (H, W) grid."""
     y0, x0, h, w = (int(v) for v in window)
     if y0 < 0 or x0 < 0 or h < 1 or w < 1 or y0 + h > hw[0] or x0 + w > hw[1]:
         raise IndexError(f"window {window} (y0, x0, h, w) does not lie inside the {hw[0]}x{hw[1]} grid")
     return y0, x0, h, w
-
-
-def window_keypoints(xy: np.ndarray, scores: np.ndarray, window) -> tuple[np.ndarray, np.ndarray]:
-    """Keypoints (N, 2) xy and scores of a window (y0, x0, h, w): shifted, those outside dropped."""
-    y0, x0, h, w = window
-    xy = xy - np.array([x0, y0], np.float32)
-    inside = (xy[:, 0] >= 0) & (xy[:, 1] >= 0) & (xy[:, 0] <= w - 1) & (xy[:, 1] <= h - 1)
-    return xy[inside], scores[inside]
-
-
-def _normals_from_stored_depth(depth_ds, K: np.ndarray, window) -> np.ndarray:
-    """Normals computed from depth at write time are recomputed, bit for bit, from the stored depth: the
-    window grown by the kernel's 1-pixel reach (clipped to the image, whose border pixels are invalid)."""
-    H, W = depth_ds.shape
-    y0, x0, h, w = window if window is not None else (0, 0, H, W)
-    ya, xa, yb, xb = max(y0 - 1, 0), max(x0 - 1, 0), min(y0 + h + 1, H), min(x0 + w + 1, W)
-    normal, _ = normals_from_depth(depth_ds[ya:yb, xa:xb][None], shift_K(K, ya, xa)[None])
-    return np.ascontiguousarray(normal[0, y0 - ya:y0 - ya + h, x0 - xa:x0 - xa + w])
-
-
-def _crop(array, window):
-    if window is None:
-        return array[...]
-    y0, x0, h, w = window
-    return array[y0:y0 + h, x0:x0 + w]
 
 
 class Dataset:
@@ -91,8 +59,6 @@ class Dataset:
         self.root = Path(out_dir)
         self.index = read_index(self.root)
         self.spec = build(LabelSpec, self.index["spec"], "spec")
-        self._weights = np.zeros(256, np.float32)
-        self._weights[:4] = self.spec.class_weights
         self._locations: list[tuple[int, int]] = []
         self.names: list[str] = []
         for shard_no, shard in enumerate(self.index["shards"]):
@@ -135,17 +101,29 @@ class Dataset:
             self._pid = os.getpid()
         handle = self._files.get(shard_no)
         if handle is None:
-            path = self.root / self.index["shards"][shard_no]["file"]
+            shard = self.index["shards"][shard_no]
+            path = self.root / shard["file"]
             try:
                 handle = h5py.File(path, "r")
-            except OSError as err:
-                raise SchemaError(f"cannot open shard: {err}", path=path,
+                names = json.loads(handle.attrs.get("sample_names", "null"))
+            except (OSError, ValueError) as err:
+                raise SchemaError(f"cannot open shard: {err}", path=path, kind="corrupt_shard",
                                   hint="run `labelgen verify` on the dataset; rerun `labelgen run` to rebuild it")
             if handle.attrs.get("schema_version") != SCHEMA_VERSION:
+                handle.close()
                 raise SchemaError(f"shard schema {handle.attrs.get('schema_version')} is not {SCHEMA_VERSION}",
                                   path=path)
+            if names != list(shard["samples"]):
+                handle.close()
+                raise SchemaError(f"the shard holds samples {(names or [])[:3]}... but index.json lists "
+                                  f"{shard['samples'][:3]}... for it (a shard file copied over another?)",
+                                  path=path, kind="corrupt_shard",
+                                  hint="rerun `labelgen run` into this folder to rebuild the shard")
             self._files[shard_no] = handle
         return handle
+
+    def _shard_path(self, i: int) -> Path:
+        return self.root / self.index["shards"][self._locations[i][0]]["file"]
 
     def group(self, i: int) -> h5py.Group:
         """The HDF5 group of sample i."""
@@ -153,79 +131,76 @@ class Dataset:
         return self._file(shard_no)[SAMPLES_GROUP][f"{k:05d}"]
 
     def _attrs(self, i: int, g: h5py.Group) -> dict:
-        """A sample's small attributes, read once per process (h5py attribute access costs ~0.1 ms each)."""
+        """A sample's small attributes, read and checked once per process (h5py attribute access costs ~0.1 ms
+        each): their CRC-32 and the name the index gives the sample."""
         meta = self._meta.get(i)
         if meta is None:
             attrs = g.attrs
+            if attrs.get("attrs_crc32") != attrs_crc32(attrs) or str(attrs.get("name")) != self.names[i]:
+                raise SchemaError(f"sample {self.names[i]!r}: its attributes (name, K, pose) are corrupt or belong "
+                                  f"to another sample", path=self._shard_path(i), kind="corrupt_shard",
+                                  hint="rerun `labelgen run` into this folder to rebuild the shard")
             meta = {"name": str(attrs["name"]), "K": attrs["K"].astype(np.float64),
                     "pose": attrs["pose"].astype(np.float64) if "pose" in attrs else None,
                     "normal_source": attrs.get("normal_source"), "hw": tuple(g["depth"].shape)}
             self._meta[i] = meta
         return meta
 
-    def read(self, key, window: tuple[int, int, int, int] | None = None) -> dict:
-        """Decode one sample (index or name) into the read contract; `window` = (y0, x0, h, w) reads a crop
-        (only the HDF5 chunks it touches; K shifted to the crop, keypoints outside it dropped)."""
+    def _position(self, key) -> int:
         i = self.index_of(key) if isinstance(key, str) else int(key)
         if not -len(self) <= i < len(self):
             raise IndexError(f"sample {i} out of range for {len(self)} samples in {self.root}")
-        i %= len(self)
+        return i % len(self)
+
+    def read(self, key, window: tuple[int, int, int, int] | None = None) -> dict:
+        """Decode one sample (index or name) into the read contract (labelgen.fields); `window` = (y0, x0, h, w)
+        reads a crop (only the HDF5 chunks it touches; K shifted to the crop, keypoints outside it dropped).
+        A corrupt chunk or attribute raises SchemaError (kind corrupt_shard) naming the shard and sample."""
+        i = self._position(key)
+        with self._corruption_named(i):
+            return self._decode(i, window)
+
+    @contextlib.contextmanager
+    def _corruption_named(self, i: int):
+        """h5py raises OSError when a chunk fails its Fletcher-32 checksum or a filter fails: name the shard
+        and the sample instead."""
+        try:
+            yield
+        except OSError as err:
+            raise SchemaError(f"sample {self.names[i]!r} is corrupt: {err}", path=self._shard_path(i),
+                              kind="corrupt_shard", hint="run `labelgen verify --deep`; rerun `labelgen run` "
+                              "into this folder to rebuild the shard") from None
+
+    def _decode(self, i: int, window) -> dict:
         g = self.group(i)
         meta = self._attrs(i, g)
         if window is not None:
             window = check_window(window, meta["hw"])
-        image = cv2.imdecode(g["image"][...], cv2.IMREAD_COLOR)[..., ::-1]
-        K = meta["K"]
-        depth = _crop(g["depth"], window)
-        semantic, normal_valid, stability_valid = unpack_flags(_crop(g["flags"], window))
-        if meta["normal_source"] == "depth":
-            normal = _normals_from_stored_depth(g["depth"], K, window)
-        else:
-            normal = _crop(g["normal"], window).astype(np.float32)
-            norm = np.sqrt((normal * normal).sum(-1))
-            normal *= np.where(normal_valid & (norm > 0), 1.0 / np.maximum(norm, 1e-12), 0.0)[..., None]
-        if window is not None:
-            K = shift_K(K, window[0], window[1])
-        weight = self._weights[semantic]
-        sn_valid = normal_valid & (semantic != IGNORE_CLASS)
-        sample = {
-            "name": meta["name"],
-            "image": np.ascontiguousarray(_crop(image, window)),
-            "depth": depth,
-            "K": K.copy(),
-            "pose": None if meta["pose"] is None else meta["pose"].copy(),
-            "normal": normal,
-            "normal_valid": normal_valid,
-            "semantic": semantic,
-            "semantic_weight": weight,
-            "stability": _crop(g["stability"], window).astype(np.float32) / np.float32(STABILITY_SCALE),
-            "stability_valid": stability_valid,
-            "sn_vector": normal * np.where(sn_valid, weight, 0.0)[..., None],
-            "sn_valid": sn_valid,
-        }
-        if "keypoints" in g:
-            xy, scores = g["keypoints"][...], g["keypoint_scores"][...]
-            if window is not None:
-                xy, scores = window_keypoints(xy, scores, window)
-            sample["keypoints"], sample["keypoint_scores"] = xy, scores
-        return sample
+        decoded = {"attrs": meta}
+        for codec, names in stored_groups(FIELDS.values()):
+            decoded.update(codec.read(g, names, window, decoded))
+        del decoded["attrs"]
+        context = {**decoded, "spec": self.spec}
+        for op in derived_ops(FIELDS.values()):
+            batch = op.fn(*(context[n][None] if isinstance(context[n], np.ndarray) else context[n]
+                            for n in op.inputs))
+            context.update({name: value[0] for name, value in zip(op.outputs, batch)})
+        return {f.name: context[f.name] for f in FIELDS.values() if f.name in context}
 
     def shape_of(self, key) -> tuple[int, int]:
         """(H, W) of a sample's stored grid, without decoding it."""
-        i = self.index_of(key) if isinstance(key, str) else int(key)
+        i = self._position(key)
         return self._attrs(i, self.group(i))["hw"]
 
     def read_geometry(self, key, stride: int = 1) -> dict:
         """name, depth, K and pose of a sample on the coarse grid of every stride-th pixel (coarse_grid,
         coarse_K): what pair sampling needs, without the image or labels. stride 8 reads the stored
         coarse depth (a few kB) instead of decompressing the full map."""
-        i = self.index_of(key) if isinstance(key, str) else int(key)
-        g = self.group(i)
-        meta = self._attrs(i, g)
-        if stride == COARSE_STRIDE and "depth_coarse" in g:
-            depth = g["depth_coarse"][...]
-        else:
-            depth = coarse_grid(g["depth"][...], stride)
+        i = self._position(key)
+        with self._corruption_named(i):
+            g = self.group(i)
+            meta = self._attrs(i, g)
+            depth = g["depth_coarse"][...] if stride == COARSE_STRIDE else coarse_grid(g["depth"][...], stride)
         return {"name": meta["name"], "depth": depth, "K": coarse_K(meta["K"], stride),
                 "pose": None if meta["pose"] is None else meta["pose"].copy()}
 

@@ -5,8 +5,11 @@ from pathlib import Path
 
 import h5py
 
+from ..fields import FIELDS
+from .codecs import stored_groups
+from .integrity import attrs_crc32
 from .reader import read_index
-from .schema import SAMPLES_GROUP, SCHEMA_VERSION, STORED_MAPS
+from .schema import SAMPLES_GROUP, SCHEMA_VERSION
 from .writer import file_sha256
 
 
@@ -58,13 +61,18 @@ def _check_shard(handle: h5py.File, shard: dict, path: Path, deep: bool) -> list
     problems = []
     for key in sorted(groups):
         group = groups[key]
-        required = STORED_MAPS + ("image",) + (() if group.attrs.get("normal_source") == "depth" else ("normal",))
+        required = [name for codec, names in stored_groups(FIELDS.values()) for name in codec.required(group, names)]
         missing = [m for m in required if m not in group]
         if missing:
             problems.append(f"{path}: sample {group.attrs['name']} lacks {missing}")
+        elif group.attrs.get("attrs_crc32") != attrs_crc32(group.attrs):
+            problems.append(f"{path}: sample {group.attrs['name']}: attributes fail their CRC-32")
         elif deep:
-            for m in required:
-                group[m][...]
+            try:
+                for m in required:
+                    group[m][...]
+            except OSError as err:  # a chunk failed its Fletcher-32 checksum or its filter
+                problems.append(f"{path}: sample {group.attrs['name']}: corrupt data in {m!r}: {err}")
     return problems
 
 

@@ -7,13 +7,13 @@ import os
 import uuid
 from pathlib import Path
 
-import cv2
 import h5py
 import numpy as np
 
-from .coarse import coarse_grid
-from .encoding import pack_flags, quantise_normal, quantise_stability
-from .schema import COARSE_STRIDE, CONTRACT, MAP_CHUNK, SAMPLES_GROUP, SCHEMA_VERSION, filter_kwargs
+from ..fields import FIELDS, contract
+from .codecs import map_chunks, stored_groups
+from .integrity import attrs_crc32
+from .schema import SAMPLES_GROUP, SCHEMA_VERSION, filter_kwargs
 
 TMP_MARK = ".tmp-"
 
@@ -25,14 +25,6 @@ def file_sha256(path) -> str:
         for block in iter(lambda: handle.read(1 << 22), b""):
             digest.update(block)
     return digest.hexdigest()
-
-
-def encode_jpeg(image: np.ndarray, quality: int) -> np.ndarray:
-    """RGB uint8 (H, W, 3) -> JPEG bytes as uint8 (n,)."""
-    ok, data = cv2.imencode(".jpg", np.ascontiguousarray(image[..., ::-1]), [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
-    if not ok:
-        raise RuntimeError("OpenCV failed to encode a JPEG")
-    return data.reshape(-1)
 
 
 class ShardWriter:
@@ -48,51 +40,42 @@ class ShardWriter:
         self.compression = compression
         self.jpeg_quality = jpeg_quality
         self.count = 0
+        self.names: list[str] = []
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = h5py.File(self.tmp_path, "w", libver=("v110", "v114"))
         self._file.attrs["schema_version"] = SCHEMA_VERSION
-        self._file.attrs["contract"] = json.dumps(CONTRACT)
+        self._file.attrs["contract"] = json.dumps(contract())
         for key, value in meta.items():
             self._file.attrs[key] = json.dumps(value)
         self._samples = self._file.create_group(SAMPLES_GROUP)
 
-    def _map(self, group, key: str, array: np.ndarray) -> None:
-        chunks = (min(MAP_CHUNK, array.shape[0]), min(MAP_CHUNK, array.shape[1])) + array.shape[2:]
-        group.create_dataset(key, data=array, chunks=chunks, track_times=False,
+    def map(self, group, key: str, array: np.ndarray) -> None:
+        """An (H, W[, C]) map, chunked for windowed reads, compressed, Fletcher-32 checksummed per chunk."""
+        group.create_dataset(key, data=array, chunks=map_chunks(array), fletcher32=True, track_times=False,
                              **filter_kwargs(self.compression, array.dtype.kind))
 
+    def array(self, group, key: str, array: np.ndarray) -> None:
+        """A small array (JPEG bytes, points, the coarse grid), one checksummed chunk."""
+        array = np.ascontiguousarray(array)
+        group.create_dataset(key, data=array, chunks=array.shape if array.size else None,
+                             fletcher32=array.size > 0, track_times=False)
+
     def add(self, sample: dict) -> None:
-        """Append one sample: name, image, depth, K, pose|None, normal, normal_valid, semantic, stability,
-        stability_valid, optional keypoints/keypoint_scores, optional sources (dict) and native_hw.
-        normal_source="depth" marks normals computed from depth: they are not stored but recomputed on read."""
+        """Append one sample: every stored field of labelgen.fields (optional ones may be None or absent),
+        plus sources (dict), native_hw and normal_source ("depth": normals not stored, recomputed on read)."""
         group = self._samples.create_group(f"{self.count:05d}")
-        group.attrs["name"] = sample["name"]
-        group.attrs["K"] = np.asarray(sample["K"], np.float64)
-        if sample.get("pose") is not None:
-            group.attrs["pose"] = np.asarray(sample["pose"], np.float64)
         group.attrs["native_hw"] = np.asarray(sample.get("native_hw", sample["depth"].shape[:2]), np.int64)
         group.attrs["sources"] = json.dumps(sample.get("sources", {}))
-        group.create_dataset("image", data=encode_jpeg(sample["image"], self.jpeg_quality), track_times=False)
-        depth = np.asarray(sample["depth"], np.float32)
-        self._map(group, "depth", depth)
-        group.create_dataset("depth_coarse", data=np.ascontiguousarray(coarse_grid(depth, COARSE_STRIDE)),
-                             track_times=False)
-        if sample.get("normal_source") == "depth":
-            group.attrs["normal_source"] = "depth"  # exactly recomputable from the stored depth and K
-        else:
-            self._map(group, "normal", quantise_normal(sample["normal"]))
-        self._map(group, "flags", pack_flags(sample["semantic"], sample["normal_valid"], sample["stability_valid"]))
-        self._map(group, "stability", quantise_stability(sample["stability"]))
-        if sample.get("keypoints") is not None:
-            group.create_dataset("keypoints", data=np.asarray(sample["keypoints"], np.float32).reshape(-1, 2),
-                                 track_times=False)
-            group.create_dataset("keypoint_scores", data=np.asarray(sample["keypoint_scores"], np.float32),
-                                 track_times=False)
+        for codec, names in stored_groups(FIELDS.values()):
+            codec.write(self, group, sample, names)
+        group.attrs["attrs_crc32"] = attrs_crc32(group.attrs)
+        self.names.append(str(sample["name"]))
         self.count += 1
 
     def commit(self) -> str:
         """Close, fsync, rename onto the final path; return the file's sha256."""
         self._file.attrs["num_samples"] = self.count
+        self._file.attrs["sample_names"] = json.dumps(self.names)
         self._file.close()
         with open(self.tmp_path, "rb+") as handle:
             os.fsync(handle.fileno())

@@ -7,6 +7,7 @@ import pytest
 import labelgen
 from labelgen.errors import SchemaError
 from labelgen.shards.index import write_dataset
+from labelgen.shards.schema import SCHEMA_VERSION
 
 
 def angle_deg(a, b):
@@ -90,7 +91,7 @@ def test_missing_index_and_truncated_shard_raise_schema_errors(tmp_path, samples
 def test_shards_are_self_describing(tmp_path, samples):
     index = write_dataset(tmp_path, samples[:1], config={"output": {"long_side": 1024}}, taxonomy_hash="abc")
     with h5py.File(tmp_path / index["shards"][0]["file"]) as handle:
-        assert handle.attrs["schema_version"] == 1
+        assert handle.attrs["schema_version"] == SCHEMA_VERSION
         assert "stability" in handle.attrs["contract"] and "eps" in handle.attrs["spec"]
         assert "abc" in handle.attrs["taxonomy_hash"] and "long_side" in handle.attrs["config"]
         assert handle["samples/00000"].attrs["sources"] == '{"image": "/x/0001/img0.jpg"}'

@@ -8,7 +8,8 @@ import numpy as np
 from ...report.html import write_report
 from ...shards.index import write_index
 from ...shards.writer import write_json_atomic
-from .pack import CLASS_KEYS, STABILITY_BINS
+from ...spec import CLASS_KEYS
+from ..stats import STABILITY_BINS
 
 REPORT_FILE = "report.json"
 

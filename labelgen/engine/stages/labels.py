@@ -6,14 +6,12 @@ from itertools import groupby
 
 import numpy as np
 
+from ...fields import stored_label_names
 from ...io.sample import RawSample
 from ...ops.keypoints import KeypointConfig, detect_keypoints
 from ...ops.labels import compute_labels_batch
 from ...ops.resize import resize_sample_arrays, stored_size
 from ...spec import LabelSpec
-
-# what the shard stores; semantic_weight, sn_vector and sn_valid are derived exactly on read
-STORED_LABELS = ("normal", "normal_valid", "semantic", "stability", "stability_valid")
 
 
 @dataclass(frozen=True)
@@ -52,7 +50,7 @@ def label_samples(raws: list[RawSample], cfg: LabelStageConfig) -> list[dict]:
                 np.stack([s["depth"] for s in batch]), np.stack([s["K"] for s in batch]),
                 classes=None if first["classes"] is None else np.stack([s["classes"] for s in batch]),
                 normals=None if first["normals"] is None else np.stack([s["normals"] for s in batch]),
-                spec=cfg.spec, device=cfg.device, keys=STORED_LABELS)
+                spec=cfg.spec, device=cfg.device, keys=stored_label_names())
             for k, sample in enumerate(batch):
                 sample.update({key: value[k] for key, value in labels.items()})
     if cfg.keypoints.enabled:

@@ -13,7 +13,6 @@ import traceback
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-import numba
 import numpy as np
 
 from ...errors import LabelgenError
@@ -21,11 +20,10 @@ from ...io.manifest import SampleRecord
 from ...io.sample import load_sample
 from ...shards.index import shard_filename
 from ...shards.writer import ShardWriter, file_sha256, write_json_atomic
+from ..stats import ShardStats
 from .labels import LabelStageConfig, label_samples
 
 log = logging.getLogger("labelgen.engine")
-CLASS_KEYS = {0: "volatile", 1: "stable", 2: "dynamic", 3: "short_term", 255: "ignore"}
-STABILITY_BINS = 20
 
 
 @dataclass(frozen=True)
@@ -82,35 +80,6 @@ def _failure(error: Exception, record: dict, shard_no: int) -> dict:
     return {**entry, "name": record["name"], "shard": shard_no}
 
 
-class _Stats:
-    """Class pixel counts, unmapped names and the stability histogram of the samples written."""
-
-    def __init__(self):
-        self.class_pixels = dict.fromkeys(CLASS_KEYS.values(), 0)
-        self.unmapped: dict[str, int] = {}
-        self.stability = np.zeros(STABILITY_BINS, np.int64)
-
-    def add(self, sample: dict) -> None:
-        counts = np.zeros(256, np.int64)
-        _count(np.ascontiguousarray(sample["semantic"]).reshape(-1),
-               np.ascontiguousarray(sample["stability"]).reshape(-1),
-               np.ascontiguousarray(sample["stability_valid"]).reshape(-1), counts, self.stability)
-        for value, key in CLASS_KEYS.items():
-            self.class_pixels[key] += int(counts[value])
-        for name, pixels in sample["unmapped"].items():
-            self.unmapped[name] = self.unmapped.get(name, 0) + int(pixels)
-
-
-@numba.njit(cache=True, nogil=True)
-def _count(semantic, stability, valid, class_counts, stability_hist):
-    """One pass: class pixel counts and the histogram of valid s* over [0, 1] (np.histogram took 40 ms)."""
-    bins = stability_hist.size
-    for i in range(semantic.size):
-        class_counts[semantic[i]] += 1
-        if valid[i]:
-            stability_hist[min(max(int(np.float64(stability[i]) * bins), 0), bins - 1)] += 1
-
-
 def _label_isolating(raws, task: ShardTask, failures: list) -> list[dict]:
     """Label a batch; if it fails as a whole, label one by one so only the bad sample is lost."""
     try:
@@ -161,7 +130,7 @@ def pack_shard(task: ShardTask) -> dict:
     taxonomy = load_taxonomy(task.pack.taxonomy_tables)
     out_dir, root = Path(task.out_dir), Path(task.root)
     path = out_dir / shard_filename(task.shard_no)
-    failures, names, stats = [], [], _Stats()
+    failures, names, stats = [], [], ShardStats()
     timings = {"load_s": 0.0, "label_s": 0.0, "write_s": 0.0}
     batch = task.labels.batch_size
     with ShardWriter(path, task.meta, compression=task.pack.compression,
