@@ -92,17 +92,17 @@ FIELDS: dict[str, Field] = {f.name: f for f in (
     Field("depth", "float32", "H x W", storage="depth", fill=0.0, doc="lossless, 0 = invalid"),
     Field("K", "float64", "3 x 3", kind=ATTR, storage="attr", doc="intrinsics on the stored grid"),
     Field("pose", "float64", "4 x 4", kind=ATTR, storage="attr", optional=True, doc="world-to-camera"),
+    Field("semantic", "uint8", "H x W", storage="flags", op=SEMANTIC, fill=255, warp="nearest", tensor="index",
+          preview=("reliability", "classes"), doc="{0,1,2,3} or 255 = ignore"),
     Field("normal", "float32", "H x W x 3", storage="normal", op=NORMALS, fill=0.0, flips_x=True,
           valid="normal_valid", preview=("normals", "normals"),
           doc="unit, towards the camera; int8 on disk, or recomputed from depth when computed from it"),
     Field("normal_valid", "bool", "H x W", storage="flags", op=NORMALS, fill=False, tensor="mask"),
-    Field("semantic", "uint8", "H x W", storage="flags", op=SEMANTIC, fill=255, warp="nearest", tensor="index",
-          preview=("reliability", "classes"), doc="{0,1,2,3} or 255 = ignore"),
-    Field("semantic_weight", "float32", "H x W", op=SEMANTIC_VECTOR, fill=0.0, warp="nearest",
-          doc="class_weights[semantic], 0 for 255"),
     Field("stability", "float32", "H x W", storage="unit_uint8", op=STABILITY, fill=0.0, valid="stability_valid",
           preview=("stability s*", "unit"), doc="s* in [eps, 1]; round(255 s*) on disk"),
     Field("stability_valid", "bool", "H x W", storage="flags", op=STABILITY, fill=False, tensor="mask"),
+    Field("semantic_weight", "float32", "H x W", op=SEMANTIC_VECTOR, fill=0.0, warp="nearest",
+          doc="class_weights[semantic], 0 for 255"),
     Field("sn_vector", "float32", "H x W x 3", op=SEMANTIC_VECTOR, fill=0.0, flips_x=True, valid="sn_valid",
           preview=("|V*|", "norm"), doc="V* = semantic_weight * normal"),
     Field("sn_valid", "bool", "H x W", op=SEMANTIC_VECTOR, fill=False, tensor="mask",
@@ -113,10 +113,16 @@ FIELDS: dict[str, Field] = {f.name: f for f in (
 )}
 
 
+CONTEXT_INPUTS = ("depth", "K", "classes", "normals", "spec")   # what a LabelOp may read besides earlier fields
+
+
 def register_field(field: Field) -> None:
-    """Add a field (a new label) to the table; its op's inputs must be earlier fields or inputs."""
+    """Add a field (a new label) at the end of the table; its op may read the inputs and earlier fields."""
     if field.name in FIELDS:
         raise ValueError(f"field {field.name!r} is already declared")
+    unknown = [n for n in (field.op.inputs if field.op else ()) if n not in FIELDS and n not in CONTEXT_INPUTS]
+    if unknown:
+        raise ValueError(f"field {field.name!r}: its op reads {unknown}, neither inputs nor declared fields")
     FIELDS[field.name] = field
 
 

@@ -14,12 +14,13 @@ from pathlib import Path
 from tqdm import tqdm
 
 from .._version import __version__
+from ..device import resolve_device
 from ..errors import ConfigError
 from ..report.html import write_report
 from ..shards.index import SHARDS_DIR, dataset_meta
 from ..shards.writer import TMP_MARK, write_json_atomic
 from .config import RunConfig
-from .scheduler import GPU_RESOURCE, open_client, resolve_device, wants_gpu
+from .scheduler import GPU_RESOURCE, open_client, wants_gpu
 from .stages.finalize import REPORT_FILE, build_report, finalize
 from .stages.index import index_inputs
 from .stages.labels import LabelStageConfig

@@ -5,9 +5,8 @@ import contextlib
 import logging
 import re
 
-import torch
-
 from ..config import read_yaml
+from ..device import resolve_device
 from ..errors import ConfigError
 from .config import ClusterConfig, EngineConfig
 
@@ -15,17 +14,9 @@ log = logging.getLogger("labelgen.engine")
 GPU_RESOURCE = "GPU"
 
 
-def resolve_device(name: str) -> str:
-    """'auto' -> 'cuda' when a GPU is visible, else 'cpu'; 'cuda' without a GPU is a ConfigError.
-    On a dask worker of a multi-GPU node, plain 'cuda' becomes cuda:k with k = the worker's rank."""
-    if name == "auto":
-        name = "cuda" if torch.cuda.is_available() else "cpu"
-    if name.startswith("cuda") and not torch.cuda.is_available():
-        raise ConfigError(f"--device {name} asked for, but this machine has no CUDA GPU",
-                          hint="use --device auto or cpu, or run on a GPU node")
-    if name == "cuda" and torch.cuda.device_count() > 1:
-        return f"cuda:{_worker_rank() % torch.cuda.device_count()}"
-    return name
+def worker_device(name: str) -> str:
+    """resolve_device on a dask worker: plain 'cuda' on a multi-GPU node becomes cuda:<worker rank>."""
+    return resolve_device(name, _worker_rank())
 
 
 def _worker_rank() -> int:

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..spec import CLASS_NAMES, IGNORE_CLASS
+from ..spec import CLASS_KEYS, IGNORE_CLASS
 
 # class id -> RGB; fixed so every preview and report reads the same way
 CLASS_COLOURS = {
@@ -13,7 +13,7 @@ CLASS_COLOURS = {
     3: (60, 170, 70),     # short_term: green (vegetation)
     IGNORE_CLASS: (0, 0, 0),
 }
-CLASS_LABELS = {**dict(enumerate(CLASS_NAMES)), IGNORE_CLASS: "ignore"}
+CLASS_LABELS = CLASS_KEYS
 INVALID_GREY = (128, 128, 128)
 
 

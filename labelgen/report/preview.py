@@ -5,6 +5,7 @@ Columns: image | reliability (4 classes, fixed colours, legend) | normals (MoGe 
 """
 from __future__ import annotations
 
+import functools
 import io
 import json
 from collections.abc import Callable
@@ -17,6 +18,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
 from ..errors import InputError
+from ..fields import FIELDS, map_fields
 from .colours import CLASS_COLOURS, CLASS_LABELS, INVALID_GREY, normal_rgb, semantic_rgb
 
 MAX_SIDE = 320          # samples are downsampled to this longest side before drawing
@@ -37,17 +39,18 @@ def _nearest(array: np.ndarray, hw: tuple[int, int]) -> np.ndarray:
 
 
 def downsample(sample: dict, max_side: int = MAX_SIDE) -> dict:
-    """The keys a preview draws, with the longest side at most max_side (image: area; maps: nearest);
-    keypoints scaled to the new grid. Adds "sn_norm" = |V*| (H, W)."""
+    """Every map of the sample (labelgen.fields) with the longest side at most max_side (image: area; other
+    maps: nearest); keypoints scaled to the new grid. Adds "sn_norm" = |V*| (H, W)."""
     H, W = sample["image"].shape[:2]
     scale = min(1.0, max_side / max(H, W))
     hw = (max(1, round(H * scale)), max(1, round(W * scale)))
     small = {"name": sample["name"]}
     small["image"] = sample["image"] if hw == (H, W) else cv2.resize(sample["image"], hw[::-1],
                                                                        interpolation=cv2.INTER_AREA)
-    for key in ("semantic", "normal", "normal_valid", "stability", "stability_valid", "sn_vector", "sn_valid"):
-        small[key] = _nearest(sample[key], hw)
-    small["sn_norm"] = np.sqrt((small["sn_vector"] ** 2).sum(-1))
+    for field in map_fields():
+        if field.name != "image" and field.name in sample:
+            small[field.name] = _nearest(sample[field.name], hw)
+    small["sn_norm"] = _vector_norm(small["sn_vector"])
     if sample.get("keypoints") is not None:
         order = np.argsort(-np.asarray(sample["keypoint_scores"]), kind="stable")[:MAX_KEYPOINTS]
         small["keypoints"] = np.asarray(sample["keypoints"], np.float32)[order] * np.float32(
@@ -62,30 +65,28 @@ def _cmap(name: str):
     return matplotlib.colormaps[name].with_extremes(bad=_GREY)
 
 
-def _draw_image(fig, ax, s):
-    ax.imshow(s["image"])
-
-
-def _draw_reliability(fig, ax, s):
-    ax.imshow(semantic_rgb(s["semantic"]), interpolation="nearest")
-
-
-def _draw_normals(fig, ax, s):
-    ax.imshow(normal_rgb(s["normal"], s["normal_valid"]), interpolation="nearest")
-
-
 def _heatmap(fig, ax, values, valid, cmap):
     image = ax.imshow(np.ma.masked_array(values, mask=~valid), cmap=_cmap(cmap), vmin=0.0, vmax=1.0,
                       interpolation="nearest")
     fig.colorbar(image, ax=ax, fraction=0.046, pad=0.02)
 
 
-def _draw_stability(fig, ax, s):
-    _heatmap(fig, ax, s["stability"], s["stability_valid"], "viridis")
+def _vector_norm(vectors: np.ndarray) -> np.ndarray:
+    return np.sqrt((vectors ** 2).sum(-1))
 
 
-def _draw_sn_norm(fig, ax, s):
-    _heatmap(fig, ax, s["sn_norm"], s["sn_valid"], "magma")
+def _valid(s, field) -> np.ndarray:
+    return s[field.valid] if field.valid else np.ones(s[field.name].shape[:2], bool)
+
+
+# how a field's preview style draws it: (fig, ax, downsampled sample, field)
+STYLES: dict[str, Callable] = {
+    "image": lambda fig, ax, s, f: ax.imshow(s[f.name]),
+    "classes": lambda fig, ax, s, f: ax.imshow(semantic_rgb(s[f.name]), interpolation="nearest"),
+    "normals": lambda fig, ax, s, f: ax.imshow(normal_rgb(s[f.name], _valid(s, f)), interpolation="nearest"),
+    "unit": lambda fig, ax, s, f: _heatmap(fig, ax, s[f.name], _valid(s, f), "viridis"),
+    "norm": lambda fig, ax, s, f: _heatmap(fig, ax, _vector_norm(s[f.name]), _valid(s, f), "magma"),
+}
 
 
 def _draw_keypoints(fig, ax, s):
@@ -110,16 +111,23 @@ class Column:
     draw: Callable
 
 
-BASE_COLUMNS = (Column("image", _draw_image), Column("reliability", _draw_reliability),
-                Column("normals", _draw_normals), Column("stability s*", _draw_stability),
-                Column("|V*|", _draw_sn_norm))
 KEYPOINT_COLUMN = Column("keypoints", _draw_keypoints)
 
 
+def base_columns() -> tuple[Column, ...]:
+    """One column per field that declares a preview (labelgen.fields), in table order."""
+    return tuple(Column(f.preview[0], functools.partial(_draw_field, field=f))
+                 for f in FIELDS.values() if f.preview is not None)
+
+
+def _draw_field(fig, ax, s, *, field):
+    STYLES[field.preview[1]](fig, ax, s, field)
+
+
 def columns_for(samples: list[dict]) -> tuple[Column, ...]:
-    """The base columns, plus keypoints when any of the samples stores them."""
+    """The fields' columns, plus keypoints when any of the samples stores them."""
     has_keypoints = any(s.get("keypoints") is not None for s in samples)
-    return BASE_COLUMNS + ((KEYPOINT_COLUMN,) if has_keypoints else ())
+    return base_columns() + ((KEYPOINT_COLUMN,) if has_keypoints else ())
 
 
 def class_legend_handles() -> list[Patch]:

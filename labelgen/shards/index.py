@@ -46,8 +46,8 @@ def write_pairs(path: Path, pairs, position: dict[str, int]) -> int:
 
 
 def write_index(out_dir, shards: list[dict], pairs, meta: dict) -> dict:
-    """Write OUT/pairs.npz and OUT/index.json. shards: [{"file", "sha256", "bytes", "samples": [names]}] in shard
-    order; pairs: (name_i, name_j, overlap)."""
+    """Write OUT/pairs.npz and OUT/index.json. shards: [{"file", "sha256", "bytes", "samples": [names],
+    "semantic_pixels"}] in shard order; pairs: (name_i, name_j, overlap)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     names = [name for shard in shards for name in shard["samples"]]
@@ -77,5 +77,5 @@ def write_dataset(out_dir, samples, pairs=(), *, spec: LabelSpec | None = None, 
                 writer.add(sample)
             digest = writer.commit()
         shards.append({"file": shard_filename(shard_no), "sha256": digest, "bytes": path.stat().st_size,
-                       "samples": [s["name"] for s in chunk]})
+                       "samples": [s["name"] for s in chunk], "semantic_pixels": writer.semantic_pixels})
     return write_index(out_dir, shards, pairs, meta)

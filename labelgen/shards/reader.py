@@ -89,6 +89,11 @@ class Dataset:
             self._pairs = [(names[a], names[b], float(o)) for a, b, o in zip(i.tolist(), j.tolist(), overlap.tolist())]
         return self._pairs
 
+    def has_semantic_labels(self) -> bool | None:
+        """Whether any sample has a pixel with a class (not 255); None when the index does not record it."""
+        counts = [shard.get("semantic_pixels") for shard in self.index["shards"]]
+        return None if None in counts else sum(counts) > 0
+
     def index_of(self, name: str) -> int:
         try:
             return self._by_name[name]

@@ -11,6 +11,7 @@ import h5py
 import numpy as np
 
 from ..fields import FIELDS, contract
+from ..spec import IGNORE_CLASS
 from .codecs import map_chunks, stored_groups
 from .integrity import attrs_crc32
 from .schema import SAMPLES_GROUP, SCHEMA_VERSION, filter_kwargs
@@ -41,6 +42,7 @@ class ShardWriter:
         self.jpeg_quality = jpeg_quality
         self.count = 0
         self.names: list[str] = []
+        self.semantic_pixels = 0      # pixels with a class (not 255): the trainer warns when a dataset has none
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = h5py.File(self.tmp_path, "w", libver=("v110", "v114"))
         self._file.attrs["schema_version"] = SCHEMA_VERSION
@@ -70,6 +72,7 @@ class ShardWriter:
             codec.write(self, group, sample, names)
         group.attrs["attrs_crc32"] = attrs_crc32(group.attrs)
         self.names.append(str(sample["name"]))
+        self.semantic_pixels += int(np.count_nonzero(np.asarray(sample["semantic"]) != IGNORE_CLASS))
         self.count += 1
 
     def commit(self) -> str:

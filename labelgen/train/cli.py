@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import yaml
@@ -9,15 +10,12 @@ import yaml
 from ..errors import ConfigError
 
 
-def resolve_device(name: str):
-    """auto -> cuda when present, else cpu; an explicit cuda without a GPU is a ConfigError."""
+def _device(name: str):
     import torch
 
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name.startswith("cuda") and not torch.cuda.is_available():
-        raise ConfigError(f"--device {name} asked for, but torch sees no CUDA device", hint="use --device cpu or auto")
-    return torch.device(name)
+    from ..device import resolve_device
+
+    return torch.device(resolve_device(name))
 
 
 def register(subparsers) -> None:
@@ -70,12 +68,12 @@ def run_train(args) -> int:
     if not args.resume and checkpoint_path(args.run_dir).exists():
         raise ConfigError("the run directory already holds a checkpoint", path=args.run_dir,
                           hint="pass --resume to continue it, or choose a new --run-dir")
-    device = resolve_device(args.device)
-    d = config.data
-    dataset = PairDataset(args.data, crop=(d.crop, d.crop), grid=(d.grid, d.grid), overlap=tuple(d.overlap),
-                          scale_range=tuple(d.scale_range), flip_prob=d.flip_prob,
-                          homography_prob=d.homography_prob, depth_rel_tol=d.depth_rel_tol,
-                          not_search_radius=d.not_search_radius, seed=config.train.seed)
+    device = _device(args.device)
+    dataset = PairDataset.from_config(args.data, config.data, seed=config.train.seed)
+    if dataset.has_semantic_labels is False:
+        print(f"labelgen train: warning: no sample of {dataset.describe()} has semantic labels (no segmentation "
+              "input): L_seg has nothing to learn from; normals, stability and the rest are still supervised",
+              file=sys.stderr)
     source, per_epoch = epoch_batches(dataset, config.train.batch_size, num_workers=config.train.num_workers,
                                       seed=config.train.seed)
     args.run_dir.mkdir(parents=True, exist_ok=True)
@@ -94,6 +92,6 @@ def run_export(args) -> int:
     if args.top_k < 1 or args.nms < 0:
         raise ConfigError("--top-k must be >= 1 and --nms >= 0")
     summary = export_features(args.checkpoint, args.images, args.out, top_k=args.top_k, nms=args.nms,
-                              device=resolve_device(args.device), progress=not args.no_progress)
+                              device=_device(args.device), progress=not args.no_progress)
     print(json.dumps({"out": str(args.out), "written": summary["written"], "skipped": len(summary["skipped"])}))
     return 0 if summary["written"] else 2

@@ -4,10 +4,10 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
+from ..spec import IGNORE_CLASS
 from .config import LossConfig
 from .model.heads import split_vector_field
 
-IGNORE_CLASS = 255
 _FAR = 1e4  # distance given to excluded negatives (finite, so min/relu stay NaN-free)
 
 
@@ -113,7 +113,8 @@ class GESSLoss:
                  "des": self._descriptor_term(outputs, batch["corr"], tuple(size))}
         if "sn_vector" in outputs:
             normal, _ = split_vector_field(_to_label_grid(outputs["sn_vector"], size))
-            terms["normal"] = normal_loss(normal, _both_views(batch, "normal"), _both_views(batch, "sn_valid"))
+            # spec v2: over normal_valid, so data without segmentation still supervises normals
+            terms["normal"] = normal_loss(normal, _both_views(batch, "normal"), _both_views(batch, "normal_valid"))
             terms["seg"] = segmentation_loss(_to_label_grid(outputs["semantic_logits"], size),
                                              _both_views(batch, "semantic"))
             terms["sta"] = stability_loss(_to_label_grid(outputs["stability"], size)[:, 0],

@@ -7,11 +7,11 @@ from __future__ import annotations
 
 import torch
 
-from .losses import IGNORE_CLASS
+from ..fields import map_fields
+from ..spec import DEFAULT_CLASS_WEIGHTS, IGNORE_CLASS
 
 TOP_NORMAL = (0.0, 0.0, -1.0)
 BOTTOM_NORMAL = (0.0, -0.6, -0.8)
-CLASS_WEIGHTS = (0.1, 1.0, 0.1, 0.5)
 NOT_SEARCH_RADIUS = 16.0
 
 
@@ -25,7 +25,7 @@ def _view(image: torch.Tensor, keypoints: torch.Tensor, shift: tuple[int, int]) 
     semantic = torch.where(top, 1, 3).to(torch.int64)
     semantic[:, :2] = IGNORE_CLASS  # an unlabelled strip on the left edge
     sn_valid = semantic != IGNORE_CLASS
-    weight = torch.tensor(CLASS_WEIGHTS)[semantic.clamp_max(3)] * sn_valid
+    weight = torch.tensor(DEFAULT_CLASS_WEIGHTS)[semantic.clamp_max(3)] * sn_valid
     edge = (rows - h // 2).abs() <= 1
     stability = torch.where(edge.roll(dy, dims=0), 0.2, 1.0)
     heat = torch.zeros(h, w)
@@ -33,12 +33,23 @@ def _view(image: torch.Tensor, keypoints: torch.Tensor, shift: tuple[int, int]) 
     heat[ky, kx] = 1.0
     border = torch.zeros(h, w, dtype=torch.bool)
     border[1:-1, 1:-1] = True
-    return {"image": image, "depth": torch.full((h, w), 5.0), "K": torch.tensor(
+    view = {"image": image, "depth": torch.full((h, w), 5.0), "K": torch.tensor(
                 [[float(w), 0, w / 2], [0, float(w), h / 2], [0, 0, 1]]),
             "normal": normal, "normal_valid": torch.ones(h, w, dtype=torch.bool), "semantic": semantic,
             "semantic_weight": weight, "stability": stability, "stability_valid": border,
             "sn_vector": normal * weight, "sn_valid": sn_valid, "keypoint_heatmap": heat,
             "keypoint_valid": torch.ones(h, w, dtype=torch.bool)}
+    for field in map_fields():  # labels added to the field table: present, at their fill value
+        if field.name not in view:
+            view[field.name] = _filled(field, (h, w))
+    return view
+
+
+def _filled(field, hw: tuple[int, int]) -> torch.Tensor:
+    """A map field in the trainer's tensor form, every pixel at the field's fill value."""
+    dtype = {"float": torch.float32, "index": torch.int64, "mask": torch.bool, "image": torch.float32}[field.tensor]
+    shape = hw if field.channels is None else (field.channels, *hw)
+    return torch.full(shape, field.fill, dtype=dtype)
 
 
 def synthetic_pair(hw: tuple[int, int] = (32, 32), n_points: int = 16, shift: tuple[int, int] = (2, 3),

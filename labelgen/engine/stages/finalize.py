@@ -56,8 +56,8 @@ def build_report(markers: list[dict], index_problems: list[dict], *, samples_tot
 def finalize(out_dir, markers: list[dict], pairs, meta: dict, report: dict) -> dict:
     """Write index.json, report.json and report.html; return the index. markers: in shard order."""
     out_dir = Path(out_dir)
-    shards = [{"file": m["file"], "sha256": m["sha256"], "bytes": m["bytes"], "samples": m["samples"]}
-              for m in markers]
+    shards = [{"file": m["file"], "sha256": m["sha256"], "bytes": m["bytes"], "samples": m["samples"],
+               "semantic_pixels": m.get("semantic_pixels")} for m in markers]
     index = write_index(out_dir, shards, pairs, meta)
     write_json_atomic(out_dir / REPORT_FILE, report)
     write_report(out_dir)

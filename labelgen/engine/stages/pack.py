@@ -123,9 +123,9 @@ def pack_shard(task: ShardTask) -> dict:
     if done is not None:
         return {**done, "resumed": True}
     from ...taxonomy import load_taxonomy
-    from ..scheduler import resolve_device
+    from ..scheduler import worker_device
 
-    task = replace(task, labels=replace(task.labels, device=resolve_device(task.labels.device)))
+    task = replace(task, labels=replace(task.labels, device=worker_device(task.labels.device)))
     _one_thread_per_task()
     taxonomy = load_taxonomy(task.pack.taxonomy_tables)
     out_dir, root = Path(task.out_dir), Path(task.root)
@@ -161,6 +161,7 @@ def pack_shard(task: ShardTask) -> dict:
               "bytes": path.stat().st_size, "samples": names, "names": [r["name"] for r in task.records],
               "fingerprint": task.fingerprint, "failures": failures, "class_pixels": stats.class_pixels,
               "unmapped": stats.unmapped, "stability_counts": stats.stability.tolist(), "timings": timings,
+              "semantic_pixels": writer.semantic_pixels,
               "device": task.labels.device,
               # an error that is not the input's fault (OOM, I/O, a bug) may pass: let a rerun redo the shard
               "retry": any(f["kind"] == "internal_error" for f in failures)}

@@ -4,8 +4,8 @@ from .loader import collate, make_loader, seed_worker
 from .pair_dataset import PairDataset
 from .shard_dataset import ShardDataset
 from .transforms import crop_resize, hflip, warp_homography
-from .views import VIEW_KEYS, view_from_sample, view_to_tensors
+from .views import view_from_sample, view_keys, view_to_tensors
 
-__all__ = ["VIEW_KEYS", "PairDataset", "ShardDataset", "collate", "correspondences", "crop_resize", "grid_points",
+__all__ = ["PairDataset", "ShardDataset", "collate", "correspondences", "crop_resize", "grid_points",
            "hflip", "make_loader", "not_search_mask", "reproject", "sample_depth", "seed_worker",
-           "view_from_sample", "view_to_tensors", "warp_homography"]
+           "view_from_sample", "view_keys", "view_to_tensors", "warp_homography"]

@@ -79,11 +79,23 @@ class PairDataset(torch.utils.data.Dataset):
         lo, hi = self.overlap
         every = list(dataset.pairs)
         self.pairs = [(i, j, float(o)) for i, j, o in every if lo <= o <= hi and i in names and j in names]
+        self.has_semantic_labels = getattr(dataset, "has_semantic_labels", lambda: None)()
         self._source.release()
         if not self.pairs:
             raise ConfigError(f"{self._source.describe()}: none of its {len(every)} pairs has overlap in "
                               f"[{lo}, {hi}] with both images present",
                               hint="widen `overlap`, or check that `labelgen run` stored the pair index")
+
+    @classmethod
+    def from_config(cls, source, data, seed: int = 0) -> PairDataset:
+        """The dataset a trainer config's `data` section (labelgen.train.config.DataConfig) describes."""
+        return cls(source, crop=(data.crop, data.crop), grid=(data.grid, data.grid), overlap=tuple(data.overlap),
+                   scale_range=tuple(data.scale_range), flip_prob=data.flip_prob,
+                   homography_prob=data.homography_prob, depth_rel_tol=data.depth_rel_tol,
+                   not_search_radius=data.not_search_radius, seed=seed)
+
+    def describe(self) -> str:
+        return self._source.describe()
 
     def __len__(self) -> int:
         return len(self.pairs)

@@ -88,14 +88,14 @@ class InMemoryDataset:
 
     def read(self, key, window=None) -> dict:
         """The sample, or its window (y0, x0, h, w) with K shifted and keypoints moved, like the shard reader."""
-        from ...ops.labels import LABEL_KEYS
+        from ...fields import map_fields
         from ...shards.reader import check_window, shift_K, window_keypoints
 
         sample = self._sample(key)
         if window is None:
             return sample
         y0, x0, h, w = check_window(window, self.shape_of(key))
-        maps = set(LABEL_KEYS) | {"image", "depth"}
+        maps = {f.name for f in map_fields()}
         out = {k: v[y0:y0 + h, x0:x0 + w] if k in maps else v for k, v in sample.items()}
         out["K"] = shift_K(np.asarray(sample["K"], np.float64), y0, x0)
         if sample.get("keypoints") is not None:

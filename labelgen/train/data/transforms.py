@@ -9,12 +9,14 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-# fill value of each array where a crop or warp leaves the image: invalid / ignore / zero
-FILL = {"image": 0, "depth": 0.0, "normal": 0.0, "normal_valid": False, "semantic": 255, "semantic_weight": 0.0,
-        "stability": 0.0, "stability_valid": False, "sn_vector": 0.0, "sn_valid": False, "inside": False}
-GEOMETRY = ("depth", "normal", "normal_valid", "stability", "stability_valid", "sn_vector", "sn_valid")
-# the x component of these vectors negates under a horizontal flip
-X_VECTORS = ("normal", "sn_vector")
+from ...fields import map_fields
+
+INSIDE_FILL = False   # the view's "inside" mask: True on real image pixels
+
+
+def _fills() -> dict:
+    """Fill value of each map where a crop or warp leaves the image (labelgen.fields), plus "inside"."""
+    return {**{f.name: f.fill for f in map_fields()}, "inside": INSIDE_FILL}
 
 
 def _window(array: np.ndarray, x0: int, y0: int, w: int, h: int, fill) -> np.ndarray:
@@ -29,9 +31,9 @@ def _window(array: np.ndarray, x0: int, y0: int, w: int, h: int, fill) -> np.nda
     return out
 
 
-def _resize(key: str, array: np.ndarray, hw: tuple[int, int]) -> np.ndarray:
+def _resize(area: bool, array: np.ndarray, hw: tuple[int, int]) -> np.ndarray:
     h, w = hw
-    if key == "image":
+    if area:
         shrinking = h <= array.shape[0] and w <= array.shape[1]
         return cv2.resize(array, (w, h), interpolation=cv2.INTER_AREA if shrinking else cv2.INTER_LINEAR)
     # never blend depth, labels or masks across an edge
@@ -44,9 +46,10 @@ def crop_resize(view: dict, x0: int, y0: int, w_src: int, h_src: int, out_hw: tu
     """The window (x0, y0, w_src, h_src) of a view, resized to out_hw; padded where it leaves the image."""
     out = dict(view)
     sx, sy = out_hw[1] / w_src, out_hw[0] / h_src
-    for key, fill in FILL.items():
+    area = {f.name for f in map_fields() if f.resample == "area"}
+    for key, fill in _fills().items():
         array = _window(view[key], x0, y0, w_src, h_src, fill)
-        out[key] = array if (h_src, w_src) == tuple(out_hw) else _resize(key, array, out_hw)
+        out[key] = array if (h_src, w_src) == tuple(out_hw) else _resize(key in area, array, out_hw)
     K = view["K"].copy()
     K[0] = K[0] * sx
     K[1] = K[1] * sy
@@ -64,10 +67,11 @@ def hflip(view: dict) -> dict:
     (a reflection: correspondences of two views flipped together still reproject exactly)."""
     out = dict(view)
     W = view["depth"].shape[1]
-    for key in FILL:
+    for key in _fills():
         out[key] = view[key][:, ::-1].copy()
-    for key in X_VECTORS:
-        out[key][..., 0] *= -1.0
+    for field in map_fields():
+        if field.flips_x:
+            out[field.name][..., 0] *= -1.0
     K = view["K"].copy()
     K[0, 2] = W - 1 - K[0, 2]
     out["K"] = K
@@ -82,19 +86,24 @@ def hflip(view: dict) -> dict:
 def warp_homography(view: dict, H: np.ndarray) -> dict:
     """The view warped by the homography H (3, 3) (xy -> H xy) on the same grid: image bilinear,
     semantics and masks nearest. Geometry labels (depth, normals, stability, V*) are masked: a
-    homography is no camera motion, so they have no meaning in the warped frame. K stays, pose is None."""
+    homography is no camera motion, so they have no meaning in the warped frame (Field.warp says which is
+    which). K stays, pose is None."""
     h, w = view["depth"].shape
     out = dict(view)
 
     def warp(array, fill, flags):
         return cv2.warpPerspective(array, H, (w, h), flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=fill)
 
-    out["image"] = warp(view["image"], 0, cv2.INTER_LINEAR)
-    out["semantic"] = warp(view["semantic"], 255, cv2.INTER_NEAREST)
-    out["semantic_weight"] = warp(view["semantic_weight"], 0.0, cv2.INTER_NEAREST)
+    flags = {"linear": cv2.INTER_LINEAR, "nearest": cv2.INTER_NEAREST}
+    for field in map_fields():
+        array = view[field.name]
+        if field.warp == "invalid":
+            out[field.name] = np.full_like(array, field.fill)
+        elif array.dtype == bool:
+            out[field.name] = warp(array.view(np.uint8), int(field.fill), flags[field.warp]).astype(bool)
+        else:
+            out[field.name] = warp(array, field.fill, flags[field.warp])
     out["inside"] = warp(view["inside"].view(np.uint8), 0, cv2.INTER_NEAREST).astype(bool)
-    for key in GEOMETRY:
-        out[key] = np.full_like(view[key], FILL[key])
     out["pose"] = None
     if view["keypoints"] is not None:
         out["keypoints"] = apply_homography(H, view["keypoints"])

@@ -11,20 +11,24 @@ import numpy as np
 import torch
 
 from ...errors import SchemaError
+from ...fields import map_fields
 
-LABEL_ARRAYS = ("image", "depth", "normal", "normal_valid", "semantic", "semantic_weight", "stability",
-                "stability_valid", "sn_vector", "sn_valid")
-VIEW_KEYS = ("image", "depth", "K", "normal", "normal_valid", "semantic", "semantic_weight", "stability",
-             "stability_valid", "sn_vector", "sn_valid", "keypoint_heatmap", "keypoint_valid")
+VIEW_EXTRA = ("K", "keypoint_heatmap", "keypoint_valid")   # tensor keys that are not maps of the sample
+
+
+def view_keys() -> tuple[str, ...]:
+    """Keys of the tensor form: every map field of labelgen.fields, K, and the keypoint targets."""
+    return tuple(f.name for f in map_fields()) + VIEW_EXTRA
 
 
 def view_from_sample(sample: dict) -> dict:
     """Working view of one read-contract dict (arrays are not copied; transforms return new arrays)."""
-    missing = [key for key in LABEL_ARRAYS + ("K",) if key not in sample]
+    maps = [f.name for f in map_fields()]
+    missing = [key for key in maps + ["K"] if key not in sample]
     if missing:
         raise SchemaError(f"sample {sample.get('name')!r} lacks {missing}",
                           hint="read it with labelgen.open_dataset from a complete `labelgen run` output")
-    view = {key: np.asarray(sample[key]) for key in LABEL_ARRAYS}
+    view = {key: np.asarray(sample[key]) for key in maps}
     view["K"] = np.asarray(sample["K"], np.float64)
     pose = sample.get("pose")
     view["pose"] = None if pose is None else np.asarray(pose, np.float64)
@@ -46,35 +50,28 @@ def render_heatmap(keypoints: np.ndarray | None, hw: tuple[int, int]) -> np.ndar
     return heatmap
 
 
-def _chw(array: np.ndarray) -> torch.Tensor:
-    return torch.from_numpy(np.ascontiguousarray(array.transpose(2, 0, 1), np.float32))
-
-
-def _hw(array: np.ndarray, dtype) -> torch.Tensor:
-    return torch.from_numpy(np.array(array, dtype))  # a copy: never alias the source's arrays
+def _tensor(field, array: np.ndarray) -> torch.Tensor:
+    """One map in the trainer's form (a copy: never alias the source's arrays)."""
+    if field.tensor == "image":
+        return torch.from_numpy(np.ascontiguousarray(array.transpose(2, 0, 1), np.float32)) / 255.0
+    dtype = {"float": np.float32, "index": np.int64, "mask": bool}[field.tensor]
+    if field.channels is not None:
+        return torch.from_numpy(np.ascontiguousarray(array.transpose(2, 0, 1), dtype))
+    return torch.from_numpy(np.array(array, dtype))
 
 
 def view_to_tensors(view: dict) -> dict[str, torch.Tensor]:
-    """Tensor form V of a working view.
+    """Tensor form V of a working view, one entry per map field (labelgen.fields: Field.tensor) plus K and
+    the keypoint targets.
 
-    image (3, H, W) f32 in [0, 1]; depth (H, W) f32; K (3, 3) f32; normal, sn_vector (3, H, W) f32;
-    semantic (H, W) int64; semantic_weight, stability, keypoint_heatmap (H, W) f32; the *_valid (H, W) bool.
+    image (3, H, W) f32 in [0, 1]; C-channel maps (normal, sn_vector) (C, H, W) f32; semantic (H, W) int64;
+    other float maps (H, W) f32; masks (H, W) bool; K (3, 3) f32; keypoint_heatmap (H, W) f32.
     keypoint_valid is False everywhere when the sample has no stored keypoints (nothing to supervise).
     """
     hw = view["depth"].shape
     known = view["keypoints"] is not None
-    return {
-        "image": _chw(view["image"]) / 255.0,
-        "depth": _hw(view["depth"], np.float32),
-        "K": _hw(view["K"], np.float32),
-        "normal": _chw(view["normal"]),
-        "normal_valid": _hw(view["normal_valid"], bool),
-        "semantic": _hw(view["semantic"], np.int64),
-        "semantic_weight": _hw(view["semantic_weight"], np.float32),
-        "stability": _hw(view["stability"], np.float32),
-        "stability_valid": _hw(view["stability_valid"], bool),
-        "sn_vector": _chw(view["sn_vector"]),
-        "sn_valid": _hw(view["sn_valid"], bool),
-        "keypoint_heatmap": torch.from_numpy(render_heatmap(view["keypoints"], hw)),
-        "keypoint_valid": _hw(view["inside"] if known else np.zeros(hw, bool), bool),
-    }
+    out = {f.name: _tensor(f, view[f.name]) for f in map_fields()}
+    out["K"] = torch.from_numpy(np.array(view["K"], np.float32))
+    out["keypoint_heatmap"] = torch.from_numpy(render_heatmap(view["keypoints"], hw))
+    out["keypoint_valid"] = torch.from_numpy(np.array(view["inside"] if known else np.zeros(hw, bool)))
+    return out
