@@ -1,5 +1,10 @@
+import shutil
+
 import pytest
 import torch
+
+from labelgen.demo.synthetic import SCENE_INFO_DIR, make_demo_dataset
+from labelgen.io.megadepth import index_megadepth
 
 
 def pytest_addoption(parser):
@@ -12,3 +17,24 @@ def device(request):
     if name.startswith("cuda") and not torch.cuda.is_available():
         pytest.skip("--device cuda asked for but no CUDA device is present")
     return torch.device(name)
+
+
+@pytest.fixture(scope="session")
+def demo_tree(tmp_path_factory):
+    """A 2-scene x 3-image demo tree (60x80) and its manifest, built once per session."""
+    root = tmp_path_factory.mktemp("demo")
+    make_demo_dataset(root, n_scenes=2, n_images=3, size=(60, 80))
+    result = index_megadepth(root, scene_info=SCENE_INFO_DIR, trust_pickle=True, moge="moge",
+                             segmentation="segmentation")
+    manifest = root / "manifest.jsonl"
+    result.write(manifest)
+    return root, manifest
+
+
+@pytest.fixture
+def demo_copy(demo_tree, tmp_path):
+    """A private copy of the demo tree that a test may corrupt."""
+    root, manifest = demo_tree
+    copy = tmp_path / "data"
+    shutil.copytree(root, copy)
+    return copy, copy / manifest.name

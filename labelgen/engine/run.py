@@ -16,6 +16,7 @@ from tqdm import tqdm
 from .._version import __version__
 from ..device import resolve_device
 from ..errors import ConfigError
+from ..spec import SPEC_VERSION
 from ..report.html import write_report
 from ..shards.index import SHARDS_DIR, dataset_meta
 from ..shards.writer import TMP_MARK, write_json_atomic
@@ -57,7 +58,15 @@ def _prepare_output(out_dir: Path, config: RunConfig, fingerprint: str, overwrit
     """Refuse to mix a different config into old outputs; clear them with overwrite; drop stale temp files."""
     run_file = out_dir / RUN_FILE
     if run_file.is_file():
-        previous = json.loads(run_file.read_text()).get("fingerprint")
+        recorded = json.loads(run_file.read_text())
+        previous = recorded.get("fingerprint")
+        old_spec = recorded.get("config", {}).get("spec", {}).get("version", 1)
+        if old_spec != SPEC_VERSION and not overwrite:
+            raise ConfigError(f"this output folder was made with label spec version {old_spec}; this labelgen "
+                              f"writes version {SPEC_VERSION}, whose labels differ (pixel-centre intrinsics on "
+                              "resized grids, vehicles dynamic; docs/labels.md 'Changes from version 1'), so "
+                              "it cannot be resumed", path=out_dir, kind="spec_version",
+                              hint="relabel into a new --out, or pass --overwrite to replace it")
         if previous != fingerprint and not overwrite:
             raise ConfigError("this output folder holds a run made with a different configuration, taxonomy or "
                               "labelgen version", path=out_dir,

@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from . import cpu_kernels
+from .kernel_twin import KernelTwin
 from .stability import valid_depth
 from .stacking import stack_maps
 
@@ -62,18 +63,28 @@ def _normals_torch(depth: torch.Tensor, depth_valid: torch.Tensor, valid: torch.
     return normal
 
 
+def _normals_batch_cpu(depth: np.ndarray, K):
+    parts = [_normals_cpu(np.ascontiguousarray(d, dtype=np.float32), K[i]) for i, d in enumerate(depth)]
+    return stack_maps([p[0] for p in parts]), stack_maps([p[1] for p in parts])
+
+
+def _normals_batch_torch(depth: torch.Tensor, K):
+    depth_valid = valid_depth(depth)
+    normal_valid = neighbour_valid(depth_valid)
+    return _normals_torch(depth, depth_valid, normal_valid, K), normal_valid
+
+
+# (depth (B, H, W), K (B, 3, 3)) -> (normal (B, H, W, 3), normal_valid (B, H, W))
+NORMALS = KernelTwin("normals", _normals_batch_cpu, _normals_batch_torch)
+
+
 def normals_from_depth(depth, K):
     """Camera-frame unit normals towards the camera.
 
     depth: (B, H, W) float numpy (OpenCV kernel) or torch (torch kernel); K: (B, 3, 3) zero-skew
     intrinsics on depth's grid. Returns (normal (B, H, W, 3), 0 where invalid; normal_valid (B, H, W) bool).
     """
-    if isinstance(depth, np.ndarray):
-        parts = [_normals_cpu(np.ascontiguousarray(d, dtype=np.float32), K[i]) for i, d in enumerate(depth)]
-        return stack_maps([p[0] for p in parts]), stack_maps([p[1] for p in parts])
-    depth_valid = valid_depth(depth)
-    normal_valid = neighbour_valid(depth_valid)
-    return _normals_torch(depth, depth_valid, normal_valid, K), normal_valid
+    return NORMALS(depth, K)
 
 
 def clean_normals(normals):

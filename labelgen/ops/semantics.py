@@ -6,6 +6,7 @@ import torch
 
 from ..spec import IGNORE_CLASS, LabelSpec
 from . import cpu_kernels
+from .kernel_twin import KernelTwin
 from .stacking import stack_maps
 
 
@@ -25,14 +26,24 @@ def _semantic_cpu(classes, normal, normal_valid, table):
     return weight, vector, valid
 
 
+def _semantic_batch_cpu(classes, normal, normal_valid, spec: LabelSpec):
+    table = weight_table(spec)
+    parts = [_semantic_cpu(c, n, m, table) for c, n, m in zip(classes, normal, normal_valid)]
+    return tuple(stack_maps([p[k] for p in parts]) for k in range(3))
+
+
+def _semantic_torch(classes, normal, normal_valid, spec: LabelSpec):
+    weight = torch.from_numpy(weight_table(spec)).to(classes.device)[classes.long()]
+    valid = normal_valid & (classes != IGNORE_CLASS)
+    return weight, normal.to(torch.float32) * torch.where(valid, weight, 0.0)[..., None], valid
+
+
+# (classes, normal, normal_valid, spec) -> (semantic_weight, sn_vector, sn_valid)
+SEMANTIC_VECTOR = KernelTwin("semantic_vector", _semantic_batch_cpu, _semantic_torch)
+
+
 def semantic_labels(classes, normal, normal_valid, spec: LabelSpec | None = None):
     """semantic_weight = w[class] (0 for 255), V* = w n with sn_valid = normal_valid & (class != 255), V* = 0
     elsewhere. classes: (B, H, W) uint8; normal: (B, H, W, 3); normal_valid: (B, H, W) bool.
     Returns (semantic_weight (B, H, W) f32, sn_vector (B, H, W, 3) f32, sn_valid (B, H, W) bool)."""
-    table = weight_table(spec or LabelSpec())
-    if isinstance(classes, torch.Tensor):
-        weight = torch.from_numpy(table).to(classes.device)[classes.long()]
-        valid = normal_valid & (classes != IGNORE_CLASS)
-        return weight, normal.to(torch.float32) * torch.where(valid, weight, 0.0)[..., None], valid
-    parts = [_semantic_cpu(c, n, m, table) for c, n, m in zip(classes, normal, normal_valid)]
-    return tuple(stack_maps([p[k] for p in parts]) for k in range(3))
+    return SEMANTIC_VECTOR(classes, normal, normal_valid, spec or LabelSpec())

@@ -12,6 +12,7 @@ import torch
 from ..errors import ShapeError
 from ..spec import LabelSpec
 from . import cpu_kernels, filters
+from .kernel_twin import KernelTwin
 from .quantiles import masked_percentiles
 from .stacking import stack_maps
 
@@ -39,7 +40,7 @@ def _stability_cpu(depth: np.ndarray, spec: LabelSpec):
     """s*, stability_valid of one (H, W) float32 map."""
     mode, offset, scale = _MODES.get(spec.normalize, 0), 0.0, 1.0
     if mode == 0:
-        bounds = _minmax(cpu_kernels.valid_percentiles(depth, (spec.percentile_low, spec.percentile_high)), spec)
+        bounds = _minmax(PERCENTILES(depth, (spec.percentile_low, spec.percentile_high)), spec)
         mode, (offset, scale) = (3, (0.0, 1.0)) if bounds is None else (0, bounds)
     d_n, weight, valid = np.empty_like(depth), np.empty_like(depth), np.empty(depth.shape, bool)
     cpu_kernels.normalise(depth, mode, offset, scale, d_n, weight, valid)
@@ -66,8 +67,7 @@ def _stability_torch(depth: torch.Tensor, spec: LabelSpec):
     if spec.normalize == "minmax":
         d_n = torch.zeros_like(depth)
         for b in range(depth.shape[0]):
-            bounds = _minmax(masked_percentiles(depth[b], valid[b], (spec.percentile_low, spec.percentile_high)),
-                             spec)
+            bounds = _minmax(PERCENTILES(depth[b], (spec.percentile_low, spec.percentile_high)), spec)
             if bounds is not None:
                 d_n[b] = torch.where(valid[b], ((depth[b] - bounds[0]) * bounds[1]).clip(0.0, 1.0), 0.0)
     else:
@@ -87,14 +87,25 @@ def _stability_torch(depth: torch.Tensor, spec: LabelSpec):
     return stability, stable_valid
 
 
+def _stability_batch_cpu(depth: np.ndarray, spec: LabelSpec):
+    pairs = [_stability_cpu(np.ascontiguousarray(d, dtype=np.float32), spec) for d in depth]
+    return stack_maps([p[0] for p in pairs]), stack_maps([p[1] for p in pairs])
+
+
+def _percentiles_torch(depth: torch.Tensor, qs) -> list[float] | None:
+    return masked_percentiles(depth, valid_depth(depth), qs)
+
+
+# percentiles (numpy's 'linear') of the valid values of one (H, W) map: (depth, qs) -> list | None
+PERCENTILES = KernelTwin("percentiles", cpu_kernels.valid_percentiles, _percentiles_torch)
+# (depth (B, H, W), spec) -> (stability, stability_valid)
+STABILITY = KernelTwin("stability", _stability_batch_cpu, _stability_torch)
+
+
 def depth_stability(depth, spec: LabelSpec | None = None):
     """s* and stability_valid for a batch of depth maps.
 
     depth: (B, H, W) float numpy array (CPU kernel) or torch tensor (torch kernel), invalid where <= 0
     or not finite. Returns (stability (B, H, W) in [eps, 1], stability_valid (B, H, W) bool), same kind.
     """
-    spec = spec or LabelSpec()
-    if isinstance(depth, torch.Tensor):
-        return _stability_torch(depth, spec)
-    pairs = [_stability_cpu(np.ascontiguousarray(d, dtype=np.float32), spec) for d in depth]
-    return stack_maps([p[0] for p in pairs]), stack_maps([p[1] for p in pairs])
+    return STABILITY(depth, spec or LabelSpec())

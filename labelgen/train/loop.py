@@ -51,6 +51,24 @@ def epoch_batches(dataset, batch_size: int, *, num_workers: int = 0, seed: int =
     return source, per_epoch
 
 
+def _named_data_errors(batches: Iterable[dict]):
+    """The batches; a labelgen error while loading one (a corrupt shard) stops training with one line naming
+    the shard and sample. A DataLoader worker's error arrives as its formatted traceback: keep its last line.
+    Stopping, not skipping, keeps every epoch on the same data; rerunning `labelgen run` repairs the shard."""
+    iterator = iter(batches)
+    while True:
+        try:
+            batch = next(iterator)
+        except StopIteration:
+            return
+        except LabelgenError as err:
+            if "Original Traceback" not in str(err):
+                raise
+            last = str(err).strip().splitlines()[-1]
+            raise type(err)(f"in a DataLoader worker: {last.split(': ', 1)[-1]}", kind=err.kind) from None
+        yield batch
+
+
 def _to_device(batch, device):
     if isinstance(batch, dict):
         return {k: _to_device(v, device) for k, v in batch.items()}
@@ -117,7 +135,7 @@ def train(model: nn.Module, batches: Iterable[dict] | EpochSource, config: Confi
     bar = tqdm(total=total, initial=step, disable=not progress, desc="train", dynamic_ncols=True)
     while step < total:
         yielded = False
-        for batch in source(epoch, position):
+        for batch in _named_data_errors(source(epoch, position)):
             yielded = True
             batch = _to_device(batch, device)
             images = torch.cat([batch["view0"]["image"], batch["view1"]["image"]], dim=0)

@@ -232,3 +232,17 @@ def test_run_exits_nonzero_when_nothing_could_be_labelled(demo_copy, tmp_path):
     args = ["run", "pipelines/demo.yaml", "--manifest", str(manifest), "--root", str(root), "--out",
             str(tmp_path / "out"), "--scheduler", "threads", "--workers", "1", "--limit", "1", "--no-progress"]
     assert main(args) == 1
+
+
+def test_a_version_1_output_is_refused_for_resume_saying_why(demo_tree, tmp_path):
+    root, manifest = demo_tree
+    out = tmp_path / "out"
+    run(config(manifest, root, "engine.limit=1"), out, progress=False)
+    recorded = json.loads((out / "run.json").read_text())
+    recorded["config"]["spec"]["version"] = 1
+    (out / "run.json").write_text(json.dumps(recorded))
+    with pytest.raises(ConfigError, match="label spec version 1") as err:
+        run(config(manifest, root, "engine.limit=1"), out, progress=False)
+    assert err.value.kind == "spec_version" and "--overwrite" in err.value.hint
+    run(config(manifest, root, "engine.limit=1"), out, overwrite=True, progress=False)
+    assert labelgen.open_dataset(out).index["spec_version"] == 2

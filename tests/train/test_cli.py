@@ -80,3 +80,46 @@ def test_cuda_without_a_gpu_is_a_clear_error(data_dir, tmp_path, capsys):
         pytest.skip("a GPU is present")
     assert main(["train", "--data", str(data_dir), "--run-dir", str(tmp_path / "r"), "--device", "cuda"]) == 2
     assert "no CUDA device" in capsys.readouterr().err
+
+
+def test_a_dataset_without_semantic_labels_is_named_in_a_warning(monkeypatch, tmp_path, capsys):
+    class Unlabelled(FakeOutput):
+        def has_semantic_labels(self):
+            return False
+
+        def describe(self):
+            return "unlabelled-out"
+
+    monkeypatch.setattr(labelgen, "open_dataset", lambda path: Unlabelled(), raising=False)
+    data = tmp_path / "plain"
+    assert main(["train", "--data", str(data), "--run-dir", str(tmp_path / "r"), "--steps", "1", *TINY]) == 0
+    err = capsys.readouterr().err
+    assert err.count("has semantic labels") == 1 and "L_seg" in err and "plain" in err
+
+
+def _shard_dataset(out):
+    """Real shards of the four plane samples (semantic all 255 in the last two)."""
+    from labelgen.shards.index import write_dataset
+
+    samples = [_sample(f"s/{i}", i) for i in range(4)]
+    keys = ("name", "image", "depth", "K", "pose", "normal", "normal_valid", "semantic", "stability",
+            "stability_valid", "keypoints", "keypoint_scores")
+    write_dataset(out, [{k: s[k] for k in keys} for s in samples], shard_size=2,
+                  pairs=[("s/0", "s/1", 0.9), ("s/2", "s/3", 0.8)])
+
+
+def test_a_corrupt_shard_stops_training_naming_it(tmp_path, capsys):
+    out = tmp_path / "out"
+    _shard_dataset(out)
+    with h5py.File(out / "shards/shard-00001.h5", "r") as handle:
+        info = handle["samples/00000/depth"].id.get_chunk_info(0)
+    with open(out / "shards/shard-00001.h5", "r+b") as f:
+        f.seek(info.byte_offset + info.size // 2)
+        f.write(b"\xff\x00\xff")
+    for workers in ("0", "1"):
+        args = ["train", "--data", str(out), "--run-dir", str(tmp_path / f"r{workers}"), "--steps", "4", *TINY,
+                "--set", f"train.num_workers={workers}", "--set", "train.batch_size=1", "--set", "data.overlap=[0, 1]"]
+        assert main(args) == 2
+        err = capsys.readouterr().err.strip()
+        assert "shard-00001.h5" in err and "s/2" in err and "corrupt" in err
+        assert len(err.splitlines()) == 1, err

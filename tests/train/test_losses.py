@@ -145,3 +145,22 @@ def test_gess_loss_combines_the_five_terms():
     expected = terms["det"] + 2 * terms["des"] + 0.5 * terms["normal"] + terms["seg"] + 3 * terms["sta"]
     torch.testing.assert_close(terms["total"], expected)
     assert all(torch.isfinite(v) for v in terms.values())
+
+
+def test_normal_term_is_averaged_over_normal_valid_not_sn_valid():
+    """Spec v2: data without segmentation (sn_valid False everywhere) still supervises normals; the term
+    depends on normal_valid alone."""
+    from labelgen.train.config import ModelConfig
+    from labelgen.train.model import GESS
+
+    batch = synthetic_batches(1, 2, hw=(32, 32))[0]
+    model = GESS(ModelConfig(widths=[8, 16, 16, 32], depths=[1, 1, 1], fused=16, descriptor_dim=16))
+    outputs = model(torch.cat([batch["view0"]["image"], batch["view1"]["image"]]))
+    for view in ("view0", "view1"):
+        batch[view]["semantic"].fill_(255)
+        batch[view]["sn_valid"].fill_(False)
+    unlabelled = GESSLoss(LossConfig())(outputs, batch)["normal"]
+    assert unlabelled > 0
+    for view in ("view0", "view1"):
+        batch[view]["normal_valid"].fill_(False)
+    assert GESSLoss(LossConfig())(outputs, batch)["normal"] == 0
