@@ -16,10 +16,10 @@ from tqdm import tqdm
 from .._version import __version__
 from ..device import resolve_device
 from ..errors import ConfigError
-from ..spec import SPEC_VERSION
 from ..report.html import write_report
 from ..shards.index import SHARDS_DIR, dataset_meta
 from ..shards.writer import TMP_MARK, write_json_atomic
+from ..spec import SPEC_VERSION
 from .config import RunConfig
 from .scheduler import GPU_RESOURCE, open_client, wants_gpu
 from .stages.finalize import REPORT_FILE, build_report, finalize

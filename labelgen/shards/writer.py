@@ -1,6 +1,7 @@
 """Write one shard file: one writer per file, temp name, fsync, atomic rename, sha256 of the result."""
 from __future__ import annotations
 
+import errno
 import hashlib
 import json
 import os
@@ -10,6 +11,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from ..errors import LabelgenError
 from ..fields import FIELDS, contract
 from ..spec import IGNORE_CLASS
 from .codecs import map_chunks, stored_groups
@@ -30,6 +32,7 @@ def file_sha256(path) -> str:
 
 class ShardWriter:
     """Writes samples into `path` via a private temp file; `commit()` fsyncs, renames and returns sha256.
+    The file is built in memory (a shard is tens of MB) and reaches the disk in one write at commit.
 
     meta: JSON-ready dict stored as file attributes (spec, config, versions). Leaving the context without
     commit (an exception, a kill) leaves only the temp file, which the next run removes.
@@ -44,7 +47,9 @@ class ShardWriter:
         self.names: list[str] = []
         self.semantic_pixels = 0      # pixels with a class (not 255): the trainer warns when a dataset has none
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = h5py.File(self.tmp_path, "w", libver=("v110", "v114"))
+        # built in memory, written with one plain write at commit: a full disk is then an ordinary OSError
+        # instead of HDF5 failing inside object deallocation (which crashed the process with SIGSEGV)
+        self._file = h5py.File(self.tmp_path.name, "w", driver="core", backing_store=False, libver=("v110", "v114"))
         self._file.attrs["schema_version"] = SCHEMA_VERSION
         self._file.attrs["contract"] = json.dumps(contract())
         for key, value in meta.items():
@@ -76,16 +81,26 @@ class ShardWriter:
         self.count += 1
 
     def commit(self) -> str:
-        """Close, fsync, rename onto the final path; return the file's sha256."""
+        """Write the file, fsync, rename onto the final path; return its sha256. A failed write (a full disk)
+        removes the temp file and raises a LabelgenError naming the folder."""
         self._file.attrs["num_samples"] = self.count
         self._file.attrs["sample_names"] = json.dumps(self.names)
+        self._file.flush()
+        image = self._file.id.get_file_image()
         self._file.close()
-        with open(self.tmp_path, "rb+") as handle:
-            os.fsync(handle.fileno())
-        digest = file_sha256(self.tmp_path)
-        os.replace(self.tmp_path, self.path)
-        fsync_dir(self.path.parent)
-        return digest
+        try:
+            with open(self.tmp_path, "wb") as handle:
+                handle.write(image)
+                handle.flush()
+                os.fsync(handle.fileno())
+            os.replace(self.tmp_path, self.path)
+            fsync_dir(self.path.parent)
+        except OSError as err:
+            self.tmp_path.unlink(missing_ok=True)
+            raise LabelgenError(f"cannot write a {len(image) / 1e6:.1f} MB shard: {err.strerror or err}",
+                                path=self.path.parent, kind="disk_full" if err.errno == errno.ENOSPC else "write_failed",
+                                hint="free space in the output folder and rerun the same command: it resumes") from None
+        return hashlib.sha256(image).hexdigest()
 
     def abort(self) -> None:
         """Drop the temp file."""
@@ -115,10 +130,14 @@ def write_json_atomic(path, data) -> None:
     """Write JSON via temp file + fsync + rename."""
     path = Path(path)
     tmp = path.with_name(f"{path.name}{TMP_MARK}{uuid.uuid4().hex[:12]}")
-    with open(tmp, "w") as handle:
-        json.dump(data, handle, indent=1, sort_keys=False)
-        handle.write("\n")
-        handle.flush()
-        os.fsync(handle.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "w") as handle:
+            json.dump(data, handle, indent=1, sort_keys=False)
+            handle.write("\n")
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
     fsync_dir(path.parent)

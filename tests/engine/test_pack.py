@@ -1,0 +1,55 @@
+"""pack_shard: one shard end to end (load, label, write, marker), resumable, recording failed samples."""
+import json
+
+import numpy as np
+
+import labelgen
+from labelgen.engine.stages.labels import LabelStageConfig
+from labelgen.engine.stages.pack import PackConfig, ShardTask, completed_marker, marker_path, pack_shard
+from labelgen.ops.keypoints import KeypointConfig
+from labelgen.shards.index import dataset_meta, write_index
+from labelgen.spec import LabelSpec
+
+
+def _task(manifest, root, out, fingerprint="f0") -> ShardTask:
+    records = tuple(json.loads(line) for line in manifest.read_text().splitlines()[:3])
+    labels = LabelStageConfig(long_side=64, keypoints=KeypointConfig(num_homographies=2), batch_size=2)
+    return ShardTask(shard_no=0, records=records, root=str(root), out_dir=str(out),
+                     meta=dataset_meta(LabelSpec(), {}, "tax"), fingerprint=fingerprint, labels=labels,
+                     pack=PackConfig())
+
+
+def test_a_shard_is_written_with_its_marker_and_read_back(demo_tree, tmp_path):
+    root, manifest = demo_tree
+    task = _task(manifest, root, tmp_path)
+    marker = pack_shard(task)
+    assert marker["resumed"] is False and marker["samples"] == [r["name"] for r in task.records]
+    assert marker["failures"] == [] and marker["retry"] is False and marker["semantic_pixels"] > 0
+    assert sum(marker["class_pixels"].values()) == 3 * 48 * 64
+    assert set(marker["timings"]) == {"load_s", "label_s", "write_s"}
+    assert json.loads(marker_path(tmp_path, 0).read_text())["sha256"] == marker["sha256"]
+    write_index(tmp_path, [marker], [], task.meta)
+    sample = labelgen.read_sample(tmp_path, 0)
+    assert sample["depth"].shape == (48, 64) and len(sample["keypoints"]) > 0
+
+
+def test_a_complete_shard_is_resumed_and_a_changed_one_redone(demo_tree, tmp_path):
+    root, manifest = demo_tree
+    task = _task(manifest, root, tmp_path)
+    first = pack_shard(task)
+    assert completed_marker(task)["sha256"] == first["sha256"]
+    assert pack_shard(task)["resumed"] is True
+    assert completed_marker(_task(manifest, root, tmp_path, fingerprint="other")) is None
+    (tmp_path / first["file"]).write_bytes(b"truncated")
+    assert completed_marker(task) is None and pack_shard(task)["resumed"] is False
+
+
+def test_a_bad_sample_is_recorded_and_the_shard_completes(demo_copy, tmp_path):
+    root, manifest = demo_copy
+    task = _task(manifest, root, tmp_path)
+    (root / task.records[1]["depth"]).write_bytes(b"\x89HDF\r\n\x1a\n broken")
+    marker = pack_shard(task)
+    assert [f["name"] for f in marker["failures"]] == [task.records[1]["name"]]
+    assert marker["failures"][0]["kind"] != "internal_error" and not marker["retry"]
+    assert len(marker["samples"]) == 2
+    assert np.isfinite(marker["stability_counts"]).all()
