@@ -38,10 +38,9 @@ def test_commit_renames_atomically_and_returns_the_file_sha256(tmp_path, samples
 
 def test_an_exception_inside_the_writer_leaves_no_file(tmp_path, samples):
     path = tmp_path / "shard.h5"
-    with pytest.raises(KeyError):
-        with ShardWriter(path, {}) as writer:
-            writer.add(samples[0])
-            writer.add({"name": "broken"})
+    with pytest.raises(KeyError), ShardWriter(path, {}) as writer:
+        writer.add(samples[0])
+        writer.add({"name": "broken"})
     assert list(tmp_path.iterdir()) == []
 
 
@@ -75,7 +74,9 @@ def test_a_really_full_tmpfs_never_crashes_the_process(tmp_path, samples):
     """Issue: HDF5 writing straight to a full disk crashed with SIGSEGV in ObjectID.__dealloc__."""
     mount = tmp_path / "tiny"
     mount.mkdir()
-    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(mount)], capture_output=True).returncode:
+    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(mount)], check=False,
+                             capture_output=True)
+    if mounted.returncode:
         pytest.skip("cannot mount a tmpfs here (needs root)")
     try:
         big = [dict(samples[0], name=f"s{k}", image=np.random.default_rng(k).integers(0, 255, (60, 80, 3), np.uint8),
