@@ -38,3 +38,19 @@ def demo_copy(demo_tree, tmp_path):
     copy = tmp_path / "data"
     shutil.copytree(root, copy)
     return copy, copy / manifest.name
+
+
+@pytest.fixture(scope="session")
+def tiny_checkpoint(tmp_path_factory):
+    """A GESS training checkpoint of a tiny model (16-d descriptors) after one step on synthetic pairs."""
+    from labelgen.train.config import Config, ModelConfig
+    from labelgen.train.loop import checkpoint_path, train
+    from labelgen.train.model import GESS
+    from labelgen.train.synthetic import synthetic_batches
+
+    run = tmp_path_factory.mktemp("tiny_run")
+    config = Config()
+    config.model = ModelConfig(widths=[8, 16, 16, 32], depths=[1, 1, 1], fused=16, descriptor_dim=16)
+    config.train.steps = 1
+    train(GESS(config.model), synthetic_batches(1, 1, hw=(16, 16)), config, run, progress=False)
+    return checkpoint_path(run)

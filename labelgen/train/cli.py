@@ -41,6 +41,9 @@ def register(subparsers) -> None:
     export.add_argument("--out", required=True, type=Path, help="output .h5")
     export.add_argument("--top-k", type=int, default=2048, help="keypoints per image (default 2048)")
     export.add_argument("--nms", type=int, default=4, help="non-maximum suppression radius in px (default 4)")
+    export.add_argument("--resize", type=int, metavar="LONG_SIDE",
+                        help="scale images down to this long side first (default: stored size)")
+    export.add_argument("--batch-size", type=int, default=1, help="same-size images per forward pass (default 1)")
     export.add_argument("--device", default="auto")
     export.add_argument("--no-progress", action="store_true")
     export.set_defaults(func=run_export)
@@ -89,9 +92,10 @@ def run_train(args) -> int:
 def run_export(args) -> int:
     from .export import export_features
 
-    if args.top_k < 1 or args.nms < 0:
-        raise ConfigError("--top-k must be >= 1 and --nms >= 0")
+    if args.top_k < 1 or args.nms < 0 or args.batch_size < 1 or (args.resize is not None and args.resize < 8):
+        raise ConfigError("--top-k and --batch-size must be >= 1, --nms >= 0, --resize >= 8")
     summary = export_features(args.checkpoint, args.images, args.out, top_k=args.top_k, nms=args.nms,
+                              long_side=args.resize, batch_size=args.batch_size,
                               device=_device(args.device), progress=not args.no_progress)
     print(json.dumps({"out": str(args.out), "written": summary["written"], "skipped": len(summary["skipped"])}))
     return 0 if summary["written"] else 2

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +15,7 @@ from .config import ModelConfig
 from .losses import sample_at
 from .model import GESS
 
-IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp")
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".ppm", ".bmp", ".tif", ".tiff", ".webp")
 FORMAT = "labelgen-features-1"
 
 
@@ -45,14 +46,25 @@ def list_images(images: str | Path) -> list[tuple[str, Path]]:
     return listed
 
 
-def read_image(path: Path) -> torch.Tensor:
-    """RGB image file -> (3,H,W) f32 in [0,1]; InputError when unreadable."""
-    import cv2
+def read_rgb(path: Path, long_side: int | None = None) -> tuple[np.ndarray, tuple[int, int]]:
+    """Image file -> (RGB (H,W,3) uint8 on its stored pixel grid, EXIF orientation ignored, long side scaled
+    down to `long_side` (area; never upscaled), native (H0, W0)). InputError when missing or unreadable."""
+    from ..io.images import read_image as read_native
+    from ..ops.resize import resize_image, stored_size
 
-    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if bgr is None:
-        raise InputError("cannot read image", path=path, kind="bad_image")
-    return torch.from_numpy(np.ascontiguousarray(bgr[:, :, ::-1])).permute(2, 0, 1).float() / 255.0
+    rgb = read_native(path)
+    native_hw = rgb.shape[:2]
+    return resize_image(rgb, stored_size(native_hw, long_side)), native_hw
+
+
+def to_tensor(rgb: np.ndarray) -> torch.Tensor:
+    """(H,W,3) uint8 -> (3,H,W) f32 in [0,1]."""
+    return torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1).float() / 255.0
+
+
+def read_image(path: Path, long_side: int | None = None) -> torch.Tensor:
+    """RGB image file -> (3,H,W) f32 in [0,1] (see read_rgb); InputError when missing or unreadable."""
+    return to_tensor(read_rgb(path, long_side)[0])
 
 
 def nms_top_k(heatmap: torch.Tensor, radius: int, top_k: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -67,23 +79,63 @@ def nms_top_k(heatmap: torch.Tensor, radius: int, top_k: int) -> tuple[torch.Ten
 
 
 @torch.no_grad()
-def extract(model: GESS, image: torch.Tensor, *, top_k: int = 2048, nms: int = 4) -> dict[str, np.ndarray]:
-    """Features of one (3,H,W) image: keypoints (N,2) xy, scores (N,), descriptors (N,D) unit-norm.
-    The image is padded (replicate) to a multiple of 8 and the padding is never detected in."""
+def extract_batch(model: GESS, images: torch.Tensor, *, top_k: int = 2048, nms: int = 4) -> list[dict[str, np.ndarray]]:
+    """Features of a batch of same-size images (B,3,H,W), one dict per image: keypoints (N,2) xy, scores (N,),
+    descriptors (N,D) unit-norm, image_size [W,H]. The batch is padded (replicate) to a multiple of 8 and the
+    padding is never detected in."""
     device = next(model.parameters()).device
-    h, w = image.shape[-2:]
-    padded = F.pad(image[None].to(device), (0, -w % 8, 0, -h % 8), mode="replicate")
+    h, w = images.shape[-2:]
+    padded = F.pad(images.to(device), (0, -w % 8, 0, -h % 8), mode="replicate")
     out = model(padded)
-    keypoints, scores = nms_top_k(out["heatmap"][0, 0, :h, :w], nms, top_k)
-    descriptors = F.normalize(sample_at(out["descriptors"], keypoints[None], padded.shape[-2:])[0], dim=-1)
-    return {"keypoints": keypoints.cpu().numpy(), "scores": scores.cpu().numpy(),
-            "descriptors": descriptors.cpu().numpy(), "image_size": np.array([w, h], dtype=np.int64)}
+    features = []
+    for k in range(len(images)):
+        keypoints, scores = nms_top_k(out["heatmap"][k, 0, :h, :w], nms, top_k)
+        descriptors = F.normalize(sample_at(out["descriptors"][k:k + 1], keypoints[None], padded.shape[-2:])[0],
+                                  dim=-1)
+        features.append({"keypoints": keypoints.cpu().numpy(), "scores": scores.cpu().numpy(),
+                         "descriptors": descriptors.cpu().numpy(), "image_size": np.array([w, h], dtype=np.int64)})
+    return features
+
+
+def extract(model: GESS, image: torch.Tensor, *, top_k: int = 2048, nms: int = 4) -> dict[str, np.ndarray]:
+    """Features of one (3,H,W) image, as extract_batch gives them."""
+    return extract_batch(model, image[None], top_k=top_k, nms=nms)[0]
+
+
+def extract_images(model: GESS, items: Iterable, load: Callable[[object], torch.Tensor], *, batch_size: int = 1,
+                   top_k: int = 2048, nms: int = 4) -> Iterator[tuple[object, dict | InputError]]:
+    """(item, features) for each item, `load(item)` giving its (3,H,W) image; same-size images run together in
+    batches of up to `batch_size` (so results may come out of order). An item whose load raises InputError
+    comes back with that error instead of features."""
+    pending: dict[tuple[int, int], list] = {}
+
+    def run(size):
+        group = pending.pop(size)
+        batch = torch.stack([image for _, image in group])
+        yield from zip((item for item, _ in group), extract_batch(model, batch, top_k=top_k, nms=nms))
+
+    for item in items:
+        try:
+            image = load(item)
+        except InputError as err:
+            yield item, err
+            continue
+        size = tuple(image.shape[-2:])
+        pending.setdefault(size, []).append((item, image))
+        if len(pending[size]) >= batch_size:
+            yield from run(size)
+        elif sum(map(len, pending.values())) >= 4 * batch_size:  # many sizes: bound the images held
+            yield from run(max(pending, key=lambda s: len(pending[s])))
+    while pending:
+        yield from run(next(iter(pending)))
 
 
 def export_features(checkpoint: str | Path, images: str | Path, out: str | Path, *, top_k: int = 2048,
-                    nms: int = 4, device: str | torch.device = "cpu", progress: bool = True) -> dict:
+                    nms: int = 4, long_side: int | None = None, batch_size: int = 1,
+                    device: str | torch.device = "cpu", progress: bool = True) -> dict:
     """Write one HDF5 group per image name holding keypoints (N,2) f32 xy pixels, scores (N,) f32,
-    descriptors (N,D) f32 unit-norm and image_size [W,H]. Unreadable images are skipped and reported.
+    descriptors (N,D) f32 unit-norm and image_size [W,H] (of the grid detected on: the stored image, long
+    side scaled down to `long_side`). Unreadable images are skipped and reported.
     Returns {"written": n, "skipped": [error records]}."""
     import h5py
     from tqdm import tqdm
@@ -95,13 +147,13 @@ def export_features(checkpoint: str | Path, images: str | Path, out: str | Path,
     skipped = []
     with h5py.File(out, "w") as h5:
         h5.attrs.update({"format": FORMAT, "checkpoint": str(checkpoint), "top_k": top_k, "nms": nms,
-                         "descriptor_dim": model.config.descriptor_dim})
-        for name, path in tqdm(listed, desc="export", disable=not progress):
-            try:
-                features = extract(model, read_image(path), top_k=top_k, nms=nms)
-            except InputError as err:
-                skipped.append(err.to_record())
-                print(f"labelgen export-features: skipped: {err}", file=sys.stderr)
+                         "long_side": long_side or 0, "descriptor_dim": model.config.descriptor_dim})
+        results = extract_images(model, listed, lambda item: read_image(item[1], long_side), batch_size=batch_size,
+                                 top_k=top_k, nms=nms)
+        for (name, _), features in tqdm(results, total=len(listed), desc="export", disable=not progress):
+            if isinstance(features, InputError):
+                skipped.append(features.to_record())
+                print(f"labelgen export-features: skipped: {features}", file=sys.stderr)
                 continue
             group = h5.create_group(name)
             for key, value in features.items():

@@ -5,22 +5,15 @@ import pytest
 import torch
 
 from labelgen.errors import InputError
-from labelgen.train.config import Config, ModelConfig
-from labelgen.train.export import export_features, extract, list_images, load_model, nms_top_k
-from labelgen.train.loop import checkpoint_path, train
-from labelgen.train.synthetic import synthetic_batches
-
-
-@pytest.fixture(scope="module")
-def checkpoint(tmp_path_factory):
-    run = tmp_path_factory.mktemp("run")
-    config = Config()
-    config.model = ModelConfig(widths=[8, 16, 16, 32], depths=[1, 1, 1], fused=16, descriptor_dim=16)
-    config.train.steps = 1
-    from labelgen.train.model import GESS
-
-    train(GESS(config.model), synthetic_batches(1, 1, hw=(16, 16)), config, run, progress=False)
-    return checkpoint_path(run)
+from labelgen.train.export import (
+    export_features,
+    extract,
+    extract_batch,
+    extract_images,
+    list_images,
+    load_model,
+    nms_top_k,
+)
 
 
 def test_nms_top_k_hand_example():
@@ -35,8 +28,8 @@ def test_nms_top_k_hand_example():
     assert len(nms_top_k(torch.zeros(4, 4), radius=1, top_k=5)[0]) == 0
 
 
-def test_extract_pads_to_a_multiple_of_8_and_keeps_keypoints_inside(checkpoint):
-    model = load_model(checkpoint)
+def test_extract_pads_to_a_multiple_of_8_and_keeps_keypoints_inside(tiny_checkpoint):
+    model = load_model(tiny_checkpoint)
     feats = extract(model, torch.rand(3, 21, 30), top_k=50, nms=1)
     n = len(feats["keypoints"])
     assert 0 < n <= 50 and feats["descriptors"].shape == (n, 16) and feats["scores"].shape == (n,)
@@ -53,9 +46,9 @@ def _write_images(folder):
     cv2.imwrite(str(folder / "sub" / "b.jpg"), rng.integers(0, 256, (16, 40, 3), dtype=np.uint8))
 
 
-def test_export_features_from_a_folder(checkpoint, tmp_path):
+def test_export_features_from_a_folder(tiny_checkpoint, tmp_path):
     _write_images(tmp_path / "imgs")
-    summary = export_features(checkpoint, tmp_path / "imgs", tmp_path / "f.h5", top_k=20, nms=2, progress=False)
+    summary = export_features(tiny_checkpoint, tmp_path / "imgs", tmp_path / "f.h5", top_k=20, nms=2, progress=False)
     assert summary == {"written": 2, "skipped": []}
     with h5py.File(tmp_path / "f.h5") as h5:
         assert h5.attrs["format"] == "labelgen-features-1" and h5.attrs["top_k"] == 20
@@ -66,18 +59,18 @@ def test_export_features_from_a_folder(checkpoint, tmp_path):
         np.testing.assert_array_equal(group["image_size"][()], [40, 16])
 
 
-def test_export_features_from_a_list_skips_unreadable_images(checkpoint, tmp_path):
+def test_export_features_from_a_list_skips_unreadable_images(tiny_checkpoint, tmp_path):
     _write_images(tmp_path / "imgs")
     (tmp_path / "imgs" / "broken.jpg").write_bytes(b"not an image")
     listing = tmp_path / "list.txt"
     listing.write_text("# images\nimgs/a.png\n\nimgs/broken.jpg\n")
-    summary = export_features(checkpoint, listing, tmp_path / "f.h5", progress=False)
-    assert summary["written"] == 1 and summary["skipped"][0]["kind"] == "bad_image"
+    summary = export_features(tiny_checkpoint, listing, tmp_path / "f.h5", progress=False)
+    assert summary["written"] == 1 and summary["skipped"][0]["kind"] == "unreadable_image"
     with h5py.File(tmp_path / "f.h5") as h5:
         assert list(h5["imgs"]) == ["a.png"]
 
 
-def test_missing_inputs_are_typed_errors(checkpoint, tmp_path):
+def test_missing_inputs_are_typed_errors(tiny_checkpoint, tmp_path):
     with pytest.raises(InputError, match="no such image folder"):
         list_images(tmp_path / "nope")
     (tmp_path / "empty").mkdir()
@@ -86,3 +79,36 @@ def test_missing_inputs_are_typed_errors(checkpoint, tmp_path):
     (tmp_path / "junk.pt").write_bytes(b"junk")
     with pytest.raises(InputError, match="cannot read checkpoint"):
         load_model(tmp_path / "junk.pt")
+
+
+def test_batched_extraction_matches_one_image_at_a_time(tiny_checkpoint):
+    model = load_model(tiny_checkpoint)
+    images = [torch.rand(3, 24, 32), torch.rand(3, 16, 40), torch.rand(3, 24, 32), torch.rand(3, 24, 32)]
+    single = [extract(model, image, top_k=30, nms=1) for image in images]
+    batched = dict(extract_images(model, range(4), lambda k: images[k], batch_size=2, top_k=30, nms=1))
+    assert sorted(batched) == [0, 1, 2, 3]
+    for k, features in enumerate(single):
+        np.testing.assert_array_equal(batched[k]["keypoints"], features["keypoints"])
+        np.testing.assert_allclose(batched[k]["descriptors"], features["descriptors"], atol=1e-5)
+    pair = extract_batch(model, torch.stack([images[0], images[2]]), top_k=30, nms=1)
+    np.testing.assert_array_equal(pair[1]["keypoints"], single[2]["keypoints"])
+
+
+def test_extract_images_passes_load_errors_through(tiny_checkpoint):
+    def load(k):
+        if k == 1:
+            raise InputError("cannot read image", path=f"img{k}", kind="unreadable_image")
+        return torch.rand(3, 16, 16)
+
+    results = dict(extract_images(load_model(tiny_checkpoint), range(3), load, batch_size=4, top_k=5))
+    assert isinstance(results[1], InputError) and set(results[0]) >= {"keypoints", "descriptors"}
+
+
+def test_export_features_resize_detects_on_the_smaller_grid(tiny_checkpoint, tmp_path):
+    _write_images(tmp_path / "imgs")
+    export_features(tiny_checkpoint, tmp_path / "imgs", tmp_path / "f.h5", top_k=20, long_side=20, batch_size=2,
+                    progress=False)
+    with h5py.File(tmp_path / "f.h5") as h5:
+        np.testing.assert_array_equal(h5["a.png/image_size"][()], [20, 15])  # 32 x 24 -> 20 x 15
+        np.testing.assert_array_equal(h5["sub/b.jpg/image_size"][()], [20, 8])  # 40 x 16 -> 20 x 8
+        assert h5.attrs["long_side"] == 20
