@@ -44,6 +44,8 @@ def register(subparsers) -> None:
     megadepth.add_argument("--seg-index-base", type=int, choices=(0, 1),
                            help="index base of semantic label PNGs (ADE20K SceneParsing: 1)")
     megadepth.add_argument("--min-overlap", type=float, default=0.0, help="keep pairs with overlap above this")
+    megadepth.add_argument("--allow-missing-depth", action="store_true",
+                           help="keep images without a depth map (evaluation manifests, e.g. MegaDepth-1500)")
     megadepth.add_argument("--out", required=True, help="manifest to write, FILE.jsonl")
     megadepth.set_defaults(func=_run_megadepth)
 
@@ -60,7 +62,7 @@ def _run_megadepth(args) -> int:
     result = index_megadepth(args.root, scene_info=args.scene_info, scenes=args.scenes,
                              exclude_test=args.exclude_test, trust_pickle=args.trust_pickle, moge=args.moge,
                              segmentation=args.segmentation, seg_index_base=args.seg_index_base,
-                             min_overlap=args.min_overlap)
+                             min_overlap=args.min_overlap, require_depth=not args.allow_missing_depth)
     return _report(result, args.out)
 
 

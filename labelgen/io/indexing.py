@@ -51,19 +51,21 @@ class IndexResult:
         return [manifest_path, pairs_path(manifest_path), problems_path(manifest_path)]
 
 
-def check_record(root: Path, record: SampleRecord) -> tuple[np.ndarray, np.ndarray | None]:
+def check_record(root: Path, record: SampleRecord, *, require_depth: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
     """Cheap checks that a record can be loaded: files exist, h5/npy/PNG/EXR headers readable, sizes agree
     in aspect, K present and valid with its principal point inside the image. Reads no pixel data.
+    require_depth=False accepts a record without depth (evaluation manifests need only images, K and poses).
     Returns K float64 (3, 3) and pose float64 (4, 4) or None."""
     image_path = root / record.image
     image_hw = image_size(image_path)
-    if record.depth is None:
+    if record.depth is None and require_depth:
         raise InputError(f"no depth map found for {record.name}", path=image_path, kind="missing_depth",
                          hint="some MegaDepth images have no depth; such samples are left out")
-    depth_path = root / record.depth
-    depth_hw = depth_size(depth_path, record.depth_format)
-    if depth_hw is not None:
-        check_aspect(depth_hw, image_hw, path=depth_path, what="depth")
+    if record.depth is not None:
+        depth_path = root / record.depth
+        depth_hw = depth_size(depth_path, record.depth_format)
+        if depth_hw is not None:
+            check_aspect(depth_hw, image_hw, path=depth_path, what="depth")
     aux = [(record.normals, "normal map", "missing_normals"),
            (record.segmentation, "segmentation", "missing_segmentation")]
     for entry, what, missing_kind in aux:
@@ -87,11 +89,13 @@ def check_record(root: Path, record: SampleRecord) -> tuple[np.ndarray, np.ndarr
     return K, pose
 
 
-def add_checked(result: IndexResult, root: Path, record: SampleRecord) -> None:
+def add_checked(result: IndexResult, root: Path, record: SampleRecord, *, require_depth: bool = True) -> None:
     """Append `record` (K and pose as float64 arrays) to the result if it passes check_record, else log
-    its problem."""
+    its problem. Without require_depth, a depth path naming no file is dropped from the record."""
+    if not require_depth and record.depth is not None and not (root / record.depth).is_file():
+        record.depth = record.depth_format = None
     try:
-        record.K, record.pose = check_record(root, record)
+        record.K, record.pose = check_record(root, record, require_depth=require_depth)
     except InputError as err:
         result.add_problem(err, record.name)
     else:

@@ -124,7 +124,7 @@ def _walk_records(tree: _Tree, keep):
 
 def index_megadepth(root, *, scene_info=None, scenes=None, exclude_test: bool = False, trust_pickle: bool = False,
                     moge=None, segmentation=None, seg_index_base: int | None = None,
-                    min_overlap: float = 0.0) -> IndexResult:
+                    min_overlap: float = 0.0, require_depth: bool = True) -> IndexResult:
     """Index a MegaDepth v1 tree under `root` into records, pairs and problems.
 
     scene_info: a folder (or one file) of D2-Net / LoFTR npz indices, relative to root or absolute; they give
@@ -132,6 +132,8 @@ def index_megadepth(root, *, scene_info=None, scenes=None, exclude_test: bool = 
     scenes / exclude_test: restrict to these scene ids / leave out MegaDepth-1500's test scenes 0015, 0022.
     moge: folder of MoGe-2 outputs <scene>/<stem>/ used as normals; segmentation: folder of <scene>/ segmentation
     folders (see SegmentationFolder). Both relative to root or absolute, inside root.
+    require_depth=False keeps samples whose depth map is absent (for evaluation: LoFTR's MegaDepth-1500 test
+    download holds images only).
     """
     root = Path(root)
     if not root.is_dir():
@@ -182,7 +184,7 @@ def index_megadepth(root, *, scene_info=None, scenes=None, exclude_test: bool = 
             if record.name in seen:
                 continue
             seen.add(record.name)
-            add_checked(result, root, extras_for(record, scene))
+            add_checked(result, root, extras_for(record, scene), require_depth=require_depth)
         result.pairs.extend((names[i], names[j], overlap) for i, j, overlap in info.pairs
                             if i in names and j in names)
     result.keep_pairs_between_records()
