@@ -15,6 +15,7 @@ COMMAND_MODULES = (
     "labelgen.train.cli",
     "labelgen.io.index_cli",
     "labelgen.report.cli",
+    "labelgen.eval.cli",
 )
 
 

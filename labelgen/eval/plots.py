@@ -1,0 +1,53 @@
+"""Evaluation figures as PNG files (matplotlib Figure, Agg): the cumulative pose error curve and MMA against the
+pixel threshold, one curve per extractor."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from .homography import MMA_THRESHOLDS, SPLITS
+from .pose import AUC_THRESHOLDS
+
+
+def pose_curve_png(path: Path, errors: dict[str, list[float]], max_deg: float = 30.0) -> None:
+    """Fraction of pairs (percent) with pose error <= x degrees, for x in [0, max_deg]; errors: name -> (N,)."""
+    fig = Figure(figsize=(6.0, 4.0), dpi=100, layout="constrained")
+    ax = fig.subplots()
+    for name, values in errors.items():
+        values = np.sort(np.asarray(values, np.float64))  # inf (failures) sorts last and is never reached
+        shown = values[values <= max_deg]
+        x = np.r_[0.0, shown, max_deg]
+        y = 100.0 * np.r_[0.0, np.arange(1, len(shown) + 1), len(shown)] / max(len(values), 1)
+        ax.step(x, y, where="post", label=name)
+    for threshold in AUC_THRESHOLDS:
+        ax.axvline(threshold, color="0.6", linestyle="--", linewidth=0.8)
+    ax.set_xlim(0, max_deg)
+    ax.set_ylim(0, 100)
+    ax.set_xlabel("pose error (max of rotation and translation angle), degrees")
+    ax.set_ylabel("pairs with smaller error, %")
+    ax.set_title("relative pose: cumulative error")
+    ax.legend(loc="lower right", fontsize=8)
+    fig.savefig(path, format="png")
+
+
+def mma_png(path: Path, results: dict[str, dict]) -> None:
+    """MMA (percent) against the threshold 1..10 px, panels overall / illumination / viewpoint."""
+    fig = Figure(figsize=(12.0, 3.8), dpi=100, layout="constrained")
+    axes = fig.subplots(1, 3, sharey=True)
+    panels = (("overall", None), *((title, split) for split, title in SPLITS.items()))
+    for ax, (title, split) in zip(axes, panels):
+        parts = {name: result if split is None else result[split] for name, result in results.items()}
+        for name, part in parts.items():
+            ax.plot(MMA_THRESHOLDS, [part["mma"][str(t)] for t in MMA_THRESHOLDS], marker="o", markersize=3,
+                    label=name)
+        ax.set_title(f"{title} ({next(iter(parts.values()))['sequences']} sequences)")
+        ax.set_xlabel("threshold, px")
+        ax.set_xticks(MMA_THRESHOLDS)
+        ax.set_xlim(1, MMA_THRESHOLDS[-1])
+        ax.set_ylim(0, 100)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("MMA, %")
+    axes[0].legend(loc="lower right", fontsize=8)
+    fig.savefig(path, format="png")

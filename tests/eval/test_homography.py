@@ -1,0 +1,91 @@
+import numpy as np
+import pytest
+
+from labelgen.errors import InputError
+from labelgen.eval.extractors import OpenCVExtractor
+from labelgen.eval.features import FeatureSource
+from labelgen.eval.homography import (
+    EXCLUDED_SEQUENCES,
+    evaluate_homography,
+    list_sequences,
+    load_homography_pairs,
+    native_keypoints,
+    read_homography,
+)
+from labelgen.ops.resize import scale_K
+
+
+def _evaluate(tmp_path, root, kind="sift"):
+    pairs = load_homography_pairs(root)
+    items = [item for pair in pairs for item in (pair.item1, pair.item_k)]
+    source = FeatureSource(OpenCVExtractor(kind, max_keypoints=1024, long_side=None), items, tmp_path / "cache",
+                           progress=False)
+    return evaluate_homography(pairs, source, progress=False)
+
+
+def test_excluded_sequences_are_skipped_by_name(hpatches):
+    assert {"v_talent", "i_dc"} <= set(EXCLUDED_SEQUENCES) and len(EXCLUDED_SEQUENCES) == 8
+    assert list_sequences(hpatches) == ["i_lamp", "i_wall", "v_bird", "v_yard"]
+    assert len(load_homography_pairs(hpatches)) == 4 * 5
+
+
+def test_sift_matches_known_homographies(hpatches, tmp_path):
+    result = _evaluate(tmp_path, hpatches)
+    assert result["sequences"] == 4 and result["i"]["sequences"] == 2 and result["v"]["sequences"] == 2
+    assert result["mma"]["3"] > 85 and result["v"]["mma"]["3"] > 80 and result["i"]["mma"]["3"] > 90
+    assert list(result["mma"]) == [str(t) for t in range(1, 11)]
+    assert all(np.diff([result["mma"][str(t)] for t in range(1, 11)]) >= 0)
+    assert result["auc@5"] > 80 and result["auc@1"] <= result["auc@3"] <= result["auc@5"]
+    overall = np.mean([row["accuracy"]["3"] for s in result["per_sequence"] for row in s["pairs"]])
+    assert result["mma"]["3"] == pytest.approx(100 * overall)
+    assert (result["i"]["mma"]["3"] + result["v"]["mma"]["3"]) / 2 == pytest.approx(result["mma"]["3"])
+    assert [s["split"] for s in result["per_sequence"]] == ["i", "i", "v", "v"]
+
+
+def test_a_wrong_homography_gives_low_accuracy(hpatches, tmp_path):
+    root = tmp_path / "hp"
+    (root / "v_bird").mkdir(parents=True)
+    for path in (hpatches / "v_bird").iterdir():
+        (root / "v_bird" / path.name).write_bytes(path.read_bytes())
+    H = read_homography(root / "v_bird" / "H_1_2")
+    np.savetxt(root / "v_bird" / "H_1_2", np.array([[1, 0, 15.0], [0, 1, 0], [0, 0, 1]]) @ H)
+    rows = _evaluate(tmp_path, root)["per_sequence"][0]["pairs"]
+    assert rows[0]["accuracy"]["3"] < 0.05 and rows[0]["corner_error_px"] > 10
+    assert rows[1]["accuracy"]["3"] > 0.7 and rows[1]["corner_error_px"] < 3
+
+
+def test_missing_files_are_failures_and_the_eval_goes_on(hpatches, tmp_path):
+    root = tmp_path / "hp"
+    (root / "i_lamp").mkdir(parents=True)
+    for path in (hpatches / "i_lamp").iterdir():
+        (root / "i_lamp" / path.name).write_bytes(path.read_bytes())
+    (root / "i_lamp" / "H_1_3").unlink()
+    (root / "i_lamp" / "H_1_4").write_text("1 0 0\n0 1\n")
+    (root / "i_lamp" / "5.ppm").write_bytes(b"P6 garbage")
+    rows = _evaluate(tmp_path, root)["per_sequence"][0]["pairs"]
+    kinds = [row["failure"] and row["failure"]["kind"] for row in rows]
+    assert kinds == [None, "missing_homography", "bad_homography", "unreadable_image", None]
+    assert rows[1]["failure"]["path"].endswith("H_1_3") and rows[1]["corner_error_px"] == np.inf
+    assert rows[1]["accuracy"]["1"] == 0.0
+
+
+def test_bad_roots_are_typed_errors(tmp_path):
+    with pytest.raises(InputError, match="HPatches folder not found"):
+        list_sequences(tmp_path / "nowhere")
+    (tmp_path / "v_talent").mkdir()
+    with pytest.raises(InputError, match="no i_"):
+        list_sequences(tmp_path)
+
+
+def test_keypoints_from_a_smaller_grid_return_to_native_pixels():
+    # a 3D point seen with K on the native 200 x 100 image and with scale_K's K on the 100 x 50 grid: carrying
+    # its grid pixel back must give its native pixel, whatever pixel convention scale_K follows
+    K = np.array([[150.0, 0, 99.5], [0, 150, 49.5], [0, 0, 1]])
+    points = np.array([[0.3, -0.2, 2.0], [-0.5, 0.1, 3.0]])
+    grid = (scale_K(K, (100, 200), (50, 100)) @ points.T).T
+    native = (K @ points.T).T
+    features = {"keypoints": (grid[:, :2] / grid[:, 2:]).astype(np.float32), "image_size": np.array([100, 50]),
+                "native_size": np.array([200, 100])}
+    np.testing.assert_allclose(native_keypoints(features), native[:, :2] / native[:, 2:], atol=1e-4)
+    same = {**features, "image_size": features["native_size"]}
+    np.testing.assert_array_equal(native_keypoints(same), features["keypoints"])

@@ -1,0 +1,92 @@
+import json
+
+import numpy as np
+import pytest
+
+from labelgen.errors import InputError
+from labelgen.eval.extractors import OpenCVExtractor
+from labelgen.eval.features import FeatureSource
+from labelgen.eval.pose import estimate_relative_pose, evaluate_pose, grid_K, load_pose_pairs
+from labelgen.io.manifest import read_manifest, write_manifest, write_pairs
+
+
+def _sift(long_side=None):
+    return OpenCVExtractor("sift", max_keypoints=1024, long_side=long_side)
+
+
+def _evaluate(tmp_path, pairs, extractor):
+    items = [item for pair in pairs if pair.failure is None for item in (pair.item0, pair.item1)]
+    source = FeatureSource(extractor, items, tmp_path / "cache", progress=False)
+    return evaluate_pose(pairs, source, progress=False)
+
+
+def test_sift_recovers_the_known_relative_poses(pose_manifest, pose_scene, tmp_path):
+    pairs = load_pose_pairs(pose_manifest, pose_scene.root)
+    assert len(pairs) == len(pose_scene.pairs) == 5
+    result = _evaluate(tmp_path, pairs, _sift())
+    errors = np.array([row["error_deg"] for row in result["per_pair"]])
+    assert np.median(errors) < 2.0 and errors.max() < 5.0
+    assert all(row["inliers"] > 100 and row["failure"] is None for row in result["per_pair"])
+    assert result["auc@20"] > 85 and result["auc@5"] <= result["auc@10"] <= result["auc@20"]
+
+
+def test_a_wrong_ground_truth_pose_gives_a_large_error(pose_manifest, pose_scene, tmp_path):
+    records = read_manifest(pose_manifest)
+    angle = np.radians(30)
+    turn = np.array([[np.cos(angle), 0, np.sin(angle), 0], [0, 1, 0, 0], [-np.sin(angle), 0, np.cos(angle), 0],
+                     [0, 0, 0, 1]])
+    records[1].pose = turn @ records[1].pose  # view001 rotated 30 degrees away from where it was rendered
+    manifest = tmp_path / "wrong.jsonl"
+    write_manifest(manifest, records)
+    write_pairs(tmp_path / "wrong.pairs.jsonl", [(records[0].name, records[1].name, 0.5),
+                                                 (records[0].name, records[2].name, 0.5)])
+    rows = _evaluate(tmp_path, load_pose_pairs(manifest, pose_scene.root), _sift())["per_pair"]
+    assert rows[0]["error_R_deg"] > 25 and rows[0]["error_deg"] > 25
+    assert rows[1]["error_deg"] < 5
+
+
+def test_resized_images_carry_K_along(pose_manifest, pose_scene, tmp_path):
+    result = _evaluate(tmp_path, load_pose_pairs(pose_manifest, pose_scene.root), _sift(long_side=200))
+    errors = np.array([row["error_deg"] for row in result["per_pair"]])
+    assert np.median(errors) < 3.0
+    cached = next((tmp_path / "cache").glob("sift-*/0015/view000.npz"))
+    with np.load(cached) as features:
+        np.testing.assert_array_equal(features["image_size"], [200, 150])
+        np.testing.assert_array_equal(features["native_size"], [320, 240])
+        K = grid_K(pose_scene.K, dict(features))
+    assert K[0, 0] == pytest.approx(pose_scene.K[0, 0] * 200 / 320)
+
+
+def test_bad_pairs_and_images_are_recorded_as_failures(pose_manifest, pose_scene, tmp_path):
+    records = read_manifest(pose_manifest)
+    records[3].pose = None
+    manifest = tmp_path / "m.jsonl"
+    write_manifest(manifest, records)
+    names = [record.name for record in records]
+    write_pairs(tmp_path / "m.pairs.jsonl", [(names[0], names[1], 0.5), (names[0], "0015/nope", 0.5),
+                                             (names[0], names[3], 0.5), (names[1], names[2], 0.5)])
+    broken = tmp_path / "root"
+    (broken / "Undistorted_SfM/0015/images").mkdir(parents=True)
+    for record in records:
+        (broken / record.image).write_bytes((pose_scene.root / record.image).read_bytes())
+    (broken / records[2].image).write_bytes(b"\xff\xd8 truncated")
+    pairs = load_pose_pairs(manifest, broken)
+    rows = _evaluate(tmp_path, pairs, _sift())["per_pair"]
+    assert [row["failure"] and row["failure"]["kind"] for row in rows] == [
+        None, "unknown_sample", "no_pose", "unreadable_image"]
+    assert all(row["error_deg"] == np.inf for row in rows[1:])
+    assert json.dumps(rows[3]["failure"]) and rows[3]["failure"]["path"].endswith("view002.jpg")
+
+
+def test_too_few_matches_is_no_estimate():
+    K = np.array([[100.0, 0, 50], [0, 100, 40], [0, 0, 1]])
+    assert estimate_relative_pose(np.zeros((4, 2)), np.zeros((4, 2)), K, K, 0.5) is None
+
+
+def test_missing_inputs_are_typed_errors(pose_manifest, pose_scene, tmp_path):
+    with pytest.raises(InputError, match="data root"):
+        load_pose_pairs(pose_manifest, tmp_path / "nowhere")
+    with pytest.raises(InputError, match="no pairs file"):
+        load_pose_pairs(pose_manifest, pose_scene.root, tmp_path / "none.jsonl")
+    with pytest.raises(InputError, match="file not found"):
+        load_pose_pairs(tmp_path / "missing.jsonl", pose_scene.root)
