@@ -78,3 +78,14 @@ def test_walk_without_scene_info_reports_missing_intrinsics(megadepth_root):
                              "0001/c": "missing_depth"}
     with pytest.raises(ConfigError):
         index_megadepth(megadepth_root / "phoenix")
+
+
+def test_allow_missing_depth_keeps_images_of_an_evaluation_download(tmp_path):
+    from labelgen.eval.synthetic import make_pose_scene
+
+    scene = make_pose_scene(tmp_path, n_views=3, hw=(60, 80))  # LoFTR test layout: images, no depth maps
+    strict = index_megadepth(tmp_path, scene_info=scene.scene_info, trust_pickle=True)
+    assert not strict.records and {p["kind"] for p in strict.problems} == {"missing_depth"}
+    loose = index_megadepth(tmp_path, scene_info=scene.scene_info, trust_pickle=True, require_depth=False)
+    assert not loose.problems and len(loose.records) == 3 and len(loose.pairs) == 3
+    assert all(r.depth is None and r.depth_format is None and r.pose is not None for r in loose.records)
