@@ -10,14 +10,16 @@ from .extractors import SPEC_HELP
 POSE_HELP = """\
 Relative pose AUC@5/10/20 (percent) over the pairs of a manifest made by `labelgen index megadepth` (K and
 world-to-camera pose per image), as LoFTR and LightGlue evaluate MegaDepth-1500: mutual nearest neighbours,
-cv2.findEssentialMat RANSAC (threshold --ransac-px over the mean focal length, confidence 0.99999), recoverPose;
-error = max(rotation, translation direction angle); a pair without an estimate counts as an infinite error.
-Writes OUT/results.json, OUT/pairs.csv, OUT/pose_error.png; features are cached in OUT/cache/ (reruns resume)."""
+cv2.findEssentialMat RANSAC (threshold --ransac-px over the mean focal length, confidence 0.99999),
+recoverPose; error = max(rotation, translation direction angle); a pair without an estimate counts as an
+infinite error. Writes OUT/results.json, OUT/pairs.csv, OUT/pose_error.png; features are cached in OUT/cache/
+(reruns resume)."""
 
 HOMOGRAPHY_HELP = """\
 HPatches (hpatches-sequences-release: i_*/ and v_*/ with 1.ppm..6.ppm and H_1_2..H_1_6; D2-Net's 8 excluded
 sequences skipped): MMA at 1..10 px of mutual-NN matches, reprojecting image 1's keypoints through H_1_k, and
-homography AUC of the mean corner error after cv2.findHomography RANSAC; illumination (i), viewpoint (v) and all.
+homography AUC of the mean corner error after cv2.findHomography RANSAC; illumination (i), viewpoint (v)
+and all.
 Writes OUT/results.json and OUT/mma.png; features are cached in OUT/cache/ (reruns resume)."""
 
 
@@ -35,10 +37,12 @@ def _common(parser) -> None:
     parser.add_argument("--extractor", required=True, nargs="+", action="extend", metavar="SPEC",
                         help=f"{SPEC_HELP}; several give one table (repeatable)")
     parser.add_argument("--max-keypoints", type=int, default=2048, help="keypoints per image (default 2048)")
-    parser.add_argument("--nms", type=int, default=4, help="GESS non-maximum suppression radius, px (default 4)")
+    parser.add_argument("--nms", type=int, default=4,
+                        help="GESS non-maximum suppression radius, px (default 4)")
     parser.add_argument("--device", default="auto", help="GESS inference device: auto, cpu or cuda[:N]")
     parser.add_argument("--batch-size", type=int, default=8, help="same-size images per GESS forward pass")
-    parser.add_argument("--out", required=True, type=Path, help="output folder (results, plots, feature cache)")
+    parser.add_argument("--out", required=True, type=Path,
+                        help="output folder (results, plots, feature cache)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
@@ -50,8 +54,10 @@ def register(subparsers) -> None:
     pose = kinds.add_parser("pose", help="relative pose AUC (MegaDepth-1500 protocol)", description=POSE_HELP,
                             formatter_class=argparse.RawDescriptionHelpFormatter)
     pose.add_argument("--manifest", required=True, type=Path, help="manifest from `labelgen index megadepth`")
-    pose.add_argument("--root", required=True, type=Path, help="data root the manifest's paths are relative to")
-    pose.add_argument("--pairs", type=Path, help="pairs JSON lines {i, j, overlap} (default: MANIFEST.pairs.jsonl)")
+    pose.add_argument("--root", required=True, type=Path,
+                      help="data root the manifest's paths are relative to")
+    pose.add_argument("--pairs", type=Path,
+                      help="pairs JSON lines {i, j, overlap} (default: MANIFEST.pairs.jsonl)")
     pose.add_argument("--resize", type=int, metavar="LONG_SIDE",
                       help="scale images (and K) down to this long side (default: stored size)")
     pose.add_argument("--ransac-px", type=float, default=0.5, help="RANSAC threshold in pixels (default 0.5)")
@@ -59,11 +65,13 @@ def register(subparsers) -> None:
     pose.set_defaults(func=run_pose)
 
     homography = kinds.add_parser("homography", help="HPatches MMA and homography AUC",
-                                  description=HOMOGRAPHY_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
+                                  description=HOMOGRAPHY_HELP,
+                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     homography.add_argument("--root", required=True, type=Path, help="the hpatches-sequences-release folder")
-    homography.add_argument("--ransac-px", type=float, default=3.0, help="findHomography threshold, px (default 3)")
+    homography.add_argument("--ransac-px", type=float, default=3.0,
+                            help="findHomography threshold, px (default 3)")
     homography.add_argument("--auc-px", type=_thresholds, default=(1.0, 3.0, 5.0),
-                            help="corner-error AUC thresholds in px (default 1,3,5; the paper's table uses 2,5)")
+                            help="corner-error AUC thresholds, px (default 1,3,5; the paper's table: 2,5)")
     _common(homography)
     homography.set_defaults(func=run_homography)
 
@@ -118,14 +126,15 @@ def run_pose(args) -> int:
         result = evaluate_pose(pairs, source, ransac_px=args.ransac_px, progress=not args.no_progress)
         results[extractor.name] = {**result, "config": _config(
             args, extractor, protocol="relative_pose", manifest=str(args.manifest), root=str(args.root),
-            pairs_file=str(args.pairs or pairs_path(args.manifest)), resize=args.resize, ransac_px=args.ransac_px,
-            ransac_confidence=RANSAC_CONFIDENCE, auc_thresholds_deg=list(AUC_THRESHOLDS),
-            images_extracted=source.extracted)}
+            pairs_file=str(args.pairs or pairs_path(args.manifest)), resize=args.resize,
+            ransac_px=args.ransac_px, ransac_confidence=RANSAC_CONFIDENCE,
+            auc_thresholds_deg=list(AUC_THRESHOLDS), images_extracted=source.extracted)}
     table = pose_table(results)
     written = [args.out / "results.json", args.out / "pairs.csv", args.out / "pose_error.png"]
     write_json(written[0], combined(results, table))
     write_pairs_csv(written[1], results)
-    pose_curve_png(written[2], {name: [row["error_deg"] for row in r["per_pair"]] for name, r in results.items()})
+    errors = {name: [row["error_deg"] for row in result["per_pair"]] for name, result in results.items()}
+    pose_curve_png(written[2], errors)
     evaluated = any(row["failure"] is None for result in results.values() for row in result["per_pair"])
     return _finish(table, POSE_COLUMNS, written, evaluated)
 
@@ -147,12 +156,12 @@ def run_homography(args) -> int:
                                      progress=not args.no_progress)
         results[extractor.name] = {**result, "config": _config(
             args, extractor, protocol="hpatches", root=str(args.root), excluded=list(EXCLUDED_SEQUENCES),
-            mma_thresholds_px=list(MMA_THRESHOLDS), auc_thresholds_px=list(args.auc_px), ransac_px=args.ransac_px,
-            images_extracted=source.extracted)}
+            mma_thresholds_px=list(MMA_THRESHOLDS), auc_thresholds_px=list(args.auc_px),
+            ransac_px=args.ransac_px, images_extracted=source.extracted)}
     table = homography_table(results, args.auc_px)
     written = [args.out / "results.json", args.out / "mma.png"]
     write_json(written[0], combined(results, table))
     mma_png(written[1], results)
-    evaluated = any(row["failure"] is None for result in results.values() for sequence in result["per_sequence"]
-                    for row in sequence["pairs"])
+    evaluated = any(row["failure"] is None for result in results.values()
+                    for sequence in result["per_sequence"] for row in sequence["pairs"])
     return _finish(table, homography_columns(args.auc_px), written, evaluated)

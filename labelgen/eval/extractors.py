@@ -64,7 +64,8 @@ class OpenCVExtractor:
             scores = np.array([k.response for k in keypoints])
         order = np.argsort(-scores, kind="stable")[: self.max_keypoints]
         return {"keypoints": points[order].astype(np.float32), "scores": scores[order].astype(np.float32),
-                "descriptors": np.asarray(descriptors)[order].astype(dtype), "image_size": _size_wh(rgb.shape)}
+                "descriptors": np.asarray(descriptors)[order].astype(dtype),
+                "image_size": _size_wh(rgb.shape)}
 
     def extract(self, items: Iterable[ImageItem]) -> Iterator[tuple[ImageItem, dict | InputError]]:
         for item in items:
@@ -85,7 +86,8 @@ class GessExtractor:
                  batch_size: int):
         self.checkpoint, self.name = Path(checkpoint), str(checkpoint)
         self.model = load_model(self.checkpoint, device)
-        self.max_keypoints, self.long_side, self.nms, self.batch_size = max_keypoints, long_side, nms, batch_size
+        self.max_keypoints, self.long_side = max_keypoints, long_side
+        self.nms, self.batch_size = nms, batch_size
 
     def fingerprint(self) -> dict:
         stat = self.checkpoint.stat()
@@ -123,7 +125,8 @@ class PrecomputedFeatures:
         try:
             self.h5 = h5py.File(self.path, "r")
         except OSError as err:
-            raise InputError(f"cannot open features file: {err}", path=self.path, kind="bad_features") from None
+            raise InputError(f"cannot open features file: {err}", path=self.path,
+                             kind="bad_features") from None
 
     def fingerprint(self) -> dict:
         attrs = {key: value.tolist() if isinstance(value, (np.ndarray, np.generic)) else value
@@ -131,7 +134,7 @@ class PrecomputedFeatures:
         return {"extractor": "features", "path": str(self.path.resolve()), **attrs}
 
     def load(self, item: ImageItem) -> dict[str, np.ndarray]:
-        """The stored features of `item`; InputError when the file has no group for it or the group is broken."""
+        """The stored features of `item`; InputError when the file has no group for it, or a broken one."""
         name = next((n for n in (item.stored_name, item.key) if n in self.h5), None)
         if name is None:
             raise InputError(f"no features for {item.stored_name!r} (nor {item.key!r})", path=self.path,
@@ -144,8 +147,8 @@ class PrecomputedFeatures:
             raise InputError(f"group {name!r} lacks {err}", path=self.path, kind="bad_features") from None
         scores = group["scores"][()] if "scores" in group else np.ones(len(keypoints), np.float32)
         if keypoints.ndim != 2 or keypoints.shape[1] != 2 or len(descriptors) != len(keypoints):
-            raise InputError(f"group {name!r}: keypoints {keypoints.shape} and descriptors {descriptors.shape} "
-                             "do not pair up", path=self.path, kind="bad_features")
+            raise InputError(f"group {name!r}: keypoints {keypoints.shape} and descriptors "
+                             f"{descriptors.shape} do not pair up", path=self.path, kind="bad_features")
         native = _size_wh(native_hw(item.path))
         size = np.asarray(group["image_size"][()], np.int64) if "image_size" in group else native
         if descriptors.dtype != np.uint8:
@@ -175,7 +178,7 @@ def build_extractor(spec: str, *, max_keypoints: int, long_side: int | None, nms
     if spec.startswith("features:"):
         return PrecomputedFeatures(Path(spec.removeprefix("features:")))
     if spec.endswith((".pt", ".pth")):
-        from ..train.cli import resolve_device
+        from ..device import resolve_device
 
         return GessExtractor(Path(spec), max_keypoints=max_keypoints, long_side=long_side, nms=nms,
                              device=resolve_device(device_name), batch_size=batch_size)

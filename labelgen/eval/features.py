@@ -22,7 +22,7 @@ FEATURE_KEYS = ("keypoints", "scores", "descriptors", "image_size", "native_size
 def cache_folder(base: Path, name: str, fingerprint: dict) -> Path:
     """base/<name as a slug>-<10 hex of the fingerprint>: a different setting gets a different folder."""
     digest = hashlib.sha256(json.dumps(fingerprint, sort_keys=True, default=str).encode()).hexdigest()[:10]
-    slug = re.sub(r"[^A-Za-z0-9._-]+", "_", Path(name).name if "/" in name else name).strip("_.") or "extractor"
+    slug = re.sub(r"[^A-Za-z0-9._-]+", "_", Path(name).name).strip("_.") or "extractor"
     return base / f"{slug}-{digest}"
 
 
@@ -33,7 +33,8 @@ class FeatureCache:
     def __init__(self, folder: Path, fingerprint: dict):
         self.folder = folder
         folder.mkdir(parents=True, exist_ok=True)
-        (folder / "fingerprint.json").write_text(json.dumps(fingerprint, indent=1, sort_keys=True, default=str))
+        text = json.dumps(fingerprint, indent=1, sort_keys=True, default=str)
+        (folder / "fingerprint.json").write_text(text)
 
     def path(self, key: str) -> Path:
         parts = [re.sub(r"[^A-Za-z0-9._-]", "_", part) for part in key.split("/") if part]
@@ -49,7 +50,8 @@ class FeatureCache:
             with np.load(path, allow_pickle=False) as data:
                 return {name: data[name] for name in FEATURE_KEYS}
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as err:
-            print(f"labelgen eval: ignoring damaged cache file {path} ({err}); extracting again", file=sys.stderr)
+            print(f"labelgen eval: ignoring damaged cache file {path} ({err}); extracting again",
+                  file=sys.stderr)
             return None
 
     def save(self, key: str, features: dict[str, np.ndarray]) -> None:
@@ -87,7 +89,8 @@ class FeatureSource:
     def _describe(self, todo: list[ImageItem], progress: bool) -> None:
         from tqdm import tqdm
 
-        with tqdm(total=len(todo), desc=f"features {self.extractor.name}", disable=not progress or not todo) as bar:
+        bar = tqdm(total=len(todo), desc=f"features {self.extractor.name}", disable=not progress or not todo)
+        with bar:
             for item, features in self.extractor.extract(todo):
                 if isinstance(features, InputError):
                     self.failures[item.key] = features

@@ -70,12 +70,14 @@ def read_homography(path: Path) -> np.ndarray:
 
 
 def load_homography_pairs(root: Path) -> list[HomographyPair]:
-    """The five pairs (1, k), k = 2..6, of every kept sequence; a missing or bad H file is the pair's failure."""
+    """The five pairs (1, k), k = 2..6, of every kept sequence; a missing or bad H file is the pair's
+    failure."""
     root = Path(root)
     pairs = []
     for sequence in list_sequences(root):
-        items = [ImageItem(f"{sequence}/{k}", root / sequence / f"{k}{IMAGE_SUFFIX}", f"{sequence}/{k}{IMAGE_SUFFIX}")
-                 for k in range(1, 7)]
+        files = [f"{k}{IMAGE_SUFFIX}" for k in range(1, 7)]
+        items = [ImageItem(f"{sequence}/{k}", root / sequence / name, f"{sequence}/{name}")
+                 for k, name in enumerate(files, start=1)]
         for k in range(2, 7):
             pair = HomographyPair(sequence, k, items[0], items[k - 1])
             try:
@@ -123,13 +125,14 @@ def evaluate_pair(pair: HomographyPair, features1: dict, features_k: dict, ransa
 def _summary(rows: list[dict], auc_px) -> dict:
     aucs = error_auc([row["corner_error_px"] for row in rows], auc_px)
     mma = mean_accuracy([row["accuracy"] for row in rows], MMA_KEYS)
-    return {"mma": {key: 100.0 * value for key, value in mma.items()}, **{f"auc@{t:g}": 100.0 * aucs[t] for t in auc_px}}
+    return {"mma": {key: 100.0 * value for key, value in mma.items()},
+            **{f"auc@{t:g}": 100.0 * aucs[t] for t in auc_px}}
 
 
 def evaluate_homography(pairs: list[HomographyPair], source, *, ransac_px: float = 3.0, auc_px=(1, 3, 5),
                         progress: bool = True) -> dict:
-    """{"mma": {"1".."10": percent}, "auc@1", "auc@3", "auc@5" (percent), "sequences" (count), "i" and "v" (the
-    same per split), "per_sequence": [{"name", "split", "mma", "pairs": rows}]}. A pair that cannot be
+    """{"mma": {"1".."10": percent}, "auc@1", "auc@3", "auc@5" (percent), "sequences" (count), "i" and "v"
+    (the same per split), "per_sequence": [{"name", "split", "mma", "pairs": rows}]}. A pair that cannot be
     evaluated scores accuracy 0 and an infinite corner error."""
     from tqdm import tqdm
 

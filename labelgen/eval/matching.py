@@ -11,7 +11,8 @@ def distance_matrix(desc0: np.ndarray, desc1: np.ndarray) -> np.ndarray:
     bits, e.g. ORB), else squared L2. float64: descriptors of an untrained or weak model can be so alike that
     float32 rounding (which depends on memory layout) would decide the nearest neighbour."""
     if desc0.ndim != 2 or desc1.ndim != 2 or desc0.shape[1] != desc1.shape[1]:
-        raise ShapeError(f"descriptors must be (N,D) and (M,D) with the same D, got {desc0.shape} and {desc1.shape}")
+        raise ShapeError(f"descriptors must be (N,D) and (M,D) with the same D, got {desc0.shape} and "
+                         f"{desc1.shape}")
     binary = desc0.dtype == np.uint8 and desc1.dtype == np.uint8
     if not binary and (desc0.dtype == np.uint8 or desc1.dtype == np.uint8):
         raise ShapeError(f"cannot match binary against float descriptors ({desc0.dtype}, {desc1.dtype})",

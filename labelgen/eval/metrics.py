@@ -9,8 +9,9 @@ import numpy as np
 def error_auc(errors: Iterable[float], thresholds: Sequence[float]) -> dict[float, float]:
     """Area under the cumulative error curve up to each threshold, normalised to [0, 1].
 
-    The standard integration (SuperGlue, LoFTR, LightGlue): errors sorted, recall k/N at the k-th error, the curve
-    starting at (0, 0), linear between points and cut at the threshold (flat from the last error below it).
+    The standard integration (SuperGlue, LoFTR, LightGlue): errors sorted, recall k/N at the k-th error, the
+    curve starting at (0, 0), linear between points and cut at the threshold (flat from the last error below
+    it).
     Non-finite errors (failures) count as infinitely large. Empty input gives 0.
     """
     errors = np.asarray(list(errors), np.float64)
@@ -50,8 +51,8 @@ def rotation_error_deg(R: np.ndarray, R_gt: np.ndarray) -> float:
 
 
 def translation_error_deg(t: np.ndarray, t_gt: np.ndarray) -> float:
-    """Angle between translation directions in degrees, folded to [0, 90] (an essential matrix fixes t only up to
-    sign). t, t_gt (3,); a zero vector gives 90."""
+    """Angle between translation directions in degrees, folded to [0, 90] (an essential matrix fixes t only
+    up to sign). t, t_gt (3,); a zero vector gives 90."""
     norm = np.linalg.norm(t) * np.linalg.norm(t_gt)
     if norm == 0:
         return 90.0
@@ -80,8 +81,9 @@ def apply_homography(H: np.ndarray, points: np.ndarray) -> np.ndarray:
 
 
 def corner_error(H_est: np.ndarray, H_gt: np.ndarray, size_wh: tuple[int, int]) -> float:
-    """Mean distance in px between the four image corners (0,0), (W-1,0), (0,H-1), (W-1,H-1) of the first image
-    mapped by the estimated and by the true homography."""
+    """Mean distance in px between the four image corners (0,0), (W-1,0), (0,H-1), (W-1,H-1) of the first
+    image mapped by the estimated and by the true homography."""
     w, h = size_wh
     corners = np.array([[0, 0], [w - 1, 0], [0, h - 1], [w - 1, h - 1]], np.float64)
-    return float(np.mean(np.linalg.norm(apply_homography(H_est, corners) - apply_homography(H_gt, corners), axis=1)))
+    difference = apply_homography(H_est, corners) - apply_homography(H_gt, corners)
+    return float(np.mean(np.linalg.norm(difference, axis=1)))

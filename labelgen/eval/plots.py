@@ -1,5 +1,5 @@
-"""Evaluation figures as PNG files (matplotlib Figure, Agg): the cumulative pose error curve and MMA against the
-pixel threshold, one curve per extractor."""
+"""Evaluation figures as PNG files (matplotlib Figure, Agg): the cumulative pose error curve and MMA against
+the pixel threshold, one curve per extractor."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -12,7 +12,7 @@ from .pose import AUC_THRESHOLDS
 
 
 def pose_curve_png(path: Path, errors: dict[str, list[float]], max_deg: float = 30.0) -> None:
-    """Fraction of pairs (percent) with pose error <= x degrees, for x in [0, max_deg]; errors: name -> (N,)."""
+    """Percent of pairs with pose error <= x degrees, x in [0, max_deg]; errors: name -> (N,) degrees."""
     fig = Figure(figsize=(6.0, 4.0), dpi=100, layout="constrained")
     ax = fig.subplots()
     for name, values in errors.items():

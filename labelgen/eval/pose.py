@@ -46,18 +46,21 @@ def load_pose_pairs(manifest: Path, root: Path, pairs_file: Path | None = None) 
     pairs_file = Path(pairs_file) if pairs_file is not None else pairs_path(manifest)
     if not pairs_file.is_file():
         raise InputError("no pairs file", path=pairs_file, kind="missing_pairs",
-                         hint="pass --pairs P.jsonl, or index with scene_info so `labelgen index` writes the pairs")
+                         hint="pass --pairs P.jsonl, or index with scene_info (then `labelgen index` writes "
+                              "the pairs)")
     pairs = []
     for name0, name1, _ in read_pairs(pairs_file):
         pair = PosePair(name0, name1)
         missing = [name for name in (name0, name1) if name not in records]
         unposed = [name for name in (name0, name1) if name in records and records[name].pose is None]
         if missing:
-            pair.failure = InputError(f"unknown sample {', '.join(missing)}", path=pairs_file, kind="unknown_sample",
-                                      hint="pairs must name samples of the manifest").to_record()
+            pair.failure = InputError(f"unknown sample {', '.join(missing)}", path=pairs_file,
+                                      kind="unknown_sample", hint="pairs must name samples of the manifest"
+                                      ).to_record()
         elif unposed:
             pair.failure = InputError(f"no pose for {', '.join(unposed)}", path=manifest, kind="no_pose",
-                                      hint="relative pose needs world-to-camera poses (scene_info, cameras.json)"
+                                      hint="relative pose needs world-to-camera poses (scene_info, "
+                                           "cameras.json)"
                                       ).to_record()
         else:
             r0, r1 = records[name0], records[name1]
@@ -100,14 +103,14 @@ def estimate_relative_pose(points0: np.ndarray, points1: np.ndarray, K0: np.ndar
 
 
 def evaluate_pair(pair: PosePair, features0: dict, features1: dict, ransac_px: float) -> dict:
-    """One per_pair row: name0, name1, error_deg, error_R_deg, error_t_deg (inf when no pose is found), matches,
-    inliers, failure (None or a record)."""
+    """One per_pair row: name0, name1, error_deg, error_R_deg, error_t_deg (inf when no pose is found),
+    matches, inliers, failure (None or a record)."""
     matches = mutual_nn(features0["descriptors"], features1["descriptors"])
     row = {"name0": pair.name0, "name1": pair.name1, "matches": len(matches), "inliers": 0}
     points0 = features0["keypoints"][matches[:, 0]].astype(np.float64)
     points1 = features1["keypoints"][matches[:, 1]].astype(np.float64)
-    estimate = estimate_relative_pose(points0, points1, grid_K(pair.K0, features0), grid_K(pair.K1, features1),
-                                      ransac_px)
+    K0, K1 = grid_K(pair.K0, features0), grid_K(pair.K1, features1)
+    estimate = estimate_relative_pose(points0, points1, K0, K1, ransac_px)
     if estimate is None:
         kind = "too_few_matches" if len(matches) < MIN_MATCHES else "no_pose_found"
         return {**row, **failed_errors(), "failure": {"kind": kind, "message": f"{len(matches)} matches"}}
@@ -141,5 +144,6 @@ def evaluate_pose(pairs: list[PosePair], source, *, ransac_px: float = 0.5, prog
     aucs = error_auc([row["error_deg"] for row in rows], AUC_THRESHOLDS)
     failed = sum(row["failure"] is not None for row in rows)
     if failed:
-        print(f"labelgen eval pose: {source.extractor.name}: {failed} of {len(rows)} pairs failed", file=sys.stderr)
+        print(f"labelgen eval pose: {source.extractor.name}: {failed} of {len(rows)} pairs failed",
+              file=sys.stderr)
     return {**{f"auc@{t}": 100.0 * aucs[t] for t in AUC_THRESHOLDS}, "pairs": len(rows), "per_pair": rows}

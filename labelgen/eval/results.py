@@ -1,5 +1,5 @@
-"""What an evaluation writes and prints: results.json (strict JSON: infinite errors become null), the pose pairs
-CSV, and the comparison table across extractors."""
+"""What an evaluation writes and prints: results.json (strict JSON: infinite errors become null), the pose
+pairs CSV, and the comparison table across extractors."""
 from __future__ import annotations
 
 import csv
@@ -13,8 +13,8 @@ import numpy as np
 POSE_COLUMNS = (("extractor", "extractor"), ("auc@5", "AUC@5"), ("auc@10", "AUC@10"), ("auc@20", "AUC@20"),
                 ("pairs", "pairs"), ("failed", "failed"), ("mean_matches", "matches"),
                 ("mean_inliers", "inliers"))
-PAIR_CSV_COLUMNS = ("extractor", "name0", "name1", "error_deg", "error_R_deg", "error_t_deg", "matches", "inliers",
-                    "failure")
+PAIR_CSV_COLUMNS = ("extractor", "name0", "name1", "error_deg", "error_R_deg", "error_t_deg", "matches",
+                    "inliers", "failure")
 
 
 def strict(value):
@@ -51,7 +51,8 @@ def pose_table(results: dict[str, dict]) -> list[dict]:
     rows = []
     for name, result in results.items():
         per_pair = result["per_pair"]
-        rows.append({"extractor": name, **{key: result[key] for key in ("auc@5", "auc@10", "auc@20", "pairs")},
+        summary = {key: result[key] for key in ("auc@5", "auc@10", "auc@20", "pairs")}
+        rows.append({"extractor": name, **summary,
                      "failed": sum(row["failure"] is not None for row in per_pair),
                      "mean_matches": float(np.mean([row["matches"] for row in per_pair])),
                      "mean_inliers": float(np.mean([row["inliers"] for row in per_pair]))})
@@ -64,23 +65,30 @@ def homography_table(results: dict[str, dict], auc_px) -> list[dict]:
         for split, part in (("all", result), ("i", result["i"]), ("v", result["v"])):
             rows.append({"extractor": name, "split": split,
                          **{f"mma@{t}": part["mma"][str(t)] for t in (1, 3, 5, 10)},
-                         **{f"auc@{t:g}": part[f"auc@{t:g}"] for t in auc_px}, "sequences": part["sequences"]})
+                         **{f"auc@{t:g}": part[f"auc@{t:g}"] for t in auc_px},
+                         "sequences": part["sequences"]})
     return rows
 
 
 def homography_columns(auc_px) -> tuple:
-    return (("extractor", "extractor"), ("split", "split"), *((f"mma@{t}", f"MMA@{t}") for t in (1, 3, 5, 10)),
+    return (("extractor", "extractor"), ("split", "split"),
+            *((f"mma@{t}", f"MMA@{t}") for t in (1, 3, 5, 10)),
             *((f"auc@{t:g}", f"AUC@{t:g}") for t in auc_px), ("sequences", "sequences"))
 
 
 def format_table(rows: list[dict], columns) -> str:
     """Plain-text table; floats with one decimal."""
     header = [title for _, title in columns]
-    body = [[f"{row[key]:.1f}" if isinstance(row[key], float) else str(row[key]) for key, _ in columns] for row in rows]
+    body = [[f"{row[key]:.1f}" if isinstance(row[key], float) else str(row[key]) for key, _ in columns]
+            for row in rows]
     widths = [max(len(cell) for cell in column) for column in zip(header, *body)]
-    lines = [header, *body]
-    return "\n".join("  ".join(cell.ljust(w) if k == 0 else cell.rjust(w) for k, (cell, w) in enumerate(zip(line, widths)))
-                     for line in lines)
+
+    def line(cells) -> str:  # first column left-aligned, numbers right-aligned
+        aligned = (cell.ljust(w) if k == 0 else cell.rjust(w)
+                   for k, (cell, w) in enumerate(zip(cells, widths)))
+        return "  ".join(aligned)
+
+    return "\n".join(line(cells) for cells in [header, *body])
 
 
 def write_pairs_csv(path: Path, results: dict[str, dict]) -> None:

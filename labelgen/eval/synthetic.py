@@ -2,8 +2,8 @@
 
 - make_pose_scene: a textured surface seen by cameras with known intrinsics and world-to-camera poses, in the
   layout of LoFTR's MegaDepth-1500 test set (Undistorted_SfM/<scene>/images/*.jpg + a scene_info npz with
-  image_paths, depth_paths, intrinsics, poses, pair_infos; no depth maps, as in that download). The surface is a
-  plane folded once (two planes meeting in a line): a single plane would leave the essential matrix with two
+  image_paths, depth_paths, intrinsics, poses, pair_infos; no depth maps, as in that download). The surface is
+  a plane folded once (two planes meeting in a line): a single plane would leave the essential matrix with two
   equally valid solutions. Views are rendered exactly with cv2.warpPerspective through each half's
   plane-induced homography.
 - make_hpatches: hpatches-sequences-release folders (i_*/ and v_*/ with 1.ppm..6.ppm and H_1_2..H_1_6) made by
@@ -17,7 +17,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-FOLD_SLOPE = 0.6  # the surface is Z = depth - FOLD_SLOPE |X| in the reference camera (a valley: no self-occlusion)
+FOLD_SLOPE = 0.6  # surface Z = depth - FOLD_SLOPE |X| in the reference camera: a valley, no self-occlusion
 
 
 def texture(hw: tuple[int, int], seed: int) -> np.ndarray:
@@ -133,10 +133,11 @@ def make_pose_scene(root, *, scene: str = "0015", hw: tuple[int, int] = (240, 32
 
 
 def random_homography(rng: np.random.Generator, hw: tuple[int, int], strength: float) -> np.ndarray:
-    """A homography moving the image corners by up to `strength` x the image size (and keeping them in order)."""
+    """A homography moving each image corner by up to `strength` x the image size."""
     h, w = hw
     corners = np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], np.float32)
-    moved = corners + rng.uniform(-strength, strength, (4, 2)).astype(np.float32) * np.array([w, h], np.float32)
+    shift = rng.uniform(-strength, strength, (4, 2)) * np.array([w, h])
+    moved = (corners + shift).astype(np.float32)
     return cv2.getPerspectiveTransform(corners, moved).astype(np.float64)
 
 

@@ -51,7 +51,8 @@ class IndexResult:
         return [manifest_path, pairs_path(manifest_path), problems_path(manifest_path)]
 
 
-def check_record(root: Path, record: SampleRecord, *, require_depth: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+def check_record(root: Path, record: SampleRecord, *,
+                 require_depth: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
     """Cheap checks that a record can be loaded: files exist, h5/npy/PNG/EXR headers readable, sizes agree
     in aspect, K present and valid with its principal point inside the image. Reads no pixel data.
     require_depth=False accepts a record without depth (evaluation manifests need only images, K and poses).

@@ -79,7 +79,8 @@ def nms_top_k(heatmap: torch.Tensor, radius: int, top_k: int) -> tuple[torch.Ten
 
 
 @torch.no_grad()
-def extract_batch(model: GESS, images: torch.Tensor, *, top_k: int = 2048, nms: int = 4) -> list[dict[str, np.ndarray]]:
+def extract_batch(model: GESS, images: torch.Tensor, *, top_k: int = 2048,
+                  nms: int = 4) -> list[dict[str, np.ndarray]]:
     """Features of a batch of same-size images (B,3,H,W), one dict per image: keypoints (N,2) xy, scores (N,),
     descriptors (N,D) unit-norm, image_size [W,H]. The batch is padded (replicate) to a multiple of 8 and the
     padding is never detected in."""
@@ -90,10 +91,11 @@ def extract_batch(model: GESS, images: torch.Tensor, *, top_k: int = 2048, nms: 
     features = []
     for k in range(len(images)):
         keypoints, scores = nms_top_k(out["heatmap"][k, 0, :h, :w], nms, top_k)
-        descriptors = F.normalize(sample_at(out["descriptors"][k:k + 1], keypoints[None], padded.shape[-2:])[0],
-                                  dim=-1)
+        sampled = sample_at(out["descriptors"][k:k + 1], keypoints[None], padded.shape[-2:])[0]
+        descriptors = F.normalize(sampled, dim=-1)
         features.append({"keypoints": keypoints.cpu().numpy(), "scores": scores.cpu().numpy(),
-                         "descriptors": descriptors.cpu().numpy(), "image_size": np.array([w, h], dtype=np.int64)})
+                         "descriptors": descriptors.cpu().numpy(),
+                         "image_size": np.array([w, h], dtype=np.int64)})
     return features
 
 
@@ -102,8 +104,9 @@ def extract(model: GESS, image: torch.Tensor, *, top_k: int = 2048, nms: int = 4
     return extract_batch(model, image[None], top_k=top_k, nms=nms)[0]
 
 
-def extract_images(model: GESS, items: Iterable, load: Callable[[object], torch.Tensor], *, batch_size: int = 1,
-                   top_k: int = 2048, nms: int = 4) -> Iterator[tuple[object, dict | InputError]]:
+def extract_images(model: GESS, items: Iterable, load: Callable[[object], torch.Tensor], *,
+                   batch_size: int = 1, top_k: int = 2048,
+                   nms: int = 4) -> Iterator[tuple[object, dict | InputError]]:
     """(item, features) for each item, `load(item)` giving its (3,H,W) image; same-size images run together in
     batches of up to `batch_size` (so results may come out of order). An item whose load raises InputError
     comes back with that error instead of features."""
@@ -148,8 +151,8 @@ def export_features(checkpoint: str | Path, images: str | Path, out: str | Path,
     with h5py.File(out, "w") as h5:
         h5.attrs.update({"format": FORMAT, "checkpoint": str(checkpoint), "top_k": top_k, "nms": nms,
                          "long_side": long_side or 0, "descriptor_dim": model.config.descriptor_dim})
-        results = extract_images(model, listed, lambda item: read_image(item[1], long_side), batch_size=batch_size,
-                                 top_k=top_k, nms=nms)
+        results = extract_images(model, listed, lambda item: read_image(item[1], long_side),
+                                 batch_size=batch_size, top_k=top_k, nms=nms)
         for (name, _), features in tqdm(results, total=len(listed), desc="export", disable=not progress):
             if isinstance(features, InputError):
                 skipped.append(features.to_record())

@@ -29,13 +29,14 @@ def test_eval_pose_with_two_extractors_gives_one_table(pose_manifest, pose_scene
     assert (out / "pose_error.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_eval_pose_one_extractor_writes_the_issue_schema_and_resumes(pose_manifest, pose_scene, tmp_path, capsys):
+def test_eval_pose_one_extractor_writes_the_issue_schema_and_resumes(pose_manifest, pose_scene, tmp_path):
     args = ["eval", "pose", "--manifest", str(pose_manifest), "--root", str(pose_scene.root),
             "--pairs", str(pose_manifest.with_name("md1500.pairs.jsonl")), "--extractor", "sift",
             "--resize", "256", "--out", str(tmp_path), "--no-progress"]
     assert main(args) == 0
     first = json.loads((tmp_path / "results.json").read_text())
-    assert set(first) == POSE_KEYS and first["config"]["images_extracted"] == 4 and first["config"]["resize"] == 256
+    assert set(first) == POSE_KEYS and first["config"]["resize"] == 256
+    assert first["config"]["images_extracted"] == 4
     assert main(args) == 0
     second = json.loads((tmp_path / "results.json").read_text())
     assert second["config"]["images_extracted"] == 0  # every image from the cache
@@ -57,8 +58,9 @@ def test_eval_homography_schema_and_plot(hpatches, tmp_path, capsys):
 
 
 def test_eval_with_a_gess_checkpoint_and_features(tiny_checkpoint, small_hpatches, tmp_path):
-    code = main(["eval", "homography", "--root", str(small_hpatches), "--extractor", str(tiny_checkpoint), "orb",
-                 "--max-keypoints", "64", "--device", "cpu", "--out", str(tmp_path), "--no-progress"])
+    code = main(["eval", "homography", "--root", str(small_hpatches),
+                 "--extractor", str(tiny_checkpoint), "orb", "--max-keypoints", "64", "--device", "cpu",
+                 "--out", str(tmp_path), "--no-progress"])
     assert code == 0
     results = json.loads((tmp_path / "results.json").read_text())
     assert list(results["extractors"]) == [str(tiny_checkpoint), "orb"]
@@ -66,7 +68,8 @@ def test_eval_with_a_gess_checkpoint_and_features(tiny_checkpoint, small_hpatche
 
 
 def test_bad_inputs_exit_2_with_the_path(hpatches, pose_manifest, tmp_path, capsys):
-    assert main(["eval", "homography", "--root", str(hpatches), "--extractor", "surf", "--out", str(tmp_path)]) == 2
+    assert main(["eval", "homography", "--root", str(hpatches), "--extractor", "surf",
+                 "--out", str(tmp_path)]) == 2
     assert "unknown extractor 'surf'" in capsys.readouterr().err
     assert main(["eval", "homography", "--root", str(tmp_path / "none"), "--extractor", "sift",
                  "--out", str(tmp_path)]) == 2
@@ -82,8 +85,8 @@ def test_bad_inputs_exit_2_with_the_path(hpatches, pose_manifest, tmp_path, caps
 def test_nothing_evaluable_exits_1(hpatches, tmp_path, capsys):
     root = tmp_path / "hp"
     (root / "v_empty").mkdir(parents=True)
-    assert main(["eval", "homography", "--root", str(root), "--extractor", "sift", "--out", str(tmp_path / "o"),
-                 "--no-progress"]) == 1
+    assert main(["eval", "homography", "--root", str(root), "--extractor", "sift",
+                 "--out", str(tmp_path / "o"), "--no-progress"]) == 1
     results = json.loads((tmp_path / "o" / "results.json").read_text())
     kinds = {row["failure"]["kind"] for row in results["per_sequence"][0]["pairs"]}
     assert kinds == {"missing_homography"} and results["auc@5"] == 0.0

@@ -21,7 +21,8 @@ def _items(hpatches, names=("v_bird/1", "v_bird/2")):
 
 def test_opencv_features_have_the_common_layout(hpatches):
     for kind, dtype, width in (("sift", np.float32, 128), ("orb", np.uint8, 32)):
-        (_, features), = OpenCVExtractor(kind, max_keypoints=100, long_side=None).extract(_items(hpatches)[:1])
+        extractor = OpenCVExtractor(kind, max_keypoints=100, long_side=None)
+        (_, features), = extractor.extract(_items(hpatches)[:1])
         n = len(features["keypoints"])
         assert 50 <= n <= 100 and features["descriptors"].shape == (n, width)
         assert features["descriptors"].dtype == dtype and features["keypoints"].dtype == np.float32
@@ -31,7 +32,8 @@ def test_opencv_features_have_the_common_layout(hpatches):
 
 
 def test_opencv_extractor_on_a_blank_image_gives_no_keypoints():
-    features = OpenCVExtractor("orb", max_keypoints=10, long_side=None).detect(np.zeros((64, 64, 3), np.uint8))
+    orb = OpenCVExtractor("orb", max_keypoints=10, long_side=None)
+    features = orb.detect(np.zeros((64, 64, 3), np.uint8))
     assert features["keypoints"].shape == (0, 2) and features["descriptors"].shape == (0, 32)
 
 
@@ -66,7 +68,8 @@ def test_gess_checkpoint_runs_batched_and_matches_its_exported_features(tiny_che
     assert set(direct) == {"mma", "auc@1", "auc@3", "auc@5", "sequences", "i", "v", "per_sequence"}
     assert direct["sequences"] == 2 and all(0 <= value <= 100 for value in direct["mma"].values())
 
-    export_features(tiny_checkpoint, hpatches, tmp_path / "f.h5", top_k=64, nms=2, batch_size=5, progress=False)
+    export_features(tiny_checkpoint, hpatches, tmp_path / "f.h5", top_k=64, nms=2, batch_size=5,
+                    progress=False)
     stored = PrecomputedFeatures(tmp_path / "f.h5")
     features = stored.load(items[0])
     assert features["descriptors"].shape[1] == 16 and features["native_size"].tolist() == [128, 96]

@@ -15,7 +15,8 @@ class CountingSift(OpenCVExtractor):
 
 
 def _items(hpatches):
-    return [ImageItem(f"v_bird/{k}", hpatches / "v_bird" / f"{k}.ppm", f"v_bird/{k}.ppm") for k in range(1, 4)]
+    return [ImageItem(f"v_bird/{k}", hpatches / "v_bird" / f"{k}.ppm", f"v_bird/{k}.ppm")
+            for k in range(1, 4)]
 
 
 def test_a_second_run_reuses_the_cache_and_an_interrupted_one_resumes(hpatches, tmp_path):

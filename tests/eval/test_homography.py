@@ -18,8 +18,8 @@ from labelgen.ops.resize import scale_K
 def _evaluate(tmp_path, root, kind="sift"):
     pairs = load_homography_pairs(root)
     items = [item for pair in pairs for item in (pair.item1, pair.item_k)]
-    source = FeatureSource(OpenCVExtractor(kind, max_keypoints=1024, long_side=None), items, tmp_path / "cache",
-                           progress=False)
+    extractor = OpenCVExtractor(kind, max_keypoints=1024, long_side=None)
+    source = FeatureSource(extractor, items, tmp_path / "cache", progress=False)
     return evaluate_homography(pairs, source, progress=False)
 
 
@@ -84,8 +84,8 @@ def test_keypoints_from_a_smaller_grid_return_to_native_pixels():
     points = np.array([[0.3, -0.2, 2.0], [-0.5, 0.1, 3.0]])
     grid = (scale_K(K, (100, 200), (50, 100)) @ points.T).T
     native = (K @ points.T).T
-    features = {"keypoints": (grid[:, :2] / grid[:, 2:]).astype(np.float32), "image_size": np.array([100, 50]),
-                "native_size": np.array([200, 100])}
+    features = {"keypoints": (grid[:, :2] / grid[:, 2:]).astype(np.float32),
+                "image_size": np.array([100, 50]), "native_size": np.array([200, 100])}
     np.testing.assert_allclose(native_keypoints(features), native[:, :2] / native[:, 2:], atol=1e-4)
     same = {**features, "image_size": features["native_size"]}
     np.testing.assert_array_equal(native_keypoints(same), features["keypoints"])

@@ -36,7 +36,8 @@ def test_auc_edge_cases():
     assert error_auc([0.0, 0.0], [5])[5] == pytest.approx(1.0)
     assert error_auc([np.inf, np.nan], [5])[5] == 0.0
     assert error_auc([], [5, 10]) == {5: 0.0, 10: 0.0}
-    assert error_auc([2.5], [5])[5] == pytest.approx((0.5 * 2.5 * 1.0 + 2.5 * 1.0) / 5)  # ramp, then flat at 1
+    # ramp to (2.5, 1), then flat at 1
+    assert error_auc([2.5], [5])[5] == pytest.approx((0.5 * 2.5 * 1.0 + 2.5 * 1.0) / 5)
 
 
 def test_match_accuracy_and_its_mean_over_pairs():
@@ -51,7 +52,7 @@ def test_match_accuracy_and_its_mean_over_pairs():
 def test_pose_errors_hand_examples():
     assert rotation_error_deg(_rotation_z(0), _rotation_z(30)) == pytest.approx(30)
     assert translation_error_deg(np.array([1.0, 0, 0]), np.array([1.0, 1.0, 0])) == pytest.approx(45)
-    assert translation_error_deg(np.array([-1.0, 0, 0]), np.array([1.0, 0, 0])) == pytest.approx(0)  # sign-free
+    assert translation_error_deg(np.array([-1.0, 0, 0]), np.array([1.0, 0, 0])) == pytest.approx(0)  # no sign
     assert translation_error_deg(np.zeros(3), np.array([1.0, 0, 0])) == 90.0
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = _rotation_z(10), [0, 0, 2.0]

@@ -33,8 +33,8 @@ def test_sift_recovers_the_known_relative_poses(pose_manifest, pose_scene, tmp_p
 def test_a_wrong_ground_truth_pose_gives_a_large_error(pose_manifest, pose_scene, tmp_path):
     records = read_manifest(pose_manifest)
     angle = np.radians(30)
-    turn = np.array([[np.cos(angle), 0, np.sin(angle), 0], [0, 1, 0, 0], [-np.sin(angle), 0, np.cos(angle), 0],
-                     [0, 0, 0, 1]])
+    turn = np.eye(4)
+    turn[[0, 0, 2, 2], [0, 2, 0, 2]] = np.cos(angle), np.sin(angle), -np.sin(angle), np.cos(angle)
     records[1].pose = turn @ records[1].pose  # view001 rotated 30 degrees away from where it was rendered
     manifest = tmp_path / "wrong.jsonl"
     write_manifest(manifest, records)

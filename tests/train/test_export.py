@@ -48,7 +48,8 @@ def _write_images(folder):
 
 def test_export_features_from_a_folder(tiny_checkpoint, tmp_path):
     _write_images(tmp_path / "imgs")
-    summary = export_features(tiny_checkpoint, tmp_path / "imgs", tmp_path / "f.h5", top_k=20, nms=2, progress=False)
+    summary = export_features(tiny_checkpoint, tmp_path / "imgs", tmp_path / "f.h5", top_k=20, nms=2,
+                              progress=False)
     assert summary == {"written": 2, "skipped": []}
     with h5py.File(tmp_path / "f.h5") as h5:
         assert h5.attrs["format"] == "labelgen-features-1" and h5.attrs["top_k"] == 20
@@ -106,8 +107,8 @@ def test_extract_images_passes_load_errors_through(tiny_checkpoint):
 
 def test_export_features_resize_detects_on_the_smaller_grid(tiny_checkpoint, tmp_path):
     _write_images(tmp_path / "imgs")
-    export_features(tiny_checkpoint, tmp_path / "imgs", tmp_path / "f.h5", top_k=20, long_side=20, batch_size=2,
-                    progress=False)
+    export_features(tiny_checkpoint, tmp_path / "imgs", tmp_path / "f.h5", top_k=20, long_side=20,
+                    batch_size=2, progress=False)
     with h5py.File(tmp_path / "f.h5") as h5:
         np.testing.assert_array_equal(h5["a.png/image_size"][()], [20, 15])  # 32 x 24 -> 20 x 15
         np.testing.assert_array_equal(h5["sub/b.jpg/image_size"][()], [20, 8])  # 40 x 16 -> 20 x 8
