@@ -94,8 +94,18 @@ def parse_overrides(items) -> dict:
             node = node.setdefault(part, {})
             if not isinstance(node, dict):
                 raise ConfigError(f"--set {item!r} sets inside a value that is not a section")
-        node[parts[-1]] = yaml.safe_load(raw)
+        node[parts[-1]] = _parse_value(raw, key.strip())
     return tree
+
+
+def _parse_value(raw: str, key: str):
+    """One --set value as YAML; ConfigError naming the key when YAML cannot parse it."""
+    try:
+        return yaml.safe_load(raw)
+    except (yaml.YAMLError, RecursionError) as err:
+        problem = "nested too deeply" if isinstance(err, RecursionError) else str(err).splitlines()[0]
+        raise ConfigError(f"--set {key}={raw!r}: not a YAML value ({problem})", kind="bad_value",
+                          hint="quote strings with special characters: --set 'key=\"text\"'; lists as [1, 2]") from None
 
 
 def merge(base: dict, extra: dict) -> dict:
@@ -125,10 +135,14 @@ def load_structured(cls, path=None, overrides=(), extra: dict | None = None):
 def read_yaml(path) -> dict:
     """A YAML mapping from a file, with a ConfigError naming the file on any problem."""
     path = Path(path)
+    if path.exists() and not path.is_file():  # a FIFO would block the read
+        raise ConfigError("a config file must be a regular file", path=path)
     try:
         document = yaml.safe_load(path.read_text()) or {}
-    except (OSError, yaml.YAMLError) as err:
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
         raise ConfigError(f"cannot read config: {err}", path=path) from None
+    except RecursionError:
+        raise ConfigError("cannot read config: nested too deeply", path=path) from None
     if not isinstance(document, dict):
         raise ConfigError("a config file must be a mapping of sections", path=path)
     return document

@@ -36,4 +36,4 @@ def index_demo_input(cfg: DemoInput, out_dir: Path) -> tuple[Path, IndexResult]:
     make_demo_dataset(root, n_scenes=demo.n_scenes, n_images=demo.n_images, size=tuple(demo.size), seed=demo.seed)
     # the demo wrote these npz files itself, so unpickling them is safe
     return root, index_megadepth(root, scene_info=SCENE_INFO_DIR, trust_pickle=True, moge="moge",
-                                 segmentation="segmentation", min_overlap=cfg.min_overlap)
+                                 segmentation="segmentation", min_overlap=cfg.min_overlap, policy=cfg.policy())

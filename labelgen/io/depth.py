@@ -12,8 +12,9 @@ import numpy as np
 
 from ..errors import InputError, ShapeError
 from . import exr, moge
-from .arrays import read_array
-from .images import image_size
+from .arrays import array_header, read_array
+from .images import decode_image, image_size
+from .policy import check_pixels, input_file
 
 try:  # registers the extra HDF5 compression filters (blosc, lz4, zstd ...) some dumps use
     import hdf5plugin  # noqa: F401
@@ -22,16 +23,19 @@ except ImportError:  # gzip-compressed MegaDepth files need no plugin
 
 DEPTH_FORMATS = ("h5", "npy", "npz", "exr", "png16", "moge")
 H5_DATASET = "depth"
+DEPTH_ARRAY_NAMES = ("depth",)
 
 
-def _missing(path) -> InputError:
-    return InputError("depth file not found", path=path, kind="missing_depth",
-                      hint="some MegaDepth images have no depth map; drop the sample or supply one")
+MISSING_HINT = "some MegaDepth images have no depth map; drop the sample or supply one"
+
+
+def _depth_file(path, *, folder: bool = False) -> Path:
+    return input_file(path, what="depth folder" if folder else "depth file", missing_kind="missing_depth",
+                      hint=MISSING_HINT, folder=folder)
 
 
 def _open_h5(path: Path) -> h5py.File:
-    if not path.is_file():
-        raise _missing(path)
+    _depth_file(path)
     try:
         return h5py.File(path, "r")
     except OSError as err:
@@ -53,6 +57,7 @@ def read_h5_depth(path) -> np.ndarray:
     path = Path(path)
     with _open_h5(path) as handle:
         node = _h5_dataset(handle, path)
+        check_pixels(depth_grid(node.shape, node.dtype, path), path=path, what="depth")
         try:
             data = node[()]
         except OSError as err:
@@ -61,23 +66,30 @@ def read_h5_depth(path) -> np.ndarray:
     return _as_2d(data, path)
 
 
+def depth_grid(shape, dtype, path) -> tuple[int, int]:
+    """(H, W) of a depth array of `shape` and `dtype`: singleton axes before H and after W are dropped
+    ((1, 1, H, W) from torch, (H, W, 1)); ShapeError unless that leaves H x W of real numbers."""
+    dims = tuple(int(n) for n in shape)
+    while len(dims) > 2 and dims[0] == 1:
+        dims = dims[1:]
+    if len(dims) == 3 and dims[2] == 1:
+        dims = dims[:2]
+    dtype = np.dtype(dtype)
+    if len(dims) != 2 or not (np.issubdtype(dtype, np.integer) or np.issubdtype(dtype, np.floating)):
+        raise ShapeError(f"depth must be an H x W array of real numbers, got {dtype} {tuple(shape)}", path=path,
+                         hint="save one depth map per file as float32 H x W (a complex array has no depth)")
+    return dims
+
+
 def _as_2d(data: np.ndarray, path) -> np.ndarray:
     data = np.asarray(data)
-    if data.ndim == 3 and data.shape[2] == 1:
-        data = data[..., 0]
-    if data.ndim != 2 or not np.issubdtype(data.dtype, np.number):
-        raise ShapeError(f"depth must be a numeric H x W array, got {data.dtype} {data.shape}", path=path)
-    return data.astype(np.float32, copy=False)
+    return data.reshape(depth_grid(data.shape, data.dtype, path)).astype(np.float32, copy=False)
 
 
 def read_png16_depth(path) -> np.ndarray:
     """16-bit PNG in millimetres -> float32 metres (0 stays invalid)."""
-    path = Path(path)
-    if not path.is_file():
-        raise _missing(path)
-    data = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if data is None:
-        raise InputError("cannot decode depth PNG", path=path, kind="unreadable_depth")
+    data = decode_image(path, cv2.IMREAD_UNCHANGED, what="depth PNG", missing_kind="missing_depth",
+                        unreadable_kind="unreadable_depth")
     if data.dtype != np.uint16 or data.ndim != 2:
         raise ShapeError(f"depth PNG must be single-channel 16-bit (millimetres), got {data.dtype} {data.shape}",
                          path=path, kind="unreadable_depth")
@@ -90,7 +102,7 @@ def read_depth(path, depth_format: str) -> np.ndarray:
     if depth_format == "h5":
         return read_h5_depth(path)
     if depth_format in ("npy", "npz"):
-        return _as_2d(read_array(path, names=("depth",), what="depth"), path)
+        return _as_2d(read_array(path, names=DEPTH_ARRAY_NAMES, what="depth"), path)
     if depth_format == "exr":
         return _as_2d(exr.read_exr(path), path)
     if depth_format == "png16":
@@ -117,21 +129,16 @@ def depth_size(path, depth_format: str) -> tuple[int, int] | None:
     """
     path = Path(path)
     if depth_format == "moge":
+        _depth_file(path, folder=True)
         return depth_size(path / moge.DEPTH_FILE, "exr")
-    if not path.exists():
-        raise _missing(path)
+    _depth_file(path)
     if depth_format == "h5":
         with _open_h5(path) as handle:
-            shape = _h5_dataset(handle, path).shape
-        if len(shape) != 2:
-            raise ShapeError(f"depth dataset has shape {shape}, expected H x W", path=path)
-        return shape
-    if depth_format == "npy":
-        try:
-            array = np.load(path, mmap_mode="r", allow_pickle=False)
-        except (ValueError, OSError) as err:
-            raise InputError(f"cannot read array header: {err}", path=path, kind="unreadable_depth") from None
-        return array.shape[:2]
+            node = _h5_dataset(handle, path)
+            return depth_grid(node.shape, node.dtype, path)
+    if depth_format in ("npy", "npz"):
+        _, shape, dtype = array_header(path, names=DEPTH_ARRAY_NAMES, what="depth")
+        return depth_grid(shape, dtype, path)
     if depth_format == "png16":
         try:
             return image_size(path)

@@ -4,12 +4,16 @@ Both paths return the same thing: float32 (H, W) for one channel, (H, W, 3) in R
 """
 from __future__ import annotations
 
+import struct
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import InputError
+from .policy import check_pixels, input_file
 
+EXR_MAGIC = b"\x76\x2f\x31\x01"
+EXR_HEADER_BYTES = 1 << 16  # attributes before dataWindow are small (channel lists, compression, ...)
 INSTALL_HINT = "this OpenCV build has no OpenEXR; install the OpenEXR package: pip install OpenEXR"
 
 
@@ -42,9 +46,8 @@ def _single_or_rgb(channels: dict, path) -> np.ndarray:
 
 def read_exr(path) -> np.ndarray:
     """float32 (H, W) or (H, W, 3) RGB. Raises InputError kind "unreadable_depth" if the file can't be read."""
-    path = Path(path)
-    if not path.is_file():
-        raise InputError("EXR file not found", path=path, kind="missing_depth")
+    path = input_file(path, what="EXR file", missing_kind="missing_depth")
+    check_pixels(exr_size(path), path=path, what="EXR image")
     if _cv2_handles_exr(path, write=False):
         import cv2
 
@@ -81,15 +84,35 @@ def write_exr(path, array: np.ndarray) -> None:
         exr.write(str(path))
 
 
-def exr_size(path) -> tuple[int, int] | None:
-    """(H, W) from the EXR header via the OpenEXR package; None when that package is not installed."""
+def exr_size(path) -> tuple[int, int]:
+    """(H, W) of the data window in the first header of an EXR file, parsed here from the attribute list
+    (name, type, size, value; a null byte ends it): no pixels are read, no library is needed.
+
+    Raises InputError kind "unreadable_depth" when the header is not an EXR header with a dataWindow.
+    """
+    path = Path(path)
     try:
-        import OpenEXR
-    except ImportError:
-        return None
-    try:
-        with OpenEXR.File(str(path), header_only=True) as exr:
-            (x0, y0), (x1, y1) = exr.header()["dataWindow"]
-    except (RuntimeError, OSError) as err:
+        with open(path, "rb") as handle:
+            head = handle.read(EXR_HEADER_BYTES)
+    except OSError as err:
         raise InputError(f"EXR header could not be read: {err}", path=path, kind="unreadable_depth") from None
-    return int(y1 - y0 + 1), int(x1 - x0 + 1)
+    if not head.startswith(EXR_MAGIC):
+        raise InputError("not an EXR file (unknown header)", path=path, kind="unreadable_depth")
+    at = 8  # magic and version
+    while at < len(head) and head[at] != 0:
+        name_end = head.find(b"\0", at)
+        type_end = head.find(b"\0", name_end + 1)
+        if name_end < 0 or type_end < 0 or type_end + 5 > len(head):
+            break
+        (size,) = struct.unpack("<i", head[type_end + 1:type_end + 5])
+        value = head[type_end + 5:type_end + 5 + size]
+        if head[at:name_end] == b"dataWindow" and head[name_end + 1:type_end] == b"box2i" and len(value) == 16:
+            x0, y0, x1, y1 = struct.unpack("<4i", value)
+            if x1 >= x0 and y1 >= y0:
+                return y1 - y0 + 1, x1 - x0 + 1
+            break
+        if size < 0:
+            break
+        at = type_end + 5 + size
+    raise InputError("EXR header holds no valid dataWindow", path=path, kind="unreadable_depth",
+                     hint="the file is damaged or incomplete; export it again")

@@ -6,12 +6,14 @@
     <root>/moge/<stem>/                             (optional MoGe-2 folder: depth, mask, normals, fov)
     <root>/segmentation/                            (optional; see SegmentationFolder)
     <root>/cameras.json                             ({stem: {"K": [[...]], "pose": [[...]] optional}})
-    <root>/pairs.txt                                (optional; "stem_i stem_j [overlap]" a line)
+    <root>/pairs.txt                                (optional; "stem_i stem_j [overlap]" a line, a name with
+                                                     spaces in double quotes)
 Files are matched by stem; depth/ and normals/ win over moge/, cameras.json over moge's fov.json.
 """
 from __future__ import annotations
 
-import json
+import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -21,8 +23,15 @@ from . import moge
 from .images import image_size
 from .indexing import IMAGE_SUFFIXES, IndexResult, add_checked
 from .input_config import InputConfig
+from .jsonfile import read_json
 from .manifest import SampleRecord
+from .policy import InputPolicy, applied, input_file
 from .segmentation import SegmentationFolder
+
+CAMERAS_FILE = "cameras.json"
+CAMERAS_HINT = 'expected {stem: {"K": [[3x3]], "pose": [[4x4]] (optional)}}'
+PAIRS_FILE = "pairs.txt"
+PAIR_FIELD = re.compile(r'"([^"]*)"(?=\s|$)|(\S+)')
 
 DEPTH_SUFFIXES = {".h5": "h5", ".npy": "npy", ".npz": "npz", ".exr": "exr", ".png": "png16"}
 NORMAL_SUFFIXES = {".npy": "npy", ".npz": "npz", ".png": "png"}
@@ -31,37 +40,52 @@ NORMAL_SUFFIXES = {".npy": "npy", ".npz": "npz", ".png": "png"}
 def _first_existing(folder: Path, stem: str, suffixes: dict) -> tuple[Path, str] | None:
     for suffix, fmt in suffixes.items():
         path = folder / f"{stem}{suffix}"
-        if path.is_file():
+        if path.exists():  # a FIFO or folder by that name is found too, and refused by the checks
             return path, fmt
     return None
 
 
 def _read_cameras(root: Path) -> dict:
-    path = root / "cameras.json"
-    if not path.is_file():
+    """cameras.json as {stem: entry}; entries are checked per stem (_camera), so one bad entry costs one sample."""
+    path = root / CAMERAS_FILE
+    if not os.path.lexists(path):
         return {}
-    try:
-        cameras = json.loads(path.read_text())
-    except json.JSONDecodeError as err:
-        raise ConfigError(f"{path}: not valid JSON ({err.msg})") from None
-    if not isinstance(cameras, dict) or not all(isinstance(v, dict) and "K" in v for v in cameras.values()):
-        raise ConfigError(f"{path}: expected {{stem: {{'K': [[3x3]], 'pose': [[4x4]] (optional)}}}}")
+    cameras = read_json(path, what=CAMERAS_FILE, kind="bad_cameras", missing_kind="bad_cameras", error=ConfigError,
+                        hint=CAMERAS_HINT)
+    if not isinstance(cameras, dict):
+        raise ConfigError(f"expected an object {{stem: camera}}, got {type(cameras).__name__}", path=path,
+                          kind="bad_cameras", hint=CAMERAS_HINT)
     return cameras
 
 
+def _camera(cameras: dict, stem: str, root: Path) -> dict:
+    entry = cameras.get(stem, {})
+    if not isinstance(entry, dict):
+        raise InputError(f"entry {stem!r} is a {type(entry).__name__}, not an object", path=root / CAMERAS_FILE,
+                         kind="bad_intrinsics", hint=CAMERAS_HINT)
+    return entry
+
+
+def _pair_fields(line: str) -> list[str]:
+    """Whitespace-separated fields; a field may be double-quoted to hold spaces ("my image")."""
+    return [quoted if quoted or plain == "" else plain for quoted, plain in PAIR_FIELD.findall(line)]
+
+
 def _read_pair_lines(root: Path) -> list[tuple[str, str, float]]:
-    path = root / "pairs.txt"
-    if not path.is_file():
+    path = root / PAIRS_FILE
+    if not os.path.lexists(path):
         return []
+    input_file(path, what=PAIRS_FILE, missing_kind="bad_pairs")
     pairs = []
-    for number, line in enumerate(path.read_text().splitlines(), start=1):
-        fields = line.split()
+    for number, line in enumerate(path.read_text(encoding="utf-8", errors="replace").splitlines(), start=1):
+        fields = _pair_fields(line)
         if not fields or fields[0].startswith("#"):
             continue
         try:
             pairs.append((fields[0], fields[1], float(fields[2]) if len(fields) > 2 else 1.0))
         except (IndexError, ValueError):
-            raise ConfigError(f"{path}: line {number}: expected 'stem_i stem_j [overlap]'") from None
+            raise ConfigError(f"line {number}: expected 'stem_i stem_j [overlap]'", path=path,
+                              hint='write a name with spaces in double quotes: "my image" other 0.5') from None
     return pairs
 
 
@@ -78,7 +102,7 @@ def _record(root: Path, image: Path, cameras: dict, segmentation: SegmentationFo
     normals = _first_existing(root / "normals", stem, NORMAL_SUFFIXES)
     if normals is None and (moge_dir / moge.NORMAL_FILE).is_file():
         normals = moge_dir, "moge"
-    camera = cameras.get(stem, {})
+    camera = _camera(cameras, stem, root)
     K = camera.get("K")
     if K is None and (moge_dir / moge.FOV_FILE).is_file():
         K = moge.read_fov_K(moge_dir, image_size(image))
@@ -89,9 +113,14 @@ def _record(root: Path, image: Path, cameras: dict, segmentation: SegmentationFo
         segmentation=segmentation.entry(stem), source={"folder": rel(image.parent)})
 
 
-def index_folder(root, *, seg_index_base: int | None = None) -> IndexResult:
-    """Index `root` laid out as in this module's docstring into records, pairs and problems."""
-    root = Path(root)
+def index_folder(root, *, seg_index_base: int | None = None, policy: InputPolicy | None = None) -> IndexResult:
+    """Index `root` laid out as in this module's docstring into records, pairs and problems. Files must be
+    regular files inside root within policy's pixel limit (labelgen.io.policy; default InputPolicy())."""
+    with applied(policy, root):
+        return _index_folder(Path(root), seg_index_base)
+
+
+def _index_folder(root: Path, seg_index_base: int | None) -> IndexResult:
     images_dir = root / "images"
     if not images_dir.is_dir():
         raise ConfigError(f"no images/ folder under {root}", hint="see `labelgen index folder --help` for the layout")
@@ -126,4 +155,4 @@ class FolderInput(InputConfig):
 
 def index_folder_input(cfg: FolderInput, out_dir: Path) -> tuple[Path, IndexResult]:
     root = Path(cfg.root)
-    return root, index_folder(root, seg_index_base=cfg.seg_index_base)
+    return root, index_folder(root, seg_index_base=cfg.seg_index_base, policy=cfg.policy())

@@ -1,13 +1,16 @@
 """Image files: full decode to RGB uint8, and the size from the file header alone (for cheap indexing)."""
 from __future__ import annotations
 
+import io
 import struct
-from pathlib import Path
+import warnings
 
 import cv2
 import numpy as np
+from PIL import Image, UnidentifiedImageError
 
 from ..errors import InputError
+from .policy import check_pixels, input_file
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 JPEG_SOI = b"\xff\xd8"
@@ -16,14 +19,12 @@ JPEG_SOF_MARKERS = frozenset(range(0xC0, 0xD0)) - {0xC4, 0xC8, 0xCC}
 JPEG_STANDALONE_MARKERS = frozenset(range(0xD0, 0xDA)) | {0x01}
 
 
+MISSING_HINT = "check the data root and the manifest's relative paths"
+DAMAGED_HINT = "the file is damaged or incomplete; download or export it again"
+
+
 def _unreadable(path, message: str) -> InputError:
-    return InputError(message, path=path, kind="unreadable_image",
-                      hint="the file is damaged or incomplete; download or export it again")
-
-
-def _missing(path) -> InputError:
-    return InputError("image file not found", path=path, kind="missing_image",
-                      hint="check the data root and the manifest's relative paths")
+    return InputError(message, path=path, kind="unreadable_image", hint=DAMAGED_HINT)
 
 
 def _jpeg_size(handle) -> tuple[int, int] | None:
@@ -57,31 +58,56 @@ def _jpeg_size(handle) -> tuple[int, int] | None:
         handle.seek(length - 2, 1)
 
 
+def _jpeg_png_size(handle) -> tuple[int, int] | None:
+    """(H, W) from the PNG IHDR or the JPEG SOF of an open file positioned at its start; None for another
+    format or a header without a valid frame size."""
+    head = handle.read(24)
+    if head.startswith(PNG_SIGNATURE) and len(head) == 24 and head[12:16] == b"IHDR":
+        width, height = struct.unpack(">II", head[16:24])
+        size = (height, width)
+    elif head.startswith(JPEG_SOI):
+        handle.seek(2)
+        size = _jpeg_size(handle)
+    else:
+        return None
+    return size if size is not None and min(size) > 0 else None
+
+
 def image_size(path) -> tuple[int, int]:
     """(H, W) of a JPEG or PNG read from its header only (JPEG SOF / PNG IHDR), without decoding pixels.
 
-    Raises InputError kind "missing_image" or "unreadable_image".
+    Raises InputError kind "missing_image", "unreadable_image", "not_a_file" or "outside_root".
     """
-    path = Path(path)
+    path = input_file(path, what="image file", missing_kind="missing_image", hint=MISSING_HINT)
     try:
-        handle = path.open("rb")
-    except FileNotFoundError:
-        raise _missing(path) from None
+        with path.open("rb") as handle:
+            if not handle.read(8).startswith((PNG_SIGNATURE, JPEG_SOI)):
+                raise _unreadable(path, "not a JPEG or PNG file (unknown header)")
+            handle.seek(0)
+            size = _jpeg_png_size(handle)
     except OSError as err:
         raise _unreadable(path, f"cannot open image: {err}") from None
-    with handle:
-        head = handle.read(24)
-        if head.startswith(PNG_SIGNATURE) and len(head) == 24 and head[12:16] == b"IHDR":
-            width, height = struct.unpack(">II", head[16:24])
-            size = (height, width)
-        elif head.startswith(JPEG_SOI):
-            handle.seek(2)
-            size = _jpeg_size(handle)
-        else:
-            raise _unreadable(path, "not a JPEG or PNG file (unknown header)")
-    if size is None or min(size) <= 0:
+    if size is None:
         raise _unreadable(path, "image header holds no valid frame size")
     return size
+
+
+def _header_size(data: bytes, path) -> tuple[int, int] | None:
+    """(H, W) of encoded image bytes from the header alone: JPEG / PNG parsed here, other formats through
+    Pillow's lazy open (which reads no pixels); None when neither knows the format."""
+    if data.startswith((PNG_SIGNATURE, JPEG_SOI)):
+        return _jpeg_png_size(io.BytesIO(data))
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            with Image.open(io.BytesIO(data)) as image:
+                width, height = image.size
+    except Image.DecompressionBombError as err:
+        raise InputError(f"image is larger than Pillow's decompression-bomb limit: {err}", path=path,
+                         kind="too_many_pixels") from None
+    except (OSError, UnidentifiedImageError, ValueError):
+        return None
+    return height, width
 
 
 def _is_complete(data: bytes) -> bool:
@@ -94,24 +120,42 @@ def _is_complete(data: bytes) -> bool:
     return True
 
 
+def decode_image(path, flags: int, *, what: str, missing_kind: str, unreadable_kind: str) -> np.ndarray:
+    """cv2.imdecode(bytes of `path`, flags), the file checked first (input_file) and its header size against
+    the pixel limit; decoding bytes, unlike cv2.imread, prints no OpenCV warnings on bad files.
+
+    Raises InputError kinds `missing_kind`, `unreadable_kind` (undecodable or truncated), "too_many_pixels",
+    "not_a_file", "outside_root".
+    """
+    path = input_file(path, what=what, missing_kind=missing_kind, hint=MISSING_HINT)
+    try:
+        data = path.read_bytes()
+    except OSError as err:
+        raise InputError(f"cannot read {what}: {err}", path=path, kind=unreadable_kind) from None
+    size = _header_size(data, path)
+    if size is not None:
+        check_pixels(size, path=path, what=what)
+    if not _is_complete(data):
+        raise InputError(f"{what} is truncated (no end-of-image marker)", path=path, kind=unreadable_kind,
+                         hint=DAMAGED_HINT)
+    array = cv2.imdecode(np.frombuffer(data, np.uint8), flags) if data else None
+    if array is None or array.size == 0:
+        raise InputError(f"{what} could not be decoded", path=path, kind=unreadable_kind, hint=DAMAGED_HINT)
+    if size is not None and array.shape[:2] != size:
+        raise InputError(f"decoded size {array.shape[:2]} differs from the header size {size}", path=path,
+                         kind=unreadable_kind, hint=DAMAGED_HINT)
+    return array
+
+
 def read_image(path) -> np.ndarray:
     """Decode an image file to RGB uint8 (H, W, 3), on the file's stored pixel grid (EXIF orientation ignored,
     as the intrinsics of SfM models refer to the stored grid).
 
-    Raises InputError kind "missing_image", or "unreadable_image" for corrupt or truncated files.
+    Raises InputError kind "missing_image", "unreadable_image" for corrupt or truncated files, or as
+    decode_image.
     """
-    path = Path(path)
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise _missing(path) from None
-    except OSError as err:
-        raise _unreadable(path, f"cannot read image: {err}") from None
-    if not _is_complete(data):
-        raise _unreadable(path, "image file is truncated (no end-of-image marker)")
-    bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION)
-    if bgr is None or bgr.ndim != 3 or bgr.size == 0:
+    bgr = decode_image(path, cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION, what="image file",
+                       missing_kind="missing_image", unreadable_kind="unreadable_image")
+    if bgr.ndim != 3:
         raise _unreadable(path, "image could not be decoded")
-    if data.startswith((JPEG_SOI, PNG_SIGNATURE)) and image_size(path) != bgr.shape[:2]:
-        raise _unreadable(path, f"decoded size {bgr.shape[:2]} differs from the header size {image_size(path)}")
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)

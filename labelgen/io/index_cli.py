@@ -3,9 +3,11 @@ from __future__ import annotations
 
 import argparse
 
+from ..errors import ConfigError
 from .folder import index_folder
 from .indexing import IndexResult
 from .megadepth import MEGADEPTH1500_TEST_SCENES, index_megadepth
+from .policy import DEFAULT_MAX_PIXELS, InputPolicy
 
 MEGADEPTH_HELP = """\
 Layout: ROOT/phoenix/S6/zl548/MegaDepth_v1/<scene>/dense*/{imgs/<stem>.jpg, depths/<stem>.h5}.
@@ -18,7 +20,8 @@ Layout (matched by file stem): ROOT/images/<stem>.jpg|png; ROOT/depth/<stem>.h5|
 optional ROOT/normals/<stem>.npy|npz|png (MoGe-encoded), ROOT/moge/<stem>/ (MoGe-2 output folder),
 ROOT/segmentation/ (COCO panoptic <stem>.png + one .json; detectron2 <stem>.npz + vocabulary.txt; semantic
 <stem>.png + vocabulary.txt with --seg-index-base), ROOT/cameras.json {stem: {"K": [[..]], "pose": [[..]]}},
-ROOT/pairs.txt ("stem_i stem_j [overlap]")."""
+ROOT/pairs.txt ("stem_i stem_j [overlap]"; a name with spaces in double quotes).
+Every file must resolve inside ROOT (symlinks included) unless --allow-outside-root."""
 
 
 def _scene_list(text: str) -> list[str]:
@@ -47,6 +50,7 @@ def register(subparsers) -> None:
     megadepth.add_argument("--allow-missing-depth", action="store_true",
                            help="keep images without a depth map (evaluation manifests, e.g. MegaDepth-1500)")
     megadepth.add_argument("--out", required=True, help="manifest to write, FILE.jsonl")
+    _policy_arguments(megadepth)
     megadepth.set_defaults(func=_run_megadepth)
 
     folder = kinds.add_parser("folder", help="index your own folder of images + depth", description=FOLDER_HELP,
@@ -55,19 +59,34 @@ def register(subparsers) -> None:
     folder.add_argument("--seg-index-base", type=int, choices=(0, 1),
                         help="index base of semantic label PNGs (ADE20K SceneParsing: 1)")
     folder.add_argument("--out", required=True, help="manifest to write, FILE.jsonl")
+    _policy_arguments(folder)
     folder.set_defaults(func=_run_folder)
+
+
+def _policy_arguments(parser) -> None:
+    parser.add_argument("--max-pixels", type=int, default=DEFAULT_MAX_PIXELS,
+                        help=f"largest H x W of any input file, read from its header (default {DEFAULT_MAX_PIXELS})")
+    parser.add_argument("--allow-outside-root", action="store_true",
+                        help="also read files that resolve outside --root (data symlinked in on purpose)")
+
+
+def _policy(args) -> InputPolicy:
+    if args.max_pixels < 1:
+        raise ConfigError(f"--max-pixels must be >= 1, got {args.max_pixels}")
+    return InputPolicy(allow_outside_root=args.allow_outside_root, max_pixels=args.max_pixels)
 
 
 def _run_megadepth(args) -> int:
     result = index_megadepth(args.root, scene_info=args.scene_info, scenes=args.scenes,
                              exclude_test=args.exclude_test, trust_pickle=args.trust_pickle, moge=args.moge,
                              segmentation=args.segmentation, seg_index_base=args.seg_index_base,
-                             min_overlap=args.min_overlap, require_depth=not args.allow_missing_depth)
+                             min_overlap=args.min_overlap, require_depth=not args.allow_missing_depth,
+                             policy=_policy(args))
     return _report(result, args.out)
 
 
 def _run_folder(args) -> int:
-    return _report(index_folder(args.root, seg_index_base=args.seg_index_base), args.out)
+    return _report(index_folder(args.root, seg_index_base=args.seg_index_base, policy=_policy(args)), args.out)
 
 
 def _report(result: IndexResult, out) -> int:

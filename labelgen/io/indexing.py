@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import logging
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -12,7 +13,10 @@ from ..errors import InputError
 from .depth import depth_size
 from .grid import check_aspect, validate_K, validate_pose
 from .images import image_size
-from .manifest import SampleRecord, pairs_path, problems_path, write_manifest, write_pairs
+from .manifest import SampleRecord, pairs_path, problems_path, valid_overlap, write_manifest, write_pairs
+from .policy import check_pixels, input_file
+
+log = logging.getLogger("labelgen.io")
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
 
@@ -33,11 +37,15 @@ class IndexResult:
         return dict(sorted(Counter(problem["kind"] for problem in self.problems).items()))
 
     def keep_pairs_between_records(self) -> None:
-        """Drop pairs that name a sample which is not a record, and repeated pairs (either order)."""
+        """Drop pairs that name a sample which is not a record, and repeated pairs (either order); a pair
+        whose overlap is not a fraction in [0, 1] (NaN, negative, above 1) is dropped as a "bad_pair" problem."""
         names, seen, kept = {record.name for record in self.records}, set(), []
         for i, j, overlap in self.pairs:
             key = frozenset((i, j))
-            if i in names and j in names and i != j and key not in seen:
+            if not valid_overlap(overlap):
+                self.add_problem(InputError(f"pair {i} - {j} has overlap {overlap}, not a fraction in [0, 1]",
+                                            kind="bad_pair", hint="fix the pair list's overlap values"))
+            elif i in names and j in names and i != j and key not in seen:
                 seen.add(key)
                 kept.append((i, j, overlap))
         self.pairs = kept
@@ -59,6 +67,7 @@ def check_record(root: Path, record: SampleRecord, *,
     Returns K float64 (3, 3) and pose float64 (4, 4) or None."""
     image_path = root / record.image
     image_hw = image_size(image_path)
+    check_pixels(image_hw, path=image_path, what="image")
     if record.depth is None and require_depth:
         raise InputError(f"no depth map found for {record.name}", path=image_path, kind="missing_depth",
                          hint="some MegaDepth images have no depth; such samples are left out")
@@ -66,17 +75,22 @@ def check_record(root: Path, record: SampleRecord, *,
         depth_path = root / record.depth
         depth_hw = depth_size(depth_path, record.depth_format)
         if depth_hw is not None:
+            check_pixels(depth_hw, path=depth_path, what="depth")
             check_aspect(depth_hw, image_hw, path=depth_path, what="depth")
     aux = [(record.normals, "normal map", "missing_normals"),
            (record.segmentation, "segmentation", "missing_segmentation")]
     for entry, what, missing_kind in aux:
         if entry is None:
             continue
-        path = root / entry["path"]
-        if not path.exists():
-            raise InputError(f"{what} not found", path=path, kind=missing_kind)
+        folder = entry.get("format") == "moge"
+        path = input_file(root / entry["path"], what=what, missing_kind=missing_kind, folder=folder)
+        for key in ("json", "vocabulary"):
+            if key in entry:
+                input_file(root / entry[key], what=f"{what} {key}", missing_kind=missing_kind)
         if path.suffix.lower() == ".png":
-            check_aspect(image_size(path), image_hw, path=path, what=what)
+            size = image_size(path)
+            check_pixels(size, path=path, what=what)
+            check_aspect(size, image_hw, path=path, what=what)
     if record.K is None:
         raise InputError(f"no intrinsics for {record.name}", path=image_path, kind="no_intrinsics",
                          hint="labels from depth need K: give a scene_info (MegaDepth), cameras.json or fov.json")
@@ -92,12 +106,18 @@ def check_record(root: Path, record: SampleRecord, *,
 
 def add_checked(result: IndexResult, root: Path, record: SampleRecord, *, require_depth: bool = True) -> None:
     """Append `record` (K and pose as float64 arrays) to the result if it passes check_record, else log
-    its problem. Without require_depth, a depth path naming no file is dropped from the record."""
+    its problem. Without require_depth, a depth path naming no file is dropped from the record. An unforeseen
+    error is the sample's problem too ("internal_error", traceback logged): one odd file never stops the index."""
     if not require_depth and record.depth is not None and not (root / record.depth).is_file():
         record.depth = record.depth_format = None
     try:
         record.K, record.pose = check_record(root, record, require_depth=require_depth)
     except InputError as err:
         result.add_problem(err, record.name)
+    except Exception as err:  # recorded with its traceback, the index goes on
+        log.exception("unexpected error while checking %s", record.name)
+        result.add_problem(InputError(f"{type(err).__name__}: {err}", path=root / record.image,
+                                      kind="internal_error", hint="a labelgen bug or an unforeseen input; "
+                                                                  "see the traceback logged above"), record.name)
     else:
         result.records.append(record)

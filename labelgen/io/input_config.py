@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Literal
 
 from .indexing import IndexResult
+from .policy import DEFAULT_MAX_PIXELS, InputPolicy
 
 
 @dataclass(frozen=True)
@@ -23,6 +24,12 @@ class InputConfig:
     manifest: str | None = None
     min_overlap: float = 0.1            # scene_info / pairs.txt pairs with overlap <= this are not kept
     normals: Literal["given", "depth"] = "given"   # depth: always compute normals from depth
+    allow_outside_root: bool = False    # read files that resolve outside the data root (symlinked in on purpose)
+    max_pixels: int = DEFAULT_MAX_PIXELS  # largest H x W of any input file, read from its header before decoding
+
+    def policy(self) -> InputPolicy:
+        """Which input files the run reads (labelgen.io.policy)."""
+        return InputPolicy(allow_outside_root=self.allow_outside_root, max_pixels=self.max_pixels)
 
     @classmethod
     def config_variant(cls, data: dict, where: str) -> type:

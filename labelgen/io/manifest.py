@@ -6,6 +6,7 @@ relative to the data root given at run time. The pairs file `<stem>.pairs.jsonl`
 from __future__ import annotations
 
 import json
+import math
 import os
 import tempfile
 from dataclasses import dataclass, field
@@ -16,7 +17,9 @@ import numpy as np
 from ..errors import InputError
 from .depth import DEPTH_FORMATS
 from .grid import validate_K, validate_pose
+from .jsonfile import parse_json
 from .normals import NORMAL_FORMATS
+from .policy import regular_file
 from .segmentation import SEGMENTATION_FORMATS
 
 REQUIRED_KEYS = ("name", "image", "K")
@@ -104,17 +107,19 @@ def _check_entry(entry, key: str, required: dict, fail) -> None:
 
 def _read_lines(path: Path):
     """(line number, parsed JSON) for each non-blank line; InputError on a missing file or bad JSON."""
+    regular_file(path, what="file", missing_kind="missing_manifest")
     try:
         text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError("file not found", path=path, kind="missing_manifest") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise InputError(f"cannot read: {err}", path=path, kind="bad_manifest") from None
     for number, line in enumerate(text.splitlines(), start=1):
-        if not line.strip():
-            continue
-        try:
-            yield number, json.loads(line)
-        except json.JSONDecodeError as err:
-            raise InputError(f"line {number}: not valid JSON ({err.msg})", path=path, kind="bad_manifest") from None
+        if line.strip():
+            yield number, parse_json(line, path=path, where=f"line {number}", kind="bad_manifest")
+
+
+def valid_overlap(overlap) -> bool:
+    """A pair overlap is a finite fraction in [0, 1]."""
+    return isinstance(overlap, (int, float)) and math.isfinite(overlap) and 0.0 <= overlap <= 1.0
 
 
 def read_manifest(path) -> list[SampleRecord]:
@@ -143,6 +148,9 @@ def read_pairs(path) -> list[tuple[str, str, float]]:
                              kind="bad_manifest") from None
         if not (isinstance(i, str) and isinstance(j, str)):
             raise InputError(f"line {number}: 'i' and 'j' must be sample names", path=path, kind="bad_manifest")
+        if not valid_overlap(overlap):
+            raise InputError(f"line {number}: overlap {overlap} is not a fraction in [0, 1]", path=path,
+                             kind="bad_manifest")
         pairs.append((i, j, overlap))
     return pairs
 

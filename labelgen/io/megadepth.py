@@ -10,6 +10,7 @@ from ..errors import ConfigError, InputError
 from .indexing import IMAGE_SUFFIXES, IndexResult, add_checked
 from .input_config import InputConfig
 from .manifest import SampleRecord
+from .policy import InputPolicy, applied
 from .scene_info import SceneInfo, load_scene_info, scene_of
 from .segmentation import SegmentationFolder
 
@@ -124,7 +125,8 @@ def _walk_records(tree: _Tree, keep):
 
 def index_megadepth(root, *, scene_info=None, scenes=None, exclude_test: bool = False, trust_pickle: bool = False,
                     moge=None, segmentation=None, seg_index_base: int | None = None,
-                    min_overlap: float = 0.0, require_depth: bool = True) -> IndexResult:
+                    min_overlap: float = 0.0, require_depth: bool = True,
+                    policy: InputPolicy | None = None) -> IndexResult:
     """Index a MegaDepth v1 tree under `root` into records, pairs and problems.
 
     scene_info: a folder (or one file) of D2-Net / LoFTR npz indices, relative to root or absolute; they give
@@ -134,14 +136,31 @@ def index_megadepth(root, *, scene_info=None, scenes=None, exclude_test: bool = 
     folders (see SegmentationFolder). Both relative to root or absolute, inside root.
     require_depth=False keeps samples whose depth map is absent (for evaluation: LoFTR's MegaDepth-1500 test
     download holds images only).
+    Files must be regular files inside root within policy's pixel limit (labelgen.io.policy).
     """
     root = Path(root)
     if not root.is_dir():
         raise ConfigError(f"data root {root} is not a folder")
-    tree, keep, result = _Tree(root), _scene_filter(scenes, exclude_test), IndexResult()
-    moge_dir = None if moge is None else (Path(moge) if Path(moge).is_absolute() else root / moge)
-    seg_root = None if segmentation is None else (
-        Path(segmentation) if Path(segmentation).is_absolute() else root / segmentation)
+    with applied(policy, root):
+        return _index(root, scene_info, keep=_scene_filter(scenes, exclude_test), trust_pickle=trust_pickle,
+                      moge_dir=_folder_in(root, moge, "moge"), seg_root=_folder_in(root, segmentation, "segmentation"),
+                      seg_index_base=seg_index_base, min_overlap=min_overlap, require_depth=require_depth)
+
+
+def _folder_in(root: Path, folder, key: str) -> Path | None:
+    """input.moge / input.segmentation as a path under root (records hold paths relative to root)."""
+    if folder is None:
+        return None
+    path = Path(folder) if Path(folder).is_absolute() else root / folder
+    if not path.is_relative_to(root):
+        raise ConfigError(f"input.{key} {path} lies outside the data root {root}",
+                          hint="give a folder inside the data root, relative to it")
+    return path
+
+
+def _index(root: Path, scene_info, *, keep, trust_pickle: bool, moge_dir: Path | None, seg_root: Path | None,
+           seg_index_base: int | None, min_overlap: float, require_depth: bool) -> IndexResult:
+    tree, result = _Tree(root), IndexResult()
     seg_folders: dict[str, SegmentationFolder] = {}
 
     def extras_for(record: SampleRecord, scene: str) -> SampleRecord:
@@ -208,4 +227,5 @@ def index_megadepth_input(cfg: MegaDepthInput, out_dir: Path) -> tuple[Path, Ind
     root = Path(cfg.root)
     return root, index_megadepth(root, scene_info=cfg.scene_info, scenes=cfg.scenes, exclude_test=cfg.exclude_test,
                                  trust_pickle=cfg.trust_pickle, moge=cfg.moge, segmentation=cfg.segmentation,
-                                 seg_index_base=cfg.seg_index_base, min_overlap=cfg.min_overlap)
+                                 seg_index_base=cfg.seg_index_base, min_overlap=cfg.min_overlap,
+                                 policy=cfg.policy())

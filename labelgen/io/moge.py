@@ -5,7 +5,6 @@ OpenCV, so the file's channel order is BGR.
 """
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -14,6 +13,9 @@ import numpy as np
 
 from ..errors import InputError, ShapeError
 from . import exr
+from .images import decode_image
+from .jsonfile import read_json
+from .policy import input_file, optional_input_file
 
 DEPTH_FILE = "depth.exr"
 MASK_FILE = "mask.png"
@@ -25,18 +27,16 @@ MIN_NORMAL_NORM = 0.5  # decoded vectors shorter than this are MoGe's "no normal
 
 def read_moge_mask(folder) -> np.ndarray | None:
     """mask.png as bool (H, W) (True = valid), or None when the folder has no mask."""
-    path = Path(folder) / MASK_FILE
-    if not path.is_file():
+    path = optional_input_file(Path(folder) / MASK_FILE, what="MoGe mask", missing_kind="missing_mask")
+    if path is None:
         return None
-    mask = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-    if mask is None:
-        raise InputError("cannot decode MoGe mask", path=path, kind="unreadable_mask")
-    return mask > 127
+    return decode_image(path, cv2.IMREAD_GRAYSCALE, what="MoGe mask", missing_kind="missing_mask",
+                        unreadable_kind="unreadable_mask") > 127
 
 
 def read_moge_depth(folder) -> np.ndarray:
     """depth.exr as float32 (H, W) metres with pixels outside mask.png set to 0 (inf/NaN are left to the caller)."""
-    folder = Path(folder)
+    folder = input_file(folder, what="MoGe folder", missing_kind="missing_depth", folder=True)
     depth = exr.read_exr(folder / DEPTH_FILE)
     if depth.ndim == 3:
         depth = depth[..., 0]
@@ -66,18 +66,14 @@ def unit_normals(normals: np.ndarray) -> np.ndarray:
 
 def read_normal_png(path) -> np.ndarray:
     """A MoGe-encoded normal PNG -> float32 (H, W, 3) unit normals, (0, 0, 0) where invalid."""
-    path = Path(path)
-    if not path.is_file():
-        raise InputError("normal map not found", path=path, kind="missing_normals")
-    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if bgr is None:
-        raise InputError("cannot decode normal PNG", path=path, kind="unreadable_normals")
+    bgr = decode_image(path, cv2.IMREAD_COLOR, what="normal map", missing_kind="missing_normals",
+                       unreadable_kind="unreadable_normals")
     return decode_moge_normal(bgr)
 
 
 def read_moge_normals(folder) -> np.ndarray:
     """normal.png of a MoGe folder, zeroed outside mask.png."""
-    folder = Path(folder)
+    folder = input_file(folder, what="MoGe folder", missing_kind="missing_normals", folder=True)
     normals = read_normal_png(folder / NORMAL_FILE)
     mask = read_moge_mask(folder)
     if mask is not None:
@@ -118,11 +114,9 @@ def read_fov_K(folder, image_hw: tuple[int, int]) -> np.ndarray:
     """K at the image size `image_hw` from the folder's fov.json; InputError kind "no_intrinsics" or
     "bad_intrinsics"."""
     path = Path(folder) / FOV_FILE
-    if not path.is_file():
-        raise InputError("MoGe fov.json not found", path=path, kind="no_intrinsics",
-                         hint="run `moge infer --maps` again, or give K in cameras.json")
+    fov = read_json(path, what="MoGe fov.json", kind="bad_intrinsics", missing_kind="no_intrinsics",
+                    hint="run `moge infer --maps` again, or give K in cameras.json")
     try:
-        fov = json.loads(path.read_text())
         fov_x, fov_y = float(fov["fov_x"]), float(fov["fov_y"])
     except (ValueError, KeyError, TypeError) as err:
         raise InputError(f"fov.json must hold numbers fov_x and fov_y in degrees ({err})", path=path,

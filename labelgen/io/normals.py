@@ -25,8 +25,10 @@ def read_normals(path, normal_format: str) -> np.ndarray:
         return moge.read_normal_png(path)
     if normal_format in ("npy", "npz"):
         data = read_array(path, names=("normal", "normals"), what="normals")
-        if data.ndim != 3 or data.shape[2] != 3 or not np.issubdtype(data.dtype, np.number):
-            raise ShapeError(f"normals must be a numeric H x W x 3 array, got {data.dtype} {data.shape}", path=path)
+        real = np.issubdtype(data.dtype, np.integer) or np.issubdtype(data.dtype, np.floating)
+        if data.ndim != 3 or data.shape[2] != 3 or not real:
+            raise ShapeError(f"normals must be an H x W x 3 array of real numbers, got {data.dtype} {data.shape}",
+                             path=path)
         return moge.unit_normals(data)
     raise InputError(f"unknown normals format {normal_format!r}; use one of {list(NORMAL_FORMATS)}", path=path,
                      kind="bad_manifest")

@@ -13,6 +13,7 @@ from .grid import resample_to_grid, validate_K, validate_pose
 from .images import read_image
 from .manifest import SampleRecord
 from .normals import read_normals
+from .policy import InputPolicy, applied
 
 
 @dataclass(eq=False)
@@ -34,36 +35,43 @@ class RawSample:
     sources: dict = field(default_factory=dict)
 
 
-def load_sample(record: SampleRecord, root, *, taxonomy=None, spec: LabelSpec | None = None) -> RawSample:
+def load_sample(record: SampleRecord, root, *, taxonomy=None, spec: LabelSpec | None = None,
+                policy: InputPolicy | None = None) -> RawSample:
     """Read the image, depth, optional normals and segmentation of `record`, paths relative to `root`.
 
     Auxiliary maps of another size are resampled to the image grid by nearest neighbour (aspect mismatch
-    above 1 % is an error). Raises InputError with a `kind` for every bad input.
+    above 1 % is an error). Every file must be a regular file inside `root` with at most policy.max_pixels
+    pixels (labelgen.io.policy; default InputPolicy()). Raises InputError with a `kind` for every bad input.
     `taxonomy` defaults to labelgen.taxonomy.default_taxonomy(), `spec` to LabelSpec().
     """
-    root = Path(root)
+    with applied(policy, root):
+        return _load(record, Path(root), taxonomy, spec)
+
+
+def _load(record: SampleRecord, root: Path, taxonomy, spec: LabelSpec | None) -> RawSample:
     spec = spec or LabelSpec()
-    image_path = (root / record.image).resolve()
+    # paths are read as written (root / entry): the readers' checks see a symlink as such, not its target
+    image_path = root / record.image
     image = read_image(image_path)
     image_hw = image.shape[:2]
-    sources = {"image": str(image_path)}
+    sources = {"image": str(image_path.resolve())}
     K = validate_K(record.K, path=image_path, where=f"K of {record.name}")
     pose = validate_pose(record.pose, path=image_path, where=f"pose of {record.name}")
 
     if record.depth is None:
         raise InputError(f"sample {record.name} has no depth input", path=image_path, kind="missing_depth",
                          hint="labels need a depth map; give 'depth' in the manifest")
-    depth_path = (root / record.depth).resolve()
+    depth_path = root / record.depth
     depth = read_depth(depth_path, record.depth_format)
     depth = sanitize_depth(resample_to_grid(depth, image_hw, path=depth_path, what="depth"), path=depth_path)
-    sources["depth"] = str(depth_path)
+    sources["depth"] = str(depth_path.resolve())
 
     normals = None
     if record.normals is not None:
-        normals_path = (root / record.normals["path"]).resolve()
+        normals_path = root / record.normals["path"]
         normals = resample_to_grid(read_normals(normals_path, record.normals["format"]), image_hw,
                                    path=normals_path, what="normal map")
-        sources["normals"] = str(normals_path)
+        sources["normals"] = str(normals_path.resolve())
 
     classes, unmapped = None, {}
     if record.segmentation is not None:

@@ -9,6 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from .manifest import valid_overlap
+from .policy import regular_file
 
 COMMON_KEYS = ("image_paths", "depth_paths", "intrinsics", "poses")
 PICKLE_RISK = ("scene_info npz files store object arrays, which numpy can only load by unpickling, and a pickle "
@@ -37,6 +39,7 @@ def scene_of(path) -> str:
 
 
 def _open(path: Path, trust_pickle: bool):
+    regular_file(path, what="scene_info file", missing_kind="missing_scene_info")
     if not zipfile.is_zipfile(path):  # else np.load would take any other file for a pickle
         kind = "unreadable_scene_info" if path.is_file() else "missing_scene_info"
         raise InputError("not an npz (zip) file", path=path, kind=kind)
@@ -109,4 +112,9 @@ def load_scene_info(path, *, trust_pickle: bool = False, min_overlap: float = 0.
                          kind="bad_scene_info")
     if any(not (0 <= i < n and 0 <= j < n) for i, j, _ in pairs):
         raise InputError(f"pairs index images outside 0..{n - 1}", path=path, kind="bad_scene_info")
+    bad = [(i, j, overlap) for i, j, overlap in pairs if not valid_overlap(overlap)]
+    if bad:
+        raise InputError(f"{len(bad)} pair overlap(s) outside [0, 1], e.g. images {bad[0][0]}, {bad[0][1]}: "
+                         f"{bad[0][2]}", path=path, kind="bad_scene_info",
+                         hint="an overlap is the fraction of shared points; regenerate the scene index")
     return SceneInfo(path=path, layout=layout, pairs=pairs, **lists)

@@ -31,9 +31,12 @@ from PIL import Image, UnidentifiedImageError
 from ..errors import ConfigError, InputError, ShapeError
 from ..spec import IGNORE_CLASS
 from ..taxonomy.vocabulary import read_vocabulary
+from .arrays import ZIP_MAGIC, array_header, grid_shape
 from .grid import resample_to_grid
+from .images import decode_image, image_size
+from .jsonfile import read_json
+from .policy import check_pixels, input_file
 
-ZIP_MAGIC = b"PK\x03\x04"
 VOCABULARY_FILE = "vocabulary.txt"
 
 
@@ -113,10 +116,13 @@ def _compact(ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _existing(path: Path, what: str) -> Path:
-    if not path.is_file():
-        raise InputError(f"{what} not found", path=path, kind="missing_segmentation",
-                         hint="check the data root and the manifest's segmentation paths")
-    return path
+    return input_file(path, what=what, missing_kind="missing_segmentation",
+                      hint="check the data root and the manifest's segmentation paths")
+
+
+def _decode_png(path: Path, flags: int, what: str) -> np.ndarray:
+    return decode_image(path, flags, what=what, missing_kind="missing_segmentation",
+                        unreadable_kind="unreadable_segmentation")
 
 
 def _unreadable(path: Path, message: str, hint: str | None = None) -> InputError:
@@ -135,14 +141,13 @@ def _label_map(array: np.ndarray, path: Path, what: str) -> np.ndarray:
 class _CocoPanoptic:
     annotations: dict[str, list[list[dict]]]   # PNG file name -> segments_info of each annotation naming it
     categories: dict[int, str]
+    broken: dict[str | None, list[str]]          # PNG file name (None: none readable) -> its malformed entries
 
 
 def _read_coco_panoptic(seg: dict, root: Path, **_) -> _Labels:
     png = _existing(root / seg["path"], "panoptic PNG")
     json_path = _existing(root / seg["json"], "panoptic JSON")
-    bgr = cv2.imread(str(png), cv2.IMREAD_UNCHANGED)
-    if bgr is None:
-        raise _unreadable(png, "panoptic PNG could not be decoded")
+    bgr = _decode_png(png, cv2.IMREAD_UNCHANGED, "panoptic PNG")
     if bgr.dtype != np.uint8 or bgr.ndim != 3 or bgr.shape[2] not in (3, 4):
         raise _unreadable(png, f"panoptic PNG must be 8-bit RGB, got {bgr.dtype} {bgr.shape}",
                           hint="COCO panoptic PNGs encode id = R + 256 G + 256^2 B")
@@ -152,41 +157,74 @@ def _read_coco_panoptic(seg: dict, root: Path, **_) -> _Labels:
 
     stat = json_path.stat()
     coco = _coco_panoptic_json(str(json_path.resolve()), stat.st_mtime_ns, stat.st_size)
+    if coco.broken.get(png.name):
+        raise InputError(f"the annotation of {png.name} is malformed: {'; '.join(coco.broken[png.name][:3])}",
+                         path=json_path, kind="bad_segmentation_json",
+                         hint="segments_info entries need integer id and category_id")
     matches = coco.annotations.get(png.name, [])
     if len(matches) != 1:
-        raise InputError(f"{len(matches)} annotations have file_name {png.name!r} (need exactly one)",
+        unnamed = coco.broken.get(None, [])
+        raise InputError(f"{len(matches)} annotations have file_name {png.name!r} (need exactly one)"
+                         + (f"; {len(unnamed)} annotation(s) have no readable file_name, e.g. {unnamed[0]}"
+                            if unnamed else ""),
                          path=json_path, kind="missing_annotation",
                          hint="the JSON must list this PNG once under annotations[*].file_name")
     names = {}
     for segment in matches[0]:
         category = segment["category_id"]
         if category not in coco.categories:
-            raise InputError(f"segment {segment['id']} of {png.name} has category_id {category}, absent from "
-                             f"categories", path=json_path, kind="unknown_category")
+            raise InputError(f"annotations[{segment['annotation']}] ({png.name}): segment {segment['id']} has "
+                             f"category_id {category}, absent from categories", path=json_path,
+                             kind="unknown_category")
         names[segment["id"]] = coco.categories[category]
     return _Labels(ids, names, 0, png, "unknown_segment",
                    f"the PNG holds segment ids missing from segments_info of {png.name} in {json_path.name}")
 
 
+def _panoptic_segments(annotation, number: int) -> list[dict]:
+    """segments_info of annotations[number] as [{"id", "category_id", "annotation"}]; TypeError or ValueError
+    naming the entry that is not an object with integer id and category_id."""
+    if not isinstance(annotation, dict) or not isinstance(annotation.get("segments_info"), list):
+        raise TypeError(f"annotations[{number}] lacks a segments_info list")
+    segments = []
+    for k, segment in enumerate(annotation["segments_info"]):
+        try:
+            segments.append({"id": int(segment["id"]), "category_id": int(segment["category_id"]),
+                             "annotation": number})
+        except (KeyError, TypeError, ValueError) as err:
+            raise ValueError(f"annotations[{number}].segments_info[{k}]: {type(err).__name__} {err} in "
+                             f"{json.dumps(segment)[:80]}") from None
+    return segments
+
+
 @functools.lru_cache(maxsize=4)
 def _coco_panoptic_json(path: str, mtime_ns: int, size: int) -> _CocoPanoptic:
-    """Parsed panoptic JSON, cached: thousands of PNGs share one file. (mtime, size) key out stale copies."""
+    """Parsed panoptic JSON, cached: thousands of PNGs share one file. (mtime, size) key out stale copies.
+    A malformed annotation fails only the PNG it names (recorded in `broken`), not the whole file."""
+    data = read_json(path, what="panoptic JSON", kind="bad_segmentation_json", missing_kind="missing_segmentation")
     try:
-        with open(path, encoding="utf-8") as f:
-            data = json.load(f)
         categories = {int(c["id"]): str(c["name"]) for c in data["categories"]}
-        annotations = defaultdict(list)
-        for annotation in data["annotations"]:
-            segments = [{"id": int(s["id"]), "category_id": int(s["category_id"])}
-                        for s in annotation["segments_info"]]
-            annotations[Path(annotation["file_name"]).name].append(segments)
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise InputError(f"unreadable panoptic JSON: {err}", path=path, kind="bad_segmentation_json") from None
+        entries = data["annotations"]
+        if not isinstance(entries, list):
+            raise TypeError("'annotations' is not a list")
     except (KeyError, TypeError, ValueError) as err:
         raise InputError(f"panoptic JSON lacks or mistypes {err}", path=path, kind="bad_segmentation_json",
                          hint="needs categories[*].{id,name} and annotations[*].{file_name,segments_info[*].{id,"
                               "category_id}}") from None
-    return _CocoPanoptic(dict(annotations), categories)
+    annotations, broken = defaultdict(list), defaultdict(list)
+    for number, annotation in enumerate(entries):
+        file_name = annotation.get("file_name") if isinstance(annotation, dict) else None
+        key = Path(file_name).name if isinstance(file_name, str) else None
+        try:
+            segments = _panoptic_segments(annotation, number)
+        except (TypeError, ValueError) as err:
+            broken[key].append(str(err))
+            continue
+        if key is None:
+            broken[None].append(f"annotations[{number}]")
+        else:
+            annotations[key].append(segments)
+    return _CocoPanoptic(dict(annotations), categories, dict(broken))
 
 
 # --- detectron2 npz -----------------------------------------------------------------------------------
@@ -196,6 +234,8 @@ def _read_detectron2(seg: dict, root: Path, *, trust_pickle: bool) -> _Labels:
     with open(npz, "rb") as f:
         if f.read(4) != ZIP_MAGIC:   # else np.load would try to unpickle it, or blame pickling
             raise _unreadable(npz, "not an npz (zip) file", hint="write it with np.savez or np.savez_compressed")
+    _, shape, _ = array_header(npz, names=("panoptic_seg",), what="segmentation")
+    check_pixels(grid_shape(shape), path=npz, what="panoptic_seg")
     try:
         with np.load(npz, allow_pickle=trust_pickle) as data:
             missing = [k for k in ("panoptic_seg", "segments_info") if k not in data.files]
@@ -244,6 +284,11 @@ def _read_semantic(seg: dict, root: Path, **_) -> _Labels:
         raise InputError(f"index_base must be 0 or 1, got {base!r}", path=png, kind="bad_segmentation_entry",
                          hint="1: ADE20K SceneParsing (0 = void); 0: mmsegmentation/detectron2 (255 = void)")
     try:
+        size = image_size(png)
+    except InputError as err:
+        raise _unreadable(png, f"label PNG could not be decoded: {err.message}") from None
+    check_pixels(size, path=png, what="semantic label PNG")
+    try:
         with Image.open(png) as image:
             array = np.array(image)   # palette PNGs give their indices, not colours
     except (OSError, UnidentifiedImageError) as err:
@@ -265,7 +310,9 @@ def _read_semantic(seg: dict, root: Path, **_) -> _Labels:
 class SegmentationFolder:
     """Finds the segmentation of each image stem in one folder, in the format the folder's files reveal
     (each format's `detect`, tried in SEGMENTATION_FORMATS order). Folder-level facts the formats share:
-    its one panoptic JSON, its vocabulary.txt, the semantic-PNG index base given by the user."""
+    its one panoptic JSON, its vocabulary.txt, the semantic-PNG index base given by the user.
+    Files are found with exists(), not is_file(): a FIFO or folder by a detected name becomes an entry that
+    the index's checks refuse (not_a_file) instead of being silently ignored."""
 
     def __init__(self, folder: Path, root: Path, index_base: int | None = None):
         self.folder, self.root, self.index_base = folder, root, index_base
@@ -275,7 +322,7 @@ class SegmentationFolder:
                               hint="keep one panoptic JSON (annotations + categories) per folder")
         self.panoptic_json = jsons[0] if jsons else None
         vocabulary = folder / VOCABULARY_FILE
-        self.vocabulary = vocabulary if vocabulary.is_file() else None
+        self.vocabulary = vocabulary if vocabulary.exists() else None
 
     def rel(self, path: Path) -> str:
         return str(path.relative_to(self.root))
@@ -291,21 +338,21 @@ class SegmentationFolder:
 
 def _detect_coco_panoptic(folder: SegmentationFolder, stem: str) -> dict | None:
     png = folder.folder / f"{stem}.png"
-    if folder.panoptic_json is None or not png.is_file():
+    if folder.panoptic_json is None or not png.exists():
         return None
     return {"path": folder.rel(png), "json": folder.rel(folder.panoptic_json)}
 
 
 def _detect_detectron2(folder: SegmentationFolder, stem: str) -> dict | None:
     npz = folder.folder / f"{stem}.npz"
-    if folder.vocabulary is None or not npz.is_file():
+    if folder.vocabulary is None or not npz.exists():
         return None
     return {"path": folder.rel(npz), "vocabulary": folder.rel(folder.vocabulary)}
 
 
 def _detect_semantic(folder: SegmentationFolder, stem: str) -> dict | None:
     png = folder.folder / f"{stem}.png"
-    if folder.vocabulary is None or not png.is_file():
+    if folder.vocabulary is None or not png.exists():
         return None
     if folder.index_base not in (0, 1):
         raise ConfigError(f"{folder.folder}: semantic label PNGs need their index base",

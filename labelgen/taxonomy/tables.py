@@ -12,6 +12,7 @@ from importlib import resources
 from pathlib import Path
 
 from ..errors import InputError
+from ..io.policy import regular_file
 from ..spec import CLASS_NAMES
 
 PACKAGE_TABLES = ("ade20k150", "coco_panoptic133")   # lower priority last
@@ -65,6 +66,7 @@ def read_keywords(path) -> dict[str, int]:
 
 
 def _read_rows(path: Path, required: tuple[str, ...]):
+    regular_file(path, what="taxonomy table", missing_kind="missing_file")  # a FIFO would block the open
     try:
         with open(path, newline="", encoding="utf-8") as f:
             reader = csv.DictReader(f)

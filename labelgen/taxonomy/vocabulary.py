@@ -6,19 +6,16 @@ Trailing blank lines are ignored; a blank line between entries is an error (it w
 """
 from __future__ import annotations
 
-from pathlib import Path
-
 from ..errors import InputError
+from ..io.policy import regular_file
 from .names import strip_id_prefix
 
 
 def read_vocabulary(path) -> list[str]:
     """Entries of the vocabulary file at `path` (index = position); InputError if missing or malformed."""
-    path = Path(path)
+    path = regular_file(path, what="vocabulary file", missing_kind="missing_file")  # a FIFO would block the read
     try:
         text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError("vocabulary file not found", path=path, kind="missing_file") from None
     except (OSError, UnicodeDecodeError) as err:
         raise InputError(f"unreadable vocabulary: {err}", path=path, kind="bad_vocabulary",
                          hint="a UTF-8 text file, one category a line") from None
