@@ -38,6 +38,10 @@ def main(argv: list[str] | None = None) -> int:
     except LabelgenError as err:
         print(f"labelgen {args.command}: error: {err}", file=sys.stderr)
         return 2
+    except OSError as err:  # a file system refusal, not a bug: one line naming the path (other errors trace back)
+        where = f"{err.filename}: " if err.filename else ""
+        print(f"labelgen {args.command}: error: {where}{err.strerror or err}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

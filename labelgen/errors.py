@@ -55,3 +55,9 @@ class ConfigError(LabelgenError):
     """A recipe or command-line setting is unknown or invalid."""
 
     default_kind = "config"
+
+
+class OutputError(LabelgenError):
+    """The output folder cannot be written (read-only, full disk) or holds files labelgen cannot read."""
+
+    default_kind = "output"

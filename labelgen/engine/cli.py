@@ -14,7 +14,7 @@ def _run_overrides(args) -> dict:
         inputs["root"] = args.root
     if args.manifest:
         inputs["manifest"] = args.manifest
-    if args.shard_size:
+    if args.shard_size is not None:  # 0 too: validate() refuses it rather than the default replacing it
         output["shard_size"] = args.shard_size
     for key in ("limit", "workers", "device", "scheduler"):
         if getattr(args, key) is not None:
@@ -39,10 +39,11 @@ def _cmd_run(args) -> int:
     config = load_run_config(recipe, args.set, extra=_run_overrides(args))
     result = run(config, args.out, overwrite=args.overwrite, progress=not args.no_progress)
     report = result.report
+    left_out = [p for p in report["index_problems"] if p.get("name")]
     print(f"labelgen run: {report['samples_written']}/{report['samples_total']} samples in "
-          f"{report['num_shards']} shard(s), {len(report['failures'])} failure(s), "
-          f"{report['samples_per_s']:.2f} samples/s -> {result.out_dir}")
-    for failure in report["failures"][:10]:
+          f"{report['num_shards']} shard(s), {len(report['failures']) + len(left_out)} failure(s) "
+          f"({len(left_out)} left out at indexing), {report['samples_per_s']:.2f} samples/s -> {result.out_dir}")
+    for failure in [*left_out, *report["failures"]][:10]:
         print(f"  failed {failure.get('name') or failure.get('path')}: [{failure['kind']}] {failure['message']}")
     if not result.complete:
         print("labelgen run: some shards failed; rerun the same command to retry them", file=sys.stderr)

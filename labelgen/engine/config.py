@@ -76,16 +76,23 @@ class RunConfig:
         return to_plain(self)
 
     def output_fingerprint(self, provenance: dict) -> str:
-        """sha256 of what decides the shards' content: the config without engine settings and without where
-        the data lives (a shard's marker checks its sample names), plus `provenance` (taxonomy hash, versions)."""
-        data = self.to_dict()
-        del data["engine"]
-        data["input"] = {k: v for k, v in data["input"].items() if k not in ("root", "manifest")}
-        return hashlib.sha256(json.dumps({**data, **provenance}, sort_keys=True).encode()).hexdigest()
+        """sha256 of fingerprinted(self.to_dict(), provenance)."""
+        data = fingerprinted(self.to_dict(), provenance)
+        return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
+
+
+def fingerprinted(config: dict, provenance: dict) -> dict:
+    """What decides the shards' content: the config (RunConfig.to_dict()) without engine settings and without
+    where the data lives (a shard's marker checks its sample names), plus `provenance` (taxonomy hash, versions)."""
+    data = {k: v for k, v in config.items() if k != "engine"}
+    data["input"] = {k: v for k, v in data.get("input", {}).items() if k not in ("root", "manifest")}
+    return {**data, **provenance}
 
 
 def validate(config: RunConfig) -> RunConfig:
     checks = [
+        (config.input.max_pixels >= 1, "input.max_pixels must be >= 1"),
+        (0 <= config.input.min_overlap < 1, "input.min_overlap must be in [0, 1)"),
         (config.output.long_side is None or config.output.long_side >= 16, "output.long_side must be >= 16 or null"),
         (config.output.shard_size >= 1, "output.shard_size must be >= 1"),
         (90 <= config.output.jpeg_quality <= 100, "output.jpeg_quality must be in [90, 100] (the read contract)"),

@@ -1,13 +1,12 @@
 """`labelgen inspect`: a plain-text summary of a finished dataset."""
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
+from ..report.run_report import read_run_report
 from ..shards.reader import read_index
-from .stages.finalize import REPORT_FILE
 
 
 def _quantiles(histogram: dict, qs=(0.05, 0.25, 0.5, 0.75, 0.95)) -> list[float]:
@@ -23,8 +22,7 @@ def inspect_dataset(out_dir) -> str:
     """Samples, shards, bytes/sample, class fractions, stability quantiles, failures."""
     out_dir = Path(out_dir)
     index = read_index(out_dir)
-    report_path = out_dir / REPORT_FILE
-    report = json.loads(report_path.read_text()) if report_path.is_file() else {}
+    report = read_run_report(out_dir)
     total_bytes = sum(s["bytes"] for s in index["shards"])
     n = index["num_samples"]
     rows = [("dataset", str(out_dir)), ("samples", str(n)), ("shards", str(index["num_shards"])),
@@ -38,8 +36,10 @@ def inspect_dataset(out_dir) -> str:
         q = _quantiles(report["stability_histogram"])
         rows.append(("stability p5/25/50/75/95", " / ".join(f"{v:.2f}" for v in q)))
     failures = report.get("failures", [])
-    rows.append(("failures", str(len(failures))))
+    left_out = [p for p in report.get("index_problems", []) if p.get("name")]
+    rows.append(("failures", f"{len(failures) + len(left_out)} ({len(left_out)} left out at indexing)"))
     width = max(len(k) for k, _ in rows)
     lines = [f"{k:<{width}}  {v}" for k, v in rows]
-    lines += [f"  - {f.get('name') or f.get('path')}: [{f['kind']}] {f['message']}" for f in failures[:20]]
+    lines += [f"  - {f.get('name') or f.get('path')}: [{f['kind']}] {f['message']}"
+              for f in [*left_out, *failures][:20]]
     return "\n".join(lines)

@@ -1,12 +1,8 @@
 """`labelgen run`: index -> shard tasks (labels + pack) on dask -> finalize. Resumable and atomic."""
 from __future__ import annotations
 
-import contextlib
-import fcntl
 import hashlib
-import json
 import logging
-import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,22 +11,19 @@ from tqdm import tqdm
 
 from .._version import __version__
 from ..device import resolve_device
-from ..errors import ConfigError
 from ..report.html import write_report
 from ..shards.index import SHARDS_DIR, dataset_meta
-from ..shards.writer import TMP_MARK, write_json_atomic
-from ..spec import SPEC_VERSION
+from ..shards.writer import write_json_atomic
 from .config import RunConfig
+from .output_folder import exclusive, prepare_output, writing_into
 from .scheduler import GPU_RESOURCE, open_client, wants_gpu
-from .stages.finalize import REPORT_FILE, build_report, finalize
+from .stages.finalize import REPORT_FILE, build_report, finalize, misplaced_shards
 from .stages.index import index_inputs
 from .stages.labels import LabelStageConfig
 from .stages.pack import PackConfig, ShardTask, pack_shard, warm_up
 
 log = logging.getLogger("labelgen.engine")
-RUN_FILE = "run.json"
 LOG_FILE = "run.log"
-LOCK_FILE = ".lock"
 
 
 @dataclass
@@ -38,47 +31,6 @@ class RunResult:
     out_dir: Path
     report: dict
     complete: bool      # every shard written and index.json in place
-
-
-@contextlib.contextmanager
-def _exclusive(out_dir: Path):
-    """Hold OUT/.lock: a second run into the same folder fails at once instead of deleting our temp files.
-    The kernel drops the lock when the process dies, kill -9 included."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    with open(out_dir / LOCK_FILE, "w") as handle:
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise ConfigError("another labelgen run is writing into this folder", path=out_dir,
-                              hint="wait for it to finish, or choose another --out") from None
-        yield
-
-
-def _prepare_output(out_dir: Path, config: RunConfig, fingerprint: str, overwrite: bool) -> None:
-    """Refuse to mix a different config into old outputs; clear them with overwrite; drop stale temp files."""
-    run_file = out_dir / RUN_FILE
-    if run_file.is_file():
-        recorded = json.loads(run_file.read_text())
-        previous = recorded.get("fingerprint")
-        old_spec = recorded.get("config", {}).get("spec", {}).get("version", 1)
-        if old_spec != SPEC_VERSION and not overwrite:
-            raise ConfigError(f"this output folder was made with label spec version {old_spec}; this labelgen "
-                              f"writes version {SPEC_VERSION}, whose labels differ (pixel-centre intrinsics on "
-                              "resized grids, vehicles dynamic; docs/labels.md 'Changes from version 1'), so "
-                              "it cannot be resumed", path=out_dir, kind="spec_version",
-                              hint="relabel into a new --out, or pass --overwrite to replace it")
-        if previous != fingerprint and not overwrite:
-            raise ConfigError("this output folder holds a run made with a different configuration, taxonomy or "
-                              "labelgen version", path=out_dir,
-                              hint="use the same recipe and --set values to resume, another --out, or --overwrite")
-        if previous != fingerprint or overwrite:
-            for name in (SHARDS_DIR, "index.json", REPORT_FILE, "report.html"):
-                target = out_dir / name
-                shutil.rmtree(target) if target.is_dir() else target.unlink(missing_ok=True)
-    (out_dir / SHARDS_DIR).mkdir(parents=True, exist_ok=True)
-    for stale in [*out_dir.glob(f"*{TMP_MARK}*"), *(out_dir / SHARDS_DIR).glob(f"*{TMP_MARK}*")]:
-        stale.unlink()
-    write_json_atomic(run_file, {"fingerprint": fingerprint, "config": config.to_dict()})
 
 
 def _attach_log(out_dir: Path) -> logging.Handler:
@@ -95,11 +47,13 @@ def _tasks(config: RunConfig, indexed, out_dir: Path, meta: dict, device: str, f
         records = records[:config.engine.limit]
     labels = LabelStageConfig(spec=config.spec, long_side=config.output.long_side, keypoints=config.keypoints,
                               device=device, batch_size=config.engine.batch_size)
+    # every path a task carries is absolute: a worker of an external scheduler has another working directory
     pack = PackConfig(jpeg_quality=config.output.jpeg_quality, compression=config.output.compression,
-                      taxonomy_tables=tuple(config.semantics.tables))
+                      taxonomy_tables=tuple(str(Path(table).absolute()) for table in config.semantics.tables))
     size = config.output.shard_size
     return [ShardTask(shard_no=k, records=tuple(records[start:start + size]), root=str(indexed.root),
-                      out_dir=str(out_dir), meta=meta, fingerprint=fingerprint, labels=labels, pack=pack)
+                      out_dir=str(out_dir.absolute()), meta=meta, fingerprint=fingerprint, labels=labels, pack=pack,
+                      policy=config.input.policy())
             for k, start in enumerate(range(0, len(records), size))]
 
 
@@ -137,13 +91,15 @@ def run(config: RunConfig, out_dir, *, overwrite: bool = False, progress: bool =
     """Run a recipe into out_dir; a rerun of the same command resumes."""
     from ..taxonomy import load_taxonomy
 
-    out_dir = Path(out_dir)
+    out_dir = Path(out_dir).absolute()  # workers of an external scheduler have another working directory
     meta = dataset_meta(config.spec, config.to_dict(), load_taxonomy(config.semantics.tables).hash())
-    fingerprint = config.output_fingerprint({"taxonomy_hash": meta["taxonomy_hash"], "labelgen": __version__,
-                                             "spec_version": config.spec.version})
-    with _exclusive(out_dir):
-        _prepare_output(out_dir, config, fingerprint, overwrite)
-        handler = _attach_log(out_dir)
+    provenance = {"taxonomy_hash": meta["taxonomy_hash"], "labelgen": __version__,
+                  "spec_version": config.spec.version}
+    fingerprint = config.output_fingerprint(provenance)
+    with exclusive(out_dir):
+        prepare_output(out_dir, config, fingerprint, provenance, overwrite)
+        with writing_into(out_dir, "opening run.log"):
+            handler = _attach_log(out_dir)
         try:
             return _run(config, out_dir, meta, fingerprint, progress)
         finally:
@@ -165,13 +121,15 @@ def _run(config: RunConfig, out_dir: Path, meta: dict, fingerprint: str, progres
         client.run(warm_up)
         start_up_s = time.perf_counter() - start - index_s
         markers, shard_errors = _schedule(client, tasks, config, gpu, progress)
+    shard_errors += misplaced_shards(out_dir, markers)
     report = build_report(markers, indexed.result.problems, samples_total=sum(len(t.records) for t in tasks),
                           timings={"index_s": index_s, "start_up_s": start_up_s,
                                    "wall_s": time.perf_counter() - start},
                           meta=meta, scheduler=config.engine.scheduler, shard_errors=shard_errors)
-    if shard_errors:
-        write_json_atomic(out_dir / REPORT_FILE, report)
-        write_report(out_dir)
-        return RunResult(out_dir, report, complete=False)
-    finalize(out_dir, markers, indexed.result.pairs, meta, report)
+    with writing_into(out_dir, "writing the index and the report"):
+        if shard_errors:
+            write_json_atomic(out_dir / REPORT_FILE, report)
+            write_report(out_dir)
+            return RunResult(out_dir, report, complete=False)
+        finalize(out_dir, markers, indexed.result.pairs, meta, report)
     return RunResult(out_dir, report, complete=True)

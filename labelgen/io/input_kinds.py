@@ -2,6 +2,7 @@
 InputConfig with the keys it reads, an indexer (config, out_dir) -> (root, IndexResult), and one entry here."""
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from ..demo.kind import DemoInput, index_demo_input
@@ -17,7 +18,7 @@ def read_manifest_input(cfg: InputConfig, out_dir: Path) -> tuple[Path, IndexRes
     """An existing manifest (+ its .pairs.jsonl), paths relative to input.root or to the manifest's folder."""
     manifest = Path(cfg.manifest)
     root = Path(cfg.root) if cfg.root else manifest.parent
-    pairs = read_pairs(pairs_path(manifest)) if pairs_path(manifest).is_file() else []
+    pairs = read_pairs(pairs_path(manifest)) if os.path.lexists(pairs_path(manifest)) else []  # a FIFO is refused
     return root, IndexResult(records=read_manifest(manifest), pairs=pairs)
 
 

@@ -17,7 +17,7 @@ def read_run_report(out_dir) -> dict:
         return {}
     try:
         report = json.loads(path.read_text())
-    except (OSError, ValueError) as err:
+    except (OSError, ValueError, RecursionError) as err:
         raise SchemaError(f"report.json is unreadable: {err}", path=path, kind="bad_report",
                           hint="rerun `labelgen run` on the same output to rewrite it")
     if not isinstance(report, dict):

@@ -127,7 +127,7 @@ def fsync_dir(folder) -> None:
 
 
 def write_json_atomic(path, data) -> None:
-    """Write JSON via temp file + fsync + rename."""
+    """Write JSON via temp file + fsync + rename; a failed write (a full disk) leaves no temp file behind."""
     path = Path(path)
     tmp = path.with_name(f"{path.name}{TMP_MARK}{uuid.uuid4().hex[:12]}")
     try:

@@ -17,7 +17,11 @@ REPORT_FILE = "report.json"
 def build_report(markers: list[dict], index_problems: list[dict], *, samples_total: int, timings: dict,
                  meta: dict, scheduler: str, shard_errors: list[dict]) -> dict:
     """Aggregate the shards' markers into the run report (format in labelgen/report/). Throughput and
-    stage timings count only the shards built by this run, not those a resume found complete."""
+    stage timings count only the shards built by this run, not those a resume found complete.
+    samples_total: the samples handed to the shards; the report's samples_total adds those left out at
+    indexing (index problems that name a sample), so that written + failed = every sample the input named."""
+    left_out = sum(1 for problem in index_problems if problem.get("name"))
+    samples_total += left_out
     written = sum(len(m["samples"]) for m in markers)
     fresh = [m for m in markers if not m["resumed"]]
     class_pixels = dict.fromkeys(CLASS_KEYS.values(), 0)
@@ -40,6 +44,7 @@ def build_report(markers: list[dict], index_problems: list[dict], *, samples_tot
     wall = timings.get("wall_s", 0.0)
     return {
         "samples_total": samples_total, "samples_written": written, "samples_failed": samples_total - written,
+        "samples_left_out": left_out,
         "num_shards": len(markers), "failures": failures, "index_problems": index_problems,
         "class_pixels": class_pixels, "unmapped": dict(sorted(unmapped.items(), key=lambda kv: -kv[1])),
         "stability_histogram": {"edges": np.linspace(0, 1, STABILITY_BINS + 1).tolist(),
@@ -51,6 +56,23 @@ def build_report(markers: list[dict], index_problems: list[dict], *, samples_tot
         "device": ", ".join(sorted({m.get("device", "?") for m in markers})) or "-", "scheduler": scheduler,
         "config": meta["config"], "spec": meta["spec"],
     }
+
+
+def misplaced_shards(out_dir, markers: list[dict]) -> list[dict]:
+    """A shard error for each marker whose file is not at OUT/<file> with the size the worker recorded: a
+    worker that saw another OUT (another machine, a relative path) must not let the run report success."""
+    errors = []
+    for marker in markers:
+        path = Path(out_dir) / marker["file"]
+        size = path.stat().st_size if path.is_file() else None
+        if size != marker["bytes"]:
+            found = "absent" if size is None else f"{size} bytes, not {marker['bytes']}"
+            errors.append({"kind": "shard_missing", "error": "OutputError",
+                           "message": f"the worker reported shard {marker['shard']} written, but {path} is {found}",
+                           "path": str(path), "name": None, "shard": marker["shard"],
+                           "hint": "every worker must see the output folder at the same absolute path (a shared "
+                                   "filesystem); rerun to rewrite it"})
+    return errors
 
 
 def finalize(out_dir, markers: list[dict], pairs, meta: dict, report: dict) -> dict:

@@ -7,6 +7,7 @@ from pathlib import Path
 from ...io.indexing import IndexResult
 from ...io.input_config import InputConfig
 from ...io.input_kinds import input_kind, read_manifest_input
+from ..output_folder import writing_into
 
 MANIFEST_FILE = "manifest.jsonl"
 
@@ -28,5 +29,6 @@ def index_inputs(cfg: InputConfig, out_dir) -> Indexed:
         for record in result.records:
             record.normals = None
     if not cfg.manifest:  # a user's manifest is its own record; never overwrite it (it may live in OUT)
-        result.write(out_dir / MANIFEST_FILE)
+        with writing_into(out_dir, f"writing {MANIFEST_FILE}"):
+            result.write(out_dir / MANIFEST_FILE)
     return Indexed(root=root.resolve(), result=result)

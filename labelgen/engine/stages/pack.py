@@ -10,13 +10,14 @@ import json
 import logging
 import time
 import traceback
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from ...errors import LabelgenError
 from ...io.manifest import SampleRecord
+from ...io.policy import InputPolicy
 from ...io.sample import load_sample
 from ...shards.index import shard_filename
 from ...shards.writer import ShardWriter, file_sha256, write_json_atomic
@@ -45,6 +46,7 @@ class ShardTask:
     fingerprint: str
     labels: LabelStageConfig
     pack: PackConfig
+    policy: InputPolicy = field(default_factory=InputPolicy)   # which input files may be read (root, pixels)
 
 
 def marker_path(out_dir, shard_no: int) -> Path:
@@ -57,7 +59,7 @@ def completed_marker(task: ShardTask) -> dict | None:
     path = marker_path(task.out_dir, task.shard_no)
     try:
         marker = json.loads(path.read_text())
-    except (OSError, ValueError):
+    except (OSError, ValueError, RecursionError):  # absent or damaged: the shard is built again
         return None
     shard_file = Path(task.out_dir) / marker.get("file", "")
     names = [r["name"] for r in task.records]
@@ -141,7 +143,7 @@ def pack_shard(task: ShardTask) -> dict:
             for line in task.records[start:start + batch]:
                 try:
                     raws.append(load_sample(SampleRecord.from_json(line), root, taxonomy=taxonomy,
-                                            spec=task.labels.spec))
+                                            spec=task.labels.spec, policy=task.policy))
                 except Exception as err:  # noqa: BLE001 - recorded in the report, the shard goes on
                     failures.append(_failure(err, line, task.shard_no))
             t1 = time.perf_counter()

@@ -1,0 +1,138 @@
+"""The output folder of `labelgen run`: its lock, the check that old outputs there were made the same way
+(naming the config keys that differ), the start-up writes, and OSErrors on the way turned into an
+OutputError naming the folder (read-only, full disk) instead of a traceback."""
+from __future__ import annotations
+
+import contextlib
+import errno
+import fcntl
+import json
+import os
+import shutil
+from pathlib import Path
+
+from ..errors import ConfigError, OutputError
+from ..report.run_report import REPORT_HTML_FILE
+from ..shards.index import PAIRS_FILE, SHARDS_DIR
+from ..shards.reader import INDEX_FILE
+from ..shards.writer import TMP_MARK, write_json_atomic
+from ..spec import SPEC_VERSION
+from .config import RunConfig, fingerprinted
+from .stages.finalize import REPORT_FILE
+
+RUN_FILE = "run.json"
+LOCK_FILE = ".lock"
+OUTPUTS = (SHARDS_DIR, INDEX_FILE, PAIRS_FILE, REPORT_FILE, REPORT_HTML_FILE)   # what a changed config clears
+MAX_LISTED = 8
+NOT_RECORDED = "(not recorded)"
+
+
+def output_error(err: OSError, out_dir, doing: str) -> OutputError:
+    """An OSError met while `doing` something in out_dir as one OutputError naming the file and what to do."""
+    if err.errno in (errno.ENOSPC, errno.EDQUOT):
+        kind, hint = "disk_full", f"free space on the disk holding {out_dir}, then rerun (a rerun resumes)"
+    elif err.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
+        kind, hint = "output_not_writable", f"make {out_dir} writable, or choose another --out"
+    else:
+        kind, hint = "output_error", f"check {out_dir}, or choose another --out"
+    return OutputError(f"cannot write the output folder while {doing}: {err.strerror or err}",
+                       path=err.filename or out_dir, kind=kind, hint=hint)
+
+
+@contextlib.contextmanager
+def writing_into(out_dir, doing: str):
+    """Turn an OSError raised inside the block into output_error(err, out_dir, doing)."""
+    try:
+        yield
+    except OSError as err:
+        raise output_error(err, out_dir, doing) from None
+
+
+@contextlib.contextmanager
+def exclusive(out_dir: Path):
+    """Hold OUT/.lock: a second run into the same folder fails at once instead of deleting our temp files.
+    The kernel drops the lock when the process dies, kill -9 included."""
+    with contextlib.ExitStack() as stack:
+        with writing_into(out_dir, "creating it and its lock file"):
+            out_dir.mkdir(parents=True, exist_ok=True)
+            handle = stack.enter_context(open(out_dir / LOCK_FILE, "w"))
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise ConfigError("another labelgen run is writing into this folder", path=out_dir,
+                              hint="wait for it to finish, or choose another --out") from None
+        yield
+
+
+def _read_previous(run_file: Path) -> tuple[dict | None, str | None]:
+    """(run.json's content, None), (None, None) when there is none, or (None, why it is unreadable)."""
+    if not os.path.lexists(run_file):
+        return None, None
+    try:
+        document = json.loads(run_file.read_text(encoding="utf-8"))
+    except RecursionError:
+        return None, "nested too deeply to parse"
+    except (OSError, ValueError) as err:  # UnicodeDecodeError and JSONDecodeError are ValueErrors
+        return None, str(err)
+    if not isinstance(document, dict) or not isinstance(document.get("fingerprint"), str):
+        return None, "it holds no fingerprint"
+    return document, None
+
+
+def _flatten(tree, prefix: str = "") -> dict:
+    if not isinstance(tree, dict):
+        return {prefix: tree}
+    flat = {}
+    for key, value in tree.items():
+        flat.update(_flatten(value, f"{prefix}.{key}" if prefix else str(key)))
+    return flat
+
+
+def config_differences(previous: dict, current: dict) -> list[str]:
+    """'key: old -> new' for every fingerprinted key (labelgen.engine.config.fingerprinted) that differs between
+    a previous run.json and the current one (both as written by prepare_output)."""
+    old = _flatten(fingerprinted(previous.get("config") or {}, previous.get("provenance") or {}))
+    new = _flatten(fingerprinted(current["config"], current["provenance"]))
+    return [f"{key}: {json.dumps(old.get(key, NOT_RECORDED))} -> {json.dumps(new.get(key, NOT_RECORDED))}"
+            for key in sorted(set(old) | set(new)) if old.get(key, NOT_RECORDED) != new.get(key, NOT_RECORDED)]
+
+
+def _clear(out_dir: Path) -> None:
+    for name in OUTPUTS:
+        target = out_dir / name
+        shutil.rmtree(target) if target.is_dir() else target.unlink(missing_ok=True)
+
+
+def prepare_output(out_dir: Path, config: RunConfig, fingerprint: str, provenance: dict, overwrite: bool) -> None:
+    """Refuse to mix a different config into old outputs (naming what differs); clear them with overwrite;
+    drop stale temp files; write OUT/run.json. OSErrors become OutputError."""
+    run_file = out_dir / RUN_FILE
+    current = {"fingerprint": fingerprint, "config": config.to_dict(), "provenance": provenance}
+    with writing_into(out_dir, "reading run.json"):
+        previous, unreadable = _read_previous(run_file)
+    old_spec = (previous or {}).get("config", {}).get("spec", {}).get("version", 1)
+    if previous is not None and old_spec != SPEC_VERSION and not overwrite:
+        raise ConfigError(f"this output folder was made with label spec version {old_spec}; this labelgen "
+                          f"writes version {SPEC_VERSION}, whose labels differ (pixel-centre intrinsics on "
+                          "resized grids, vehicles dynamic; docs/labels.md 'Changes from version 1'), so "
+                          "it cannot be resumed", path=out_dir, kind="spec_version",
+                          hint="relabel into a new --out, or pass --overwrite to replace it")
+    if unreadable and not overwrite:
+        raise OutputError(f"{RUN_FILE} is unreadable ({unreadable}), so the outputs here cannot be matched to a "
+                          "configuration", path=run_file, kind="bad_run_file",
+                          hint="pass --overwrite to replace this folder's outputs, or choose another --out")
+    differs = previous is not None and previous["fingerprint"] != fingerprint
+    if differs and not overwrite:
+        changes = config_differences(previous, current)
+        listed = "; ".join(changes[:MAX_LISTED]) + (f"; and {len(changes) - MAX_LISTED} more"
+                                                    if len(changes) > MAX_LISTED else "")
+        raise ConfigError("this output folder holds a run made with a different configuration, taxonomy or "
+                          f"labelgen version ({listed or 'an older labelgen recorded no details'})", path=out_dir,
+                          hint="use the same recipe and --set values to resume, another --out, or --overwrite")
+    with writing_into(out_dir, "preparing it for this run"):
+        if unreadable or differs or (previous is not None and overwrite):
+            _clear(out_dir)
+        (out_dir / SHARDS_DIR).mkdir(parents=True, exist_ok=True)
+        for stale in [*out_dir.glob(f"*{TMP_MARK}*"), *(out_dir / SHARDS_DIR).glob(f"*{TMP_MARK}*")]:
+            stale.unlink()
+        write_json_atomic(run_file, current)
