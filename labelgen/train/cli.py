@@ -64,10 +64,11 @@ def _config(args):
 
 def run_train(args) -> int:
     from .data import PairDataset
-    from .loop import checkpoint_path, epoch_batches, train
+    from .loop import checkpoint_path, epoch_batches, seed_everything, train
     from .model import GESS
 
     config = _config(args)
+    seed_everything(config.train.seed)  # before the model is built: its initial weights come from the seed
     if not args.resume and checkpoint_path(args.run_dir).exists():
         raise ConfigError("the run directory already holds a checkpoint", path=args.run_dir,
                           hint="pass --resume to continue it, or choose a new --run-dir")

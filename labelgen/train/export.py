@@ -27,23 +27,41 @@ def load_model(checkpoint: str | Path, device: str | torch.device = "cpu") -> GE
     return model.to(device).eval()
 
 
-def list_images(images: str | Path) -> list[tuple[str, Path]]:
-    """(name, path) of every image under a folder (name = path relative to it), or of every line of a
-    text list (name = the line; relative lines are relative to the list's folder)."""
+def list_images(images: str | Path) -> list[tuple[str, Path, str | None]]:
+    """(name, path, where) of every image under a folder (name = path relative to it, where = None), or of
+    every line of a text list (name = the line, where = "line N of LIST"). A relative line is resolved against
+    the list's folder, not the working directory; blank lines and lines starting with # are skipped."""
     images = Path(images)
     if images.is_dir():
         found = sorted(p for p in images.rglob("*") if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file())
-        listed = [(p.relative_to(images).as_posix(), p) for p in found]
+        listed = [(p.relative_to(images).as_posix(), p, None) for p in found]
     elif images.is_file():
-        lines = [line.strip() for line in images.read_text().splitlines()]
-        listed = [(line, Path(line) if Path(line).is_absolute() else images.parent / line)
-                  for line in lines if line and not line.startswith("#")]
+        try:
+            text = images.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as err:
+            raise InputError(f"cannot read the image list: {err}", path=images, kind="missing_input") from None
+        lines = [(number, line.strip()) for number, line in enumerate(text.splitlines(), start=1)]
+        listed = [(line, Path(line) if Path(line).is_absolute() else images.parent / line,
+                   f"line {number} of {images.name}") for number, line in lines if line and not line.startswith("#")]
     else:
         raise InputError("no such image folder or list", path=images, kind="missing_input")
     if not listed:
         raise InputError("no images found", path=images, hint=f"looked for {', '.join(IMAGE_SUFFIXES)}",
                          kind="missing_input")
     return listed
+
+
+def _read_listed(item: tuple[str, Path, str | None], long_side: int | None) -> torch.Tensor:
+    """read_image of a list_images entry; a file a list line names but that is missing is "missing_input"
+    naming the line."""
+    _, path, where = item
+    try:
+        return read_image(path, long_side)
+    except InputError as err:
+        if err.kind != "missing_image" or where is None:
+            raise
+        raise InputError(f"{where}: image not found", path=path, kind="missing_input",
+                         hint="a relative line is resolved against the list's folder") from None
 
 
 def read_rgb(path: Path, long_side: int | None = None) -> tuple[np.ndarray, tuple[int, int]]:
@@ -151,9 +169,9 @@ def export_features(checkpoint: str | Path, images: str | Path, out: str | Path,
     with h5py.File(out, "w") as h5:
         h5.attrs.update({"format": FORMAT, "checkpoint": str(checkpoint), "top_k": top_k, "nms": nms,
                          "long_side": long_side or 0, "descriptor_dim": model.config.descriptor_dim})
-        results = extract_images(model, listed, lambda item: read_image(item[1], long_side),
+        results = extract_images(model, listed, lambda item: _read_listed(item, long_side),
                                  batch_size=batch_size, top_k=top_k, nms=nms)
-        for (name, _), features in tqdm(results, total=len(listed), desc="export", disable=not progress):
+        for (name, _, _), features in tqdm(results, total=len(listed), desc="export", disable=not progress):
             if isinstance(features, InputError):
                 skipped.append(features.to_record())
                 print(f"labelgen export-features: skipped: {features}", file=sys.stderr)

@@ -5,6 +5,9 @@ import csv
 import json
 from pathlib import Path
 
+from ..errors import InputError
+from ..io.jsonfile import read_json
+
 
 class LossLog:
     """Rows {"step", "epoch", "lr", <loss terms>..., "total"}; `load(step)` restores a resumed run's rows."""
@@ -21,7 +24,10 @@ class LossLog:
     def load(self, up_to_step: int) -> None:
         """Reload the rows a resumed run already logged, keeping those with step <= up_to_step."""
         path = self.run_dir / self.JSON
-        rows = json.loads(path.read_text()) if path.is_file() else []
+        rows = read_json(path, what=self.JSON, kind="bad_loss_log", missing_kind="bad_loss_log") if path.is_file() else []
+        if not (isinstance(rows, list) and all(isinstance(r, dict) and isinstance(r.get("step"), int) for r in rows)):
+            raise InputError("not a list of loss rows with a step each", path=path, kind="bad_loss_log",
+                             hint="delete it to start the log afresh from the checkpoint's step")
         self.rows = [r for r in rows if r["step"] <= up_to_step]
 
     def write(self) -> None:

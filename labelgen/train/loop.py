@@ -69,6 +69,18 @@ def _named_data_errors(batches: Iterable[dict]):
         yield batch
 
 
+def seed_everything(seed: int) -> None:
+    """Seed torch's CPU and CUDA generators, numpy's and Python's global ones. torch picks a random seed at
+    import, so without this a model built before training starts from different weights on every run."""
+    import random
+
+    import numpy as np
+
+    torch.manual_seed(seed)
+    np.random.seed(seed % 2**32)
+    random.seed(seed)
+
+
 def _to_device(batch, device):
     if isinstance(batch, dict):
         return {k: _to_device(v, device) for k, v in batch.items()}
@@ -123,7 +135,7 @@ def train(model: nn.Module, batches: Iterable[dict] | EpochSource, config: Confi
         _set_rng_state(state["rng"])
         log.load(step)
     else:
-        torch.manual_seed(config.train.seed)
+        seed_everything(config.train.seed)
 
     def save() -> None:
         save_checkpoint(checkpoint_path(run_dir), {
