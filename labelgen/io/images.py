@@ -141,7 +141,9 @@ def decode_image(path, flags: int, *, what: str, missing_kind: str, unreadable_k
     array = cv2.imdecode(np.frombuffer(data, np.uint8), flags) if data else None
     if array is None or array.size == 0:
         raise InputError(f"{what} could not be decoded", path=path, kind=unreadable_kind, hint=DAMAGED_HINT)
-    if size is not None and array.shape[:2] != size:
+    if size is None:  # a format whose header neither we nor Pillow read (Radiance HDR, PFM): checked late
+        check_pixels(array.shape[:2], path=path, what=what)
+    elif array.shape[:2] != size:
         raise InputError(f"decoded size {array.shape[:2]} differs from the header size {size}", path=path,
                          kind=unreadable_kind, hint=DAMAGED_HINT)
     return array
