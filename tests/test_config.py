@@ -43,3 +43,21 @@ def test_input_kind_picks_the_config_class():
     assert type(load_run_config(None, ["input.kind=demo"]).input) is DemoInput
     with pytest.raises(ConfigError, match="not one of"):
         load_run_config(None, ["input.kind=folder", "input.root=/d", "input.seg_index_base=2"])
+
+
+@pytest.mark.parametrize("item", ["output.long_side=[", "a.b={x: [1}", "a.b=" + "[" * 5000])
+def test_a_set_value_yaml_cannot_parse_is_a_config_error_naming_the_key(item):
+    with pytest.raises(ConfigError) as err:
+        parse_overrides([item])
+    assert item.split("=")[0] in err.value.message and err.value.kind == "bad_value"
+
+
+def test_recipes_that_are_deep_or_not_files(tmp_path):
+    from labelgen.config import read_yaml
+
+    (tmp_path / "deep.yaml").write_text("a: " + "[" * 5000 + "]" * 5000 + "\n")
+    with pytest.raises(ConfigError, match="nested too deeply"):
+        read_yaml(tmp_path / "deep.yaml")
+    (tmp_path / "dir.yaml").mkdir()
+    with pytest.raises(ConfigError, match="regular file"):
+        read_yaml(tmp_path / "dir.yaml")

@@ -76,3 +76,32 @@ def test_non_finite_depth_is_invalid_and_all_invalid_is_an_error():
     with pytest.raises(InputError) as err:
         sanitize_depth(np.full((2, 2), np.nan, np.float32), path="x")
     assert err.value.kind == "no_valid_depth"
+
+
+@pytest.mark.parametrize("shape", [(1, 1, 16, 24), (1, 16, 24), (16, 24, 1)])
+def test_singleton_axes_around_a_depth_grid_are_dropped(tmp_path, shape):
+    np.save(tmp_path / "d.npy", DEPTH.reshape(shape))
+    assert depth_size(tmp_path / "d.npy", "npy") == (16, 24)
+    np.testing.assert_array_equal(read_depth(tmp_path / "d.npy", "npy"), DEPTH)
+
+
+@pytest.mark.parametrize("array, words", [
+    (DEPTH.astype(np.complex64), "real numbers"),
+    (np.stack([DEPTH, DEPTH]), "H x W"),
+])
+def test_complex_or_stacked_depth_is_refused_at_index_and_read_time(tmp_path, array, words):
+    np.save(tmp_path / "d.npy", array)
+    for call in (lambda: depth_size(tmp_path / "d.npy", "npy"), lambda: read_depth(tmp_path / "d.npy", "npy")):
+        with pytest.raises(InputError) as err:
+            call()
+        assert err.value.kind == "bad_shape" and words in err.value.message
+
+
+@pytest.mark.parametrize("name", ["d.npy", "d.npz"])
+def test_empty_array_files_are_unreadable_not_a_crash(tmp_path, name):
+    (tmp_path / name).write_bytes(b"")
+    fmt = name.rsplit(".", 1)[1]
+    for call in (lambda: depth_size(tmp_path / name, fmt), lambda: read_depth(tmp_path / name, fmt)):
+        with pytest.raises(InputError) as err:
+            call()
+        assert err.value.kind == "unreadable_depth"

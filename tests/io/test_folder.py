@@ -1,4 +1,5 @@
 import json
+import os
 
 import cv2
 import numpy as np
@@ -8,6 +9,7 @@ from labelgen.errors import ConfigError
 from labelgen.io.exr import write_exr
 from labelgen.io.folder import index_folder
 from labelgen.io.moge import encode_moge_normal_png, fov_to_K
+from labelgen.io.policy import InputPolicy
 
 from .conftest import K_for, write_h5, write_jpg
 
@@ -69,3 +71,38 @@ def test_bad_camera_and_no_images(folder_root, tmp_path_factory):
     assert {p["name"]: p["kind"] for p in result.problems}["b"] == "no_intrinsics"
     with pytest.raises(ConfigError):
         index_folder(tmp_path_factory.mktemp("empty"))
+
+
+def test_a_bad_camera_entry_costs_only_its_sample(folder_root):
+    (folder_root / "cameras.json").write_text(json.dumps({"a": {"pose": np.eye(4).tolist()}, "b": [1, 2]}))
+    problems = {p["name"]: p for p in index_folder(folder_root).problems}
+    assert problems["a"]["kind"] == "no_intrinsics" and "a" in problems["a"]["message"]
+    assert problems["b"]["kind"] == "bad_intrinsics" and "'b'" in problems["b"]["message"]
+    (folder_root / "cameras.json").write_text("[" * 100_000)
+    with pytest.raises(ConfigError, match="nested too deeply") as err:
+        index_folder(folder_root)
+    assert err.value.path.endswith("cameras.json")
+
+
+def test_pairs_txt_quoted_names_and_bad_overlaps(folder_root):
+    (folder_root / "pairs.txt").write_text('"a" b 0.5\na c nan\nb c 1.5\nc a -0.1\n"unclosed b\n')
+    result = index_folder(folder_root)
+    assert result.pairs == [("a", "b", 0.5)]
+    assert sorted(p["message"].split(" has ")[0] for p in result.problems if p["kind"] == "bad_pair") == \
+        ["pair a - c", "pair b - c", "pair c - a"]
+    (folder_root / "pairs.txt").write_text("a b c d\n")
+    with pytest.raises(ConfigError, match="line 1") as err:
+        index_folder(folder_root)
+    assert "double quotes" in err.value.hint
+
+
+def test_fifos_and_outside_links_are_problems_of_their_sample(folder_root, tmp_path_factory):
+    outside = tmp_path_factory.mktemp("outside")
+    write_jpg(outside / "x.jpg", HW)
+    (folder_root / "images" / "e.jpg").symlink_to(outside / "x.jpg")
+    os.mkfifo(folder_root / "images" / "f.jpg")
+    kinds = {p["name"]: p["kind"] for p in index_folder(folder_root).problems}
+    assert kinds["e"] == "outside_root" and kinds["f"] == "not_a_file"
+    allowed = {p["name"]: p["kind"] for p in index_folder(folder_root, policy=InputPolicy(allow_outside_root=True))
+               .problems}
+    assert allowed["e"] == "missing_depth"  # read now; it has no depth map

@@ -41,3 +41,17 @@ def test_index_folder(tmp_path, capsys):
     (tmp_path / "images").mkdir()
     assert main(["index", "folder", "--root", str(tmp_path), "--out", str(tmp_path / "f.jsonl")]) == 1
     assert "samples: 0" in capsys.readouterr().out
+
+
+def test_pixel_limit_and_outside_root_flags(megadepth_root, tmp_path_factory, capsys):
+    args = ["index", "megadepth", "--root", str(megadepth_root), "--scene-info", "scene_info", "--trust-pickle",
+            "--out", str(megadepth_root / "md.jsonl")]
+    assert main([*args, "--max-pixels", "100"]) == 1
+    assert "too_many_pixels 3" in capsys.readouterr().out  # 16 x 24 images
+    image = megadepth_root / "phoenix/S6/zl548/MegaDepth_v1/0001/dense0/imgs/a.jpg"
+    moved = tmp_path_factory.mktemp("outside") / "a.jpg"
+    image.rename(moved)
+    image.symlink_to(moved)
+    assert main(args) == 0 and "outside_root 1" in capsys.readouterr().out
+    assert main([*args, "--allow-outside-root"]) == 0 and "outside_root" not in capsys.readouterr().out
+    assert main([*args, "--max-pixels", "0"]) == 2 and "--max-pixels must be >= 1" in capsys.readouterr().err

@@ -79,3 +79,17 @@ def test_bad_pairs_line(tmp_path):
     (tmp_path / "p.jsonl").write_text('{"i": "a", "j": "b", "overlap": 0.1}\n{"i": "a"}\n')
     with pytest.raises(InputError, match="line 2"):
         read_pairs(tmp_path / "p.jsonl")
+
+
+@pytest.mark.parametrize("overlap", ["NaN", "-0.5", "1.5"])
+def test_pair_overlaps_must_be_fractions(tmp_path, overlap):
+    (tmp_path / "p.jsonl").write_text(f'{{"i": "a", "j": "b", "overlap": {overlap}}}\n')
+    with pytest.raises(InputError, match=r"line 1: overlap .* \[0, 1\]"):
+        read_pairs(tmp_path / "p.jsonl")
+
+
+def test_deeply_nested_manifest_line(tmp_path):
+    (tmp_path / "m.jsonl").write_text(json.dumps(line()) + "\n" + "[" * 50_000 + "\n")
+    with pytest.raises(InputError, match="line 2: nested too deeply") as err:
+        read_manifest(tmp_path / "m.jsonl")
+    assert err.value.kind == "bad_manifest"

@@ -42,3 +42,14 @@ def test_plain_npz_needs_no_pickle_and_bad_layouts(tmp_path):
     with pytest.raises(InputError) as err:
         load_scene_info(tmp_path / "0005.npz")
     assert err.value.kind == "unreadable_scene_info"
+
+
+def test_overlaps_outside_0_1_are_refused(megadepth_root):
+    path = megadepth_root / "scene_info" / "0001.npz"
+    with np.load(path, allow_pickle=True) as data:
+        arrays = {key: data[key] for key in data.files}
+    arrays["overlap_matrix"] = np.where(arrays["overlap_matrix"] > 0, 1.5, arrays["overlap_matrix"])
+    np.savez(path, **arrays)
+    with pytest.raises(InputError, match=r"outside \[0, 1\]") as err:
+        load_scene_info(path, trust_pickle=True)
+    assert err.value.kind == "bad_scene_info"

@@ -7,8 +7,11 @@ from PIL import Image
 
 from labelgen.errors import InputError
 from labelgen.io import segmentation as seg_module
+from labelgen.io.policy import InputPolicy, applied
 from labelgen.io.segmentation import read_segmentation
 from labelgen.taxonomy import load_taxonomy
+
+from ..faultdata import bomb_png, deep_json, fifo
 
 # segment ids spread over the R, G and B channels: 300 = 44 + 256 * 1, 70000 = 112 + 256 * 17 + 65536 * 1
 IDS = np.array([[0, 1, 1, 2, 2, 2],
@@ -114,6 +117,42 @@ def test_coco_panoptic_bad_inputs(tmp_path):
     assert err.path.endswith("panoptic.json")
     (tmp_path / "panoptic.json").write_text(json.dumps({"annotations": []}))
     expect_error("bad_segmentation_json", seg, tmp_path)
+
+
+def test_a_malformed_annotation_fails_only_the_png_it_names(tmp_path, taxonomy):
+    seg = write_coco(tmp_path)
+    data = json.loads((tmp_path / "panoptic.json").read_text())
+    good = data["annotations"][0]
+    data["annotations"] = [{"file_name": "other.png", "segments_info": [{"id": 5, "category_id": "tree?"}]},
+                           {"segments_info": []}, good]
+    (tmp_path / "panoptic.json").write_text(json.dumps(data))
+    assert read_segmentation(seg, tmp_path, (4, 6), taxonomy, 255).classes.shape == (4, 6)
+    (tmp_path / "other.png").write_bytes((tmp_path / "img.png").read_bytes())
+    err = expect_error("bad_segmentation_json", {**seg, "path": "other.png"}, tmp_path)
+    assert "annotations[0].segments_info[0]" in err.message and err.path.endswith("panoptic.json")
+    data["annotations"] = data["annotations"][:2]
+    (tmp_path / "panoptic.json").write_text(json.dumps(data))
+    err = expect_error("missing_annotation", seg, tmp_path)
+    assert "no readable file_name, e.g. annotations[1]" in err.message
+
+
+def test_hostile_segmentation_files(tmp_path):
+    seg = write_coco(tmp_path)
+    (tmp_path / "panoptic.json").write_text(deep_json(100_000))
+    err = expect_error("bad_segmentation_json", seg, tmp_path)
+    assert "nested too deeply" in err.message and err.path.endswith("panoptic.json")
+    bomb_png(tmp_path / "img.png", (10000, 10000))
+    expect_error("too_many_pixels", seg, tmp_path)
+    sem = {"format": "semantic", "path": "img.png", "vocabulary": "vocab.txt", "index_base": 1}
+    (tmp_path / "vocab.txt").write_text("wall\n")
+    expect_error("too_many_pixels", sem, tmp_path)
+    np.savez(tmp_path / "pred.npz", panoptic_seg=np.zeros((2, 2), np.int32), segments_info="[]")
+    d2 = {"format": "detectron2", "path": "pred.npz", "vocabulary": "vocab.txt"}
+    with applied(InputPolicy(max_pixels=3)):
+        expect_error("too_many_pixels", d2, tmp_path)
+    (tmp_path / "vocab.txt").unlink()
+    fifo(tmp_path / "vocab.txt")
+    expect_error("not_a_file", d2, tmp_path)
 
 
 # --- detectron2 npz -----------------------------------------------------------------------------------

@@ -123,3 +123,18 @@ def test_a_corrupt_shard_stops_training_naming_it(tmp_path, capsys):
         err = capsys.readouterr().err.strip()
         assert "shard-00001.h5" in err and "s/2" in err and "corrupt" in err
         assert len(err.splitlines()) == 1, err
+
+
+def test_the_same_seed_gives_the_same_losses(data_dir, tmp_path):
+    import torch
+
+    runs = []
+    for k in range(2):
+        torch.manual_seed(100 + k)  # whatever state the process is in, train --seed decides the model
+        assert main(["train", "--data", str(data_dir), "--run-dir", str(tmp_path / f"r{k}"), "--steps", "2",
+                     *TINY, "--set", "train.num_workers=1"]) == 0
+        runs.append(json.loads((tmp_path / f"r{k}" / "losses.json").read_text()))
+    assert runs[0] == runs[1]
+    assert main(["train", "--data", str(data_dir), "--run-dir", str(tmp_path / "r2"), "--steps", "2", *TINY,
+                 "--set", "train.seed=1"]) == 0
+    assert json.loads((tmp_path / "r2" / "losses.json").read_text())[0]["total"] != runs[0][0]["total"]

@@ -113,3 +113,18 @@ def test_export_features_resize_detects_on_the_smaller_grid(tiny_checkpoint, tmp
         np.testing.assert_array_equal(h5["a.png/image_size"][()], [20, 15])  # 32 x 24 -> 20 x 15
         np.testing.assert_array_equal(h5["sub/b.jpg/image_size"][()], [20, 8])  # 40 x 16 -> 20 x 8
         assert h5.attrs["long_side"] == 20
+
+
+def test_a_list_names_missing_lines_and_opencv_stays_quiet(tiny_checkpoint, tmp_path, capfd):
+    _write_images(tmp_path / "imgs")
+    (tmp_path / "imgs" / "broken.png").write_bytes(b"\x89PNG\r\n\x1a\n not really")
+    listing = tmp_path / "lists" / "list.txt"
+    listing.parent.mkdir()
+    listing.write_text("../imgs/a.png\n../imgs/gone.jpg\n../imgs/broken.png\n")  # relative to the list's folder
+    summary = export_features(tiny_checkpoint, listing, tmp_path / "f.h5", progress=False)
+    skipped = {record["kind"]: record for record in summary["skipped"]}
+    assert summary["written"] == 1 and sorted(skipped) == ["missing_input", "unreadable_image"]
+    missing = skipped["missing_input"]
+    assert "line 2 of list.txt" in missing["message"] and "list's folder" in missing["hint"]
+    assert missing["path"] == str(tmp_path / "lists" / "../imgs/gone.jpg")
+    assert "WARN" not in capfd.readouterr().err

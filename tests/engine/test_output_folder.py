@@ -1,0 +1,83 @@
+import errno
+import json
+import os
+
+import pytest
+
+from labelgen.engine.config import load_run_config
+from labelgen.engine.output_folder import (
+    RUN_FILE,
+    config_differences,
+    exclusive,
+    output_error,
+    prepare_output,
+    writing_into,
+)
+from labelgen.errors import ConfigError, OutputError
+from labelgen.shards.writer import write_json_atomic
+
+PROVENANCE = {"taxonomy_hash": "t", "labelgen": "1", "spec_version": 2}
+
+
+def prepare(out, *overrides, overwrite=False, provenance=PROVENANCE):
+    config = load_run_config(None, ["input.kind=demo", *overrides])
+    prepare_output(out, config, config.output_fingerprint(provenance), provenance, overwrite)
+
+
+def test_a_refused_rerun_names_the_keys_that_differ(tmp_path):
+    prepare(tmp_path)
+    prepare(tmp_path, "engine.workers=7", "input.root=/elsewhere")  # neither decides the shards' content
+    (tmp_path / "shards" / "shard-00000.h5").write_bytes(b"x")
+    with pytest.raises(ConfigError) as err:
+        prepare(tmp_path, "spec.eps=0.3", "output.shard_size=5", provenance={**PROVENANCE, "taxonomy_hash": "u"})
+    assert "spec.eps: 0.2 -> 0.3" in err.value.message and "output.shard_size: 64 -> 5" in err.value.message
+    assert 'taxonomy_hash: "t" -> "u"' in err.value.message
+    prepare(tmp_path, "spec.eps=0.3", overwrite=True)
+    assert not (tmp_path / "shards" / "shard-00000.h5").exists()
+
+
+def test_differences_of_a_run_json_without_provenance():
+    config = load_run_config(None, ["input.kind=demo"]).to_dict()
+    changes = config_differences({"config": config}, {"config": config, "provenance": PROVENANCE})
+    assert changes == ['labelgen: "(not recorded)" -> "1"', 'spec_version: "(not recorded)" -> 2',
+                       'taxonomy_hash: "(not recorded)" -> "t"']
+
+
+@pytest.mark.parametrize("content", ["{not json", "[" * 100_000, '{"config": {}}', "\xff\xfe"])
+def test_an_unreadable_run_json_is_refused_unless_overwrite(tmp_path, content):
+    prepare(tmp_path)
+    (tmp_path / RUN_FILE).write_text(content, encoding="latin-1")
+    with pytest.raises(OutputError) as err:
+        prepare(tmp_path)
+    assert err.value.kind == "bad_run_file" and "--overwrite" in err.value.hint
+    prepare(tmp_path, overwrite=True)
+    assert "fingerprint" in json.loads((tmp_path / RUN_FILE).read_text())
+
+
+def test_a_full_disk_leaves_no_temp_file(tmp_path, monkeypatch):
+    def full(fd):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "fsync", full)
+    with pytest.raises(OutputError) as err:
+        prepare(tmp_path)
+    assert err.value.kind == "disk_full" and str(tmp_path) in err.value.hint
+    assert os.listdir(tmp_path) == ["shards"]
+    with pytest.raises(OSError):
+        write_json_atomic(tmp_path / "x.json", {})
+    assert sorted(os.listdir(tmp_path)) == ["shards"]
+
+
+@pytest.mark.parametrize("code, kind", [(errno.EROFS, "output_not_writable"), (errno.EACCES, "output_not_writable"),
+                                        (errno.EDQUOT, "disk_full"), (errno.EIO, "output_error")])
+def test_os_errors_become_output_errors_naming_the_file(tmp_path, code, kind):
+    with pytest.raises(OutputError) as err, writing_into(tmp_path, "testing"):
+        raise OSError(code, os.strerror(code), str(tmp_path / "run.log"))
+    assert err.value.kind == kind and err.value.path == str(tmp_path / "run.log")
+    assert output_error(OSError(code, "x"), tmp_path, "testing").path == str(tmp_path)  # no file name: the folder
+
+
+def test_an_unwritable_lock_is_an_output_error(tmp_path):
+    (tmp_path / "out").write_text("a file, not a folder")
+    with pytest.raises(OutputError, match="creating it and its lock file"), exclusive(tmp_path / "out"):
+        pass
