@@ -108,8 +108,7 @@ def prepare_output(out_dir: Path, config: RunConfig, fingerprint: str, provenanc
     drop stale temp files; write OUT/run.json. OSErrors become OutputError."""
     run_file = out_dir / RUN_FILE
     current = {"fingerprint": fingerprint, "config": config.to_dict(), "provenance": provenance}
-    with writing_into(out_dir, "reading run.json"):
-        previous, unreadable = _read_previous(run_file)
+    previous, unreadable = _read_previous(run_file)
     old_spec = (previous or {}).get("config", {}).get("spec", {}).get("version", 1)
     if previous is not None and old_spec != SPEC_VERSION and not overwrite:
         raise ConfigError(f"this output folder was made with label spec version {old_spec}; this labelgen "

@@ -24,8 +24,6 @@ except ImportError:  # gzip-compressed MegaDepth files need no plugin
 DEPTH_FORMATS = ("h5", "npy", "npz", "exr", "png16", "moge")
 H5_DATASET = "depth"
 DEPTH_ARRAY_NAMES = ("depth",)
-
-
 MISSING_HINT = "some MegaDepth images have no depth map; drop the sample or supply one"
 
 

@@ -105,13 +105,13 @@ def exr_size(path) -> tuple[int, int]:
         if name_end < 0 or type_end < 0 or type_end + 5 > len(head):
             break
         (size,) = struct.unpack("<i", head[type_end + 1:type_end + 5])
+        if size < 0:
+            break
         value = head[type_end + 5:type_end + 5 + size]
         if head[at:name_end] == b"dataWindow" and head[name_end + 1:type_end] == b"box2i" and len(value) == 16:
             x0, y0, x1, y1 = struct.unpack("<4i", value)
             if x1 >= x0 and y1 >= y0:
                 return y1 - y0 + 1, x1 - x0 + 1
-            break
-        if size < 0:
             break
         at = type_end + 5 + size
     raise InputError("EXR header holds no valid dataWindow", path=path, kind="unreadable_depth",

@@ -68,7 +68,7 @@ def _camera(cameras: dict, stem: str, root: Path) -> dict:
 
 def _pair_fields(line: str) -> list[str]:
     """Whitespace-separated fields; a field may be double-quoted to hold spaces ("my image")."""
-    return [quoted if quoted or plain == "" else plain for quoted, plain in PAIR_FIELD.findall(line)]
+    return [quoted or plain for quoted, plain in PAIR_FIELD.findall(line)]
 
 
 def _read_pair_lines(root: Path) -> list[tuple[str, str, float]]:
@@ -76,8 +76,12 @@ def _read_pair_lines(root: Path) -> list[tuple[str, str, float]]:
     if not os.path.lexists(path):
         return []
     input_file(path, what=PAIRS_FILE, missing_kind="bad_pairs")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as err:
+        raise ConfigError(f"cannot read {PAIRS_FILE}: {err}", path=path, kind="bad_pairs") from None
     pairs = []
-    for number, line in enumerate(path.read_text(encoding="utf-8", errors="replace").splitlines(), start=1):
+    for number, line in enumerate(text.splitlines(), start=1):
         fields = _pair_fields(line)
         if not fields or fields[0].startswith("#"):
             continue

@@ -17,8 +17,6 @@ JPEG_SOI = b"\xff\xd8"
 # SOF0..SOF15 carry the frame size; C4 (DHT), C8 (JPG extension) and CC (DAC) share the range but do not
 JPEG_SOF_MARKERS = frozenset(range(0xC0, 0xD0)) - {0xC4, 0xC8, 0xCC}
 JPEG_STANDALONE_MARKERS = frozenset(range(0xD0, 0xDA)) | {0x01}
-
-
 MISSING_HINT = "check the data root and the manifest's relative paths"
 DAMAGED_HINT = "the file is damaged or incomplete; download or export it again"
 

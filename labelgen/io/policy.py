@@ -2,9 +2,9 @@
 count, read from the header, is within a limit.
 
 Every reader calls `input_file` before it opens a path and `check_pixels` with the size from the file's
-header before it decodes pixels. The policy in force and the data root are set by `applied(policy, root)` around the
-reads of one run (load_sample, the indexers); outside it the default applies: no data root (paths are not
-confined) and the default pixel limit.
+header before it decodes pixels. The policy in force and the data root are set by `applied(policy, root)`
+around the reads of one run (load_sample, the indexers); outside it the default applies: no data root
+(paths are not confined) and the default pixel limit.
 """
 from __future__ import annotations
 
