@@ -16,6 +16,7 @@ import numpy as np
 from ..config import build
 from ..errors import SchemaError
 from ..fields import FIELDS, derived_ops
+from ..io.jsonfile import read_json
 from ..spec import LabelSpec
 from .coarse import coarse_grid, coarse_K
 from .codecs import shift_K, stored_groups, window_keypoints  # noqa: F401 (re-exported for the trainer data)
@@ -31,10 +32,11 @@ def read_index(out_dir) -> dict:
     if not path.is_file():
         raise SchemaError("no index.json: not a finished labelgen dataset", path=out_dir,
                           hint="run `labelgen run` to completion (rerunning resumes and finalizes)")
-    try:
-        index = json.loads(path.read_text())
-    except (OSError, ValueError) as err:
-        raise SchemaError(f"index.json is unreadable: {err}", path=path, hint="rerun `labelgen run` to rewrite it")
+    index = read_json(path, what="index.json", kind="bad_index", missing_kind="bad_index", error=SchemaError,
+                      hint="rerun `labelgen run` to rewrite it")
+    if not isinstance(index, dict):
+        raise SchemaError("index.json is not a JSON object", path=path, kind="bad_index",
+                          hint="rerun `labelgen run` to rewrite it")
     missing = [k for k in ("schema_version", "shards", "spec") if k not in index]
     if missing:
         raise SchemaError(f"index.json lacks {missing}", path=path)

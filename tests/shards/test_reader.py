@@ -119,3 +119,13 @@ def test_coarse_geometry_is_the_full_depth_on_cell_centres(tmp_path, samples):
     ray_full = np.linalg.inv(full["K"]) @ [20.0, 12.0, 1.0]
     ray_coarse = np.linalg.inv(coarse["K"]) @ [2.0, 1.0, 1.0]
     np.testing.assert_allclose(ray_coarse, ray_full)
+
+
+def test_a_corrupt_or_deeply_nested_index_is_one_schema_error(tmp_path, samples):
+    write_dataset(tmp_path, samples[:1])
+    (tmp_path / "index.json").write_text("[" * 200_000)
+    with pytest.raises(SchemaError, match="nested too deeply"):
+        labelgen.open_dataset(tmp_path)
+    (tmp_path / "index.json").write_text("[1, 2]")
+    with pytest.raises(SchemaError, match="not a JSON object"):
+        labelgen.open_dataset(tmp_path)
