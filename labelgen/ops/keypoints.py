@@ -1,44 +1,53 @@
 """Keypoint targets for L_det by homographic adaptation (SuperPoint, DeTone et al. 2018, section 5).
 
-No MagicPoint/SuperPoint weights ship with labelgen, so the default teacher is a classical OpenCV
-corner response. The procedure is SuperPoint's: warp the image by N random homographies (the first
+No MagicPoint/SuperPoint weights ship with labelgen, so the default teacher is a classical corner
+response. The procedure is SuperPoint's: warp the image by N random homographies (the first
 is the identity), run the teacher's dense response on each warp, warp each response back to the
 original frame, average over the warps that see a pixel, then NMS and top-k.
 
 Conventions: xy are pixel coordinates with pixel centres at integers (OpenCV), x = column.
-Defaults (documented in the README): shi_tomasi teacher (cv2.cornerMinEigenVal, 3x3 block),
+Defaults (documented in the README): shi_tomasi teacher (cv2.cornerMinEigenVal's response, 3x3 block),
 16 homographies (cost is linear in it), NMS radius 4 (square window), top-k 1024, threshold 0.01 of the image's maximum
 aggregated response, border 4 px. Deterministic for a given seed: the homographies depend on the
 seed and the image size only.
 
+This module is the CPU path: warped images are OpenCV uint8 warps, the built-in teachers' responses and the
+warps back are fused numba kernels (keypoint_kernels), bit-identical across runs, processes and thread counts.
+keypoints_torch runs the same adaptation batched on a GPU for teachers with a torch response.
+
 A user with SuperPoint weights plugs a teacher in by name (``register_teacher``) or by import path
 (``detector: "my_pkg.sp:SuperPointTeacher"``, a zero-argument factory returning an object with
-``response(gray) -> (H, W) float32``).
+``response(gray) -> (H, W) float32`` and, to run on the GPU, ``response_torch(gray (B, 1, H, W)) -> (B, 1, H, W)``).
 """
 from __future__ import annotations
 
 import functools
 import importlib
-import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import cv2
 import numpy as np
+import torch
+import torch.nn.functional as F
 
 from ..errors import ConfigError, ShapeError
+from . import keypoint_kernels as kernels
 
 # a warped image has a hard edge where the warp leaves the image; responses within this many pixels
 # of it are dropped (teacher support radius + 1 for the 3x3 block over 3x3 Sobel of the defaults)
 _EDGE_MARGIN = 3
 # aggregated responses at or below this are flat image, never keypoints
 _MIN_RESPONSE = 1e-8
+_WHOLE_IMAGE = np.zeros((0, 3))  # a region with no half-planes
 
 
 @runtime_checkable
 class KeypointTeacher(Protocol):
-    """A dense detector: ``response(gray f32 (H, W) in [0, 1]) -> (H, W) f32``, higher = more corner-like."""
+    """A dense detector: ``response(gray f32 (H, W) in [0, 1]) -> (H, W) f32``, higher = more corner-like.
+    Optional: ``response_torch(gray (B, 1, H, W) tensor in [0, 1]) -> (B, 1, H, W)`` on gray's device, which
+    lets the keypoint stage run on a GPU (keypoints_torch.has_torch_response)."""
 
     def response(self, gray: np.ndarray) -> np.ndarray: ...
 
@@ -80,47 +89,63 @@ class KeypointConfig:
 
 
 # ----------------------------------------------------------------------------- teachers
-class ShiTomasiTeacher:
-    """Minimum eigenvalue of the 3x3 structure tensor of 3x3 Sobel gradients (Shi-Tomasi).
+class StructureTensorTeacher:
+    """Corner response of the 3x3 structure tensor (a, b; b, c) of 3x3 Sobel gradients, reflect-101 borders.
 
-    Equal to cv2.cornerMinEigenVal(gray, 3, 3) * 288 and about three times as fast: it works in
-    per-thread buffers, because allocating fresh megapixel temporaries dominates the cost. The
-    returned array is such a buffer, overwritten by the thread's next call.
+    The numpy response is a fused numba kernel (bit-identical everywhere); ``response_torch`` is the same
+    math as batched torch convolutions on the input's device. Subclasses set ``kind`` and the scale of a
+    [0, 1] image's response; ``power`` is the response's degree in the image intensity.
     """
 
-    def __init__(self):
-        self._local = threading.local()
-
-    def _buffers(self, shape: tuple[int, int]) -> list[np.ndarray]:
-        buffers = getattr(self._local, "buffers", None)
-        if buffers is None or buffers[0].shape != shape:
-            buffers = self._local.buffers = [np.empty(shape, np.float32) for _ in range(6)]
-        return buffers
+    kind: int
+    scale: float
+    power: int
 
     def response(self, gray: np.ndarray) -> np.ndarray:
-        ix, iy, a, b, c, out = self._buffers(gray.shape)
-        cv2.Sobel(gray, cv2.CV_32F, 1, 0, dst=ix, ksize=3)
-        cv2.Sobel(gray, cv2.CV_32F, 0, 1, dst=iy, ksize=3)
-        for left, right, dst in ((ix, ix, a), (ix, iy, b), (iy, iy, c)):
-            cv2.multiply(left, right, dst=dst)
-            cv2.boxFilter(dst, -1, (3, 3), dst=dst, normalize=False)
-        # lambda_min = ((a + c) - sqrt((a - c)^2 + (2 b)^2)) / 2; the 1/2 is dropped (a scale)
-        cv2.add(a, c, dst=ix)
-        cv2.subtract(a, c, dst=iy)
-        cv2.add(b, b, dst=b)
-        cv2.magnitude(iy, b, out)
-        return cv2.subtract(ix, out, dst=out)
+        """(H, W) f32 of an (H, W) image: float32 in [0, 1], or uint8 (read as gray / 255)."""
+        if gray.dtype != np.uint8:
+            gray = np.ascontiguousarray(gray, np.float32)
+        out = np.empty(gray.shape, np.float32)
+        if min(gray.shape) < 2:
+            out[:] = 0.0
+            return out
+        scale = self.scale / 255.0 ** self.power if gray.dtype == np.uint8 else self.scale
+        kernels.structure_response(gray, self.kind, scale, _WHOLE_IMAGE, np.array([0, gray.shape[0], 0, gray.shape[1]]),
+                                   out)
+        return out
+
+    def response_torch(self, gray: torch.Tensor) -> torch.Tensor:
+        """(B, 1, H, W) float tensor in [0, 1] -> (B, 1, H, W) response, on gray's device and in its dtype."""
+        sobel = torch.tensor([[[-1.0, 0.0, 1.0], [-2.0, 0.0, 2.0], [-1.0, 0.0, 1.0]]], dtype=gray.dtype,
+                             device=gray.device)
+        gradients = F.conv2d(F.pad(gray, (1, 1, 1, 1), mode="reflect"), torch.stack([sobel, sobel.transpose(1, 2)]))
+        ix, iy = gradients[:, :1], gradients[:, 1:]
+        products = F.pad(torch.cat([ix * ix, ix * iy, iy * iy], 1), (1, 1, 1, 1), mode="reflect")
+        a, b, c = F.conv2d(products, products.new_ones(3, 1, 3, 3), groups=3).split(1, dim=1)
+        if self.kind == kernels.MIN_EIGENVALUE:
+            value = (a + c) - torch.sqrt((a - c) ** 2 + 4.0 * b * b)
+        else:
+            value = torch.clamp(a * c - b * b - kernels.HARRIS_K * (a + c) ** 2, min=0.0)
+        return value * self.scale
 
 
-class HarrisTeacher:
-    """Harris response det - 0.04 trace^2, negative (edge) values clipped to 0."""
+class ShiTomasiTeacher(StructureTensorTeacher):
+    """Shi-Tomasi: (a + c) - sqrt((a - c)^2 + 4 b^2) = 2 lambda_min, = cv2.cornerMinEigenVal(gray, 3, 3) * 288."""
 
-    def response(self, gray: np.ndarray) -> np.ndarray:
-        return np.maximum(cv2.cornerHarris(gray, blockSize=3, ksize=3, k=0.04), 0.0)
+    kind, scale, power = kernels.MIN_EIGENVALUE, 1.0, 2
+
+
+class HarrisTeacher(StructureTensorTeacher):
+    """Harris det - 0.04 trace^2, negative (edge) values clipped to 0; = cv2.cornerHarris(gray, 3, 3, 0.04)
+    (whose Sobel is scaled by 1/12) clipped."""
+
+    kind, scale, power = kernels.HARRIS, 12.0 ** -4, 4
 
 
 class FastTeacher:
-    """FAST-9 scores rendered as a sparse map (0 where no FAST corner)."""
+    """FAST-9 detections rendered as a binary map (1 where FAST fires, else 0): averaged over the warps it
+    is the fraction of warps that see a corner there. OpenCV only (no torch response). OpenCV computes no
+    FAST score without its own non-maximum suppression (kp.response is 0), hence the binary map."""
 
     def __init__(self, threshold: int = 10):
         self._detector = cv2.FastFeatureDetector_create(threshold=threshold, nonmaxSuppression=False)
@@ -130,7 +155,7 @@ class FastTeacher:
         out = np.zeros(gray.shape, np.float32)
         if found:
             xy = np.array([kp.pt for kp in found]).round().astype(np.intp)
-            out[xy[:, 1], xy[:, 0]] = [kp.response for kp in found]
+            out[xy[:, 1], xy[:, 0]] = 1.0
         return out
 
 
@@ -190,58 +215,110 @@ def sample_homography(rng: np.random.Generator, hw: tuple[int, int], *, max_rota
     return cv2.getPerspectiveTransform(corners.astype(np.float32), moved.astype(np.float32))
 
 
-@dataclass(frozen=True)
-class _Warps:
-    """The homographies of one (config, image size), with what each warp sees; image independent."""
-
-    homographies: tuple[np.ndarray, ...]   # (3, 3) each; the first is the identity
-    seen: tuple[np.ndarray, ...]           # (H, W) uint8 per non-identity warp, in the warped frame
-    inv_count: np.ndarray                  # (H, W) f32: 1 / number of warps that see a pixel, 0 if none
-
-
-@functools.lru_cache(maxsize=2)
-def _warps(config: KeypointConfig, hw: tuple[int, int]) -> _Warps:
+def sample_homographies(config: KeypointConfig, hw: tuple[int, int]) -> np.ndarray:
+    """The config's N homographies (N, 3, 3) f64 for an (H, W) image, the identity first; they depend on
+    the seed and the image size only (the CPU and torch paths both draw them here)."""
     rng = np.random.default_rng(config.seed)
     ranges = {"max_rotation_deg": config.max_rotation_deg, "scale_range": config.scale_range,
-                  "max_perspective": config.max_perspective, "max_translation": config.max_translation}
-    homographies = [sample_homography(rng, hw, **ranges) for _ in range(config.num_homographies - 1)]
+              "max_perspective": config.max_perspective, "max_translation": config.max_translation}
+    return np.stack([np.eye(3)] + [sample_homography(rng, hw, **ranges) for _ in range(config.num_homographies - 1)])
+
+
+def _image_corners(h: int, w: int) -> np.ndarray:
+    return np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], np.float64)
+
+
+def _polygon_region(polygon: np.ndarray, margin: float) -> np.ndarray:
+    """Half-planes (K, 3) of a convex polygon (K, 2) moved inwards by ``margin`` px in Chebyshev distance
+    (a negative margin grows it): pixel (x, y) is inside when a x + b y + c >= 0 for all rows."""
+    ends = np.roll(polygon, -1, axis=0)
+    a, b = polygon[:, 1] - ends[:, 1], ends[:, 0] - polygon[:, 0]
+    c = -(a * polygon[:, 0] + b * polygon[:, 1])
+    centre = polygon.mean(axis=0)
+    sign = np.where(a * centre[0] + b * centre[1] + c < 0, -1.0, 1.0)
+    a, b, c = a * sign, b * sign, c * sign
+    return np.stack([a, b, c - margin * (np.abs(a) + np.abs(b))], axis=1)
+
+
+def _project(H: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    points = np.c_[xy, np.ones(len(xy))] @ H.T
+    return points[:, :2] / points[:, 2:]
+
+
+@dataclass(frozen=True)
+class Adaptation:
+    """What homographic adaptation of one (config, image size) needs; image independent.
+
+    homographies (N, 3, 3) f64, the identity first: xy of the image -> xy of warp n.
+    seen (N - 1, 8, 3) f64 half-planes: the pixels of warp n that see the image, _EDGE_MARGIN px inside both
+    the warped image's outline and the frame (a warp's response is kept there only).
+    boxes (N - 1, 4) int64 (y0, y1, x0, x1): bounding box of seen in the warped frame.
+    spans (N - 1, 4, 3) f64 half-planes: the pixels of the image whose warp lands within a few pixels of the
+    box (where the warped-back response can be non-zero).
+    """
+
+    homographies: np.ndarray
+    seen: np.ndarray
+    boxes: np.ndarray
+    spans: np.ndarray
+
+
+@functools.lru_cache(maxsize=4)
+def adaptation(config: KeypointConfig, hw: tuple[int, int]) -> Adaptation:
+    """The cached Adaptation of (config, hw)."""
     h, w = hw
-    corners = np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], np.float32)
-    kernel = np.ones((2 * _EDGE_MARGIN + 1,) * 2, np.uint8)
+    homographies = sample_homographies(config, hw)
+    frame = _polygon_region(_image_corners(h, w), _EDGE_MARGIN)
+    seen, boxes, spans = [], [], []
+    for H in homographies[1:]:
+        quad = _project(H, _image_corners(h, w))
+        seen.append(np.concatenate([_polygon_region(quad, _EDGE_MARGIN), frame]))
+        lo = np.maximum(np.floor(quad.min(axis=0)), _EDGE_MARGIN).astype(np.int64)
+        hi = np.minimum(np.ceil(quad.max(axis=0)) + 1, (w - _EDGE_MARGIN, h - _EDGE_MARGIN)).astype(np.int64)
+        hi = np.maximum(hi, lo)
+        boxes.append((lo[1], hi[1], lo[0], hi[0]))
+        box_corners = np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]], np.float64)
+        spans.append(_polygon_region(_project(np.linalg.inv(H), box_corners), -3.0))
+    return Adaptation(homographies, np.array(seen).reshape(-1, 8, 3), np.array(boxes, np.int64).reshape(-1, 4),
+                      np.array(spans).reshape(-1, 4, 3))
+
+
+@functools.lru_cache(maxsize=4)
+def coverage_weight(config: KeypointConfig, hw: tuple[int, int]) -> np.ndarray:
+    """(H, W) f32: 1 / the number of warps (identity included) that see each pixel, bilinearly weighted."""
+    warps = adaptation(config, hw)
     count = np.ones(hw, np.float32)
-    seen_masks = []
-    for H in homographies:
-        seen = np.zeros(hw, np.uint8)
-        quad = cv2.perspectiveTransform(corners[None], H)[0]
-        cv2.fillConvexPoly(seen, np.round(quad).astype(np.int32), 1)
-        seen = cv2.erode(seen, kernel, borderValue=0)
-        count += _warp_back(seen.astype(np.float32), H)
-        seen_masks.append(seen)
-    inv_count = np.where(count > 0.5, 1.0 / np.maximum(count, 1e-6), 0.0).astype(np.float32)
-    return _Warps((np.eye(3), *homographies), tuple(seen_masks), inv_count)
-
-
-def _warp_back(array: np.ndarray, H: np.ndarray) -> np.ndarray:
-    """``array`` given in the frame warped by H, resampled in the original frame (0 outside)."""
-    h, w = array.shape
-    return cv2.warpPerspective(array, H, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderValue=0.0)
+    for H, seen, span in zip(warps.homographies[1:], warps.seen, warps.spans):
+        kernels.add_warped_back(kernels.inside_mask(seen, *hw), H, span, count)
+    return (1.0 / count).astype(np.float32)
 
 
 # ----------------------------------------------------------------------------- stage
-def aggregate_response(gray: np.ndarray, teacher: KeypointTeacher, warps: _Warps) -> np.ndarray:
-    """Mean teacher response over the warps, in the frame of ``gray`` (H, W) f32; 0 where no warp sees it."""
+def aggregate_response(gray: np.ndarray, teacher: KeypointTeacher, config: KeypointConfig) -> np.ndarray:
+    """Mean teacher response over the config's warps of a uint8 (H, W) image (H, W >= 2), in its frame:
+    (H, W) f32, 0 where no warp sees it. Warped images are uint8 (OpenCV's uint8 warps, unlike its float
+    ones, do not depend on cv2.setNumThreads); built-in teachers then run fused over the seen box only."""
     h, w = gray.shape
-    total = np.array(teacher.response(gray), np.float32)
-    warped, back = np.empty_like(total), np.empty_like(total)
-    for H, seen in zip(warps.homographies[1:], warps.seen):
-        cv2.warpPerspective(gray, H, (w, h), dst=warped, flags=cv2.INTER_LINEAR, borderValue=0.0)
-        response = np.asarray(teacher.response(warped), np.float32)
-        # responses at the warp's own edge are artefacts of the black fill, not image corners
-        cv2.bitwise_and(response, response, dst=response, mask=seen)
-        cv2.warpPerspective(response, H, (w, h), dst=back, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                            borderValue=0.0)
-        cv2.add(total, back, dst=total)
-    return cv2.multiply(total, warps.inv_count, dst=total)
+    warps = adaptation(config, (h, w))
+    fused = isinstance(teacher, StructureTensorTeacher)
+    total = np.array(teacher.response(gray if fused else gray / np.float32(255.0)), np.float32)
+    warped = np.zeros_like(gray)
+    response = np.empty_like(total)
+    for H, seen, box, span in zip(warps.homographies[1:], warps.seen, warps.boxes, warps.spans):
+        if fused:
+            # the response of the box reads the image up to 2 px beyond it; the rest of `warped` is not read
+            y0, y1, x0, x1 = max(box[0] - 2, 0), min(box[1] + 2, h), max(box[2] - 2, 0), min(box[3] + 2, w)
+            shift = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]])
+            cv2.warpPerspective(gray, shift @ H, (x1 - x0, y1 - y0), dst=warped[y0:y1, x0:x1],
+                                flags=cv2.INTER_LINEAR, borderValue=0)
+            kernels.structure_response(warped, teacher.kind, teacher.scale / 255.0 ** teacher.power, seen, box,
+                                       response)
+        else:
+            cv2.warpPerspective(gray, H, (w, h), dst=warped, flags=cv2.INTER_LINEAR, borderValue=0)
+            response[:] = teacher.response(warped / np.float32(255.0))
+            kernels.zero_outside(response, seen)  # responses at the warp's own edge are artefacts of the fill
+        kernels.add_warped_back(response, H, span, total)
+    return cv2.multiply(total, coverage_weight(config, (h, w)), dst=total)
 
 
 def nms_top_k(response: np.ndarray, *, radius: int, top_k: int, threshold: float,
@@ -259,31 +336,33 @@ def nms_top_k(response: np.ndarray, *, radius: int, top_k: int, threshold: float
     if peak <= _MIN_RESPONSE:
         return np.zeros((0, 2), np.float32), np.zeros((0,), np.float32)
     size = 2 * radius + 1
-    local_max = inner >= cv2.dilate(inner, np.ones((size, size), np.uint8))
-    ys, xs = np.nonzero(local_max & (inner > max(threshold * peak, _MIN_RESPONSE)))
+    ys, xs = kernels.local_maxima(inner, cv2.dilate(inner, np.ones((size, size), np.uint8)),
+                                  max(threshold * peak, _MIN_RESPONSE))
     scores = inner[ys, xs]
-    order = np.argsort(-scores, kind="stable")
-    taken = np.zeros((h + 2 * radius, w + 2 * radius), bool)
-    keep = []
-    for k in order:  # few candidates survive the max filter; only plateaus need the greedy pass
-        y, x = ys[k], xs[k]
-        if taken[y + radius, x + radius]:
-            continue
-        keep.append(k)
-        taken[y:y + size, x:x + size] = True
-        if top_k and len(keep) == top_k:
-            break
-    keep = np.asarray(keep, np.intp)
+    # few candidates survive the max filter; only plateaus need the greedy pass
+    keep = kernels.greedy_nms(ys, xs, np.argsort(-scores, kind="stable"), h, w, radius, top_k)
     return np.stack([xs[keep], ys[keep]], axis=1).astype(np.float32), scores[keep].astype(np.float32)
 
 
-def detect_keypoints(image: np.ndarray, config: KeypointConfig | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Keypoint targets of one RGB image (H, W, 3) uint8: xy (N, 2) f32 pixels and scores (N,) f32."""
-    config = config or KeypointConfig()
+def _gray(image: np.ndarray) -> np.ndarray:
+    """uint8 (H, W) gray of an RGB uint8 (H, W, 3) image; ShapeError otherwise."""
     if not (isinstance(image, np.ndarray) and image.ndim == 3 and image.shape[2] == 3 and image.dtype == np.uint8):
         got = f"{image.dtype} {image.shape}" if isinstance(image, np.ndarray) else type(image).__name__
         raise ShapeError(f"detect_keypoints needs an RGB uint8 (H, W, 3) image, got {got}")
-    gray = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY).astype(np.float32) / 255.0
-    response = aggregate_response(gray, get_teacher(config.detector), _warps(config, gray.shape))
-    return nms_top_k(response, radius=config.nms_radius, top_k=config.top_k, threshold=config.threshold,
-                     border=config.border)
+    return cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
+
+
+def _no_keypoints() -> tuple[np.ndarray, np.ndarray]:
+    return np.zeros((0, 2), np.float32), np.zeros((0,), np.float32)
+
+
+def detect_keypoints(image: np.ndarray, config: KeypointConfig | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Keypoint targets of one RGB image (H, W, 3) uint8 on the CPU: xy (N, 2) f32 pixels and scores (N,) f32.
+    Bit-identical across runs, processes and thread counts."""
+    config = config or KeypointConfig()
+    gray = _gray(image)
+    teacher = get_teacher(config.detector)
+    if min(gray.shape) < 2:
+        return _no_keypoints()
+    return nms_top_k(aggregate_response(gray, teacher, config), radius=config.nms_radius, top_k=config.top_k,
+                     threshold=config.threshold, border=config.border)

@@ -32,10 +32,8 @@ def arrays(out):
 def assert_same_dataset(a, b):
     assert list(a) == list(b)
     for name in a:
-        for key, value in a[name].items():
-            if key == "keypoint_scores":  # OpenCV's warps may round the last bit differently per process
-                np.testing.assert_allclose(value, b[name][key], rtol=1e-6, err_msg=name)
-            elif isinstance(value, np.ndarray):
+        for key, value in a[name].items():  # bit for bit, keypoint scores included
+            if isinstance(value, np.ndarray):
                 np.testing.assert_array_equal(value, b[name][key], err_msg=f"{name} {key}")
             else:
                 assert value == b[name][key]

@@ -1,7 +1,9 @@
+import cv2
 import numpy as np
 import pytest
 
 from labelgen.config import build
+from labelgen.demo.synthetic import make_demo_dataset
 from labelgen.errors import ConfigError, ShapeError
 from labelgen.ops import keypoints as kp
 from labelgen.ops.keypoints import KeypointConfig, detect_keypoints, nms_top_k, register_teacher
@@ -27,8 +29,9 @@ def test_finds_every_inner_checkerboard_corner(detector):
     xy, scores = detect_keypoints(checkerboard(), KeypointConfig(detector=detector))
     truth = inner_corners()
     dist = np.linalg.norm(truth[:, None] - xy[None], axis=-1)
-    assert dist.min(axis=1).max() <= 1.5, "every inner corner has a keypoint within 1.5 px"
-    assert dist.min(axis=0).max() <= 1.5, "every keypoint is an inner corner"
+    # a corner lies between four pixel centres, 0.71 px from each: the keypoint is one of them
+    assert dist.min(axis=1).max() <= 0.71, "every inner corner has a keypoint at a pixel next to it"
+    assert dist.min(axis=0).max() <= 0.71, "every keypoint is an inner corner"
     assert len(xy) == len(truth)
     assert xy.dtype == np.float32 and scores.dtype == np.float32 and np.all(np.diff(scores) <= 0)
 
@@ -42,6 +45,61 @@ def test_deterministic_for_a_seed_and_seed_matters():
     np.testing.assert_array_equal(a[0], b[0])
     np.testing.assert_array_equal(a[1], b[1])
     assert not (len(a[1]) == len(c[1]) and np.array_equal(a[1], c[1]))
+
+
+@pytest.fixture(scope="module")
+def demo_images(tmp_path_factory):
+    """RGB views of the demo scene (textured boxes), 120x160."""
+    root = tmp_path_factory.mktemp("demo")
+    dataset = make_demo_dataset(root, n_scenes=1, n_images=3)
+    return [cv2.imread(str(root / item.image))[:, :, ::-1].copy() for item in dataset.images]
+
+
+def test_bit_identical_across_opencv_thread_counts(demo_images):
+    image = cv2.resize(demo_images[0], (480, 360))  # large enough for OpenCV to split work across threads
+    config = KeypointConfig(num_homographies=4)
+    gray = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
+    before = cv2.getNumThreads()
+    try:
+        results = []
+        for threads in (1, 4):
+            cv2.setNumThreads(threads)
+            kp.coverage_weight.cache_clear()
+            dense = kp.aggregate_response(gray, kp.get_teacher("shi_tomasi"), config)
+            results.append((dense, *detect_keypoints(image, config)))
+    finally:
+        cv2.setNumThreads(before)
+    for one, four in zip(*results):  # the dense map too: OpenCV's float warps differ in a few dozen pixels
+        np.testing.assert_array_equal(one, four)
+
+
+def test_teacher_without_fused_kernel_gives_the_same_keypoints(demo_images):
+    class PlainShiTomasi:  # a user teacher: numpy response only, so the generic warp path runs
+        def response(self, gray):
+            return kp.ShiTomasiTeacher().response(gray)
+
+    register_teacher("test_plain_shi_tomasi", PlainShiTomasi)
+    for image in demo_images:
+        fused = detect_keypoints(image, KeypointConfig(num_homographies=5))
+        plain = detect_keypoints(image, KeypointConfig(num_homographies=5, detector="test_plain_shi_tomasi"))
+        np.testing.assert_array_equal(plain[0], fused[0])
+        np.testing.assert_allclose(plain[1], fused[1], rtol=1e-5)
+
+
+def test_fast_teacher_runs_on_the_cpu_path():
+    image = np.full((64, 80, 3), 30, np.uint8)
+    image[16:40, 20:52] = 220  # a bright rectangle: FAST fires at its four corners
+    xy, scores = detect_keypoints(image, KeypointConfig(detector="fast", num_homographies=3))
+    corners = np.array([[20, 16], [51, 16], [51, 39], [20, 39]], np.float32)
+    dist = np.linalg.norm(corners[:, None] - xy[None], axis=-1)
+    assert len(xy) >= 4 and np.all(scores > 0)
+    assert dist.min(axis=1).max() <= 2.0, "a keypoint at every corner of the rectangle"
+
+
+def test_images_too_small_for_a_keypoint_give_none():
+    for shape in [(1, 1, 3), (1, 7, 3), (2, 2, 3), (5, 5, 3)]:
+        xy, scores = detect_keypoints(np.full(shape, 128, np.uint8))
+        assert xy.shape == (0, 2) and scores.shape == (0,)
 
 
 def test_nms_spacing_top_k_threshold_and_border():
@@ -75,7 +133,6 @@ def test_plugged_teacher_by_name_and_import_path():
 
 
 def test_shi_tomasi_matches_opencv_up_to_scale():
-    cv2 = pytest.importorskip("cv2")
     gray = np.random.default_rng(2).random((30, 40)).astype(np.float32)
     ratio = kp.ShiTomasiTeacher().response(gray)[4:-4, 4:-4] / cv2.cornerMinEigenVal(gray, 3, 3)[4:-4, 4:-4]
     np.testing.assert_allclose(ratio, 288.0, rtol=1e-3)

@@ -5,10 +5,12 @@ from dataclasses import dataclass, field
 from itertools import groupby
 
 import numpy as np
+import torch
 
 from ...fields import stored_label_names
 from ...io.sample import RawSample
-from ...ops.keypoints import KeypointConfig, detect_keypoints
+from ...ops.keypoints import KeypointConfig, detect_keypoints, get_teacher
+from ...ops.keypoints_torch import detect_keypoints_batch, has_torch_response
 from ...ops.labels import compute_labels_batch
 from ...ops.resize import resize_sample_arrays, stored_size
 from ...spec import LabelSpec
@@ -36,24 +38,41 @@ def _batch_key(sample: dict):
     return sample["depth"].shape, sample["normals"] is None, sample["classes"] is None
 
 
+def _batches(samples: list[dict], key, size: int):
+    """Lists of at most ``size`` samples with equal key(sample)."""
+    order = sorted(range(len(samples)), key=lambda i: key(samples[i]))
+    for _, group in groupby(order, key=lambda i: key(samples[i])):
+        members = list(group)
+        for start in range(0, len(members), size):
+            yield [samples[i] for i in members[start:start + size]]
+
+
 def label_samples(raws: list[RawSample], cfg: LabelStageConfig) -> list[dict]:
     """Samples ready for the shard writer, in input order. Same-size samples with the same inputs are
     labelled together (one batched call on the GPU; the CPU kernel loops inside)."""
     samples = [_on_stored_grid(raw, cfg.long_side) for raw in raws]
-    order = sorted(range(len(samples)), key=lambda i: _batch_key(samples[i]))
-    for _, group in groupby(order, key=lambda i: _batch_key(samples[i])):
-        members = list(group)
-        for start in range(0, len(members), cfg.batch_size):
-            batch = [samples[i] for i in members[start:start + cfg.batch_size]]
-            first = batch[0]
-            labels = compute_labels_batch(
-                np.stack([s["depth"] for s in batch]), np.stack([s["K"] for s in batch]),
-                classes=None if first["classes"] is None else np.stack([s["classes"] for s in batch]),
-                normals=None if first["normals"] is None else np.stack([s["normals"] for s in batch]),
-                spec=cfg.spec, device=cfg.device, keys=stored_label_names())
-            for k, sample in enumerate(batch):
-                sample.update({key: value[k] for key, value in labels.items()})
+    for batch in _batches(samples, _batch_key, cfg.batch_size):
+        first = batch[0]
+        labels = compute_labels_batch(
+            np.stack([s["depth"] for s in batch]), np.stack([s["K"] for s in batch]),
+            classes=None if first["classes"] is None else np.stack([s["classes"] for s in batch]),
+            normals=None if first["normals"] is None else np.stack([s["normals"] for s in batch]),
+            spec=cfg.spec, device=cfg.device, keys=stored_label_names())
+        for k, sample in enumerate(batch):
+            sample.update({key: value[k] for key, value in labels.items()})
     if cfg.keypoints.enabled:
-        for sample in samples:
-            sample["keypoints"], sample["keypoint_scores"] = detect_keypoints(sample["image"], cfg.keypoints)
+        _add_keypoints(samples, cfg)
     return samples
+
+
+def _add_keypoints(samples: list[dict], cfg: LabelStageConfig) -> None:
+    """Keypoint targets of every sample: batched by image size on a CUDA device when the teacher has a torch
+    response, else one image at a time on the CPU (OpenCV-only teachers such as FAST)."""
+    if torch.device(cfg.device).type == "cuda" and has_torch_response(get_teacher(cfg.keypoints.detector)):
+        for batch in _batches(samples, lambda sample: sample["image"].shape, cfg.batch_size):
+            found = detect_keypoints_batch([sample["image"] for sample in batch], cfg.keypoints, cfg.device)
+            for sample, (xy, scores) in zip(batch, found):
+                sample["keypoints"], sample["keypoint_scores"] = xy, scores
+        return
+    for sample in samples:
+        sample["keypoints"], sample["keypoint_scores"] = detect_keypoints(sample["image"], cfg.keypoints)

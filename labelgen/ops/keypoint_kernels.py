@@ -1,0 +1,295 @@
+"""Fused single-pass CPU kernels (numba) of homographic adaptation; one image (H, W) at a time.
+
+Bit-identical across runs, processes, thread schedulers and OpenCV thread counts: every value is computed in a
+fixed order without fast-math, and no result depends on memory alignment or on how work is split. (OpenCV's
+float warps differ with cv2.setNumThreads, cv2.magnitude with the alignment of its buffers; neither is used.)
+
+Conventions: xy pixel centres at integers, x = column. A region is a (K, 3) f64 array of half-planes
+``a x + b y + c >= 0`` (a pixel is inside when it satisfies all K); K = 0 is the whole image.
+"""
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+_JIT = {"cache": True, "nogil": True, "fastmath": False, "error_model": "numpy", "boundscheck": False}
+
+MIN_EIGENVALUE = 0
+HARRIS = 1
+HARRIS_K = 0.04
+
+
+@numba.njit(**_JIT)
+def _reflect(i, n):
+    """OpenCV's BORDER_REFLECT_101 (= torch's 'reflect') index of i in [0, n), for |i| < n."""
+    if i < 0:
+        return -i
+    if i >= n:
+        return 2 * n - 2 - i
+    return i
+
+
+@numba.njit(**_JIT)
+def _side(region, k, x, y):
+    """Value of half-plane k at (x, y); the evaluation order is part of the definition (the torch path uses it)."""
+    return region[k, 0] * x + (region[k, 1] * y + region[k, 2])
+
+
+@numba.njit(**_JIT)
+def _inside(region, x, y):
+    ok = True
+    for k in range(region.shape[0]):
+        ok &= _side(region, k, x, y) >= 0.0
+    return ok
+
+
+@numba.njit(**_JIT)
+def _row_span(region, y, lo, hi):
+    """The x interval [lo, hi) of row y, within [lo, hi), that may be inside ``region``: widened by a pixel."""
+    for k in range(region.shape[0]):
+        a, rest = region[k, 0], region[k, 1] * y + region[k, 2]
+        if a > 0.0:
+            lo = max(lo, math.floor(min(max(-rest / a, lo - 2.0), hi + 2.0)) - 1)
+        elif a < 0.0:
+            hi = min(hi, math.floor(min(max(rest / -a, lo - 2.0), hi + 2.0)) + 2)
+        elif rest < 0.0:
+            return lo, lo
+    return lo, max(lo, hi)
+
+
+@numba.njit(**_JIT)
+def _row_inside(region, y, lo, hi):
+    """The exact x interval of row y inside ``region`` (convex, so the inside pixels of a row are contiguous)."""
+    lo, hi = _row_span(region, y, lo, hi)
+    while lo < hi and not _inside(region, lo, y):
+        lo += 1
+    while hi > lo and not _inside(region, hi - 1, y):
+        hi -= 1
+    return lo, hi
+
+
+@numba.njit(**_JIT)
+def _padded_row(gray, k, dst):
+    """Image row k as f32 with one reflect-101 pixel each side: dst[x + 1] = gray[k, x]."""
+    w = gray.shape[1]
+    src = gray[k]
+    for x in range(w):
+        dst[x + 1] = np.float32(src[x])
+    dst[0], dst[w + 1] = dst[2], dst[w - 1]
+
+
+@numba.njit(**_JIT)
+def _product_row(up, mid, down, xx, xy, yy):
+    """Products of the 3x3 Sobel gradients of one row, from its three padded image rows (entry x + 1 is
+    column x, reflect-101 ends), into padded product rows of the same layout (vectorised; the views may
+    start anywhere: entry 0 of each is the column left of the first one computed)."""
+    for x in range(1, xx.size - 1):
+        ix = (up[x + 1] - up[x - 1]) + np.float32(2.0) * (mid[x + 1] - mid[x - 1]) + (down[x + 1] - down[x - 1])
+        iy = (down[x - 1] - up[x - 1]) + np.float32(2.0) * (down[x] - up[x]) + (down[x + 1] - up[x + 1])
+        xx[x], xy[x], yy[x] = ix * ix, ix * iy, iy * iy
+
+
+@numba.njit(**_JIT)
+def _gray_slot(gray, grays, tags, k):
+    """Slot of padded image row k in the 3-row ring ``grays``, converted when it is not there."""
+    slot = k % 3
+    if tags[slot] != k:
+        _padded_row(gray, k, grays[slot])
+        tags[slot] = k
+    return slot
+
+
+@numba.njit(**_JIT)
+def _product_slot(gray, grays, gray_tags, products, tags, k, c0, c1):
+    """Slot of the product rows of image row k in the 3-row ring ``products``, computed for the columns
+    [c0, c1) when not there (plus the reflect-101 column beyond an image border)."""
+    h, w = gray.shape
+    slot = k % 3
+    if tags[slot] != k:
+        up = grays[_gray_slot(gray, grays, gray_tags, _reflect(k - 1, h))]
+        mid = grays[_gray_slot(gray, grays, gray_tags, k)]
+        down = grays[_gray_slot(gray, grays, gray_tags, _reflect(k + 1, h))]
+        xx, xy, yy = products[slot, 0], products[slot, 1], products[slot, 2]
+        _product_row(up[c0:c1 + 2], mid[c0:c1 + 2], down[c0:c1 + 2], xx[c0:c1 + 2], xy[c0:c1 + 2], yy[c0:c1 + 2])
+        for row in (xx, xy, yy):
+            if c0 == 0:
+                row[0] = row[2]
+            if c1 == w:
+                row[w + 1] = row[w - 1]
+        tags[slot] = k
+    return slot
+
+
+@numba.njit(**_JIT)
+def structure_response(gray, kind, scale, region, box, out):
+    """Corner response of the 3x3 structure tensor of 3x3 Sobel gradients, f32 (H, W) into ``out``.
+
+    gray: (H, W) uint8 or float32, H, W >= 2; kind: MIN_EIGENVALUE ((a + c) - sqrt((a - c)^2 + 4 b^2) =
+    2 lambda_min, in f32 as OpenCV) or HARRIS (det - 0.04 trace^2, clipped at 0); scale multiplies the result. Only pixels
+    inside ``region`` and the box (y0, y1, x0, x1) get a response; every other pixel of ``out`` is set to 0.
+    Borders are reflect-101, as OpenCV's Sobel and boxFilter. For uint8 input the tensor entries are exact
+    integers (below 2^24), so the result does not depend on the order of the sums.
+    """
+    h, w = gray.shape
+    y0, y1, x0, x1 = box
+    scale = np.float32(scale)
+    out[:] = 0.0
+    grays = np.empty((3, w + 2), np.float32)       # ring of padded image rows
+    products = np.empty((3, 3, w + 2), np.float32)  # ring of padded product rows (slot, xx/xy/yy, x)
+    gray_tags = np.full(3, -1, np.int64)
+    product_tags = np.full(3, -1, np.int64)
+    sums = np.empty((3, w + 2), np.float32)          # vertical 3-row sums of the products
+    c0, c1 = max(x0 - 1, 0), min(x1 + 1, w)  # product columns the box needs
+    for y in range(y0, y1):
+        lo, hi = _row_inside(region, y, x0, x1)
+        if lo >= hi:
+            continue
+        p = products[_product_slot(gray, grays, gray_tags, products, product_tags, _reflect(y - 1, h), c0, c1)]
+        q = products[_product_slot(gray, grays, gray_tags, products, product_tags, y, c0, c1)]
+        r = products[_product_slot(gray, grays, gray_tags, products, product_tags, _reflect(y + 1, h), c0, c1)]
+        # loops run over views from index 0: numba then knows no index is negative and vectorises them
+        for channel in range(3):
+            _add3(p[channel, lo:hi + 2], q[channel, lo:hi + 2], r[channel, lo:hi + 2], sums[channel, lo:hi + 2])
+        _corner_row(sums[0, lo:hi + 2], sums[1, lo:hi + 2], sums[2, lo:hi + 2], kind, scale, out[y, lo:hi])
+
+
+@numba.njit(**_JIT)
+def _add3(p, q, r, dst):
+    for x in range(dst.size):
+        dst[x] = p[x] + q[x] + r[x]
+
+
+@numba.njit(**_JIT)
+def _corner_row(sxx, sxy, syy, kind, scale, out):
+    """out[x] from the vertical sums of the padded columns x .. x + 2, by a horizontal 3-sum."""
+    for x in range(out.size):
+        a = sxx[x] + sxx[x + 1] + sxx[x + 2]
+        b = sxy[x] + sxy[x + 1] + sxy[x + 2]
+        c = syy[x] + syy[x + 1] + syy[x + 2]
+        if kind == MIN_EIGENVALUE:
+            value = (a + c) - np.sqrt((a - c) * (a - c) + np.float32(4.0) * b * b)
+        else:
+            value = max(a * c - b * b - np.float32(HARRIS_K) * (a + c) * (a + c), np.float32(0.0))
+        out[x] = value * scale
+
+
+@numba.njit(**_JIT)
+def zero_outside(array, region):
+    """Set the pixels of (H, W) ``array`` outside ``region`` to 0, in place."""
+    h, w = array.shape
+    for y in range(h):
+        lo, hi = _row_inside(region, y, 0, w)
+        array[y, :lo] = 0.0
+        array[y, max(lo, hi):] = 0.0
+
+
+@numba.njit(**_JIT)
+def inside_mask(region, h, w):
+    """(H, W) f32: 1 inside ``region``, 0 outside."""
+    mask = np.zeros((h, w), np.float32)
+    for y in range(h):
+        lo, hi = _row_inside(region, y, 0, w)
+        mask[y, lo:hi] = 1.0
+    return mask
+
+
+@numba.njit(**_JIT)
+def _sample_positions(H, y, lo, ww, wh, index, ax, ay):
+    """Bilinear sample positions of the pixels lo, lo + 1, ... of row y under H, clamped to the
+    (wh, ww) image: flat index of the top-left neighbour and the two weights. In f32 with one division
+    per pixel (vectorised; positions are good to ~1e-4 px)."""
+    m00, m10, m20 = np.float32(H[0, 0]), np.float32(H[1, 0]), np.float32(H[2, 0])
+    bx, by, bw = np.float32(H[0, 1] * y + H[0, 2]), np.float32(H[1, 1] * y + H[1, 2]), np.float32(H[2, 1] * y + H[2, 2])
+    right, bottom = np.float32(ww - 1), np.float32(wh - 1)
+    for t in range(index.size):
+        x = np.float32(lo + t)
+        inverse = np.float32(1.0) / (m20 * x + bw)
+        sx = min(max((m00 * x + bx) * inverse, np.float32(0.0)), right)
+        sy = min(max((m10 * x + by) * inverse, np.float32(0.0)), bottom)
+        i, j = min(np.int32(sx), ww - 2), min(np.int32(sy), wh - 2)  # sx, sy >= 0: the cast is floor
+        index[t] = j * ww + i
+        ax[t], ay[t] = sx - np.float32(i), sy - np.float32(j)
+
+
+@numba.njit(**_JIT)
+def _add_samples(flat, ww, index, ax, ay, row):
+    for t in range(row.size):
+        i = np.uint64(index[t])  # unsigned: no negative-index wrap-around in the loop
+        top_left, top_right = flat[i], flat[i + np.uint64(1)]
+        bottom_left, bottom_right = flat[i + np.uint64(ww)], flat[i + np.uint64(ww + 1)]
+        upper = top_left + ax[t] * (top_right - top_left)
+        lower = bottom_left + ax[t] * (bottom_right - bottom_left)
+        row[t] += upper + ay[t] * (lower - upper)
+
+
+@numba.njit(**_JIT)
+def add_warped_back(warped, H, span, total, tile_rows=16, tile_cols=64):
+    """total[y, x] += bilinear(warped, H @ (x, y, 1)), for (H, W) f32 arrays, in place.
+
+    ``warped`` (at least 2x2) is given in the frame that H maps to and must be 0 on its outermost pixel
+    ring (positions are clamped to the image); only pixels of total inside the region ``span`` are visited,
+    so ``span`` must contain every pixel whose sample can be non-zero. Tiles of tile_rows x tile_cols keep
+    the samples of a rotated warp in cache.
+    """
+    h, w = total.shape
+    wh, ww = warped.shape
+    flat = warped.reshape(-1)
+    index = np.empty(tile_cols, np.int32)
+    ax = np.empty(tile_cols, np.float32)
+    ay = np.empty(tile_cols, np.float32)
+    los = np.empty(tile_rows, np.int64)
+    his = np.empty(tile_rows, np.int64)
+    for top in range(0, h, tile_rows):
+        rows = min(tile_rows, h - top)
+        for r in range(rows):
+            los[r], his[r] = _row_span(span, top + r, 0, w)
+        for left in range(los[:rows].min(), his[:rows].max(), tile_cols):
+            for r in range(rows):
+                lo, hi = max(los[r], left), min(his[r], left + tile_cols)
+                if lo >= hi:
+                    continue
+                n = hi - lo
+                _sample_positions(H, top + r, lo, ww, wh, index[:n], ax[:n], ay[:n])
+                _add_samples(flat, ww, index[:n], ax[:n], ay[:n], total[top + r, lo:hi])
+
+
+@numba.njit(**_JIT)
+def greedy_nms(ys, xs, order, h, w, radius, top_k):
+    """Indices into (ys, xs), visited in ``order``, of points kept by greedy suppression: a point is dropped
+    when a kept one is within ``radius`` (Chebyshev); at most top_k kept (0 = no limit)."""
+    size = 2 * radius + 1
+    taken = np.zeros((h + 2 * radius, w + 2 * radius), np.bool_)
+    keep = np.empty(order.size, np.int64)
+    n = 0
+    for k in order:
+        y, x = ys[k], xs[k]
+        if taken[y + radius, x + radius]:
+            continue
+        keep[n] = k
+        n += 1
+        taken[y:y + size, x:x + size] = True
+        if top_k and n == top_k:
+            break
+    return keep[:n]
+
+
+@numba.njit(**_JIT)
+def local_maxima(response, dilated, floor):
+    """Row and column (int64 each) of the pixels with response >= dilated (its window maximum) and
+    response > floor, in raster order."""
+    h, w = response.shape
+    count = 0
+    for y in range(h):
+        for x in range(w):
+            count += (response[y, x] >= dilated[y, x]) & (response[y, x] > floor)
+    ys = np.empty(count, np.int64)
+    xs = np.empty(count, np.int64)
+    n = 0
+    for y in range(h):
+        for x in range(w):
+            if (response[y, x] >= dilated[y, x]) & (response[y, x] > floor):
+                ys[n], xs[n] = y, x
+                n += 1
+    return ys, xs

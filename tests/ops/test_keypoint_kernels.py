@@ -1,0 +1,116 @@
+import cv2
+import numpy as np
+import pytest
+
+from labelgen.ops import keypoint_kernels as kk
+from labelgen.ops.keypoints import KeypointConfig, _polygon_region, adaptation
+
+WHOLE = np.zeros((0, 3))
+
+
+def random_gray(h=37, w=53, seed=0):
+    return (np.random.default_rng(seed).random((h, w)) * 255).astype(np.uint8)
+
+
+def full_box(gray):
+    return np.array([0, gray.shape[0], 0, gray.shape[1]])
+
+
+def response(gray, kind, scale=1.0, region=WHOLE, box=None):
+    out = np.full(gray.shape, np.nan, np.float32)
+    kk.structure_response(gray, kind, scale, region, full_box(gray) if box is None else np.asarray(box), out)
+    return out
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.float32])
+def test_structure_response_matches_opencv_everywhere_including_borders(dtype):
+    gray8 = random_gray()
+    gray = gray8 if dtype == np.uint8 else gray8.astype(np.float32) / 255.0
+    scale = 1 / 255.0**2 if dtype == np.uint8 else 1.0
+    reference = cv2.cornerMinEigenVal(gray8.astype(np.float32) / 255.0, 3, 3) * 288
+    np.testing.assert_allclose(response(gray, kk.MIN_EIGENVALUE, scale), reference, rtol=2e-3, atol=1e-6)
+    harris = np.maximum(cv2.cornerHarris(gray8.astype(np.float32) / 255.0, 3, 3, 0.04), 0)
+    ours = response(gray, kk.HARRIS, scale**2 / 12.0**4)
+    np.testing.assert_allclose(ours, harris, rtol=2e-3, atol=1e-4 * harris.max())
+
+
+def test_region_and_box_limit_the_response_and_zero_the_rest():
+    gray = random_gray(40, 60)
+    quad = np.array([[10.0, 3.0], [55.0, 8.0], [50.0, 36.0], [4.0, 30.0]])
+    region = _polygon_region(quad, 2.0)
+    box = (5, 33, 8, 50)
+    full = response(gray, kk.MIN_EIGENVALUE)
+    limited = response(gray, kk.MIN_EIGENVALUE, region=region, box=box)
+    expected = np.zeros_like(full)
+    inside = kk.inside_mask(region, *gray.shape).astype(bool)
+    inside[:box[0]], inside[box[1]:], inside[:, :box[2]], inside[:, box[3]:] = False, False, False, False
+    expected[inside] = full[inside]
+    np.testing.assert_array_equal(limited, expected)
+    assert inside.sum() > 500
+
+
+def test_polygon_region_erodes_in_chebyshev_distance():
+    square = np.array([[10.0, 10.0], [30.0, 10.0], [30.0, 30.0], [10.0, 30.0]])
+    mask = kk.inside_mask(_polygon_region(square, 3.0), 40, 40)
+    ys, xs = np.nonzero(mask)
+    assert (xs.min(), xs.max(), ys.min(), ys.max()) == (13, 27, 13, 27)
+    grown = kk.inside_mask(_polygon_region(square[::-1], -1.0), 40, 40)  # either orientation
+    assert grown.sum() == 23 * 23
+    mask[ys, xs] = 0
+    kk.zero_outside(mask, WHOLE)  # nothing to zero: the whole image is inside
+    assert mask.sum() == 0
+
+
+def warped_back_reference(array, H, total):
+    back = cv2.warpPerspective(array, H, total.shape[::-1], flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
+    return total + back
+
+
+def ringed(h, w, seed=0):
+    array = np.random.default_rng(seed).random((h, w)).astype(np.float32)
+    array[0], array[-1], array[:, 0], array[:, -1] = 0, 0, 0, 0
+    return array
+
+
+def test_add_warped_back_matches_opencv_and_its_span_and_tiles_change_no_bit():
+    h, w = 90, 120
+    config = KeypointConfig(num_homographies=6, seed=2)
+    warps = adaptation(config, (h, w))
+    array = ringed(h, w)
+    for H, span in zip(warps.homographies[1:], warps.spans):
+        start = np.random.default_rng(1).random((h, w)).astype(np.float32)
+        everywhere, spanned, tiled = start.copy(), start.copy(), start.copy()
+        kk.add_warped_back(array, H, WHOLE, everywhere)
+        kk.add_warped_back(array, H, span, spanned)
+        kk.add_warped_back(array, H, span, tiled, 5, 7)
+        np.testing.assert_allclose(everywhere, warped_back_reference(array, H, start), atol=2e-3)
+        np.testing.assert_array_equal(spanned, everywhere)
+        np.testing.assert_array_equal(tiled, everywhere)
+
+
+def test_kernels_do_not_depend_on_memory_alignment():
+    gray = random_gray(50, 70)
+    array = ringed(50, 70)
+    H = adaptation(KeypointConfig(num_homographies=2), (50, 70)).homographies[1]
+    results = []
+    for offset in range(0, 64, 4):  # byte offsets of the same data: cv2.magnitude differed across these
+        raw = np.zeros(gray.size * 4 + 64, np.uint8)
+        view = raw[offset:offset + array.nbytes].view(np.float32).reshape(array.shape)
+        view[...] = array
+        total = np.zeros_like(array)
+        kk.add_warped_back(view, H, WHOLE, total)
+        results.append((response(np.ascontiguousarray(gray), kk.MIN_EIGENVALUE), total))
+    for r, t in results[1:]:
+        np.testing.assert_array_equal(r, results[0][0])
+        np.testing.assert_array_equal(t, results[0][1])
+
+
+def test_local_maxima_and_greedy_nms():
+    response = np.zeros((6, 8), np.float32)
+    response[1, 2], response[1, 3], response[4, 6] = 5.0, 5.0, 3.0  # a two-pixel plateau and a peak
+    dilated = cv2.dilate(response, np.ones((3, 3), np.uint8))
+    ys, xs = kk.local_maxima(response, dilated, 1.0)
+    assert list(zip(ys, xs)) == [(1, 2), (1, 3), (4, 6)]
+    order = np.argsort(-response[ys, xs], kind="stable")
+    assert list(kk.greedy_nms(ys, xs, order, 6, 8, 1, 0)) == [0, 2]
+    assert list(kk.greedy_nms(ys, xs, order, 6, 8, 1, 1)) == [0]
