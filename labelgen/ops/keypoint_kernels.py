@@ -196,14 +196,14 @@ def inside_mask(region, h, w):
 
 
 @numba.njit(**_JIT)
-def _sample_positions(H, y, lo, ww, wh, index, ax, ay):
-    """Bilinear sample positions of the pixels lo, lo + 1, ... of row y under H, clamped to the
+def _sample_positions(H, y, lo, n, ww, wh, index, ax, ay):
+    """Bilinear sample positions of the n pixels lo, lo + 1, ... of row y under H, clamped to the
     (wh, ww) image: flat index of the top-left neighbour and the two weights. In f32 with one division
     per pixel (vectorised; positions are good to ~1e-4 px)."""
     m00, m10, m20 = np.float32(H[0, 0]), np.float32(H[1, 0]), np.float32(H[2, 0])
     bx, by, bw = np.float32(H[0, 1] * y + H[0, 2]), np.float32(H[1, 1] * y + H[1, 2]), np.float32(H[2, 1] * y + H[2, 2])
     right, bottom = np.float32(ww - 1), np.float32(wh - 1)
-    for t in range(index.size):
+    for t in range(n):
         x = np.float32(lo + t)
         inverse = np.float32(1.0) / (m20 * x + bw)
         sx = min(max((m00 * x + bx) * inverse, np.float32(0.0)), right)
@@ -214,14 +214,16 @@ def _sample_positions(H, y, lo, ww, wh, index, ax, ay):
 
 
 @numba.njit(**_JIT)
-def _add_samples(flat, ww, index, ax, ay, row):
-    for t in range(row.size):
-        i = np.uint64(index[t])  # unsigned: no negative-index wrap-around in the loop
-        top_left, top_right = flat[i], flat[i + np.uint64(1)]
-        bottom_left, bottom_right = flat[i + np.uint64(ww)], flat[i + np.uint64(ww + 1)]
+def _add_samples(flat, ww, index, ax, ay, n, total, start):
+    """total[start + t] += the bilinear sample t of ``flat``, t < n (offsets unsigned: no wrap-around code)."""
+    one, right, below = np.uint64(1), np.uint64(ww), np.uint64(ww + 1)
+    start = np.uint64(start)
+    for t in range(n):
+        i = np.uint64(index[t])
+        top_left, top_right, bottom_left, bottom_right = flat[i], flat[i + one], flat[i + right], flat[i + below]
         upper = top_left + ax[t] * (top_right - top_left)
         lower = bottom_left + ax[t] * (bottom_right - bottom_left)
-        row[t] += upper + ay[t] * (lower - upper)
+        total[start + np.uint64(t)] += upper + ay[t] * (lower - upper)
 
 
 @numba.njit(**_JIT)
@@ -231,11 +233,11 @@ def add_warped_back(warped, H, span, total, tile_rows=16, tile_cols=64):
     ``warped`` (at least 2x2) is given in the frame that H maps to and must be 0 on its outermost pixel
     ring (positions are clamped to the image); only pixels of total inside the region ``span`` are visited,
     so ``span`` must contain every pixel whose sample can be non-zero. Tiles of tile_rows x tile_cols keep
-    the samples of a rotated warp in cache.
+    the samples of a rotated warp in cache; no result depends on them.
     """
     h, w = total.shape
     wh, ww = warped.shape
-    flat = warped.reshape(-1)
+    flat, out = warped.reshape(-1), total.reshape(-1)
     index = np.empty(tile_cols, np.int32)
     ax = np.empty(tile_cols, np.float32)
     ay = np.empty(tile_cols, np.float32)
@@ -248,11 +250,9 @@ def add_warped_back(warped, H, span, total, tile_rows=16, tile_cols=64):
         for left in range(los[:rows].min(), his[:rows].max(), tile_cols):
             for r in range(rows):
                 lo, hi = max(los[r], left), min(his[r], left + tile_cols)
-                if lo >= hi:
-                    continue
-                n = hi - lo
-                _sample_positions(H, top + r, lo, ww, wh, index[:n], ax[:n], ay[:n])
-                _add_samples(flat, ww, index[:n], ax[:n], ay[:n], total[top + r, lo:hi])
+                if lo < hi:
+                    _sample_positions(H, top + r, lo, hi - lo, ww, wh, index, ax, ay)
+                    _add_samples(flat, ww, index, ax, ay, hi - lo, out, (top + r) * w + lo)
 
 
 @numba.njit(**_JIT)

@@ -58,9 +58,10 @@ def aggregate_response_torch(gray: torch.Tensor, teacher, config: KeypointConfig
         return total
     device, dtype = gray.device, gray.dtype
     positions = torch.promote_types(dtype, torch.float32)
-    homographies = torch.as_tensor(warps.homographies[1:], device=device)
-    forward = _sample_grid(torch.linalg.inv(homographies), h, w, positions).to(dtype)
-    back = _sample_grid(homographies, h, w, positions).to(dtype)
+    # inverted on the host: torch.linalg.inv on a GPU synchronises to check for singular matrices
+    forward = _sample_grid(torch.as_tensor(np.linalg.inv(warps.homographies[1:]), device=device), h, w,
+                           positions).to(dtype)
+    back = _sample_grid(torch.as_tensor(warps.homographies[1:], device=device), h, w, positions).to(dtype)
     seen = _inside(torch.as_tensor(warps.seen, device=device), h, w).to(dtype)  # (N - 1, H, W)
     # the B images ride as channels: one grid per warp serves all of them
     warped = F.grid_sample(gray[:, 0].expand(len(seen), b, h, w), forward, mode="bilinear", padding_mode="zeros",
@@ -122,4 +123,8 @@ def detect_keypoints_batch(images: list[np.ndarray], config: KeypointConfig, dev
     xy (N, 2) f32 and scores (N,) f32."""
     grays = np.stack([_gray(image) for image in images])
     gray = torch.from_numpy(grays).to(device)[:, None].to(torch.float32) / 255.0
-    return [(xy.cpu().numpy(), scores.cpu().numpy()) for xy, scores in detect_keypoints_torch(gray, config)]
+    found = detect_keypoints_torch(gray, config)
+    counts = np.cumsum([len(scores) for _, scores in found])[:-1]
+    xy = torch.cat([xy for xy, _ in found]).cpu().numpy()  # one download for the batch
+    scores = torch.cat([scores for _, scores in found]).cpu().numpy()
+    return list(zip(np.split(xy, counts), np.split(scores, counts)))

@@ -1,0 +1,103 @@
+"""Keypoint stage (homographic adaptation) on one native 1600x1200 textured image, one thread.
+
+Run: python benchmarks/keypoints.py [--homographies 16] [--repeats 3] [--baseline REV] [--no-torch] [--size 1600]
+(--size: the long side, 4:3; 1024 is the shipped recipes' stored grid). Prints ms/image, wall and CPU (process time = worker time), for
+  - the CPU path (labelgen.ops.keypoints.detect_keypoints),
+  - the torch path on the CPU (labelgen.ops.keypoints_torch; on a GPU it is benchmarks/gpu_stages.py),
+  - with --baseline REV: labelgen/ops/keypoints.py as of git revision REV (e.g. the OpenCV-only path before the
+    fused kernels, 07a6db1), loaded from git for comparison only,
+and how many of the CPU path's keypoints each other path finds within 1 px (both ways).
+The image is a demo view (labelgen.demo, rendered boxes with cell texture) written as JPEG and read back.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+from labelgen.demo.synthetic import make_demo_dataset
+from labelgen.ops.keypoints import KeypointConfig, detect_keypoints
+from labelgen.ops.keypoints_torch import detect_keypoints_batch
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def demo_image(size=(1200, 1600)) -> np.ndarray:
+    """RGB uint8 (H, W, 3): the first demo view at the given size."""
+    with tempfile.TemporaryDirectory() as tmp:
+        dataset = make_demo_dataset(tmp, n_scenes=1, n_images=2, size=size)
+        return cv2.imread(str(Path(tmp) / dataset.images[0].image))[:, :, ::-1].copy()
+
+
+def baseline_module(revision: str, folder: Path):
+    """labelgen/ops/keypoints.py at a git revision, written to ``folder`` and imported as a sibling of
+    labelgen.ops.keypoints (its relative imports resolve against labelgen.ops)."""
+    path = folder / "keypoints_baseline.py"
+    path.write_text(subprocess.run(["git", "show", f"{revision}:labelgen/ops/keypoints.py"], cwd=REPO, check=True,
+                                   capture_output=True, text=True).stdout)
+    spec = importlib.util.spec_from_file_location("labelgen.ops.keypoints_baseline", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up while it runs
+    spec.loader.exec_module(module)
+    return module
+
+
+def timed(fn, repeats: int) -> tuple[float, float, object]:
+    """(wall ms, CPU ms) per call, best of ``repeats`` after one warm-up call, and the last result."""
+    result = fn()
+    walls, cpus = [], []
+    for _ in range(repeats):
+        wall, cpu = time.perf_counter(), time.process_time()
+        result = fn()
+        walls.append(time.perf_counter() - wall)
+        cpus.append(time.process_time() - cpu)
+    return min(walls) * 1e3, min(cpus) * 1e3, result
+
+
+def match_rates(a: np.ndarray, b: np.ndarray, tolerance: float = 1.0) -> tuple[float, float]:
+    dist = np.linalg.norm(a[:, None] - b[None], axis=-1)
+    return float((dist.min(axis=1) <= tolerance).mean()), float((dist.min(axis=0) <= tolerance).mean())
+
+
+def main():
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--homographies", type=int, default=16)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--baseline", help="git revision whose labelgen/ops/keypoints.py to time as well")
+    parser.add_argument("--no-torch", action="store_true", help="skip the torch path on the CPU")
+    parser.add_argument("--size", type=int, default=1600, help="long side of the 4:3 image")
+    args = parser.parse_args()
+    cv2.setNumThreads(1)
+    torch.set_num_threads(1)
+    image = demo_image((args.size * 3 // 4, args.size))
+    config = KeypointConfig(num_homographies=args.homographies)
+    print(f"{image.shape[1]}x{image.shape[0]} demo image, {args.homographies} homographies, 1 thread, "
+          f"best of {args.repeats}")
+    wall, cpu, (xy, _) = timed(lambda: detect_keypoints(image, config), args.repeats)
+    print(f"  CPU path (fused numba)        {wall:7.1f} ms wall {cpu:7.1f} ms CPU   {len(xy)} keypoints")
+    rows = []
+    if args.baseline:
+        with tempfile.TemporaryDirectory() as folder:
+            old = baseline_module(args.baseline, Path(folder))
+        old_config = old.KeypointConfig(num_homographies=args.homographies)
+        rows.append((f"baseline {args.baseline}", *timed(lambda: old.detect_keypoints(image, old_config),
+                                                         args.repeats)))
+    if not args.no_torch:
+        rows.append(("torch path on the CPU", *timed(lambda: detect_keypoints_batch([image], config, "cpu")[0],
+                                                     max(1, args.repeats // 2))))
+    for name, other_wall, other_cpu, (other_xy, _) in rows:
+        to_other, from_other = match_rates(xy, other_xy)
+        print(f"  {name:29s} {other_wall:7.1f} ms wall {other_cpu:7.1f} ms CPU   = {other_cpu / cpu:.2f}x the CPU "
+              f"path's CPU time; its keypoints within 1 px: {to_other:.3f} / {from_other:.3f} (both ways)")
+
+
+if __name__ == "__main__":
+    main()
