@@ -118,7 +118,7 @@ def _run(config: RunConfig, out_dir: Path, meta: dict, fingerprint: str, progres
              len(indexed.result.problems))
     tasks = _tasks(config, indexed, out_dir, meta, device, fingerprint)
     with open_client(config.engine, gpu=gpu) as client:
-        client.run(warm_up)
+        client.run(warm_up, config.keypoints.enabled)
         start_up_s = time.perf_counter() - start - index_s
         markers, shard_errors = _schedule(client, tasks, config, gpu, progress)
     shard_errors += misplaced_shards(out_dir, markers)

@@ -106,11 +106,18 @@ def _one_thread_per_task() -> None:
     torch.set_num_threads(1)
 
 
-def warm_up() -> None:
+def warm_up(keypoints: bool = False) -> None:
     """Load (or compile, the first time on a machine) the numba kernels, so a worker's first shard is not
-    charged a few seconds of start-up; run once per worker before the shards."""
+    charged a few seconds of start-up; run once per worker before the shards. keypoints: also those of the
+    keypoint stage (compiling them takes ~10 s once per machine, loading them ~1 s)."""
     from ...ops.labels import compute_labels
     from ...shards.encoding import pack_flags, quantise_normal, quantise_stability
+
+    if keypoints:
+        from ...ops.keypoints import KeypointConfig, detect_keypoints
+
+        board = np.repeat(np.kron(np.indices((4, 4)).sum(axis=0) % 2 * 200, np.ones((6, 6))), 3).reshape(24, 24, 3)
+        detect_keypoints(board.astype(np.uint8), KeypointConfig(num_homographies=2))
 
     depth = np.full((8, 8), 2.0, np.float32)
     labels = compute_labels(depth, np.array([[8.0, 0, 4], [0, 8.0, 4], [0, 0, 1]]), classes=np.zeros((8, 8), np.uint8))
