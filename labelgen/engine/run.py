@@ -13,6 +13,7 @@ from .._version import __version__
 from ..device import resolve_device
 from ..report.html import write_report
 from ..shards.index import SHARDS_DIR, dataset_meta
+from ..shards.schema import SCHEMA_VERSION
 from ..shards.writer import write_json_atomic
 from .config import RunConfig
 from .output_folder import exclusive, prepare_output, writing_into
@@ -94,7 +95,7 @@ def run(config: RunConfig, out_dir, *, overwrite: bool = False, progress: bool =
     out_dir = Path(out_dir).absolute()  # workers of an external scheduler have another working directory
     meta = dataset_meta(config.spec, config.to_dict(), load_taxonomy(config.semantics.tables).hash())
     provenance = {"taxonomy_hash": meta["taxonomy_hash"], "labelgen": __version__,
-                  "spec_version": config.spec.version}
+                  "spec_version": config.spec.version, "shard_schema": SCHEMA_VERSION}
     fingerprint = config.output_fingerprint(provenance)
     with exclusive(out_dir):
         prepare_output(out_dir, config, fingerprint, provenance, overwrite)

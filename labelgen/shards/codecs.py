@@ -6,7 +6,9 @@ so a window reads only the chunks it touches.
 
 Codecs, by storage name:
   attr        a small group attribute (name str, K float64 3x3, pose float64 4x4 or absent)
-  jpeg        uint8 (nbytes,) JPEG bytes (output.jpeg_quality >= 90), decoded to RGB
+  jpeg_tiles  uint8 (nbytes,) JPEG bytes (output.jpeg_quality >= 90) of IMAGE_TILE x IMAGE_TILE tiles, plus
+              <name>_tiles int64 (n, 6), the tile table (labelgen/shards/jpeg_tiles.py); a window decodes only
+              the tiles it touches. Source JPEG bytes given as sample["<name>_jpeg"] are stored as one tile.
   depth       float32 (H, W) lossless, plus depth_coarse (cell centres, every 8th pixel) for pair sampling
   normal      int8 (H, W, 3) round(127 n), renormalised on read; absent when the normals were computed from
               depth (attr normal_source = "depth"): then recomputed bit for bit from the stored depth and K
@@ -18,13 +20,15 @@ Codecs, by storage name:
 """
 from __future__ import annotations
 
-import cv2
 import numpy as np
 
 from ..ops.normals import normals_from_depth
 from .coarse import coarse_grid
 from .encoding import pack_flags, quantise_normal, quantise_stability, unpack_flags
-from .schema import COARSE_STRIDE, MAP_CHUNK, STABILITY_SCALE
+from .jpeg_tiles import decode_window, encode_tiles, single_tile
+from .schema import COARSE_STRIDE, IMAGE_TILE, MAP_CHUNK, STABILITY_SCALE
+
+NORMAL_REACH = 1   # pixels each side that normals_from_depth reads around a pixel
 
 FLAG_FIELDS = ("semantic", "normal_valid", "stability_valid")
 KEYPOINT_FIELDS = ("keypoints", "keypoint_scores")
@@ -52,14 +56,6 @@ def window_keypoints(xy: np.ndarray, scores: np.ndarray, window) -> tuple[np.nda
     xy = xy - np.array([x0, y0], np.float32)
     inside = (xy[:, 0] >= 0) & (xy[:, 1] >= 0) & (xy[:, 0] <= w - 1) & (xy[:, 1] <= h - 1)
     return xy[inside], scores[inside]
-
-
-def encode_jpeg(image: np.ndarray, quality: int) -> np.ndarray:
-    """RGB uint8 (H, W, 3) -> JPEG bytes as uint8 (n,)."""
-    ok, data = cv2.imencode(".jpg", np.ascontiguousarray(image[..., ::-1]), [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
-    if not ok:
-        raise RuntimeError("OpenCV failed to encode a JPEG")
-    return data.reshape(-1)
 
 
 class Codec:
@@ -102,23 +98,39 @@ class AttrCodec(Codec):
         return ()
 
 
-class JpegCodec(Codec):
+class JpegTilesCodec(Codec):
+    """The image as JPEG tiles; the tile table is read once per process per sample (cached with the sample's
+    attributes) and each read fetches the JPEG bytes in one checksummed chunk, decoding only the tiles the
+    window touches."""
+
     def write(self, out, group, sample, names):
         for name in names:
             data = sample.get(f"{name}_jpeg")  # source bytes kept when the image was not resampled
-            out.array(group, name, encode_jpeg(sample[name], out.jpeg_quality) if data is None else data)
+            image = sample[name]
+            data, table = (encode_tiles(image, IMAGE_TILE, out.jpeg_quality) if data is None
+                           else single_tile(data, image.shape[:2]))
+            out.array(group, name, data)
+            out.array(group, f"{name}_tiles", table)
 
     def read(self, group, names, window, decoded):
         out = {}
         for name in names:
-            image = cv2.imdecode(group[name][...], cv2.IMREAD_COLOR)
-            if image is None:
-                raise ValueError(f"{name}: stored JPEG bytes do not decode")
-            out[name] = np.ascontiguousarray(crop(image[..., ::-1], window))
+            cache = decoded["attrs"]
+            table = cache.get(f"{name}_tiles")
+            if table is None:
+                table = cache[f"{name}_tiles"] = group[f"{name}_tiles"][...]
+            out[name] = decode_window(group[name][...], table, window or (0, 0, *cache["hw"]))
         return out
+
+    def required(self, group, names):
+        return names + tuple(f"{name}_tiles" for name in names)
 
 
 class DepthCodec(Codec):
+    """Reads the window grown by NORMAL_REACH (clipped to the grid) and keeps it in `decoded` as
+    "<name>_grown" = (array, (ya, xa)): normals computed from depth are recomputed from it, so a window reads
+    the depth chunks once."""
+
     def write(self, out, group, sample, names):
         for name in names:
             depth = np.asarray(sample[name], np.float32)
@@ -126,10 +138,24 @@ class DepthCodec(Codec):
             out.array(group, f"{name}_coarse", np.ascontiguousarray(coarse_grid(depth, COARSE_STRIDE)))
 
     def read(self, group, names, window, decoded):
-        return {name: crop(group[name], window) for name in names}
+        out = {}
+        for name in names:
+            dataset = group[name]
+            y0, x0, h, w = window if window is not None else (0, 0, *dataset.shape)
+            ya, xa, yb, xb = grown_box(dataset.shape, (y0, x0, h, w), NORMAL_REACH)
+            grown = dataset[ya:yb, xa:xb]
+            decoded[f"{name}_grown"] = grown, (ya, xa)
+            out[name] = grown[y0 - ya:y0 - ya + h, x0 - xa:x0 - xa + w]  # a view: no copy
+        return out
 
     def required(self, group, names):
         return names + tuple(f"{name}_coarse" for name in names)
+
+
+def grown_box(hw: tuple[int, int], window: tuple[int, int, int, int], margin: int) -> tuple[int, int, int, int]:
+    """(ya, xa, yb, xb): the window (y0, x0, h, w) grown by `margin` pixels each side, clipped to the (H, W) grid."""
+    y0, x0, h, w = window
+    return max(y0 - margin, 0), max(x0 - margin, 0), min(y0 + h + margin, hw[0]), min(x0 + w + margin, hw[1])
 
 
 class NormalCodec(Codec):
@@ -142,7 +168,9 @@ class NormalCodec(Codec):
 
     def read(self, group, names, window, decoded):
         if decoded["attrs"].get("normal_source") == "depth":
-            return {name: _normals_from_stored_depth(group["depth"], decoded["attrs"]["K"], window) for name in names}
+            normal = _normals_from_stored_depth(*decoded["depth_grown"], decoded["depth"].shape, decoded["attrs"]["K"],
+                                                window)
+            return {name: normal for name in names}
         out = {}
         for name in names:
             normal = crop(group[name], window).astype(np.float32)
@@ -156,14 +184,15 @@ class NormalCodec(Codec):
         return () if group.attrs.get("normal_source") == "depth" else names
 
 
-def _normals_from_stored_depth(depth_ds, K: np.ndarray, window) -> np.ndarray:
-    """Normals computed from depth at write time are recomputed, bit for bit, from the stored depth: the
-    window grown by the kernel's 1-pixel reach (clipped to the image, whose border pixels are invalid)."""
-    H, W = depth_ds.shape
-    y0, x0, h, w = window if window is not None else (0, 0, H, W)
-    ya, xa, yb, xb = max(y0 - 1, 0), max(x0 - 1, 0), min(y0 + h + 1, H), min(x0 + w + 1, W)
-    normal, _ = normals_from_depth(depth_ds[ya:yb, xa:xb][None], shift_K(K, ya, xa)[None])
-    return np.ascontiguousarray(normal[0, y0 - ya:y0 - ya + h, x0 - xa:x0 - xa + w])
+def _normals_from_stored_depth(grown: np.ndarray, origin: tuple[int, int], hw: tuple[int, int], K: np.ndarray,
+                               window) -> np.ndarray:
+    """Normals computed from depth at write time are recomputed, bit for bit, from the stored depth of the
+    window grown by the kernel's 1-pixel reach (DepthCodec reads it; clipped to the image, whose border pixels
+    are invalid). grown: that depth, whose top-left pixel is `origin` (ya, xa); hw: the window's (h, w)."""
+    ya, xa = origin
+    y0, x0 = (window[0], window[1]) if window is not None else (0, 0)
+    normal, _ = normals_from_depth(grown[None], shift_K(K, ya, xa)[None])
+    return normal[0, y0 - ya:y0 - ya + hw[0], x0 - xa:x0 - xa + hw[1]]  # a view: no copy
 
 
 class FlagsCodec(Codec):
@@ -187,7 +216,8 @@ class UnitUint8Codec(Codec):
             out.map(group, name, quantise_stability(sample[name]))
 
     def read(self, group, names, window, decoded):
-        return {name: crop(group[name], window).astype(np.float32) / np.float32(STABILITY_SCALE) for name in names}
+        return {name: np.divide(crop(group[name], window), np.float32(STABILITY_SCALE), dtype=np.float32)
+                for name in names}
 
 
 class Float32Codec(Codec):
@@ -231,7 +261,7 @@ class PointsCodec(Codec):
 
 # read order: attributes and flags first (normal's renormalisation uses normal_valid)
 CODECS: dict[str, Codec] = {
-    "attr": AttrCodec(), "jpeg": JpegCodec(), "depth": DepthCodec(), "flags": FlagsCodec(),
+    "attr": AttrCodec(), "jpeg_tiles": JpegTilesCodec(), "depth": DepthCodec(), "flags": FlagsCodec(),
     "normal": NormalCodec(), "unit_uint8": UnitUint8Codec(), "float32": Float32Codec(), "mask": MaskCodec(),
     "points": PointsCodec(),
 }

@@ -197,7 +197,8 @@ class Dataset:
     def shape_of(self, key) -> tuple[int, int]:
         """(H, W) of a sample's stored grid, without decoding it."""
         i = self._position(key)
-        return self._attrs(i, self.group(i))["hw"]
+        meta = self._meta.get(i)  # cached: no HDF5 lookups (the trainer asks for every view)
+        return (meta if meta is not None else self._attrs(i, self.group(i)))["hw"]
 
     def read_geometry(self, key, stride: int = 1) -> dict:
         """name, depth, K and pose of a sample on the coarse grid of every stride-th pixel (coarse_grid,

@@ -4,7 +4,9 @@ One shard file holds N samples as groups /samples/<k> (k = 0..N-1, zero-padded),
 of labelgen.fields.FIELDS as encoded by labelgen/shards/codecs.py, plus the attributes native_hw, sources (JSON)
 and attrs_crc32. File attributes: schema_version, contract (the field table as JSON), num_samples, sample_names
 (JSON list, checked against index.json on open) and the dataset meta (spec, config, versions).
-Schema 2 (this version) adds Fletcher-32 chunk checksums, sample_names and attrs_crc32 to schema 1's layout.
+Schema 2 added Fletcher-32 chunk checksums, sample_names and attrs_crc32 to schema 1's layout. Schema 3 (this
+version) stores the image as JPEG tiles of IMAGE_TILE x IMAGE_TILE (datasets image and image_tiles) instead of one
+JPEG, so a window decodes only the tiles it touches.
 """
 from __future__ import annotations
 
@@ -12,9 +14,10 @@ from typing import Literal
 
 import hdf5plugin
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 SAMPLES_GROUP = "samples"
 MAP_CHUNK = 128
+IMAGE_TILE = 128    # JPEG tile side (a multiple of 16, the 4:2:0 MCU)
 COARSE_STRIDE = 8
 NORMAL_SCALE = 127.0
 STABILITY_SCALE = 255.0
