@@ -9,6 +9,7 @@ from labelgen.errors import ConfigError, SchemaError, ShapeError
 from labelgen.train import ShardDataset, make_loader
 from labelgen.train.data import crop_resize, hflip, view_from_sample, view_to_tensors
 from labelgen.train.data.source import InMemoryDataset
+from labelgen.train.data.views import image_tensor
 
 H, W = 24, 32
 K = np.array([[30.0, 0, 15.5], [0, 30.0, 11.5], [0, 0, 1]])
@@ -159,3 +160,11 @@ def test_bad_settings_and_inputs_raise_typed_errors():
                                           make_sample().items() if isinstance(v, np.ndarray) and v.shape[:2] == (H, W)}}])
     with pytest.raises(ShapeError, match="crop"):
         next(iter(make_loader(ShardDataset(odd, crop=None), batch_size=2, shuffle=False)))
+
+
+def test_image_tensor_is_channels_first_divided_by_255():
+    image = np.random.default_rng(0).integers(0, 256, (5, 7, 3), dtype=np.uint8)
+    tensor = image_tensor(image[:, ::-1])  # a flipped view: not contiguous
+    expected = torch.from_numpy(np.ascontiguousarray(image[:, ::-1].transpose(2, 0, 1), np.float32)) / 255.0
+    assert tensor.dtype == torch.float32 and tensor.shape == (3, 5, 7) and tensor.is_contiguous()
+    assert torch.equal(tensor, expected)

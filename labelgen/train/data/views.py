@@ -7,6 +7,7 @@ The tensor form ``V`` is what the trainer reads (channels first, float images in
 """
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import torch
 
@@ -50,10 +51,19 @@ def render_heatmap(keypoints: np.ndarray | None, hw: tuple[int, int]) -> np.ndar
     return heatmap
 
 
+def image_tensor(image: np.ndarray) -> torch.Tensor:
+    """RGB uint8 (H, W, 3) -> (3, H, W) f32 in [0, 1], x / 255 exactly. In numpy, one plane at a time: no
+    torch op, so no intra-op thread pool (a loader in the main process would run it on every core)."""
+    out = np.empty((3,) + image.shape[:2], np.float32)
+    for c, plane in enumerate(cv2.split(np.ascontiguousarray(image))):
+        np.divide(plane, np.float32(255.0), out=out[c])
+    return torch.from_numpy(out)
+
+
 def _tensor(field, array: np.ndarray) -> torch.Tensor:
     """One map in the trainer's form (a copy: never alias the source's arrays)."""
     if field.tensor == "image":
-        return torch.from_numpy(np.ascontiguousarray(array.transpose(2, 0, 1), np.float32)) / 255.0
+        return image_tensor(array)
     dtype = {"float": np.float32, "index": np.int64, "mask": bool}[field.tensor]
     if field.channels is not None:
         return torch.from_numpy(np.ascontiguousarray(array.transpose(2, 0, 1), dtype))
