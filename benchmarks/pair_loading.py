@@ -3,21 +3,28 @@ jpg + h5 and computes the labels per sample (what LiftFeat and SFD2 do), in the 
 
   python benchmarks/pair_loading.py --demo     # synthetic 1200x1600 MegaDepth tree, shards by `labelgen run` (1024)
   python benchmarks/pair_loading.py --data OUT --raw ROOT        # shards of `labelgen run` + its MegaDepth root
+  python benchmarks/pair_loading.py --demo --keep DIR             # keep the tree and shards; reuse with --data/--raw
 
 With --data/--raw the on-the-fly loader indexes ROOT with labelgen.io.megadepth.index_megadepth and uses the
-pairs both sides share. OpenCV runs single-threaded so the numbers are per core.
+pairs both sides share. OpenCV and torch run single-threaded and malloc keeps freed memory, as in a DataLoader
+worker of labelgen.train.make_loader, so the numbers are per core. Each loader is timed --repeats times,
+interleaved (the machine may be shared): median and range of the wall-clock rate, and the rate per CPU second
+of this process (less sensitive to other processes on the cores).
 """
 from __future__ import annotations
 
 import argparse
+import statistics
 import tempfile
 import time
 from pathlib import Path
 
 import cv2
 import numpy as np
+import torch
 
 from labelgen.train import PairDataset
+from labelgen.train.data.loader import keep_freed_memory
 from labelgen.train.data.source import InMemoryDataset
 
 
@@ -76,13 +83,18 @@ def write_shards(out, raw_root, scene_info: str):
                                "engine.workers=1"]), out, progress=False)
 
 
-def time_pairs(dataset, count: int) -> float:
-    """Pairs per second over `count` items (cycling through the dataset), after one warm-up item."""
+def time_pairs(dataset, count: int) -> tuple[float, float]:
+    """(pairs per wall second, pairs per CPU second of this process) over `count` items (cycling through the
+    dataset), after one warm-up item."""
     dataset[0]
-    start = time.perf_counter()
+    wall, cpu = time.perf_counter(), time.process_time()
     for k in range(count):
         dataset[k % len(dataset)]
-    return count / (time.perf_counter() - start)
+    return count / (time.perf_counter() - wall), count / (time.process_time() - cpu)
+
+
+def spread(rates: list[float]) -> str:
+    return f"{statistics.median(rates):7.1f} ({min(rates):.1f}-{max(rates):.1f})"
 
 
 def main() -> int:
@@ -96,10 +108,15 @@ def main() -> int:
                         help="demo image size (MegaDepth's is about 1200 x 1600)")
     parser.add_argument("--pairs", type=int, default=60, help="items timed per loader")
     parser.add_argument("--crop", type=int, default=400)
+    parser.add_argument("--repeats", type=int, default=3, help="timings per loader, interleaved")
+    parser.add_argument("--keep", type=Path, help="with --demo: build the tree and shards here and keep them")
     args = parser.parse_args()
     cv2.setNumThreads(1)
+    torch.set_num_threads(1)
+    keep_freed_memory()  # as make_loader's workers do (seed_worker)
     with tempfile.TemporaryDirectory() as tmp:
         if args.demo:
+            tmp = args.keep or tmp
             from labelgen.demo.synthetic import make_demo_dataset
 
             args.raw, args.data = Path(tmp) / "raw", Path(tmp) / "out"
@@ -114,12 +131,15 @@ def main() -> int:
         raw.pairs = [p for p in raw.pairs if (p[0], p[1]) in shared]
         shards.pairs = [p for p in shards.pairs if (p[0], p[1]) in shared]
         on_the_fly = PairDataset(raw, **options)
-        fast, slow = time_pairs(shards, args.pairs), time_pairs(on_the_fly, args.pairs)
+        timings = [(time_pairs(shards, args.pairs), time_pairs(on_the_fly, args.pairs)) for _ in range(args.repeats)]
         valid = np.mean([shards[k]["corr"]["valid"].float().mean().item() for k in range(min(5, len(shards)))])
-    print(f"pairs: {len(shared)}  crop: {args.crop}x{args.crop}  timed items: {args.pairs}  valid corr: {valid:.2f}")
-    print(f"shards      {fast:8.1f} pairs/s per worker")
-    print(f"on the fly  {slow:8.1f} pairs/s per worker")
-    print(f"speed-up    {fast / slow:8.1f} x")
+    print(f"pairs: {len(shared)}  crop: {args.crop}x{args.crop}  timed items: {args.pairs} x {args.repeats}  "
+          f"valid corr: {valid:.2f}")
+    print(f"{'pairs/s per worker':19} {'wall: median (range)':>22} {'per CPU second':>22}")
+    for k, label in enumerate(("shards", "on the fly")):
+        print(f"{label:19} {spread([t[k][0] for t in timings]):>22} {spread([t[k][1] for t in timings]):>22}")
+    print(f"{'speed-up':19} {spread([t[0][0] / t[1][0] for t in timings]):>22} "
+          f"{spread([t[0][1] / t[1][1] for t in timings]):>22}")
     return 0
 
 
