@@ -1,6 +1,8 @@
 """The image storage: one JPEG of the whole image (shard schema 2) against JPEG tiles (schema 3), per tile size.
 Write side: encode ms and bytes per image; read side: the whole image, and a 400 x 400 window (what the trainer
-reads per view) at random positions. One core (OpenCV single-threaded), medians over --repeats.
+reads per view) at random positions. One core (OpenCV single-threaded); the layouts are timed in turn, --repeats
+rounds, and the best round is shown (the machine may be shared: the least disturbed round is the closest to the
+cost itself).
 
   python benchmarks/image_tiles.py                   # a demo scene view and a textured image, 768 x 1024
   python benchmarks/image_tiles.py --image PHOTO.jpg # your own photo, resized to long side 1024
@@ -8,7 +10,6 @@ reads per view) at random positions. One core (OpenCV single-threaded), medians 
 from __future__ import annotations
 
 import argparse
-import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -40,36 +41,45 @@ def textured(hw: tuple[int, int], seed: int = 0) -> np.ndarray:
     return np.clip(image + 128, 0, 255).astype(np.uint8)
 
 
-def median_ms(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times) * 1e3
+def elapsed_ms(fn) -> float:
+    start = time.perf_counter()
+    fn()
+    return (time.perf_counter() - start) * 1e3
 
 
 def compare(label: str, image: np.ndarray, quality: int, repeats: int, crop: int) -> None:
     H, W = image.shape[:2]
     rng = np.random.default_rng(0)
     windows = [(int(rng.integers(0, H - crop + 1)), int(rng.integers(0, W - crop + 1)), crop, crop) for _ in range(20)]
-    def encode_one():  # schema 2's writer
-        return cv2.imencode(".jpg", np.ascontiguousarray(image[..., ::-1]), [cv2.IMWRITE_JPEG_QUALITY, quality])[1]
+    params = [cv2.IMWRITE_JPEG_QUALITY, quality]
 
-    one = encode_one().reshape(-1)
-    layouts = {"one JPEG": (encode_one, single_tile(one, (H, W)))}
+    def encode_schema2():  # schema 2's writer: the channel flip as a numpy copy
+        return cv2.imencode(".jpg", np.ascontiguousarray(image[..., ::-1]), params)[1]
+
+    def encode_one():  # the same JPEG, the flip by cvtColor as encode_tiles does it: the JPEG work alone
+        return cv2.imencode(".jpg", cv2.cvtColor(image, cv2.COLOR_RGB2BGR), params)[1]
+
+    one = single_tile(encode_one(), (H, W))
+    layouts = {"one JPEG, schema 2": (encode_schema2, one), "one JPEG": (encode_one, one)}
     for tile in sorted({64, IMAGE_TILE, 256}):
         name = f"tiles {tile}" + (" (stored)" if tile == IMAGE_TILE else "")
         layouts[name] = (lambda tile=tile: encode_tiles(image, tile, quality), encode_tiles(image, tile, quality))
-    print(f"\n{label}: {H} x {W}, quality {quality}, {crop} x {crop} windows")
-    print(f"{'layout':18} {'encode ms':>9} {'kB':>7} {'vs one':>6} {'full decode ms':>14} {'window ms':>9}")
-    base_bytes = one.size
-    for name, (encode, (data, table)) in layouts.items():
-        encode_ms = median_ms(encode, repeats)
-        full_ms = median_ms(lambda data=data, table=table: decode_window(data, table, (0, 0, H, W)), repeats)
-        window_ms = median_ms(lambda data=data, table=table: [decode_window(data, table, w) for w in windows],
-                              repeats) / len(windows)
-        print(f"{name:18} {encode_ms:9.2f} {data.size / 1e3:7.0f} {data.size / base_bytes:6.2f} {full_ms:14.2f} "
+    print(f"\n{label}: {H} x {W}, quality {quality}, {crop} x {crop} windows, best of {repeats} rounds")
+    print(f"{'layout':19} {'encode ms':>9} {'kB':>7} {'vs one':>6} {'full decode ms':>14} {'window ms':>9}")
+    best = {name: [np.inf] * 3 for name in layouts}
+    for _ in range(repeats):
+        for name, (encode, (data, table)) in layouts.items():
+            def full(data=data, table=table):
+                return decode_window(data, table, (0, 0, H, W))
+
+            def crops(data=data, table=table):
+                return [decode_window(data, table, w) for w in windows]
+
+            rounds = elapsed_ms(encode), elapsed_ms(full), elapsed_ms(crops) / len(windows)
+            best[name] = [min(a, b) for a, b in zip(best[name], rounds)]
+    for name, (_, (data, _)) in layouts.items():
+        encode_ms, full_ms, window_ms = best[name]
+        print(f"{name:19} {encode_ms:9.2f} {data.size / 1e3:7.0f} {data.size / one[0].size:6.2f} {full_ms:14.2f} "
               f"{window_ms:9.2f}")
 
 
@@ -79,7 +89,7 @@ def main() -> int:
     parser.add_argument("--size", type=int, nargs=2, default=(768, 1024), metavar=("H", "W"))
     parser.add_argument("--quality", type=int, default=95)
     parser.add_argument("--crop", type=int, default=400)
-    parser.add_argument("--repeats", type=int, default=15)
+    parser.add_argument("--repeats", type=int, default=15, help="rounds")
     args = parser.parse_args()
     cv2.setNumThreads(1)
     hw = tuple(args.size)

@@ -17,6 +17,7 @@ import numpy as np
 
 from labelgen import compute_labels
 from labelgen.shards.integrity import attrs_crc32
+from labelgen.shards.jpeg_tiles import decode_window
 from labelgen.shards.schema import filter_kwargs
 from labelgen.shards.writer import ShardWriter
 
@@ -50,7 +51,7 @@ def _window_read(handle: h5py.File, k: int, y0: int, x0: int) -> None:
     g = handle[f"samples/{k:05d}"]
     for key in ("depth", "flags", "stability", "normal"):
         g[key][y0:y0 + 400, x0:x0 + 400]
-    cv2.imdecode(g["image"][...], cv2.IMREAD_COLOR)
+    decode_window(g["image"][...], g["image_tiles"][...], (y0, x0, 400, 400))
 
 
 def main() -> None:

@@ -115,13 +115,14 @@ class PairDataset(torch.utils.data.Dataset):
     def _covisible_centres(self, rng, view0: dict, view1: dict):
         """A random shared point: its xy in view0 and in view1 (full-resolution pixels), or None when the views
         share none. view0, view1: geometry on the grid of every covisible_stride-th pixel."""
-        h, w = view0["depth"].shape
-        ys, xs = np.mgrid[0:h, 0:w]
-        xy0 = np.stack([xs.ravel(), ys.ravel()], axis=1).astype(np.float32)
+        depth = view0["depth"]
+        # every pixel with depth, in row-major order (one without has no match: sample_depth needs its own depth)
+        ys, xs = np.divmod(np.flatnonzero(np.isfinite(depth) & (depth > 0)), depth.shape[1])
+        xy0 = np.stack([xs, ys], axis=1).astype(np.float32)
         xy1, valid = correspondences(xy0, view0, view1, self.depth_rel_tol)
         if not valid.any():
             return None
-        k = rng.choice(np.flatnonzero(valid))
+        k = rng.choice(np.flatnonzero(valid))  # the same draw as over every pixel
         s = self.covisible_stride  # coarse pixel x is full pixel s x + s // 2
         return xy0[k] * s + s // 2, xy1[k] * s + s // 2
 
