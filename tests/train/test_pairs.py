@@ -4,7 +4,7 @@ import torch
 
 from labelgen.errors import ConfigError, InputError
 from labelgen.train import PairDataset, make_loader
-from labelgen.train.data import not_search_mask
+from labelgen.train.data import correspondences, not_search_mask
 from labelgen.train.data.source import InMemoryDataset
 
 H, W = 48, 64
@@ -117,6 +117,28 @@ def test_points_on_the_box_side_hidden_from_the_other_camera_are_invalid():
     points = world_points(K0, samples[0]["pose"], item["corr"]["pts0"].numpy())
     hidden = occluded_in(K1, samples[1]["pose"], points)
     assert hidden.sum() >= 5 and not item["corr"]["valid"].numpy()[hidden].any()
+
+
+def test_the_covisible_centre_is_the_draw_over_every_coarse_pixel(scene):
+    """Pixels without depth are skipped before reprojecting: the same centres as drawing over all of them."""
+    dataset = PairDataset(scene, crop=CROP, covisible_stride=4)
+    view0, view1 = (dict(scene.read_geometry(name, 4)) for name in ("a", "b"))
+    view0["depth"] = view0["depth"].copy()
+    view0["depth"][:4], view0["depth"][:, :3] = 0.0, np.nan   # holes, as MegaDepth's sky
+
+    def over_every_pixel(rng):
+        h, w = view0["depth"].shape
+        ys, xs = np.mgrid[0:h, 0:w]
+        xy0 = np.stack([xs.ravel(), ys.ravel()], axis=1).astype(np.float32)
+        xy1, valid = correspondences(xy0, view0, view1, dataset.depth_rel_tol)
+        k = rng.choice(np.flatnonzero(valid))
+        return xy0[k] * 4 + 2, xy1[k] * 4 + 2
+
+    for seed in range(20):
+        got = dataset._covisible_centres(np.random.default_rng(seed), view0, view1)
+        want = over_every_pixel(np.random.default_rng(seed))
+        np.testing.assert_array_equal(got[0], want[0])
+        np.testing.assert_array_equal(got[1], want[1])
 
 
 def test_not_search_on_a_hand_made_case():
