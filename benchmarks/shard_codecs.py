@@ -8,11 +8,12 @@ from __future__ import annotations
 import os
 import tempfile
 import time
+from typing import get_args
 
 import h5py
 import numpy as np
 
-from labelgen.shards.schema import COMPRESSIONS, filter_kwargs
+from labelgen.shards.schema import Compression, filter_kwargs
 
 
 def maps(h=1200, w=1600, seed=0):
@@ -29,7 +30,7 @@ def maps(h=1200, w=1600, seed=0):
 def main():
     arrays = maps()
     print(f"{'codec':6} {'map':7} {'MB':>6} {'write ms':>9} {'read ms':>8}")
-    for codec in COMPRESSIONS:
+    for codec in get_args(Compression):
         for key, array in arrays.items():
             path = tempfile.mktemp(suffix=".h5")
             chunks = (128, 128) + array.shape[2:]
