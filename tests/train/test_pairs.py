@@ -231,3 +231,12 @@ def test_bad_pairs_and_settings_raise_typed_errors(scene):
     dataset = PairDataset(InMemoryDataset([no_pose, render("y", POSES["b"])], [("x", "y", 0.9)]), crop=CROP)
     with pytest.raises(InputError, match="no pose"):
         dataset[0]
+
+
+def test_set_epoch_reaches_loader_workers(scene):
+    dataset = PairDataset(scene, crop=CROP, grid=(4, 4), scale_range=(0.8, 1.2))
+    loader = make_loader(dataset, batch_size=1, num_workers=1, seed=3, shuffle=False)
+    first = next(iter(loader))["corr"]["pts0"]
+    dataset.set_epoch(1)
+    second = next(iter(loader))["corr"]["pts0"]
+    assert not torch.equal(first, second)   # epoch 1 draws other points, also inside the worker

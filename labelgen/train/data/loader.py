@@ -49,8 +49,11 @@ def collate(items: list[dict]) -> dict:
 def make_loader(dataset, batch_size: int = 8, num_workers: int = 0, seed: int = 0, *, shuffle: bool = True,
                 drop_last: bool = True, pin_memory: bool = False, **kwargs) -> DataLoader:
     """A DataLoader over ShardDataset / PairDataset: seeded shuffling, seed_worker, collate, and
-    persistent workers (each keeps its own open HDF5 files). Extra kwargs go to DataLoader."""
+    persistent workers (each keeps its own open HDF5 files), except for a dataset with set_epoch: persistent
+    workers hold their own copy of it, so a set_epoch in the main process would never reach them.
+    Extra kwargs go to DataLoader."""
     generator = torch.Generator().manual_seed(int(seed))
+    persistent = num_workers > 0 and not hasattr(dataset, "set_epoch")
     return DataLoader(dataset, batch_size=batch_size, shuffle=shuffle, num_workers=num_workers,
                       collate_fn=collate, worker_init_fn=seed_worker, generator=generator,
-                      drop_last=drop_last, pin_memory=pin_memory, persistent_workers=num_workers > 0, **kwargs)
+                      drop_last=drop_last, pin_memory=pin_memory, persistent_workers=persistent, **kwargs)
