@@ -6,10 +6,12 @@ the CPU kernels are OpenCV's sepFilter2D plus ops/cpu_kernels.py. x: (B, H, W) t
 from __future__ import annotations
 
 import functools
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
-import torch.nn.functional as F
+
+if TYPE_CHECKING:  # the taps are numpy; torch is imported by the torch filters only
+    import torch
 
 SOBEL_DERIV = (-1.0, 0.0, 1.0)
 SOBEL_SMOOTH = (1.0, 2.0, 1.0)
@@ -26,6 +28,9 @@ def gaussian_taps(sigma: float, radius: int) -> tuple[float, ...]:
 
 def _conv(x: torch.Tensor, kernel) -> torch.Tensor:
     """Correlate (B, H, W) with a (kh, kw) kernel, reflect-101 padding."""
+    import torch
+    import torch.nn.functional as F
+
     kernel = torch.as_tensor(kernel, dtype=x.dtype, device=x.device)
     kh, kw = kernel.shape
     padded = F.pad(x[:, None], (kw // 2, kw // 2, kh // 2, kh // 2), mode="reflect")
@@ -47,7 +52,7 @@ def sobel_magnitude(x: torch.Tensor) -> torch.Tensor:
     """sqrt(gx^2 + gy^2) with OpenCV's unnormalised 3x3 Sobel kernels."""
     gx = separable(x, SOBEL_DERIV, SOBEL_SMOOTH)
     gy = separable(x, SOBEL_SMOOTH, SOBEL_DERIV)
-    return torch.sqrt(gx * gx + gy * gy)
+    return (gx * gx + gy * gy).sqrt()
 
 
 def laplacian4(x: torch.Tensor) -> torch.Tensor:
@@ -57,5 +62,8 @@ def laplacian4(x: torch.Tensor) -> torch.Tensor:
 
 def erode3x3(mask: torch.Tensor) -> torch.Tensor:
     """True where the whole 3x3 neighbourhood (reflect-101 at the border) is True. mask: (B, H, W) bool."""
+    import torch
+    import torch.nn.functional as F
+
     padded = F.pad(mask[:, None].to(torch.float32), (1, 1, 1, 1), mode="reflect")
     return (-F.max_pool2d(-padded, 3, stride=1))[:, 0] > 0.5

@@ -6,7 +6,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-import torch
+from .tensors import is_tensor
 
 
 @dataclass(frozen=True)
@@ -16,5 +16,5 @@ class KernelTwin:
     torch: Callable
 
     def __call__(self, *args, **kwargs):
-        kernel = self.torch if isinstance(args[0], torch.Tensor) else self.cpu
+        kernel = self.torch if is_tensor(args[0]) else self.cpu  # no tensor exists before torch is imported
         return kernel(*args, **kwargs)

@@ -2,18 +2,18 @@
 from __future__ import annotations
 
 import numpy as np
-import torch
 
 from ..errors import ShapeError
 from ..fields import label_fields
 from ..spec import IGNORE_CLASS, LabelSpec
+from .tensors import is_tensor
 
 _INTEGER_DTYPES = (np.uint8, np.int8, np.uint16, np.int16, np.uint32, np.int32, np.int64, np.uint64)
 
 
 def _host(x, name: str) -> np.ndarray:
     """Any array-like as a numpy array (CPU tensors without copy); non-numeric input is a ShapeError."""
-    if isinstance(x, torch.Tensor):
+    if is_tensor(x):
         x = x.detach().cpu().numpy()
     try:
         arr = np.asarray(x)
@@ -80,6 +80,13 @@ def label_keys() -> tuple[str, ...]:
 LABEL_KEYS = label_keys()  # the built-in labels; register_field may add more, which label_keys() then lists
 
 
+def _device_type(device, out_device) -> str:
+    """'cpu', 'cuda', ... of a device name, torch.device or None (then depth's device, else the CPU)."""
+    if device is None:
+        return "cpu" if out_device is None else out_device.type
+    return getattr(device, "type", None) or str(device).split(":")[0]
+
+
 def compute_labels_batch(depth, K, *, classes=None, normals=None, spec: LabelSpec | None = None,
                          device=None, backend: str | None = None, keys=None) -> dict:
     """Labels for B same-size maps.
@@ -95,8 +102,7 @@ def compute_labels_batch(depth, K, *, classes=None, normals=None, spec: LabelSpe
     if unknown:
         raise ValueError(f"unknown label keys {sorted(unknown)}; valid: {list(label_keys())}")
     spec = spec or LabelSpec()
-    out_device = depth.device if isinstance(depth, torch.Tensor) else None
-    device = torch.device(device) if device is not None else (out_device or torch.device("cpu"))
+    out_device = depth.device if is_tensor(depth) else None
     depth_np = _host(depth, "depth")
     if depth_np.ndim != 3:
         raise ShapeError(f"depth must be (B, H, W), got shape {depth_np.shape}")
@@ -112,11 +118,16 @@ def compute_labels_batch(depth, K, *, classes=None, normals=None, spec: LabelSpe
         normals = _host(normals, "normals").astype(np.float32, copy=False)
         if normals.shape != (*depth_np.shape, 3):
             raise ShapeError(f"normals must be (B, H, W, 3) = {(*depth_np.shape, 3)}, got {normals.shape}")
-    if device.type == "cpu" and backend != "torch":
+    if _device_type(device, out_device) == "cpu" and backend != "torch":
         result = _labels(depth_np, K, classes, normals, spec, keys)
         if out_device is None:
             return result
+        import torch
+
         return {key: torch.from_numpy(np.ascontiguousarray(v)).to(out_device) for key, v in result.items()}
+    import torch
+
+    device = torch.device(device) if device is not None else (out_device or torch.device("cpu"))
 
     def put(x):
         return None if x is None else torch.as_tensor(x, device=device)

@@ -12,14 +12,19 @@ Two kernels: numba for numpy maps (CPU, ops/cpu_kernels.py), torch for tensors (
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import cv2
 import numpy as np
-import torch
 
 from . import cpu_kernels
 from .kernel_twin import KernelTwin
 from .stability import valid_depth
 from .stacking import stack_maps
+from .tensors import is_tensor
+
+if TYPE_CHECKING:  # the torch kernels import torch themselves: a CPU run never loads it
+    import torch
 
 
 def neighbour_valid(valid: torch.Tensor) -> torch.Tensor:
@@ -45,6 +50,8 @@ def _normals_cpu(depth: np.ndarray, K_b):
 
 def _normals_torch(depth: torch.Tensor, depth_valid: torch.Tensor, valid: torch.Tensor, K) -> torch.Tensor:
     """(B, H, W) tensors -> normal (B, H, W, 3), 0 where not `valid` (the normal mask)."""
+    import torch
+
     B, H, W = depth.shape
     d = torch.where(depth_valid, depth, 0.0)
     normal = torch.zeros((B, H, W, 3), dtype=depth.dtype, device=depth.device)
@@ -92,7 +99,10 @@ def clean_normals(normals):
 
     Returns (normal (B, H, W, 3) unit or 0, normal_valid (B, H, W) bool).
     """
-    xp = torch if isinstance(normals, torch.Tensor) else np
+    if is_tensor(normals):
+        import torch as xp
+    else:
+        xp = np
     norm = xp.sqrt((normals * normals).sum(-1))
     ok = (norm > 1e-3) & (norm < float("inf"))
     scale = xp.where(ok, 1.0 / xp.where(ok, norm, 1.0), 0.0)

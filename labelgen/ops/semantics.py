@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import numpy as np
-import torch
 
 from ..spec import IGNORE_CLASS, LabelSpec
 from . import cpu_kernels
@@ -33,6 +32,8 @@ def _semantic_batch_cpu(classes, normal, normal_valid, spec: LabelSpec):
 
 
 def _semantic_torch(classes, normal, normal_valid, spec: LabelSpec):
+    import torch
+
     weight = torch.from_numpy(weight_table(spec)).to(classes.device)[classes.long()]
     valid = normal_valid & (classes != IGNORE_CLASS)
     return weight, normal.to(torch.float32) * torch.where(valid, weight, 0.0)[..., None], valid

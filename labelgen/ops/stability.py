@@ -5,16 +5,19 @@ separable Gaussian and SIMD exp (the CPU path), torch tensors through batched to
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import cv2
 import numpy as np
-import torch
 
 from ..errors import ShapeError
 from ..spec import LabelSpec
 from . import cpu_kernels, filters
 from .kernel_twin import KernelTwin
-from .quantiles import masked_percentiles
 from .stacking import stack_maps
+
+if TYPE_CHECKING:  # the torch kernels import torch themselves: a CPU run never loads it
+    import torch
 
 _INF = float("inf")
 _MODES = {"log": 1, "none": 2}
@@ -60,6 +63,8 @@ def _stability_cpu(depth: np.ndarray, spec: LabelSpec):
 
 def _stability_torch(depth: torch.Tensor, spec: LabelSpec):
     """s*, stability_valid of (B, H, W) tensors (torch, any device)."""
+    import torch
+
     if min(depth.shape[1:]) <= spec.gauss_radius:
         raise ShapeError(f"maps of {tuple(depth.shape[1:])} px are too small for the torch kernel's reflect "
                          f"padding (needs more than {spec.gauss_radius} px a side)", hint="use the CPU kernel")
@@ -93,6 +98,8 @@ def _stability_batch_cpu(depth: np.ndarray, spec: LabelSpec):
 
 
 def _percentiles_torch(depth: torch.Tensor, qs) -> list[float] | None:
+    from .quantiles import masked_percentiles
+
     return masked_percentiles(depth, valid_depth(depth), qs)
 
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import logging
+import sys
 import time
 import traceback
 from dataclasses import dataclass, field, replace
@@ -97,13 +98,16 @@ def _label_isolating(raws, task: ShardTask, failures: list) -> list[dict]:
         return samples
 
 
-def _one_thread_per_task() -> None:
-    """Each dask worker thread runs one shard; nested OpenCV/torch thread pools would oversubscribe."""
+def _one_thread_per_task(device: str) -> None:
+    """Each dask worker thread runs one shard; nested OpenCV/torch thread pools would oversubscribe.
+    (A CPU run of the label ops does not import torch; nor does this unless something else did.)"""
     import cv2
-    import torch
 
     cv2.setNumThreads(1)
-    torch.set_num_threads(1)
+    if device != "cpu" or "torch" in sys.modules:
+        import torch
+
+        torch.set_num_threads(1)
 
 
 def warm_up(keypoints: bool = False) -> None:
@@ -135,7 +139,7 @@ def pack_shard(task: ShardTask) -> dict:
     from ..scheduler import worker_device
 
     task = replace(task, labels=replace(task.labels, device=worker_device(task.labels.device)))
-    _one_thread_per_task()
+    _one_thread_per_task(task.labels.device)
     taxonomy = load_taxonomy(task.pack.taxonomy_tables)
     out_dir, root = Path(task.out_dir), Path(task.root)
     path = out_dir / shard_filename(task.shard_no)
