@@ -88,7 +88,8 @@ SEMANTIC_VECTOR = LabelOp(("semantic", "normal", "normal_valid", "spec"), ("sema
 FIELDS: dict[str, Field] = {f.name: f for f in (
     Field("name", "str", "", kind=ATTR, storage="attr", doc="unique within a dataset (scene/image stem)"),
     Field("image", "uint8", "H x W x 3", storage="jpeg_tiles", resample="area", warp="linear", tensor="image",
-          preview=("image", "image"), doc="RGB; JPEG (quality >= 90) on disk"),
+          preview=("image", "image"),
+          doc="RGB; JPEG tiles on disk (quality >= 90), or the source's own bytes as one tile at native size"),
     Field("depth", "float32", "H x W", storage="depth", fill=0.0, doc="lossless, 0 = invalid"),
     Field("K", "float64", "3 x 3", kind=ATTR, storage="attr", doc="intrinsics on the stored grid"),
     Field("pose", "float64", "4 x 4", kind=ATTR, storage="attr", optional=True, doc="world-to-camera"),

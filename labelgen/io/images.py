@@ -118,6 +118,11 @@ def _is_complete(data: bytes) -> bool:
     return True
 
 
+# how the image is decoded everywhere (the run and the shard reader): EXIF orientation ignored, as the
+# intrinsics of SfM models refer to the stored pixel grid
+DECODE_FLAGS = cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION
+
+
 def decode_image(path, flags: int, *, what: str, missing_kind: str, unreadable_kind: str) -> np.ndarray:
     """cv2.imdecode(bytes of `path`, flags), the file checked first (input_file) and its header size against
     the pixel limit; decoding bytes, unlike cv2.imread, prints no OpenCV warnings on bad files.
@@ -125,6 +130,12 @@ def decode_image(path, flags: int, *, what: str, missing_kind: str, unreadable_k
     Raises InputError kinds `missing_kind`, `unreadable_kind` (undecodable or truncated), "too_many_pixels",
     "not_a_file", "outside_root".
     """
+    return decode_image_file(path, flags, what=what, missing_kind=missing_kind, unreadable_kind=unreadable_kind)[0]
+
+
+def decode_image_file(path, flags: int, *, what: str, missing_kind: str,
+                      unreadable_kind: str) -> tuple[np.ndarray, bytes]:
+    """decode_image, plus the file's bytes (which decode with `flags` to the returned array)."""
     path = input_file(path, what=what, missing_kind=missing_kind, hint=MISSING_HINT)
     try:
         data = path.read_bytes()
@@ -144,7 +155,7 @@ def decode_image(path, flags: int, *, what: str, missing_kind: str, unreadable_k
     elif array.shape[:2] != size:
         raise InputError(f"decoded size {array.shape[:2]} differs from the header size {size}", path=path,
                          kind=unreadable_kind, hint=DAMAGED_HINT)
-    return array
+    return array, data
 
 
 def read_image(path) -> np.ndarray:
@@ -154,8 +165,14 @@ def read_image(path) -> np.ndarray:
     Raises InputError kind "missing_image", "unreadable_image" for corrupt or truncated files, or as
     decode_image.
     """
-    bgr = decode_image(path, cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION, what="image file",
-                       missing_kind="missing_image", unreadable_kind="unreadable_image")
+    return read_image_file(path)[0]
+
+
+def read_image_file(path) -> tuple[np.ndarray, bytes | None]:
+    """read_image, plus the file's bytes when it is a JPEG (None otherwise): they decode with DECODE_FLAGS
+    to exactly the returned pixels, so a shard can store them instead of re-encoding. Same errors."""
+    bgr, data = decode_image_file(path, DECODE_FLAGS, what="image file", missing_kind="missing_image",
+                                  unreadable_kind="unreadable_image")
     if bgr.ndim != 3:
         raise _unreadable(path, "image could not be decoded")
-    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), data if data.startswith(JPEG_SOI) else None

@@ -10,7 +10,7 @@ from ..errors import InputError
 from ..spec import LabelSpec
 from .depth import read_depth, sanitize_depth
 from .grid import resample_to_grid, validate_K, validate_pose
-from .images import read_image
+from .images import read_image_file
 from .manifest import SampleRecord
 from .normals import read_normals
 from .policy import InputPolicy, applied
@@ -22,7 +22,8 @@ class RawSample:
     0 = invalid; K float64 (3, 3) native; pose float64 (4, 4) world-to-camera or None; normals float32
     (H0, W0, 3) camera frame towards the camera, (0, 0, 0) = invalid, or None; classes uint8 (H0, W0) in
     {0, 1, 2, 3, 255} or None; unmapped: category name -> pixel count of names no taxonomy table knows;
-    sources: input name -> absolute path."""
+    sources: input name -> absolute path; image_jpeg: the image file's bytes when it is a JPEG (they decode
+    to `image`), else None."""
 
     name: str
     image: np.ndarray
@@ -33,6 +34,7 @@ class RawSample:
     classes: np.ndarray | None = None
     unmapped: dict = field(default_factory=dict)
     sources: dict = field(default_factory=dict)
+    image_jpeg: bytes | None = None
 
 
 def load_sample(record: SampleRecord, root, *, taxonomy=None, spec: LabelSpec | None = None,
@@ -52,7 +54,7 @@ def _load(record: SampleRecord, root: Path, taxonomy, spec: LabelSpec | None) ->
     spec = spec or LabelSpec()
     # paths are read as written (root / entry): the readers' checks see a symlink as such, not its target
     image_path = root / record.image
-    image = read_image(image_path)
+    image, image_jpeg = read_image_file(image_path)
     image_hw = image.shape[:2]
     sources = {"image": str(image_path.resolve())}
     K = validate_K(record.K, path=image_path, where=f"K of {record.name}")
@@ -86,4 +88,4 @@ def _load(record: SampleRecord, root: Path, taxonomy, spec: LabelSpec | None) ->
         sources["segmentation"] = str((root / record.segmentation["path"]).resolve())
 
     return RawSample(name=record.name, image=image, depth=depth, K=K, pose=pose, normals=normals,
-                     classes=classes, unmapped=unmapped, sources=sources)
+                     classes=classes, unmapped=unmapped, sources=sources, image_jpeg=image_jpeg)

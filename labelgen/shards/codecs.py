@@ -9,6 +9,7 @@ Codecs, by storage name:
   jpeg_tiles  uint8 (nbytes,) JPEG bytes (output.jpeg_quality >= 90) of IMAGE_TILE x IMAGE_TILE tiles, plus
               <name>_tiles int64 (n, 6), the tile table (labelgen/shards/jpeg_tiles.py); a window decodes only
               the tiles it touches. Source JPEG bytes given as sample["<name>_jpeg"] are stored as one tile.
+              Attribute <name>_codec says which: "source" (the input file's bytes) or "jpeg-q<quality>".
   depth       float32 (H, W) lossless, plus depth_coarse (cell centres, every 8th pixel) for pair sampling
   normal      int8 (H, W, 3) round(127 n), renormalised on read; absent when the normals were computed from
               depth (attr normal_source = "depth"): then recomputed bit for bit from the stored depth and K
@@ -107,6 +108,7 @@ class JpegTilesCodec(Codec):
         for name in names:
             data = sample.get(f"{name}_jpeg")  # source bytes kept when the image was not resampled
             image = sample[name]
+            group.attrs[f"{name}_codec"] = f"jpeg-q{out.jpeg_quality}" if data is None else "source"
             data, table = (encode_tiles(image, IMAGE_TILE, out.jpeg_quality) if data is None
                            else single_tile(data, image.shape[:2]))
             out.array(group, name, data)

@@ -12,8 +12,10 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-# EXIF orientation ignored: intrinsics refer to the stored pixel grid (source bytes may carry the tag)
-DECODE_FLAGS = cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION
+# the run's decoding (EXIF orientation ignored: intrinsics refer to the stored pixel grid; source bytes may
+# carry the tag), so stored source bytes decode to the pixels that were labelled
+from ..io.images import DECODE_FLAGS
+
 TABLE_COLUMNS = ("y0", "x0", "h", "w", "start", "stop")
 
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from labelgen.errors import InputError
-from labelgen.io.images import image_size, read_image
+from labelgen.io.images import DECODE_FLAGS, image_size, read_image, read_image_file
 
 from .conftest import write_jpg
 
@@ -18,6 +18,27 @@ def test_jpeg_round_trip_is_rgb_and_header_size_matches(tmp_path):
     assert image.shape == (16, 24, 3) and image.dtype == np.uint8
     assert abs(int(image[..., 0].mean()) - 200) <= 3 and image[..., 2].mean() < 5
     assert image_size(tmp_path / "x.jpg") == (16, 24)
+
+
+def with_exif_orientation(jpeg: bytes, orientation: int) -> bytes:
+    """The JPEG with an APP1 EXIF segment whose only tag is Orientation (0x0112)."""
+    tiff = b"II*\x00" + struct.pack("<IH", 8, 1) + struct.pack("<HHIHH", 0x0112, 3, 1, orientation, 0) + b"\0" * 4
+    payload = b"Exif\x00\x00" + tiff
+    return jpeg[:2] + b"\xff\xe1" + struct.pack(">H", len(payload) + 2) + payload + jpeg[2:]
+
+
+def test_jpeg_bytes_come_back_and_decode_to_the_same_pixels(tmp_path):
+    write_jpg(tmp_path / "x.jpg", (13, 29))
+    (tmp_path / "rot.jpg").write_bytes(with_exif_orientation((tmp_path / "x.jpg").read_bytes(), 6))
+    for name in ("x.jpg", "rot.jpg"):
+        image, data = read_image_file(tmp_path / name)
+        assert data == (tmp_path / name).read_bytes()
+        assert image.shape == (13, 29, 3)
+        np.testing.assert_array_equal(cv2.imdecode(np.frombuffer(data, np.uint8), DECODE_FLAGS)[..., ::-1], image)
+    # the orientation tag is real: a decoder that honours it turns the image
+    assert cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR).shape == (29, 13, 3)
+    cv2.imwrite(str(tmp_path / "x.png"), image)
+    assert read_image_file(tmp_path / "x.png")[1] is None  # only JPEG bytes are kept
 
 
 def test_png_header_size(tmp_path):

@@ -1,13 +1,17 @@
 import multiprocessing as mp
 
+import cv2
 import h5py
 import numpy as np
 import pytest
 
 import labelgen
 from labelgen.errors import SchemaError
+from labelgen.io.images import read_image_file
 from labelgen.shards.index import write_dataset
 from labelgen.shards.schema import SCHEMA_VERSION
+
+from ..io.test_images import with_exif_orientation
 
 
 def angle_deg(a, b):
@@ -129,3 +133,20 @@ def test_a_corrupt_or_deeply_nested_index_is_one_schema_error(tmp_path, samples)
     (tmp_path / "index.json").write_text("[1, 2]")
     with pytest.raises(SchemaError, match="not a JSON object"):
         labelgen.open_dataset(tmp_path)
+
+
+def test_source_jpeg_bytes_are_stored_as_they_are(tmp_path, samples):
+    """The writer stores given JPEG bytes verbatim (EXIF orientation tag included) and says so; the reader
+    decodes them to exactly the pixels the run labelled (orientation ignored, like the run's read)."""
+    rgb = samples[0]["image"]
+    source = tmp_path / "src.jpg"
+    source.write_bytes(with_exif_orientation(cv2.imencode(".jpg", rgb[..., ::-1])[1].tobytes(), 6))
+    image, jpeg = read_image_file(source)
+    passed = {**samples[0], "image": image, "image_jpeg": jpeg}
+    write_dataset(tmp_path / "out", [passed, samples[1]])
+    ds = labelgen.open_dataset(tmp_path / "out")
+    np.testing.assert_array_equal(ds[0]["image"], image)
+    with h5py.File(tmp_path / "out" / ds.index["shards"][0]["file"]) as f:
+        stored = f["samples/00000"]
+        assert stored["image"][...].tobytes() == jpeg and stored.attrs["image_codec"] == "source"
+        assert f["samples/00001"].attrs["image_codec"] == "jpeg-q95"

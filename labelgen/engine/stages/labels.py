@@ -27,10 +27,12 @@ class LabelStageConfig:
 
 def _on_stored_grid(raw: RawSample, long_side: int | None) -> dict:
     native = raw.image.shape[:2]
-    arrays = resize_sample_arrays(raw.image, raw.depth, raw.K, hw=stored_size(native, long_side),
-                                  normals=raw.normals, classes=raw.classes)
+    stored = stored_size(native, long_side)
+    arrays = resize_sample_arrays(raw.image, raw.depth, raw.K, hw=stored, normals=raw.normals, classes=raw.classes)
     arrays.update(name=raw.name, pose=raw.pose, native_hw=native, sources=raw.sources, unmapped=raw.unmapped,
-                  normal_source="depth" if raw.normals is None else "given")
+                  normal_source="depth" if raw.normals is None else "given",
+                  # at native size the source JPEG is stored as it is: no re-encoding loss, no encoding time
+                  image_jpeg=raw.image_jpeg if stored == native else None)
     return arrays
 
 
