@@ -37,12 +37,16 @@ def _cmd_run(args) -> int:
     if not recipe.is_file():
         raise ConfigError("no such recipe file", path=recipe, hint="see pipelines/*.yaml")
     config = load_run_config(recipe, args.set, extra=_run_overrides(args))
-    result = run(config, args.out, overwrite=args.overwrite, progress=not args.no_progress)
-    report = result.report
+    result = run(config, args.out, overwrite=args.overwrite, progress=not args.no_progress,
+                 on_start=lambda plan: print(plan.line(), flush=True))
+    report, timings = result.report, result.report["timings"]
     left_out = [p for p in report["index_problems"] if p.get("name")]
     print(f"labelgen run: {report['samples_written']}/{report['samples_total']} samples in "
           f"{report['num_shards']} shard(s), {len(report['failures']) + len(left_out)} failure(s) "
-          f"({len(left_out)} left out at indexing), {report['samples_per_s']:.2f} samples/s -> {result.out_dir}")
+          f"({len(left_out)} left out at indexing), {report['samples_per_s']:.2f} samples/s over "
+          f"{timings['labelling_s']:.2f} s of labelling (apart from it: index {timings['index_s']:.2f} s, "
+          f"start-up {timings['start_up_s']:.2f} s, shutdown {timings['shutdown_s']:.2f} s, "
+          f"finalize {result.finalize_s:.2f} s) -> {result.out_dir}")
     for failure in [*left_out, *report["failures"]][:10]:
         print(f"  failed {failure.get('name') or failure.get('path')}: [{failure['kind']}] {failure['message']}")
     if not result.complete:

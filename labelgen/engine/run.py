@@ -4,6 +4,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -11,14 +12,13 @@ from tqdm import tqdm
 
 from .._version import __version__
 from ..device import resolve_device
-from ..report.html import write_report
 from ..shards.index import SHARDS_DIR, dataset_meta
 from ..shards.schema import SCHEMA_VERSION
 from ..shards.writer import write_json_atomic
 from .config import RunConfig
 from .output_folder import exclusive, prepare_output, writing_into
 from .scheduler import GPU_RESOURCE, open_client, wants_gpu
-from .stages.finalize import REPORT_FILE, build_report, finalize, misplaced_shards
+from .stages.finalize import REPORT_FILE, build_report, finalize, misplaced_shards, samples_per_second
 from .stages.index import index_inputs
 from .stages.labels import LabelStageConfig
 from .stages.pack import PackConfig, ShardTask, pack_shard, warm_up
@@ -32,6 +32,30 @@ class RunResult:
     out_dir: Path
     report: dict
     complete: bool      # every shard written and index.json in place
+    finalize_s: float = 0.0  # index.json, report.json and report.html (after the report's own timings)
+
+
+@dataclass(frozen=True)
+class RunStart:
+    """What a run is about to do, known once the input is indexed (before any worker starts)."""
+
+    samples: int
+    shards: int
+    workers: str        # e.g. "2 worker processes", "the dask cluster at tcp://..."
+    device: str
+    out_dir: Path
+
+    def line(self) -> str:
+        return (f"labelgen run: starting {self.samples} samples in {self.shards} shard(s) on {self.workers}, "
+                f"device {self.device} -> {self.out_dir}")
+
+
+def _workers(engine) -> str:
+    if engine.scheduler.startswith("tcp://"):
+        return f"the dask cluster at {engine.scheduler}"
+    if engine.cluster.kind:
+        return f"{engine.cluster.kind} jobs ({engine.cluster.minimum_jobs} to {engine.cluster.maximum_jobs})"
+    return f"{engine.workers} worker{'s' * (engine.workers != 1)} ({engine.scheduler})"
 
 
 def _attach_log(out_dir: Path) -> logging.Handler:
@@ -59,17 +83,22 @@ def _tasks(config: RunConfig, indexed, out_dir: Path, meta: dict, device: str, f
 
 
 def _schedule(client, tasks: list[ShardTask], config: RunConfig, gpu: bool, progress: bool):
-    """Run the shard tasks; return (markers in shard order, shard errors)."""
+    """Run the shard tasks; return (markers in shard order, shard errors, labelling wall time in s).
+
+    The labelling time runs from the first submission to the last result; the bar shows the same
+    samples/s as the summary and the report: samples written by this run (not resumed) per second of it."""
     from distributed import as_completed
 
     resources = {GPU_RESOURCE: 1} if gpu else None
     run_id = hashlib.sha256(f"{tasks[0].out_dir}|{tasks[0].fingerprint}".encode()).hexdigest()[:12] if tasks else ""
-    futures = {client.submit(pack_shard, task, retries=config.engine.retries, pure=False, resources=resources,
-                             key=f"labelgen-shard-{task.shard_no:05d}-{run_id}"): task
-               for task in tasks}
-    markers, errors = {}, []
+    markers, errors, written = {}, [], 0
     total = sum(len(t.records) for t in tasks)
-    with tqdm(total=total, unit="sample", desc="labelgen run", disable=not progress, smoothing=0.1) as bar:
+    bar_format = "{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}<{remaining}{postfix}]"
+    with tqdm(total=total, unit="sample", desc="labelgen run", disable=not progress, bar_format=bar_format) as bar:
+        start = time.perf_counter()
+        futures = {client.submit(pack_shard, task, retries=config.engine.retries, pure=False, resources=resources,
+                                 key=f"labelgen-shard-{task.shard_no:05d}-{run_id}"): task
+                   for task in tasks}
         for future in as_completed(futures):
             task = futures[future]
             try:
@@ -79,17 +108,26 @@ def _schedule(client, tasks: list[ShardTask], config: RunConfig, gpu: bool, prog
                 errors.append({"kind": "shard_failed", "error": type(err).__name__, "message": str(err),
                                "path": f"{SHARDS_DIR}/shard-{task.shard_no:05d}.h5", "hint": "rerun to retry it",
                                "name": None, "shard": task.shard_no})
-                bar.update(len(task.records))
-                continue
-            markers[task.shard_no] = marker
-            log.info("shard %d: %d samples, %d failures%s", task.shard_no, len(marker["samples"]),
-                     len(marker["failures"]), " (already complete)" if marker["resumed"] else "")
+            else:
+                markers[task.shard_no] = marker
+                written += 0 if marker["resumed"] else len(marker["samples"])
+                log.info("shard %d: %d samples, %d failures%s", task.shard_no, len(marker["samples"]),
+                         len(marker["failures"]), " (already complete)" if marker["resumed"] else "")
+            bar.set_postfix_str(_rate(written, time.perf_counter() - start), refresh=False)
             bar.update(len(task.records))
-    return [markers[k] for k in sorted(markers)], errors
+        labelling_s = time.perf_counter() - start
+        bar.set_postfix_str(_rate(written, labelling_s), refresh=False)
+    return [markers[k] for k in sorted(markers)], errors, labelling_s
 
 
-def run(config: RunConfig, out_dir, *, overwrite: bool = False, progress: bool = True) -> RunResult:
-    """Run a recipe into out_dir; a rerun of the same command resumes."""
+def _rate(written: int, seconds: float) -> str:
+    return f"{samples_per_second(written, seconds):.2f} samples/s"
+
+
+def run(config: RunConfig, out_dir, *, overwrite: bool = False, progress: bool = True,
+        on_start: Callable[[RunStart], None] | None = None) -> RunResult:
+    """Run a recipe into out_dir; a rerun of the same command resumes. on_start is called once the input is
+    indexed, before workers start (the CLI prints RunStart.line())."""
     from ..taxonomy import load_taxonomy
 
     out_dir = Path(out_dir).absolute()  # workers of an external scheduler have another working directory
@@ -102,13 +140,13 @@ def run(config: RunConfig, out_dir, *, overwrite: bool = False, progress: bool =
         with writing_into(out_dir, "opening run.log"):
             handler = _attach_log(out_dir)
         try:
-            return _run(config, out_dir, meta, fingerprint, progress)
+            return _run(config, out_dir, meta, fingerprint, progress, on_start)
         finally:
             logging.getLogger("labelgen").removeHandler(handler)
             handler.close()
 
 
-def _run(config: RunConfig, out_dir: Path, meta: dict, fingerprint: str, progress: bool) -> RunResult:
+def _run(config: RunConfig, out_dir: Path, meta: dict, fingerprint: str, progress: bool, on_start) -> RunResult:
     start = time.perf_counter()
     local = not (config.engine.scheduler.startswith("tcp://") or config.engine.cluster.kind)
     device = resolve_device(config.engine.device) if local else config.engine.device  # remote: on the worker
@@ -118,19 +156,28 @@ def _run(config: RunConfig, out_dir: Path, meta: dict, fingerprint: str, progres
     log.info("indexed %d samples, %d pairs, %d problems", len(indexed.result.records), len(indexed.result.pairs),
              len(indexed.result.problems))
     tasks = _tasks(config, indexed, out_dir, meta, device, fingerprint)
+    plan = RunStart(samples=sum(len(t.records) for t in tasks), shards=len(tasks), workers=_workers(config.engine),
+                    device=device, out_dir=out_dir)
+    log.info(plan.line())
+    if on_start is not None:
+        on_start(plan)
     with open_client(config.engine, gpu=gpu) as client:
         client.run(warm_up, config.keypoints.enabled)
         start_up_s = time.perf_counter() - start - index_s
-        markers, shard_errors = _schedule(client, tasks, config, gpu, progress)
+        markers, shard_errors, labelling_s = _schedule(client, tasks, config, gpu, progress)
+        closing = time.perf_counter()
     shard_errors += misplaced_shards(out_dir, markers)
-    report = build_report(markers, indexed.result.problems, samples_total=sum(len(t.records) for t in tasks),
-                          timings={"index_s": index_s, "start_up_s": start_up_s,
-                                   "wall_s": time.perf_counter() - start},
+    timings = {"index_s": index_s, "start_up_s": start_up_s, "labelling_s": labelling_s,
+               "shutdown_s": time.perf_counter() - closing, "wall_s": time.perf_counter() - start}
+    report = build_report(markers, indexed.result.problems, samples_total=plan.samples, timings=timings,
                           meta=meta, scheduler=config.engine.scheduler, shard_errors=shard_errors)
+    finishing = time.perf_counter()
     with writing_into(out_dir, "writing the index and the report"):
         if shard_errors:
+            from ..report.html import write_report
+
             write_json_atomic(out_dir / REPORT_FILE, report)
             write_report(out_dir)
-            return RunResult(out_dir, report, complete=False)
+            return RunResult(out_dir, report, complete=False, finalize_s=time.perf_counter() - finishing)
         finalize(out_dir, markers, indexed.result.pairs, meta, report)
-    return RunResult(out_dir, report, complete=True)
+    return RunResult(out_dir, report, complete=True, finalize_s=time.perf_counter() - finishing)

@@ -82,6 +82,7 @@ def summary_section(report: dict, index: dict) -> str:
         ("index problems", _number(None if problems is None else len(problems))),
         ("shards", _number(report.get("num_shards", index.get("num_shards")))),
         ("throughput", _number(report.get("samples_per_s"), " samples/s")),
+        ("labelling time", _number((report.get("timings") or {}).get("labelling_s"), " s")),
         ("bytes per sample", _bytes(report.get("bytes_per_sample"))),
         ("device", report.get("device", NOT_RECORDED)),
         ("scheduler", report.get("scheduler", NOT_RECORDED)),

@@ -5,13 +5,19 @@ from pathlib import Path
 
 import numpy as np
 
-from ...report.html import write_report
 from ...shards.index import write_index
 from ...shards.writer import write_json_atomic
 from ...spec import CLASS_KEYS
 from ..stats import STABILITY_BINS
 
 REPORT_FILE = "report.json"
+
+
+def samples_per_second(written: int, labelling_s: float) -> float:
+    """The one throughput figure of a run (progress bar, summary line, report): samples written by this run
+    (not found complete by a resume) per second of labelling wall time (first task submitted to last result;
+    imports, indexing, worker start-up and finalize are reported apart)."""
+    return written / labelling_s if labelling_s > 0 else 0.0
 
 
 def build_report(markers: list[dict], index_problems: list[dict], *, samples_total: int, timings: dict,
@@ -41,7 +47,6 @@ def build_report(markers: list[dict], index_problems: list[dict], *, samples_tot
             stage[key] += marker["timings"][key]
     failures.extend(shard_errors)
     total_bytes = sum(m["bytes"] for m in markers)
-    wall = timings.get("wall_s", 0.0)
     return {
         "samples_total": samples_total, "samples_written": written, "samples_failed": samples_total - written,
         "samples_left_out": left_out,
@@ -51,7 +56,7 @@ def build_report(markers: list[dict], index_problems: list[dict], *, samples_tot
                                 "counts": stability.tolist()},
         "samples_resumed": written - sum(len(m["samples"]) for m in fresh),
         "timings": {**timings, **stage},
-        "samples_per_s": sum(len(m["samples"]) for m in fresh) / wall if wall > 0 else 0.0,
+        "samples_per_s": samples_per_second(sum(len(m["samples"]) for m in fresh), timings.get("labelling_s", 0.0)),
         "bytes_per_sample": total_bytes / written if written else 0.0,
         "device": ", ".join(sorted({m.get("device", "?") for m in markers})) or "-", "scheduler": scheduler,
         "config": meta["config"], "spec": meta["spec"],
@@ -77,6 +82,8 @@ def misplaced_shards(out_dir, markers: list[dict]) -> list[dict]:
 
 def finalize(out_dir, markers: list[dict], pairs, meta: dict, report: dict) -> dict:
     """Write index.json, report.json and report.html; return the index. markers: in shard order."""
+    from ...report.html import write_report  # matplotlib: only once the shards are written
+
     out_dir = Path(out_dir)
     shards = [{"file": m["file"], "sha256": m["sha256"], "bytes": m["bytes"], "samples": m["samples"],
                "semantic_pixels": m.get("semantic_pixels")} for m in markers]
