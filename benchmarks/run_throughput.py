@@ -1,16 +1,25 @@
-"""End-to-end `labelgen run` throughput at native 1600x1200 vs a naive per-image script, same data, same run.
+"""`labelgen run` at native size next to the floor and a plain researcher script, same data, same run.
 
-Run: python benchmarks/run_throughput.py [--images 16] [--workers 1 2] [--keypoints]
-Generates synthetic MegaDepth-layout data (labelgen.demo), then times
-  - labelgen run (processes scheduler, N workers, shards written, long_side null = native) per worker count,
-  - a naive script: cv2.imread + h5py read + scipy filters / np.gradient normals + one .npy per output.
-Prints ms/image, scaling 1 -> 2 workers, speed-up over naive, and shard bytes/sample vs the source jpg + h5.
+Run: python benchmarks/run_throughput.py [--images 16] [--repeats 2] [--shard-size 64] [--keypoints]
+Builds a MegaDepth-layout tree (labelgen.demo: jpg + h5 `depth` + LoFTR-style scene_info with K), half
+1600x1194 and half 1242x827 views, then times, per repeat:
+  - floor: decode jpg + h5 depth and compute the spec labels with OpenCV/numpy in 2 warm processes,
+    nothing written (its labels are checked against labelgen's once);
+  - plain script: one process, h5py + cv2 reads, scipy filters, np.gradient normals, one compressed npz
+    per image;
+  - `labelgen run pipelines/megadepth_gt.yaml` as a command, 2 workers, native size, keypoints off
+    (unless --keypoints): ms/image over its labelling wall time (report.json, the run's samples/s), and
+    apart from it the command's fixed cost (imports, index, start-up, finalize, report).
+Prints ms/image, the ratios labelgen/floor and script/labelgen, and the run's worker-time breakdown.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
+import os
 import shutil
+import subprocess
 import sys
 import tempfile
 import time
@@ -24,79 +33,212 @@ sys.path.insert(0, str(Path(__file__).parent))
 from label_ops import naive_labels
 
 from labelgen.demo.synthetic import SCENE_INFO_DIR, make_demo_dataset
-from labelgen.engine.config import load_run_config
-from labelgen.engine.run import run
 from labelgen.io.megadepth import index_megadepth
-from labelgen.io.segmentation import read_segmentation
-from labelgen.taxonomy import default_taxonomy
+from labelgen.spec import LabelSpec
+
+REPO = Path(__file__).resolve().parent.parent
+RECIPE = REPO / "pipelines" / "megadepth_gt.yaml"
+SIZES = ((1194, 1600), (827, 1242))  # (H, W) of MegaDepth's two common native sizes
+FLOOR_PROCESSES = 2
 
 
-def naive_script(root: Path, records, out: Path) -> None:
-    """What a one-off script does: per image, read, compute with scipy/numpy, save .npy files."""
-    taxonomy = default_taxonomy()
+def build_tree(root: Path, n_images: int) -> list[dict]:
+    """Half the views at each of SIZES, one scene per size; returns [{image, depth, K}] relative to root."""
+    per_size = max(1, n_images // len(SIZES))
+    for k, size in enumerate(SIZES):
+        make_demo_dataset(root, n_scenes=1, n_images=per_size, size=size, first_scene=k + 1)
+    index = index_megadepth(root, scene_info=SCENE_INFO_DIR, trust_pickle=True)
+    return [{"image": r.image, "depth": r.depth, "K": np.asarray(r.K, np.float64)} for r in index.records]
+
+
+# ---- the floor: the least work the labels need, in plain OpenCV/numpy -------------------------------------
+
+def floor_labels(depth: np.ndarray, K: np.ndarray, spec: LabelSpec) -> dict:
+    """LABELSPEC 3-4 with OpenCV/numpy in float32. depth float32 (H, W), 0 = invalid; K (3, 3). Returns
+    stability, stability_valid, normal (H, W, 3), normal_valid."""
+    f32 = np.float32
+    valid = (depth > 0) & (depth < np.inf)
+    d = np.where(valid, depth, f32(0))
+    p1, p99 = (f32(p) for p in np.percentile(d[valid], [spec.percentile_low, spec.percentile_high]))
+    d_n = np.zeros_like(d)
+    if p99 - p1 > spec.flat_rel_tol * abs(p99):
+        np.clip((d - p1) * (f32(1) / (p99 - p1)), f32(0), f32(1), out=d_n)
+        d_n[~valid] = 0
+    taps = cv2.getGaussianKernel(2 * spec.gauss_radius + 1, spec.gauss_sigma, cv2.CV_32F)
+    border = cv2.BORDER_REFLECT_101
+    num = cv2.sepFilter2D(d_n, -1, taps, taps, borderType=border)
+    den = cv2.sepFilter2D(valid.astype(f32), -1, taps, taps, borderType=border)
+    supported = den >= spec.min_support
+    smooth = np.where(supported, num / np.where(supported, den, f32(1)), f32(0))
+    delta = cv2.magnitude(cv2.Sobel(smooth, cv2.CV_32F, 1, 0, ksize=3, borderType=border),
+                          cv2.Sobel(smooth, cv2.CV_32F, 0, 1, ksize=3, borderType=border))
+    lap = cv2.Laplacian(smooth, cv2.CV_32F, ksize=1, borderType=border)
+    response = cv2.scaleAdd(cv2.absdiff(lap, 0), spec.alpha_l / spec.alpha_d, delta) * f32(-spec.gamma * spec.alpha_d)
+    stability = cv2.exp(response) * f32(1 - spec.eps) + f32(spec.eps)
+    stability_valid = cv2.erode(valid.view(np.uint8), np.ones((3, 3), np.uint8), borderType=border).view(bool)
+
+    # n ~ Pv x Pu in closed form on the interior (see labelgen/ops/normals.py); it already faces the camera
+    H, W = d.shape
+    fx, fy, cx, cy = (f32(v) for v in (K[0, 0], K[1, 1], K[0, 2], K[1, 2]))
+    right, left, down, up = d[1:-1, 2:], d[1:-1, :-2], d[2:, 1:-1], d[:-2, 1:-1]
+    su, sv = right + left, down + up
+    nx = (right - left) * sv * fx
+    ny = (down - up) * su * fy
+    xn = (np.arange(1, W - 1, dtype=f32) - cx) / fx
+    yn = ((np.arange(1, H - 1, dtype=f32) - cy) / fy)[:, None]
+    nz = su * sv
+    nz += nx * xn
+    nz += ny * yn
+    np.negative(nz, out=nz)
+    normal_valid = np.zeros((H, W), bool)
+    inner = normal_valid[1:-1, 1:-1]
+    np.logical_and.reduce([valid[1:-1, 1:-1], valid[1:-1, 2:], valid[1:-1, :-2], valid[2:, 1:-1], valid[:-2, 1:-1]],
+                          out=inner)
+    scale = cv2.sqrt(nx * nx + ny * ny + nz * nz)
+    np.divide(f32(1), scale, out=scale, where=inner)
+    scale[~inner] = 0
+    normal = np.zeros((H, W, 3), f32)
+    for axis, component in enumerate((nx, ny, nz)):
+        np.multiply(component, scale, out=normal[1:-1, 1:-1, axis])
+    return {"stability": stability, "stability_valid": stability_valid, "normal": normal,
+            "normal_valid": normal_valid}
+
+
+def read_inputs(root: Path, item: dict):
+    """(image BGR uint8, depth float32) decoded from the jpg bytes and the h5 `depth` dataset."""
+    image = cv2.imdecode(np.frombuffer((root / item["image"]).read_bytes(), np.uint8), cv2.IMREAD_COLOR)
+    with h5py.File(root / item["depth"], "r") as src:
+        depth = src["depth"][()].astype(np.float32)
+    return image, depth
+
+
+def _floor_init():
+    cv2.setNumThreads(1)
+
+
+def _floor_one(job) -> int:
+    root, item = job
+    image, depth = read_inputs(Path(root), item)
+    labels = floor_labels(depth, item["K"], LabelSpec())
+    return image.shape[0] + int(labels["stability_valid"].any())
+
+
+def floor_ms(pool, root: Path, items: list[dict]) -> float:
+    start = time.perf_counter()
+    pool.map(_floor_one, [(str(root), item) for item in items], chunksize=1)
+    return (time.perf_counter() - start) / len(items) * 1e3
+
+
+def check_floor(root: Path, item: dict) -> str:
+    """How far the floor's labels are from labelgen's on one image (the floor must do the same work)."""
+    from labelgen.ops.labels import compute_labels
+
+    _, depth = read_inputs(root, item)
+    ours, theirs = floor_labels(depth, item["K"], LabelSpec()), compute_labels(depth, item["K"])
+    both = ours["stability_valid"] & theirs["stability_valid"]
+    cos = (ours["normal"] * theirs["normal"]).sum(-1)[theirs["normal_valid"]]
+    masks_equal = bool((ours["normal_valid"] == theirs["normal_valid"]).all()
+                       and (ours["stability_valid"] == theirs["stability_valid"]).all())
+    return (f"floor vs labelgen labels: stability max |diff| "
+            f"{np.abs(ours['stability'] - theirs['stability'])[both].max():.1e}, normal max angle "
+            f"{np.degrees(np.arccos(np.clip(cos.min(), -1, 1))):.2e} deg, masks equal: {masks_equal}")
+
+
+# ---- the plain researcher script ----------------------------------------------------------------------------
+
+def plain_script_ms(root: Path, items: list[dict], out: Path) -> float:
+    """One process: cv2 + h5py reads, scipy / np.gradient labels, one compressed npz per image."""
     out.mkdir(parents=True, exist_ok=True)
-    for record in records:
-        image = cv2.imread(str(root / record.image))
-        with h5py.File(root / record.depth, "r") as src:
+    start = time.perf_counter()
+    for k, item in enumerate(items):
+        image = cv2.imread(str(root / item["image"]))
+        with h5py.File(root / item["depth"], "r") as src:
             depth = src["depth"][...]
-        classes = (np.full(depth.shape, 255, np.uint8) if record.segmentation is None
-                   else read_segmentation(record.segmentation, root, depth.shape, taxonomy, 255).classes)
-        s, s_valid, n, v = naive_labels(depth, np.asarray(record.K), classes)
-        stem = record.name.replace("/", "_")
-        for key, value in {"image": image, "depth": depth, "stability": s, "stability_valid": s_valid,
-                           "normal": n, "sn_vector": v, "semantic": classes}.items():
-            np.save(out / f"{stem}_{key}.npy", value)
+        classes = np.full(depth.shape, 255, np.uint8)
+        s, s_valid, n, v = naive_labels(depth, item["K"], classes)
+        np.savez_compressed(out / f"{k:05d}.npz", image=image, depth=depth, stability=s.astype(np.float32),
+                            stability_valid=s_valid, normal=n.astype(np.float32), sn_vector=v.astype(np.float32))
+    elapsed = time.perf_counter() - start
+    shutil.rmtree(out)
+    return elapsed / len(items) * 1e3
+
+
+# ---- labelgen run, the command a user types ----------------------------------------------------------------
+
+def labelgen_run(root: Path, out: Path, args) -> dict:
+    """Run the recipe as a subprocess; return its report plus the command's own wall time."""
+    command = [sys.executable, "-m", "labelgen.cli", "run", str(RECIPE), "--root", str(root), "--out", str(out),
+               "--workers", "2", "--no-progress", "--overwrite",
+               "--set", f"input.scene_info={SCENE_INFO_DIR}", "--set", "input.trust_pickle=true",
+               "--set", "output.long_side=null", "--set", f"keypoints.enabled={str(args.keypoints).lower()}"]
+    if args.shard_size:
+        command += ["--shard-size", str(args.shard_size)]
+    env = {**os.environ, "PYTHONPATH": f"{REPO}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
+    start = time.perf_counter()
+    first_line = None
+    with subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env) as proc:
+        lines = []
+        for line in proc.stdout:
+            if first_line is None:
+                first_line = (time.perf_counter() - start, line.rstrip())
+            lines.append(line)
+    wall = time.perf_counter() - start
+    if proc.returncode != 0:
+        raise RuntimeError(f"labelgen run failed ({proc.returncode}):\n{''.join(lines)}")
+    report = json.loads((out / "report.json").read_text())
+    shutil.rmtree(out)
+    return {**report, "command_s": wall, "first_line": first_line}
 
 
 def main():
     parser = argparse.ArgumentParser()
-    parser.add_argument("--images", type=int, default=16)
-    parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
-    parser.add_argument("--keypoints", action="store_true", help="also run the keypoints stage")
-    parser.add_argument("--no-segmentation", action="store_true", help="depth only (no panoptic PNG decode)")
+    parser.add_argument("--images", type=int, default=16, help="views in all, half per native size")
+    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--shard-size", type=int, default=None, help="default: the recipe's")
+    parser.add_argument("--keypoints", action="store_true", help="keypoint stage on (off by default)")
+    parser.add_argument("--no-script", action="store_true", help="skip the (slow) plain script")
     args = parser.parse_args()
     work = Path(tempfile.mkdtemp(prefix="labelgen-bench-"))
     try:
         root = work / "data"
         t0 = time.perf_counter()
-        make_demo_dataset(root, n_scenes=2, n_images=args.images // 2, size=(1200, 1600))
-        index = index_megadepth(root, scene_info=SCENE_INFO_DIR, trust_pickle=True,
-                                segmentation=None if args.no_segmentation else "segmentation")
-        manifest = root / "manifest.jsonl"
-        index.write(manifest)
-        n = len(index.records)
-        print(f"{n} synthetic 1600x1200 images generated in {time.perf_counter() - t0:.0f} s")
-        source_bytes = sum((root / r.image).stat().st_size + (root / r.depth).stat().st_size for r in index.records)
-
-        start = time.perf_counter()
-        naive_script(root, index.records, work / "naive")
-        naive_ms = (time.perf_counter() - start) / n * 1e3
-        print(f"naive script: {naive_ms:.0f} ms/image")
-
-        results = {}
-        for workers in args.workers:
-            config = load_run_config(None, [
-                "input.kind=manifest", f"input.manifest={manifest}", f"input.root={root}", "input.normals=depth",
-                "output.long_side=null", "output.shard_size=4", f"keypoints.enabled={str(args.keypoints).lower()}",
-                "engine.scheduler=processes", f"engine.workers={workers}", "engine.batch_size=1"])
-            out = work / f"run{workers}"
-            result = run(config, out, progress=False)
-            # the samples' own time: wall minus cluster start-up, indexing and finalize overheads
-            report = result.report
-            ms = (report["timings"]["wall_s"] - report["timings"]["start_up_s"] - report["timings"]["index_s"]) / n * 1e3
-            stage_ms = sum(report["timings"][k] for k in ("load_s", "label_s", "write_s")) / n * 1e3
-            results[workers] = ms
-            print(f"labelgen run, {workers} worker(s): {ms:.0f} ms/image wall (after cluster start-up "
-                  f"{report['timings']['start_up_s']:.1f} s), "
-                  f"{stage_ms:.0f} ms/image of worker time (load {report['timings']['load_s'] / n * 1e3:.0f}, "
-                  f"label {report['timings']['label_s'] / n * 1e3:.0f}, write {report['timings']['write_s'] / n * 1e3:.0f})"
-                  f", {report['bytes_per_sample'] / 1e6:.2f} MB/sample shards vs {source_bytes / n / 1e6:.2f} MB"
-                  " source jpg + h5")
-        if 1 in results and 2 in results:
-            print(f"scaling 1 -> 2 workers: {results[1] / results[2] / 2 * 100:.0f} %")
-        best = min(results.values())
-        print(f"speed-up over the naive script: {naive_ms / best:.1f}x")
-        print(json.dumps({"naive_ms": naive_ms, "run_ms": results}))
+        items = build_tree(root, args.images)
+        n = len(items)
+        print(f"{n} MegaDepth-layout views ({', '.join(f'{w}x{h}' for h, w in SIZES)}) built in "
+              f"{time.perf_counter() - t0:.0f} s")
+        print(check_floor(root, items[0]))
+        rows = []
+        context = multiprocessing.get_context("spawn")
+        with context.Pool(FLOOR_PROCESSES, initializer=_floor_init) as pool:
+            pool.map(_floor_one, [(str(root), items[-1])] * FLOOR_PROCESSES)  # imports and caches warm
+            for repeat in range(args.repeats):
+                floor = floor_ms(pool, root, items)
+                run = labelgen_run(root, work / "out", args)
+                script = None if args.no_script else plain_script_ms(root, items, work / "script")
+                timings = run["timings"]
+                labelling_s = timings["labelling_s"]
+                ours = labelling_s / n * 1e3
+                rows.append({"floor_ms": floor, "script_ms": script, "labelgen_ms": ours,
+                             "command_s": run["command_s"], "fixed_s": run["command_s"] - labelling_s})
+                stage = " ".join(f"{k[:-2]} {timings[k] / n * 1e3:.0f}" for k in ("load_s", "label_s", "write_s"))
+                print(f"repeat {repeat + 1}: floor {floor:.0f} ms/image | labelgen {ours:.0f} ms/image "
+                      f"({ours / floor:.2f}x the floor; worker ms/image: {stage}; "
+                      f"{run['samples_per_s']:.2f} samples/s) | "
+                      + ("script skipped" if script is None else
+                         f"script {script:.0f} ms/image ({script / ours:.1f}x labelgen)"))
+                apart = {k: timings[k] for k in ("index_s", "start_up_s", "shutdown_s")}
+                rest = run["command_s"] - labelling_s - sum(apart.values())
+                print(f"  command {run['command_s']:.2f} s = labelling {labelling_s:.2f} s + fixed "
+                      f"{run['command_s'] - labelling_s:.2f} s ("
+                      + ", ".join(f"{k[:-2]} {v:.2f}" for k, v in apart.items())
+                      + f", imports + finalize + exit {rest:.2f}); first line after "
+                      f"{run['first_line'][0]:.2f} s: {run['first_line'][1]!r}")
+        ratio = [r["labelgen_ms"] / r["floor_ms"] for r in rows]
+        print(f"labelgen / floor: {min(ratio):.2f}-{max(ratio):.2f}x over {len(rows)} repeats")
+        if not args.no_script:
+            speedup = [r["script_ms"] / r["labelgen_ms"] for r in rows]
+            print(f"script / labelgen: {min(speedup):.1f}-{max(speedup):.1f}x")
+        print(json.dumps(rows))
     finally:
         shutil.rmtree(work, ignore_errors=True)
 

@@ -227,8 +227,9 @@ def _object_array(items) -> np.ndarray:
 
 
 def make_demo_dataset(root, *, n_scenes: int = 2, n_images: int = 4, size: tuple[int, int] = (120, 160),
-                      seed: int = 0) -> DemoDataset:
-    """Write the demo tree under `root` and describe it. Scenes are "0001", "0002", ...; images "view000" ...
+                      seed: int = 0, first_scene: int = 1) -> DemoDataset:
+    """Write the demo tree under `root` and describe it. Scenes are "0001", "0002", ... (numbered from
+    `first_scene`, so calls with other sizes can add scenes to the same tree); images "view000" ...
 
     Layout (paths relative to root):
       phoenix/S6/zl548/MegaDepth_v1/<scene>/dense0/{imgs/<stem>.jpg, depths/<stem>.h5 (dataset "depth")}
@@ -239,7 +240,7 @@ def make_demo_dataset(root, *, n_scenes: int = 2, n_images: int = 4, size: tuple
     root = Path(root)
     H, W = size
     images, scene_infos, seg_jsons, all_pairs = [], {}, {}, []
-    for scene_number in range(n_scenes):
+    for scene_number in range(first_scene - 1, first_scene - 1 + n_scenes):
         scene = f"{scene_number + 1:04d}"
         rng = np.random.default_rng([seed, scene_number])
         boxes = _scene_boxes(rng)
