@@ -4,7 +4,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from itertools import groupby
 
-import numpy as np
 import torch
 
 from ...fields import stored_label_names
@@ -13,6 +12,7 @@ from ...ops.keypoints import KeypointConfig, detect_keypoints, get_teacher
 from ...ops.keypoints_torch import detect_keypoints_batch, has_torch_response
 from ...ops.labels import compute_labels_batch
 from ...ops.resize import resize_sample_arrays, stored_size
+from ...ops.stacking import stack_maps
 from ...spec import LabelSpec
 
 
@@ -53,12 +53,13 @@ def label_samples(raws: list[RawSample], cfg: LabelStageConfig) -> list[dict]:
     """Samples ready for the shard writer, in input order. Same-size samples with the same inputs are
     labelled together (one batched call on the GPU; the CPU kernel loops inside)."""
     samples = [_on_stored_grid(raw, cfg.long_side) for raw in raws]
-    for batch in _batches(samples, _batch_key, cfg.batch_size):
+    # the CPU kernels loop over a batch's images: stacking them would only copy every map
+    for batch in _batches(samples, _batch_key, cfg.batch_size if cfg.device != "cpu" else 1):
         first = batch[0]
         labels = compute_labels_batch(
-            np.stack([s["depth"] for s in batch]), np.stack([s["K"] for s in batch]),
-            classes=None if first["classes"] is None else np.stack([s["classes"] for s in batch]),
-            normals=None if first["normals"] is None else np.stack([s["normals"] for s in batch]),
+            stack_maps([s["depth"] for s in batch]), stack_maps([s["K"] for s in batch]),
+            classes=None if first["classes"] is None else stack_maps([s["classes"] for s in batch]),
+            normals=None if first["normals"] is None else stack_maps([s["normals"] for s in batch]),
             spec=cfg.spec, device=cfg.device, keys=stored_label_names())
         for k, sample in enumerate(batch):
             sample.update({key: value[k] for key, value in labels.items()})
