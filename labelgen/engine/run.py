@@ -21,7 +21,7 @@ from .scheduler import GPU_RESOURCE, open_client, wants_gpu
 from .stages.finalize import REPORT_FILE, build_report, finalize, misplaced_shards, samples_per_second
 from .stages.index import index_inputs
 from .stages.labels import LabelStageConfig
-from .stages.pack import PackConfig, ShardTask, pack_shard, warm_up
+from .stages.pack import PackConfig, ShardTask, merge_parts, pack_part, pack_shard, part_records, warm_up
 
 log = logging.getLogger("labelgen.engine")
 LOG_FILE = "run.log"
@@ -82,6 +82,41 @@ def _tasks(config: RunConfig, indexed, out_dir: Path, meta: dict, device: str, f
             for k, start in enumerate(range(0, len(records), size))]
 
 
+# when shards are fewer than this many per worker thread, each is labelled in parts on several workers
+TASKS_PER_SLOT = 2
+
+
+def parts_per_shard(n_shards: int, slots: int, shard_len: int, min_part: int = 1) -> int:
+    """How many parts each shard is split into: enough for about TASKS_PER_SLOT tasks per worker thread,
+    parts of at least min_part samples (a GPU batch), 1 when the shards alone keep the workers busy."""
+    if n_shards == 0:
+        return 1
+    wanted = -(-TASKS_PER_SLOT * slots // n_shards)
+    return max(1, min(wanted, shard_len // max(1, min_part)))
+
+
+def _submit(client, tasks: list[ShardTask], config: RunConfig, gpu: bool) -> dict:
+    """Submit every shard, split into part tasks plus a merge when shards are few; returns future -> (task,
+    kind, samples it covers) with kind "shard" (whole shard or merge: gives the marker) or "part"."""
+    options = {"retries": config.engine.retries, "pure": False, "resources": {GPU_RESOURCE: 1} if gpu else None}
+    run_id = hashlib.sha256(f"{tasks[0].out_dir}|{tasks[0].fingerprint}".encode()).hexdigest()[:12] if tasks else ""
+    slots = max(1, sum(client.nthreads().values()))
+    futures = {}
+    for task in tasks:
+        min_part = task.labels.batch_size if task.labels.device != "cpu" else 1
+        count = parts_per_shard(len(tasks), slots, len(task.records), min_part)
+        key = f"labelgen-shard-{task.shard_no:05d}-{run_id}"
+        if count == 1:
+            futures[client.submit(pack_shard, task, key=key, **options)] = (task, "shard", len(task.records))
+            continue
+        parts = [client.submit(pack_part, task, k, count, key=f"labelgen-part-{task.shard_no:05d}-{k}-{run_id}",
+                               **options) for k in range(count)]
+        for k, part in enumerate(parts):
+            futures[part] = (task, "part", len(part_records(task.records, k, count)))
+        futures[client.submit(merge_parts, task, *parts, key=key, **options)] = (task, "shard", 0)
+    return futures
+
+
 def _schedule(client, tasks: list[ShardTask], config: RunConfig, gpu: bool, progress: bool):
     """Run the shard tasks; return (markers in shard order, shard errors, labelling wall time in s).
 
@@ -89,34 +124,34 @@ def _schedule(client, tasks: list[ShardTask], config: RunConfig, gpu: bool, prog
     samples/s as the summary and the report: samples written by this run (not resumed) per second of it."""
     from distributed import as_completed
 
-    resources = {GPU_RESOURCE: 1} if gpu else None
-    run_id = hashlib.sha256(f"{tasks[0].out_dir}|{tasks[0].fingerprint}".encode()).hexdigest()[:12] if tasks else ""
     markers, errors, written = {}, [], 0
     total = sum(len(t.records) for t in tasks)
     bar_format = "{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}<{remaining}{postfix}]"
     with tqdm(total=total, unit="sample", desc="labelgen run", disable=not progress, bar_format=bar_format) as bar:
         start = time.perf_counter()
-        futures = {client.submit(pack_shard, task, retries=config.engine.retries, pure=False, resources=resources,
-                                 key=f"labelgen-shard-{task.shard_no:05d}-{run_id}"): task
-                   for task in tasks}
+        futures = _submit(client, tasks, config, gpu)
         for future in as_completed(futures):
-            task = futures[future]
+            task, kind, covered = futures[future]
             try:
-                marker = future.result()
+                result = future.result()
             except Exception as err:  # noqa: BLE001 - a shard that failed all its retries is reported
-                log.error("shard %d failed after %d retries: %r", task.shard_no, config.engine.retries, err)
-                errors.append({"kind": "shard_failed", "error": type(err).__name__, "message": str(err),
-                               "path": f"{SHARDS_DIR}/shard-{task.shard_no:05d}.h5", "hint": "rerun to retry it",
-                               "name": None, "shard": task.shard_no})
+                if kind == "shard":
+                    log.error("shard %d failed after %d retries: %r", task.shard_no, config.engine.retries, err)
+                    errors.append({"kind": "shard_failed", "error": type(err).__name__, "message": str(err),
+                                   "path": f"{SHARDS_DIR}/shard-{task.shard_no:05d}.h5", "hint": "rerun to retry it",
+                                   "name": None, "shard": task.shard_no})
             else:
-                markers[task.shard_no] = marker
-                written += 0 if marker["resumed"] else len(marker["samples"])
-                log.info("shard %d: %d samples, %d failures%s", task.shard_no, len(marker["samples"]),
-                         len(marker["failures"]), " (already complete)" if marker["resumed"] else "")
+                if kind == "shard":
+                    markers[task.shard_no] = result
+                    log.info("shard %d: %d samples, %d failures%s", task.shard_no, len(result["samples"]),
+                             len(result["failures"]), " (already complete)" if result["resumed"] else "")
+                if covered and not result["resumed"]:
+                    written += len(result["samples"])
             bar.set_postfix_str(_rate(written, time.perf_counter() - start), refresh=False)
-            bar.update(len(task.records))
+            bar.update(covered)
         labelling_s = time.perf_counter() - start
-        bar.set_postfix_str(_rate(written, labelling_s), refresh=False)
+        fresh = sum(len(m["samples"]) for m in markers.values() if not m["resumed"])
+        bar.set_postfix_str(_rate(fresh, labelling_s), refresh=False)
     return [markers[k] for k in sorted(markers)], errors, labelling_s
 
 

@@ -27,6 +27,19 @@ class ShardStats:
         for name, pixels in sample["unmapped"].items():
             self.unmapped[name] = self.unmapped.get(name, 0) + int(pixels)
 
+    def merge(self, marker: dict) -> None:
+        """Add the statistics of another part of the shard (a marker's fields, see to_marker)."""
+        for key, pixels in marker["class_pixels"].items():
+            self.class_pixels[key] += pixels
+        for name, pixels in marker["unmapped"].items():
+            self.unmapped[name] = self.unmapped.get(name, 0) + pixels
+        self.stability += np.asarray(marker["stability_counts"], np.int64)
+
+    def to_marker(self) -> dict:
+        """The marker's statistics fields."""
+        return {"class_pixels": dict(self.class_pixels), "unmapped": dict(self.unmapped),
+                "stability_counts": self.stability.tolist()}
+
 
 @numba.njit(cache=True, nogil=True)
 def _count(semantic, stability, valid, class_counts, stability_hist):

@@ -80,6 +80,32 @@ class ShardWriter:
         self.semantic_pixels += int(np.count_nonzero(np.asarray(sample["semantic"]) != IGNORE_CLASS))
         self.count += 1
 
+    def copy_samples(self, path) -> int:
+        """Append the samples of a detached writer's file (see detach), in their order, as stored: an HDF5
+        object copy moves the compressed, checksummed chunks without decoding or re-encoding them. Returns
+        how many were copied."""
+        with h5py.File(path, "r") as part:
+            source = part[SAMPLES_GROUP]
+            keys = sorted(source)
+            for key in keys:
+                self._samples.copy(source[key], f"{self.count:05d}")
+                self.count += 1
+            self.names.extend(json.loads(part.attrs["sample_names"]))
+            self.semantic_pixels += int(part.attrs["semantic_pixels"])
+        return len(keys)
+
+    def detach(self) -> Path:
+        """Write the samples so far to the temp file (not fsynced, not renamed) and return its path: a part
+        of a shard, which the shard's one writer appends with copy_samples and then deletes."""
+        self._file.attrs["num_samples"] = self.count
+        self._file.attrs["sample_names"] = json.dumps(self.names)
+        self._file.attrs["semantic_pixels"] = self.semantic_pixels
+        self._file.flush()
+        image = self._file.id.get_file_image()
+        self._file.close()
+        self.tmp_path.write_bytes(image)
+        return self.tmp_path
+
     def commit(self) -> str:
         """Write the file, fsync, rename onto the final path; return its sha256. A failed write (a full disk)
         removes the temp file and raises a LabelgenError naming the folder."""

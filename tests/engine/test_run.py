@@ -1,5 +1,6 @@
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -11,8 +12,10 @@ import pytest
 
 import labelgen
 from labelgen.cli import main
+from labelgen.engine import run as run_module
 from labelgen.engine.config import load_run_config
-from labelgen.engine.run import run
+from labelgen.engine.run import parts_per_shard, run
+from labelgen.engine.stages.pack import part_records
 from labelgen.errors import ConfigError
 from labelgen.shards.verify import verify_dataset
 
@@ -244,3 +247,54 @@ def test_a_version_1_output_is_refused_for_resume_saying_why(demo_tree, tmp_path
     assert err.value.kind == "spec_version" and "--overwrite" in err.value.hint
     run(config(manifest, root, "engine.limit=1"), out, overwrite=True, progress=False)
     assert labelgen.open_dataset(out).index["spec_version"] == 2
+
+
+def test_few_shards_are_labelled_in_parts_and_equal_whole_shards(demo_tree, tmp_path, monkeypatch):
+    root, manifest = demo_tree
+    two_shards = ("output.shard_size=3", "engine.batch_size=1")
+    split = run(config(manifest, root, *two_shards, workers=2), tmp_path / "split", progress=False)
+    monkeypatch.setattr(run_module, "TASKS_PER_SLOT", 0)  # one task per shard
+    whole = run(config(manifest, root, *two_shards, workers=2), tmp_path / "whole", progress=False)
+    markers = [json.loads((tmp_path / "split" / f"shards/shard-0000{k}.json").read_text()) for k in range(2)]
+    assert [m["parts"] for m in markers] == [2, 2]
+    assert json.loads((tmp_path / "whole/shards/shard-00000.json").read_text())["parts"] == 1
+    assert split.complete and verify_dataset(tmp_path / "split") == []
+    assert not list((tmp_path / "split/shards").glob("*part*"))   # part files are gone after the merge
+    assert_same_dataset(arrays(tmp_path / "whole"), arrays(tmp_path / "split"))
+    for key in ("samples_written", "class_pixels", "stability_histogram", "unmapped"):
+        assert split.report[key] == whole.report[key]
+    again = run(config(manifest, root, *two_shards, workers=2), tmp_path / "split", progress=False)
+    assert again.report["samples_resumed"] == 6  # split shards resume like whole ones
+
+
+def test_parts_cover_a_shard_in_order_and_only_when_shards_are_few():
+    records = tuple(range(10))
+    for count in (1, 3, 4, 10):
+        parts = [part_records(records, k, count) for k in range(count)]
+        assert sum(parts, ()) == records and max(map(len, parts)) - min(map(len, parts)) <= 1
+    assert parts_per_shard(n_shards=8, slots=4, shard_len=64) == 1
+    assert parts_per_shard(n_shards=1, slots=2, shard_len=64) == 4
+    assert parts_per_shard(n_shards=1, slots=2, shard_len=3) == 3          # never an empty part
+    assert parts_per_shard(n_shards=1, slots=2, shard_len=16, min_part=8) == 2   # whole GPU batches
+
+
+def test_first_line_and_one_samples_per_s_in_bar_summary_and_report(demo_tree, tmp_path, capsys):
+    root, manifest = demo_tree
+    out = tmp_path / "out"
+    args = ["run", "pipelines/demo.yaml", "--manifest", str(manifest), "--root", str(root), "--out", str(out),
+            "--scheduler", "threads", "--workers", "2", "--device", "cpu", "--set", "keypoints.num_homographies=2",
+            "--shard-size", "2"]
+    assert main(args) == 0
+    captured = capsys.readouterr()
+    lines = captured.out.splitlines()
+    assert lines[0] == f"labelgen run: starting 6 samples in 3 shard(s) on 2 workers (threads), device cpu -> {out}"
+    rate = re.search(r", ([0-9.]+) samples/s over ([0-9.]+) s of labelling", lines[-1])
+    report = json.loads((out / "report.json").read_text())
+    timings = report["timings"]
+    assert report["samples_per_s"] == report["samples_written"] / timings["labelling_s"]
+    assert rate.groups() == (f"{report['samples_per_s']:.2f}", f"{timings['labelling_s']:.2f}")
+    assert f"{rate[1]} samples/s" in (out / "report.html").read_text()
+    last_bar = captured.err.replace("\r", "\n").strip().splitlines()[-1]
+    assert "6/6 [" in last_bar and last_bar.endswith(f", {rate[1]} samples/s]")
+    for start_up in ("index_s", "start_up_s", "shutdown_s"):   # shown apart from the labelling time
+        assert timings[start_up] >= 0 and timings[start_up] + timings["labelling_s"] <= timings["wall_s"]

@@ -130,53 +130,127 @@ def warm_up(keypoints: bool = False) -> None:
     quantise_stability(labels["stability"])
 
 
+def _on_worker(task: ShardTask) -> ShardTask:
+    """The task with its device resolved on this worker, thread pools set to one thread."""
+    from ..scheduler import worker_device
+
+    task = replace(task, labels=replace(task.labels, device=worker_device(task.labels.device)))
+    _one_thread_per_task(task.labels.device)
+    return task
+
+
+def _label_into(writer: ShardWriter, task: ShardTask, records) -> dict:
+    """Load, label and add `records` to `writer`; returns the part of a marker they make: samples (names
+    written), failures, statistics and stage timings."""
+    from ...taxonomy import load_taxonomy
+
+    taxonomy = load_taxonomy(task.pack.taxonomy_tables)
+    root = Path(task.root)
+    failures, names, stats = [], [], ShardStats()
+    timings = {"load_s": 0.0, "label_s": 0.0, "write_s": 0.0}
+    batch = task.labels.batch_size
+    for start in range(0, len(records), batch):
+        t0 = time.perf_counter()
+        raws = []
+        for line in records[start:start + batch]:
+            try:
+                raws.append(load_sample(SampleRecord.from_json(line), root, taxonomy=taxonomy, spec=task.labels.spec,
+                                        policy=task.policy))
+            except Exception as err:  # noqa: BLE001 - recorded in the report, the shard goes on
+                failures.append(_failure(err, line, task.shard_no))
+        t1 = time.perf_counter()
+        samples = _label_isolating(raws, task, failures)
+        t2 = time.perf_counter()
+        for sample in samples:
+            writer.add(sample)
+            stats.add(sample)
+            names.append(sample["name"])
+        timings["load_s"] += t1 - t0
+        timings["label_s"] += t2 - t1
+        timings["write_s"] += time.perf_counter() - t2
+    return {"samples": names, "failures": failures, **stats.to_marker(), "timings": timings}
+
+
+def _writer(task: ShardTask, path) -> ShardWriter:
+    return ShardWriter(path, task.meta, compression=task.pack.compression, jpeg_quality=task.pack.jpeg_quality)
+
+
+def _commit(task: ShardTask, writer: ShardWriter, built: dict) -> dict:
+    """Commit the shard file, write its marker (after the rename: the marker vouches for the file)."""
+    t0 = time.perf_counter()
+    digest = writer.commit()
+    built["timings"]["write_s"] += time.perf_counter() - t0
+    marker = {"shard": task.shard_no, "file": shard_filename(task.shard_no), "sha256": digest,
+              "bytes": writer.path.stat().st_size, "names": [r["name"] for r in task.records],
+              "fingerprint": task.fingerprint, **built, "semantic_pixels": writer.semantic_pixels,
+              "device": task.labels.device,
+              # an error that is not the input's fault (OOM, I/O, a bug) may pass: let a rerun redo the shard
+              "retry": any(f["kind"] == "internal_error" for f in built["failures"])}
+    write_json_atomic(marker_path(task.out_dir, task.shard_no), marker)
+    return {**marker, "resumed": False}
+
+
 def pack_shard(task: ShardTask) -> dict:
     """Build (or confirm) one shard; return its marker dict."""
     done = completed_marker(task)
     if done is not None:
         return {**done, "resumed": True}
-    from ...taxonomy import load_taxonomy
-    from ..scheduler import worker_device
+    task = _on_worker(task)
+    with _writer(task, Path(task.out_dir) / shard_filename(task.shard_no)) as writer:
+        return _commit(task, writer, {**_label_into(writer, task, task.records), "parts": 1})
 
-    task = replace(task, labels=replace(task.labels, device=worker_device(task.labels.device)))
-    _one_thread_per_task(task.labels.device)
-    taxonomy = load_taxonomy(task.pack.taxonomy_tables)
-    out_dir, root = Path(task.out_dir), Path(task.root)
-    path = out_dir / shard_filename(task.shard_no)
-    failures, names, stats = [], [], ShardStats()
-    timings = {"load_s": 0.0, "label_s": 0.0, "write_s": 0.0}
-    batch = task.labels.batch_size
-    with ShardWriter(path, task.meta, compression=task.pack.compression,
-                     jpeg_quality=task.pack.jpeg_quality) as writer:
-        for start in range(0, len(task.records), batch):
-            t0 = time.perf_counter()
-            raws = []
-            for line in task.records[start:start + batch]:
-                try:
-                    raws.append(load_sample(SampleRecord.from_json(line), root, taxonomy=taxonomy,
-                                            spec=task.labels.spec, policy=task.policy))
-                except Exception as err:  # noqa: BLE001 - recorded in the report, the shard goes on
-                    failures.append(_failure(err, line, task.shard_no))
-            t1 = time.perf_counter()
-            samples = _label_isolating(raws, task, failures)
-            t2 = time.perf_counter()
-            for sample in samples:
-                writer.add(sample)
-                stats.add(sample)
-                names.append(sample["name"])
-            timings["load_s"] += t1 - t0
-            timings["label_s"] += t2 - t1
-            timings["write_s"] += time.perf_counter() - t2
-        t3 = time.perf_counter()
-        digest = writer.commit()
-        timings["write_s"] += time.perf_counter() - t3
-    marker = {"shard": task.shard_no, "file": shard_filename(task.shard_no), "sha256": digest,
-              "bytes": path.stat().st_size, "samples": names, "names": [r["name"] for r in task.records],
-              "fingerprint": task.fingerprint, "failures": failures, "class_pixels": stats.class_pixels,
-              "unmapped": stats.unmapped, "stability_counts": stats.stability.tolist(), "timings": timings,
-              "semantic_pixels": writer.semantic_pixels,
-              "device": task.labels.device,
-              # an error that is not the input's fault (OOM, I/O, a bug) may pass: let a rerun redo the shard
-              "retry": any(f["kind"] == "internal_error" for f in failures)}
-    write_json_atomic(marker_path(out_dir, task.shard_no), marker)
-    return {**marker, "resumed": False}
+
+def part_records(records: tuple, index: int, count: int) -> tuple:
+    """Part `index` of `count` contiguous, near-equal parts of a shard's records (in order)."""
+    size, extra = divmod(len(records), count)
+    start = index * size + min(index, extra)
+    return records[start:start + size + (index < extra)]
+
+
+def pack_part(task: ShardTask, index: int, count: int) -> dict:
+    """Label part `index` of `count` of a shard into a file of its own (a detached temp file next to the
+    shard), so that parts of one shard run on several workers; merge_parts then writes the shard.
+    Returns the part's marker fields plus "file", or {"resumed": True} when the shard is already complete."""
+    if completed_marker(task) is not None:
+        return {"resumed": True}
+    task = _on_worker(task)
+    part_path = Path(task.out_dir) / shard_filename(task.shard_no).replace(".h5", f".part{index}.h5")
+    with _writer(task, part_path) as writer:
+        built = _label_into(writer, task, part_records(task.records, index, count))
+        t0 = time.perf_counter()
+        built["file"] = str(writer.detach())
+    built["timings"]["write_s"] += time.perf_counter() - t0
+    return {**built, "resumed": False}
+
+
+def merge_parts(task: ShardTask, *parts: dict) -> dict:
+    """The shard's one writer: append the parts' samples in order (stored bytes copied as they are), commit,
+    write the marker, then delete the part files (a failed merge leaves them for its retry; the next run
+    removes leftovers). Returns the marker, like pack_shard."""
+    done = completed_marker(task)
+    if done is not None:
+        marker = {**done, "resumed": True}
+    elif any(part["resumed"] for part in parts):
+        raise RuntimeError(f"shard {task.shard_no}: some parts found it complete, but it is not; rerun to redo it")
+    else:
+        marker = _merge(_on_worker(task), parts)
+    for part in parts:
+        if "file" in part:
+            Path(part["file"]).unlink(missing_ok=True)
+    return marker
+
+
+def _merge(task: ShardTask, parts) -> dict:
+    stats, timings = ShardStats(), {"load_s": 0.0, "label_s": 0.0, "write_s": 0.0}
+    with _writer(task, Path(task.out_dir) / shard_filename(task.shard_no)) as writer:
+        t0 = time.perf_counter()
+        for part in parts:
+            writer.copy_samples(part["file"])
+            stats.merge(part)
+            for key in timings:
+                timings[key] += part["timings"][key]
+        timings["write_s"] += time.perf_counter() - t0
+        built = {"samples": [name for part in parts for name in part["samples"]],
+                 "failures": [failure for part in parts for failure in part["failures"]],
+                 **stats.to_marker(), "timings": timings, "parts": len(parts)}
+        return _commit(task, writer, built)
