@@ -18,6 +18,7 @@ import argparse
 import json
 import multiprocessing
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -43,10 +44,12 @@ FLOOR_PROCESSES = 2
 
 
 def build_tree(root: Path, n_images: int) -> list[dict]:
-    """Half the views at each of SIZES, one scene per size; returns [{image, depth, K}] relative to root."""
+    """Half the views at each of SIZES, one scene per size (unless root holds them already); returns
+    [{image, depth, K}] relative to root."""
     per_size = max(1, n_images // len(SIZES))
-    for k, size in enumerate(SIZES):
-        make_demo_dataset(root, n_scenes=1, n_images=per_size, size=size, first_scene=k + 1)
+    if not (root / SCENE_INFO_DIR).is_dir():
+        for k, size in enumerate(SIZES):
+            make_demo_dataset(root, n_scenes=1, n_images=per_size, size=size, first_scene=k + 1)
     index = index_megadepth(root, scene_info=SCENE_INFO_DIR, trust_pickle=True)
     return [{"image": r.image, "depth": r.depth, "K": np.asarray(r.K, np.float64)} for r in index.records]
 
@@ -187,7 +190,36 @@ def labelgen_run(root: Path, out: Path, args) -> dict:
         raise RuntimeError(f"labelgen run failed ({proc.returncode}):\n{''.join(lines)}")
     report = json.loads((out / "report.json").read_text())
     shutil.rmtree(out)
-    return {**report, "command_s": wall, "first_line": first_line}
+    finalize = re.search(r"finalize ([0-9.]+) s", lines[-1])
+    return {**report, "command_s": wall, "first_line": first_line, "finalize_s": float(finalize[1])}
+
+
+def report_repeat(repeat: int, n: int, floor: float, script: float | None, run: dict) -> dict:
+    """Print one repeat's line; return its numbers."""
+    timings = run["timings"]
+    labelling_s = timings["labelling_s"]
+    ours = labelling_s / n * 1e3
+    stage = " ".join(f"{k[:-2]} {timings[k] / n * 1e3:.0f}" for k in ("load_s", "label_s", "write_s"))
+    print(f"repeat {repeat + 1}: floor {floor:.0f} ms/image | labelgen {ours:.0f} ms/image "
+          f"({ours / floor:.2f}x the floor; worker ms/image: {stage}; {run['samples_per_s']:.2f} samples/s) | "
+          + ("script skipped" if script is None else f"script {script:.0f} ms/image ({script / ours:.1f}x labelgen)"))
+    print(f"  command {run['command_s']:.2f} s = labelling {labelling_s:.2f} s + fixed "
+          f"{run['command_s'] - labelling_s:.2f} s (workers ready {timings['start_up_s']:.2f} s after the run's start,"
+          f" index {timings['index_s']:.2f} s; finalize + shutdown {run['finalize_s']:.2f} s); first line after "
+          f"{run['first_line'][0]:.2f} s: {run['first_line'][1]!r}")
+    return {"floor_ms": floor, "script_ms": script, "labelgen_ms": ours, "command_s": run["command_s"],
+            "fixed_s": run["command_s"] - labelling_s, "first_line_s": run["first_line"][0]}
+
+
+def summarise(rows: list[dict]) -> None:
+    def spread(values, digits):
+        return f"median {np.median(values):.{digits}f}, range {min(values):.{digits}f}-{max(values):.{digits}f}"
+
+    print(f"labelgen / floor: {spread([r['labelgen_ms'] / r['floor_ms'] for r in rows], 2)} over {len(rows)} repeats")
+    if rows[0]["script_ms"] is not None:
+        print(f"script / labelgen: {spread([r['script_ms'] / r['labelgen_ms'] for r in rows], 1)}")
+    print(f"fixed cost of the command (s): {spread([r['fixed_s'] for r in rows], 2)}; first line (s): "
+          f"{spread([r['first_line_s'] for r in rows], 2)}")
 
 
 def main():
@@ -197,10 +229,11 @@ def main():
     parser.add_argument("--shard-size", type=int, default=None, help="default: the recipe's")
     parser.add_argument("--keypoints", action="store_true", help="keypoint stage on (off by default)")
     parser.add_argument("--no-script", action="store_true", help="skip the (slow) plain script")
+    parser.add_argument("--data", type=Path, help="keep the generated tree here and reuse it next time")
     args = parser.parse_args()
     work = Path(tempfile.mkdtemp(prefix="labelgen-bench-"))
     try:
-        root = work / "data"
+        root = args.data or work / "data"
         t0 = time.perf_counter()
         items = build_tree(root, args.images)
         n = len(items)
@@ -212,32 +245,13 @@ def main():
         with context.Pool(FLOOR_PROCESSES, initializer=_floor_init) as pool:
             pool.map(_floor_one, [(str(root), items[-1])] * FLOOR_PROCESSES)  # imports and caches warm
             for repeat in range(args.repeats):
-                floor = floor_ms(pool, root, items)
+                # the floor right before and right after labelgen: the machine's load drifts between them
+                floor_before = floor_ms(pool, root, items)
                 run = labelgen_run(root, work / "out", args)
+                floor = (floor_before + floor_ms(pool, root, items)) / 2
                 script = None if args.no_script else plain_script_ms(root, items, work / "script")
-                timings = run["timings"]
-                labelling_s = timings["labelling_s"]
-                ours = labelling_s / n * 1e3
-                rows.append({"floor_ms": floor, "script_ms": script, "labelgen_ms": ours,
-                             "command_s": run["command_s"], "fixed_s": run["command_s"] - labelling_s})
-                stage = " ".join(f"{k[:-2]} {timings[k] / n * 1e3:.0f}" for k in ("load_s", "label_s", "write_s"))
-                print(f"repeat {repeat + 1}: floor {floor:.0f} ms/image | labelgen {ours:.0f} ms/image "
-                      f"({ours / floor:.2f}x the floor; worker ms/image: {stage}; "
-                      f"{run['samples_per_s']:.2f} samples/s) | "
-                      + ("script skipped" if script is None else
-                         f"script {script:.0f} ms/image ({script / ours:.1f}x labelgen)"))
-                apart = {k: timings[k] for k in ("index_s", "start_up_s", "shutdown_s")}
-                rest = run["command_s"] - labelling_s - sum(apart.values())
-                print(f"  command {run['command_s']:.2f} s = labelling {labelling_s:.2f} s + fixed "
-                      f"{run['command_s'] - labelling_s:.2f} s ("
-                      + ", ".join(f"{k[:-2]} {v:.2f}" for k, v in apart.items())
-                      + f", imports + finalize + exit {rest:.2f}); first line after "
-                      f"{run['first_line'][0]:.2f} s: {run['first_line'][1]!r}")
-        ratio = [r["labelgen_ms"] / r["floor_ms"] for r in rows]
-        print(f"labelgen / floor: {min(ratio):.2f}-{max(ratio):.2f}x over {len(rows)} repeats")
-        if not args.no_script:
-            speedup = [r["script_ms"] / r["labelgen_ms"] for r in rows]
-            print(f"script / labelgen: {min(speedup):.1f}-{max(speedup):.1f}x")
+                rows.append(report_repeat(repeat, n, floor, script, run))
+        summarise(rows)
         print(json.dumps(rows))
     finally:
         shutil.rmtree(work, ignore_errors=True)

@@ -44,9 +44,9 @@ def _cmd_run(args) -> int:
     print(f"labelgen run: {report['samples_written']}/{report['samples_total']} samples in "
           f"{report['num_shards']} shard(s), {len(report['failures']) + len(left_out)} failure(s) "
           f"({len(left_out)} left out at indexing), {report['samples_per_s']:.2f} samples/s over "
-          f"{timings['labelling_s']:.2f} s of labelling (apart from it: index {timings['index_s']:.2f} s, "
-          f"start-up {timings['start_up_s']:.2f} s, shutdown {timings['shutdown_s']:.2f} s, "
-          f"finalize {result.finalize_s:.2f} s) -> {result.out_dir}")
+          f"{timings['labelling_s']:.2f} s of labelling (apart from it: index {timings['index_s']:.2f} s and "
+          f"workers ready {timings['start_up_s']:.2f} s after the start, finalize {result.finalize_s:.2f} s) "
+          f"-> {result.out_dir}")
     for failure in [*left_out, *report["failures"]][:10]:
         print(f"  failed {failure.get('name') or failure.get('path')}: [{failure['kind']}] {failure['message']}")
     if not result.complete:

@@ -1,10 +1,12 @@
 """`labelgen run`: index -> shard tasks (labels + pack) on dask -> finalize. Resumable and atomic."""
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import logging
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -32,7 +34,7 @@ class RunResult:
     out_dir: Path
     report: dict
     complete: bool      # every shard written and index.json in place
-    finalize_s: float = 0.0  # index.json, report.json and report.html (after the report's own timings)
+    finalize_s: float = 0.0  # index.json, report.json, report.html and the workers' shutdown (after wall_s)
 
 
 @dataclass(frozen=True)
@@ -181,38 +183,49 @@ def run(config: RunConfig, out_dir, *, overwrite: bool = False, progress: bool =
             handler.close()
 
 
+def _start_workers(cluster: contextlib.ExitStack, config: RunConfig, gpu: bool, start: float):
+    """Open the client (starting a local cluster) into `cluster` and warm the workers up; returns (client,
+    seconds since `start` until the workers were ready)."""
+    client = cluster.enter_context(open_client(config.engine, gpu=gpu))
+    client.run(warm_up, config.keypoints.enabled)
+    return client, time.perf_counter() - start
+
+
 def _run(config: RunConfig, out_dir: Path, meta: dict, fingerprint: str, progress: bool, on_start) -> RunResult:
     start = time.perf_counter()
     local = not (config.engine.scheduler.startswith("tcp://") or config.engine.cluster.kind)
     device = resolve_device(config.engine.device) if local else config.engine.device  # remote: on the worker
     gpu = wants_gpu(config.engine, device)
-    indexed = index_inputs(config.input, out_dir)
-    index_s = time.perf_counter() - start
-    log.info("indexed %d samples, %d pairs, %d problems", len(indexed.result.records), len(indexed.result.pairs),
-             len(indexed.result.problems))
-    tasks = _tasks(config, indexed, out_dir, meta, device, fingerprint)
-    plan = RunStart(samples=sum(len(t.records) for t in tasks), shards=len(tasks), workers=_workers(config.engine),
-                    device=device, out_dir=out_dir)
-    log.info(plan.line())
-    if on_start is not None:
-        on_start(plan)
-    with open_client(config.engine, gpu=gpu) as client:
-        client.run(warm_up, config.keypoints.enabled)
-        start_up_s = time.perf_counter() - start - index_s
+    with contextlib.ExitStack() as cluster, ThreadPoolExecutor(1, thread_name_prefix="labelgen-workers") as helper:
+        # the workers start (seconds: processes, imports) while this thread indexes the input; on an error the
+        # helper's exit waits for the start to finish, then the stack closes what it opened
+        starting = helper.submit(_start_workers, cluster, config, gpu, start)
+        indexed = index_inputs(config.input, out_dir)
+        index_s = time.perf_counter() - start
+        log.info("indexed %d samples, %d pairs, %d problems", len(indexed.result.records),
+                 len(indexed.result.pairs), len(indexed.result.problems))
+        tasks = _tasks(config, indexed, out_dir, meta, device, fingerprint)
+        plan = RunStart(samples=sum(len(t.records) for t in tasks), shards=len(tasks),
+                        workers=_workers(config.engine), device=device, out_dir=out_dir)
+        log.info(plan.line())
+        if on_start is not None:
+            on_start(plan)
+        client, start_up_s = starting.result()
         markers, shard_errors, labelling_s = _schedule(client, tasks, config, gpu, progress)
-        closing = time.perf_counter()
-    shard_errors += misplaced_shards(out_dir, markers)
-    timings = {"index_s": index_s, "start_up_s": start_up_s, "labelling_s": labelling_s,
-               "shutdown_s": time.perf_counter() - closing, "wall_s": time.perf_counter() - start}
-    report = build_report(markers, indexed.result.problems, samples_total=plan.samples, timings=timings,
-                          meta=meta, scheduler=config.engine.scheduler, shard_errors=shard_errors)
-    finishing = time.perf_counter()
-    with writing_into(out_dir, "writing the index and the report"):
-        if shard_errors:
-            from ..report.html import write_report
+        closing = helper.submit(cluster.close)  # the workers shut down while the report is written
+        shard_errors += misplaced_shards(out_dir, markers)
+        timings = {"index_s": index_s, "start_up_s": start_up_s, "labelling_s": labelling_s,
+                   "wall_s": time.perf_counter() - start}
+        report = build_report(markers, indexed.result.problems, samples_total=plan.samples, timings=timings,
+                              meta=meta, scheduler=config.engine.scheduler, shard_errors=shard_errors)
+        finishing = time.perf_counter()
+        with writing_into(out_dir, "writing the index and the report"):
+            if shard_errors:
+                from ..report.html import write_report
 
-            write_json_atomic(out_dir / REPORT_FILE, report)
-            write_report(out_dir)
-            return RunResult(out_dir, report, complete=False, finalize_s=time.perf_counter() - finishing)
-        finalize(out_dir, markers, indexed.result.pairs, meta, report)
-    return RunResult(out_dir, report, complete=True, finalize_s=time.perf_counter() - finishing)
+                write_json_atomic(out_dir / REPORT_FILE, report)
+                write_report(out_dir)
+            else:
+                finalize(out_dir, markers, indexed.result.pairs, meta, report)
+        closing.result()
+    return RunResult(out_dir, report, complete=not shard_errors, finalize_s=time.perf_counter() - finishing)
