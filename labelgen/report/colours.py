@@ -1,6 +1,7 @@
 """Fixed colourings of label maps, as RGB uint8 images (H, W, 3) ready for imshow."""
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from ..spec import CLASS_KEYS, IGNORE_CLASS
@@ -39,5 +40,22 @@ def normal_rgb(normal: np.ndarray, valid: np.ndarray) -> np.ndarray:
     n = np.asarray(normal, np.float32)
     rgb = np.stack([0.5 * n[..., 0] + 0.5, -0.5 * n[..., 1] + 0.5, -0.5 * n[..., 2] + 0.5], axis=-1)
     rgb = np.rint(np.clip(rgb, 0.0, 1.0) * 255.0).astype(np.uint8)
+    rgb[~np.asarray(valid, bool)] = INVALID_GREY
+    return rgb
+
+
+# OpenCV's copies of matplotlib's perceptual colour maps (the preview's matplotlib figure uses the originals)
+HEAT_MAPS = {"viridis": cv2.COLORMAP_VIRIDIS, "magma": cv2.COLORMAP_MAGMA, "cool": cv2.COLORMAP_COOL}
+
+
+def heat_lut(name: str) -> np.ndarray:
+    """(256, 3) RGB uint8 of colour map `name` (a HEAT_MAPS key) over 0..1."""
+    return cv2.applyColorMap(np.arange(256, dtype=np.uint8)[:, None], HEAT_MAPS[name])[:, 0, ::-1]
+
+
+def heat_rgb(values: np.ndarray, valid: np.ndarray, name: str) -> np.ndarray:
+    """Values (H, W) in [0, 1] -> RGB (H, W, 3) through colour map `name`; invalid pixels grey."""
+    index = np.rint(np.clip(np.nan_to_num(np.asarray(values, np.float32)), 0.0, 1.0) * 255.0).astype(np.uint8)
+    rgb = heat_lut(name)[index]
     rgb[~np.asarray(valid, bool)] = INVALID_GREY
     return rgb

@@ -14,9 +14,10 @@ from pathlib import Path
 
 from ..errors import InputError, LabelgenError
 from ..shards.reader import INDEX_FILE, open_dataset
-from .plots import CLASS_ORDER, class_fraction_png, png_data_uri, stability_histogram_png
-from .preview import choose_indices, preview_png
+from .plots import CLASS_ORDER, class_fraction_svg, stability_histogram_svg
+from .preview import choose_indices
 from .run_report import REPORT_HTML_FILE, RUN_REPORT_FILE, read_run_report
+from .sheet import contact_sheet
 
 PREVIEW_ROWS = 4
 FAILURE_COLUMNS = ("name", "path", "kind", "error", "message", "hint", "shard")
@@ -34,6 +35,9 @@ td.path, td.message { font-family: monospace; word-break: break-all; }
 pre { background: #f6f6f6; padding: 0.8em; overflow-x: auto; font-size: 0.85em; }
 img { max-width: 100%; height: auto; } .note { color: #666; font-style: italic; }
 .bad { color: #b00020; font-weight: bold; }
+table.sheet td, table.sheet th { border: none; padding: 2px; } table.sheet th.name { font-size: 0.8em; }
+.swatch { display: inline-block; width: 0.9em; height: 0.9em; border: 1px solid #555; margin: 0 0.2em; }
+.bar { display: inline-block; width: 8em; height: 0.8em; border: 1px solid #555; vertical-align: middle; }
 """
 
 
@@ -66,10 +70,6 @@ def _note(text: str) -> str:
 def _key_value_table(rows) -> str:
     body = "".join(f'<tr><th>{esc(k)}</th><td class="num">{esc(v)}</td></tr>' for k, v in rows)
     return f"<table>{body}</table>"
-
-
-def _image(png: bytes, alt: str) -> str:
-    return f'<img src="{png_data_uri(png)}" alt="{esc(alt)}">'
 
 
 def summary_section(report: dict, index: dict) -> str:
@@ -133,7 +133,7 @@ def classes_section(report: dict) -> str:
     total = sum(class_pixels.values())
     rows = [(name, f"{class_pixels.get(name, 0)} px ({100 * class_pixels.get(name, 0) / total:.1f} %)")
             for name in CLASS_ORDER]
-    return "".join(parts + [_image(class_fraction_png(class_pixels), "class fractions"), _key_value_table(rows)])
+    return "".join(parts + [class_fraction_svg(class_pixels), _key_value_table(rows)])
 
 
 def stability_section(report: dict) -> str:
@@ -142,7 +142,7 @@ def stability_section(report: dict) -> str:
     edges, counts = histogram.get("edges"), histogram.get("counts")
     if not edges or not counts or len(edges) != len(counts) + 1:
         return "".join(parts + [_note("The stability histogram was not recorded.")])
-    return "".join(parts + [_image(stability_histogram_png(edges, counts), "stability histogram")])
+    return "".join(parts + [stability_histogram_svg(edges, counts)])
 
 
 def unmapped_section(report: dict) -> str:
@@ -166,12 +166,12 @@ def preview_section(dataset, dataset_problem: str | None, rows: int) -> str:
     if len(dataset) == 0:
         return "".join(parts + [_note("No samples were written, so there is nothing to preview.")])
     try:
-        png = preview_png(dataset, choose_indices(dataset, rows, seed=0))
+        sheet = contact_sheet([dataset[i] for i in choose_indices(dataset, rows, seed=0)])
     except LabelgenError as err:
         return "".join(parts + [_note(f"The preview could not be drawn: {err}")])
     parts.append(_note(f"{min(rows, len(dataset))} of {len(dataset)} samples; "
                        "labelgen preview OUT -n N -o preview.png draws more."))
-    return "".join(parts + [_image(png, "preview rows")])
+    return "".join(parts + [sheet])
 
 
 def settings_section(report: dict, index: dict) -> str:

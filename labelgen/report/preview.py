@@ -11,15 +11,18 @@ import json
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
-from matplotlib.figure import Figure
-from matplotlib.patches import Patch
 
 from ..errors import InputError
 from ..fields import FIELDS, map_fields
 from .colours import CLASS_COLOURS, CLASS_LABELS, INVALID_GREY, normal_rgb, semantic_rgb
+
+if TYPE_CHECKING:  # matplotlib is imported by the functions that draw (report.html does not use them)
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Patch
 
 MAX_SIDE = 320          # samples are downsampled to this longest side before drawing
 COLUMN_INCHES = 3.0
@@ -131,6 +134,8 @@ def columns_for(samples: list[dict]) -> tuple[Column, ...]:
 
 
 def class_legend_handles() -> list[Patch]:
+    from matplotlib.patches import Patch
+
     return [Patch(facecolor=np.array(CLASS_COLOURS[c]) / 255.0, edgecolor="0.3", label=CLASS_LABELS[c])
             for c in CLASS_COLOURS]
 
@@ -142,6 +147,8 @@ def render_preview(samples: list[dict], *, max_side: int = MAX_SIDE) -> Figure:
     if not samples:
         raise InputError("nothing to preview: no samples given", kind="empty_preview",
                          hint="the dataset has no samples written; check OUT/report.json for failures")
+    from matplotlib.figure import Figure
+
     small = [downsample(s, max_side) for s in samples]
     columns = columns_for(small)
     fig = Figure(figsize=(len(columns) * COLUMN_INCHES, len(small) * ROW_INCHES + LEGEND_INCHES), dpi=DPI,

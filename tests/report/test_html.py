@@ -40,8 +40,8 @@ def test_report_lists_injected_failure_escaped_and_unmapped_names(dataset_dir):
     assert re.search(r"<td>flying saucer</td><td[^>]*>321</td>", page)
     assert page.index("flying saucer") < page.index("mystery-merged")  # most pixels first
     assert "0.75 samples/s" in page and "12.3 kB" in page and "synchronous" in page
-    # class chart, stability histogram, one preview row
-    assert len(_pngs(page)) == 3
+    # class chart and stability histogram (inline SVG), one preview row of PNG cells
+    assert page.count("<svg") == 2 and page.count('<th class="name">') == 1 and len(_pngs(page)) >= 5
 
 
 def test_page_is_self_contained(dataset_dir):
@@ -70,7 +70,7 @@ def test_run_without_report_json_uses_the_index(dataset_dir):
     page = _page(dataset_dir, preview_rows=1)
     assert "wrote no report.json" in page
     assert "Failures were not recorded" in page
-    assert len(_pngs(page)) == 1  # the preview
+    assert "<svg" not in page and page.count('<th class="name">') == 1 and len(_pngs(page)) >= 5  # the preview
 
 
 def test_zero_samples_written(tmp_path):

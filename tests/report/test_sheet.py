@@ -1,0 +1,56 @@
+import base64
+import re
+
+import cv2
+import numpy as np
+
+from labelgen.report.colours import CLASS_COLOURS, INVALID_GREY, heat_lut
+from labelgen.report.plots import class_fraction_svg, stability_histogram_svg
+from labelgen.report.sheet import contact_sheet
+
+from .conftest import make_sample
+from .test_preview import BASE_TITLES, _read_contract
+
+ROW = re.compile(r'<tr><th class="name">(.*?)</th>(.*?)</tr>')
+CELL = re.compile(r'<img src="data:image/png;base64,([A-Za-z0-9+/=]+)" alt="([^"]*)"')
+
+
+def _table(page: str) -> dict[str, dict[str, np.ndarray]]:
+    """name -> column title -> RGB cell, from the sheet's HTML."""
+    rows = {}
+    for name, cells in ROW.findall(page):
+        rows[name] = {alt.split(" of ")[0]: cv2.imdecode(np.frombuffer(base64.b64decode(b64), np.uint8),
+                                                         cv2.IMREAD_COLOR)[..., ::-1] for b64, alt in CELL.findall(cells)}
+    return rows
+
+
+def test_sheet_has_a_row_per_sample_and_the_preview_columns():
+    samples = [_read_contract(make_sample(f"s/{k}", k, keypoints=k == 1)) for k in range(2)]
+    page = contact_sheet(samples)
+    table = _table(page)
+    assert list(table) == ["s/0", "s/1"]
+    assert all(list(cells) == [*BASE_TITLES, "keypoints"] for cells in table.values())
+    assert re.findall(r"<th>(.*?)</th>", page)[:7] == ["", *BASE_TITLES, "keypoints"]
+    assert list(_table(contact_sheet(samples[:1]))["s/0"]) == BASE_TITLES   # no keypoints stored: no column
+
+
+def test_cells_show_the_label_values_in_fixed_colours():
+    sample = _read_contract(make_sample("s/0"))
+    cells = _table(contact_sheet([sample]))["s/0"]
+    np.testing.assert_array_equal(cells["image"], sample["image"])   # small samples are not resampled
+    for class_id, rgb in CLASS_COLOURS.items():
+        np.testing.assert_array_equal(cells["reliability"][sample["semantic"] == class_id],
+                                      np.broadcast_to(rgb, ((sample["semantic"] == class_id).sum(), 3)))
+    stability = cells["stability s*"]
+    assert (stability[~sample["stability_valid"]] == INVALID_GREY).all()
+    column = sample["stability"][5, 10]  # the ramp's value at one valid pixel
+    np.testing.assert_array_equal(stability[5, 10], heat_lut("viridis")[round(column * 255)])
+
+
+def test_charts_are_inline_svg_scaled_to_the_data():
+    svg = class_fraction_svg({"volatile": 1, "stable": 3, "dynamic": 0, "short_term": 0, "ignore": 0})
+    widths = [float(w) for w in re.findall(r'<rect [^>]*width="([0-9.]+)"', svg)]
+    assert widths[1] == 3 * widths[0] > 0 and widths[2:] == [0, 0, 0] and "75.0 %" in svg
+    histogram = stability_histogram_svg(np.linspace(0, 1, 5), [0, 1, 2, 4])
+    heights = [float(h) for h in re.findall(r'<rect [^>]*height="([0-9.]+)"', histogram)]
+    assert heights == [0, heights[3] / 4, heights[3] / 2, heights[3]] and "http" not in svg + histogram
