@@ -212,7 +212,14 @@ def _run(config: RunConfig, out_dir: Path, meta: dict, fingerprint: str, progres
             on_start(plan)
         client, start_up_s = starting.result()
         markers, shard_errors, labelling_s = _schedule(client, tasks, config, gpu, progress)
-        closing = helper.submit(cluster.close)  # the workers shut down while the report is written
+        closing = []  # the workers shut down while the report is written, once they drew its preview
+
+        def rows_on_the_workers(indices: list[int]) -> list:
+            from ..report.sheet import read_sheet_row
+
+            rows = client.gather(client.map(read_sheet_row, [str(out_dir)] * len(indices), indices, pure=False))
+            closing.append(helper.submit(cluster.close))
+            return rows
         shard_errors += misplaced_shards(out_dir, markers)
         timings = {"index_s": index_s, "start_up_s": start_up_s, "labelling_s": labelling_s,
                    "wall_s": time.perf_counter() - start}
@@ -223,9 +230,12 @@ def _run(config: RunConfig, out_dir: Path, meta: dict, fingerprint: str, progres
             if shard_errors:
                 from ..report.html import write_report
 
+                closing.append(helper.submit(cluster.close))
                 write_json_atomic(out_dir / REPORT_FILE, report)
                 write_report(out_dir)
             else:
-                finalize(out_dir, markers, indexed.result.pairs, meta, report)
-        closing.result()
+                finalize(out_dir, markers, indexed.result.pairs, meta, report, row_reader=rows_on_the_workers)
+        if not closing:  # no preview was drawn (no sample written)
+            closing.append(helper.submit(cluster.close))
+        closing[0].result()
     return RunResult(out_dir, report, complete=not shard_errors, finalize_s=time.perf_counter() - finishing)

@@ -10,6 +10,7 @@ import html
 import json
 import os
 import uuid
+from collections.abc import Callable
 from pathlib import Path
 
 from ..errors import InputError, LabelgenError
@@ -17,9 +18,10 @@ from ..shards.reader import INDEX_FILE, open_dataset
 from .plots import CLASS_ORDER, class_fraction_svg, stability_histogram_svg
 from .preview import choose_indices
 from .run_report import REPORT_HTML_FILE, RUN_REPORT_FILE, read_run_report
-from .sheet import contact_sheet
+from .sheet import SheetRow, contact_sheet, sheet_row
 
 PREVIEW_ROWS = 4
+RowReader = Callable[[list[int]], list[SheetRow]]
 FAILURE_COLUMNS = ("name", "path", "kind", "error", "message", "hint", "shard")
 NOT_RECORDED = "not recorded"
 
@@ -159,14 +161,16 @@ def unmapped_section(report: dict) -> str:
     return "".join(parts + [f"<table><tr><th>category name</th><th>pixels</th></tr>{body}</table>"])
 
 
-def preview_section(dataset, dataset_problem: str | None, rows: int) -> str:
+def preview_section(dataset, dataset_problem: str | None, rows: int, row_reader: RowReader | None = None) -> str:
+    """row_reader(indices) -> SheetRows draws the chosen samples' rows elsewhere (default: here, from dataset)."""
     parts = ["<h2>Preview</h2>"]
     if dataset is None:
         return "".join(parts + [_note(f"The dataset could not be opened: {dataset_problem}")])
     if len(dataset) == 0:
         return "".join(parts + [_note("No samples were written, so there is nothing to preview.")])
     try:
-        sheet = contact_sheet([dataset[i] for i in choose_indices(dataset, rows, seed=0)])
+        indices = choose_indices(dataset, rows, seed=0)
+        sheet = contact_sheet(row_reader(indices) if row_reader else [sheet_row(dataset[i]) for i in indices])
     except LabelgenError as err:
         return "".join(parts + [_note(f"The preview could not be drawn: {err}")])
     parts.append(_note(f"{min(rows, len(dataset))} of {len(dataset)} samples; "
@@ -191,13 +195,14 @@ def settings_section(report: dict, index: dict) -> str:
 
 
 def render_report(report: dict, dataset, *, title: str, dataset_problem: str | None = None,
-                  preview_rows: int = PREVIEW_ROWS) -> str:
-    """The whole page as a string. dataset: an open Dataset or None (then dataset_problem says why)."""
+                  preview_rows: int = PREVIEW_ROWS, row_reader: RowReader | None = None) -> str:
+    """The whole page as a string. dataset: an open Dataset or None (then dataset_problem says why);
+    row_reader: see preview_section."""
     index = dataset.index if dataset is not None else {}
     stamp = datetime.datetime.now().astimezone().strftime("%Y-%m-%d %H:%M:%S %Z")
     sections = [summary_section(report, index), failures_section(report), classes_section(report),
                 stability_section(report), unmapped_section(report),
-                preview_section(dataset, dataset_problem, preview_rows), settings_section(report, index)]
+                preview_section(dataset, dataset_problem, preview_rows, row_reader), settings_section(report, index)]
     missing = "" if report else _note(f"This run wrote no {RUN_REPORT_FILE}; only what index.json holds is shown.")
     return (f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
             f'<meta http-equiv="Content-Security-Policy" content="{_CSP}">'
@@ -207,8 +212,9 @@ def render_report(report: dict, dataset, *, title: str, dataset_problem: str | N
             f"{missing}{''.join(sections)}</body></html>\n")
 
 
-def write_report(out_dir, *, preview_rows: int = PREVIEW_ROWS) -> Path:
-    """(Re)write OUT/report.html from OUT/report.json and the dataset; returns its path."""
+def write_report(out_dir, *, preview_rows: int = PREVIEW_ROWS, row_reader: RowReader | None = None) -> Path:
+    """(Re)write OUT/report.html from OUT/report.json and the dataset; returns its path. row_reader: see
+    preview_section (`labelgen run` draws the preview rows on its workers)."""
     out_dir = Path(out_dir)
     report = read_run_report(out_dir)
     dataset, dataset_problem = None, None
@@ -221,7 +227,7 @@ def write_report(out_dir, *, preview_rows: int = PREVIEW_ROWS) -> Path:
                          path=out_dir, kind="not_a_run", hint=f"{dataset_problem}; run `labelgen run` first")
     try:
         page = render_report(report, dataset, title=str(out_dir.resolve()), dataset_problem=dataset_problem,
-                             preview_rows=preview_rows)
+                             preview_rows=preview_rows, row_reader=row_reader)
     finally:
         if dataset is not None:
             dataset.close()

@@ -4,6 +4,7 @@ too much for a page written at the end of every run). Same columns and colouring
 from __future__ import annotations
 
 import html
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -25,15 +26,37 @@ def _keypoints(s: dict) -> np.ndarray:
     return image
 
 
-def cells(s: dict, keypoints: bool) -> dict[str, np.ndarray]:
-    """Column title -> RGB uint8 cell of one downsampled sample (see preview.downsample)."""
-    out = {"image": s["image"], "reliability": semantic_rgb(s["semantic"]),
-           "normals": normal_rgb(s["normal"], s["normal_valid"])}
+@dataclass(frozen=True)
+class SheetRow:
+    """One sample's row: its name and column title -> PNG bytes; the keypoints cell is the image with the
+    sample's keypoints drawn (plain image when it stores none)."""
+
+    name: str
+    cells: dict[str, bytes]
+    has_keypoints: bool
+
+
+def sheet_row(sample: dict, max_side: int = MAX_SIDE) -> SheetRow:
+    """The row of one read-contract sample (downsampled, see preview.downsample)."""
+    s = downsample(sample, max_side)
+    cells = {"image": s["image"], "reliability": semantic_rgb(s["semantic"]),
+             "normals": normal_rgb(s["normal"], s["normal_valid"])}
     for title, (key, valid, cmap) in _HEATS.items():
-        out[title] = heat_rgb(s[key], s[valid], cmap)
-    if keypoints:
-        out["keypoints"] = _keypoints(s)
-    return out
+        cells[title] = heat_rgb(s[key], s[valid], cmap)
+    cells["keypoints"] = _keypoints(s)
+    return SheetRow(s["name"], {title: _png(cell) for title, cell in cells.items()}, s.get("keypoints") is not None)
+
+
+def read_sheet_row(out_dir, index: int) -> SheetRow:
+    """sheet_row of sample `index` of the dataset at out_dir (`labelgen run` calls it on its workers, where
+    the reader's numba kernels are loaded already: a fresh process spends ~0.5 s loading them)."""
+    from ..shards.reader import open_dataset
+
+    dataset = open_dataset(out_dir)
+    try:
+        return sheet_row(dataset[index])
+    finally:
+        dataset.close()
 
 
 def _png(rgb: np.ndarray) -> bytes:
@@ -57,14 +80,12 @@ def legend() -> str:
     return f'<p class="legend">reliability: {swatches}&nbsp; {scales}; invalid pixels grey.</p>'
 
 
-def contact_sheet(samples: list[dict], max_side: int = MAX_SIDE) -> str:
-    """The table for read-contract samples (a keypoints column when any of them stores keypoints)."""
-    small = [downsample(s, max_side) for s in samples]
-    keypoints = any(s.get("keypoints") is not None for s in small)
-    rows = [(s["name"], cells(s, keypoints)) for s in small]
-    head = "".join(f"<th>{html.escape(title)}</th>" for title in rows[0][1])
-    body = "".join(f'<tr><th class="name">{html.escape(name)}</th>'
-                   + "".join(f'<td><img src="{png_data_uri(_png(cell))}" alt="{html.escape(title)} of '
-                             f'{html.escape(name)}"></td>' for title, cell in row.items()) + "</tr>"
-                   for name, row in rows)
+def contact_sheet(rows: list[SheetRow]) -> str:
+    """The table of the rows (a keypoints column when any of them stores keypoints)."""
+    titles = [title for title in rows[0].cells if title != "keypoints" or any(r.has_keypoints for r in rows)]
+    head = "".join(f"<th>{html.escape(title)}</th>" for title in titles)
+    body = "".join(f'<tr><th class="name">{html.escape(row.name)}</th>'
+                   + "".join(f'<td><img src="{png_data_uri(row.cells[title])}" alt="{html.escape(title)} of '
+                             f'{html.escape(row.name)}"></td>' for title in titles) + "</tr>"
+                   for row in rows)
     return f'<table class="sheet"><tr><th></th>{head}</tr>{body}</table>{legend()}'

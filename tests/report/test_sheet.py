@@ -6,7 +6,7 @@ import numpy as np
 
 from labelgen.report.colours import CLASS_COLOURS, INVALID_GREY, heat_lut
 from labelgen.report.plots import class_fraction_svg, stability_histogram_svg
-from labelgen.report.sheet import contact_sheet
+from labelgen.report.sheet import contact_sheet, sheet_row
 
 from .conftest import make_sample
 from .test_preview import BASE_TITLES, _read_contract
@@ -26,17 +26,17 @@ def _table(page: str) -> dict[str, dict[str, np.ndarray]]:
 
 def test_sheet_has_a_row_per_sample_and_the_preview_columns():
     samples = [_read_contract(make_sample(f"s/{k}", k, keypoints=k == 1)) for k in range(2)]
-    page = contact_sheet(samples)
+    page = contact_sheet([sheet_row(s) for s in samples])
     table = _table(page)
     assert list(table) == ["s/0", "s/1"]
     assert all(list(cells) == [*BASE_TITLES, "keypoints"] for cells in table.values())
     assert re.findall(r"<th>(.*?)</th>", page)[:7] == ["", *BASE_TITLES, "keypoints"]
-    assert list(_table(contact_sheet(samples[:1]))["s/0"]) == BASE_TITLES   # no keypoints stored: no column
+    assert list(_table(contact_sheet([sheet_row(samples[0])]))["s/0"]) == BASE_TITLES   # no keypoints stored: no column
 
 
 def test_cells_show_the_label_values_in_fixed_colours():
     sample = _read_contract(make_sample("s/0"))
-    cells = _table(contact_sheet([sample]))["s/0"]
+    cells = _table(contact_sheet([sheet_row(sample)]))["s/0"]
     np.testing.assert_array_equal(cells["image"], sample["image"])   # small samples are not resampled
     for class_id, rgb in CLASS_COLOURS.items():
         np.testing.assert_array_equal(cells["reliability"][sample["semantic"] == class_id],

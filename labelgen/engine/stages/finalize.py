@@ -80,14 +80,15 @@ def misplaced_shards(out_dir, markers: list[dict]) -> list[dict]:
     return errors
 
 
-def finalize(out_dir, markers: list[dict], pairs, meta: dict, report: dict) -> dict:
-    """Write index.json, report.json and report.html; return the index. markers: in shard order."""
-    from ...report.html import write_report  # matplotlib: only once the shards are written
+def finalize(out_dir, markers: list[dict], pairs, meta: dict, report: dict, row_reader=None) -> dict:
+    """Write index.json, report.json and report.html; return the index. markers: in shard order.
+    row_reader: draws the report's preview rows (see report.html.preview_section)."""
+    from ...report.html import write_report
 
     out_dir = Path(out_dir)
     shards = [{"file": m["file"], "sha256": m["sha256"], "bytes": m["bytes"], "samples": m["samples"],
                "semantic_pixels": m.get("semantic_pixels")} for m in markers]
     index = write_index(out_dir, shards, pairs, meta)
     write_json_atomic(out_dir / REPORT_FILE, report)
-    write_report(out_dir)
+    write_report(out_dir, row_reader=row_reader)
     return index
