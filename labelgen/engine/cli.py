@@ -31,12 +31,15 @@ def _run_overrides(args) -> dict:
 
 def _cmd_run(args) -> int:
     from .config import load_run_config
-    from .run import run
+    from .scheduler import prestart_workers
 
     recipe = Path(args.pipeline)
     if not recipe.is_file():
         raise ConfigError("no such recipe file", path=recipe, hint="see pipelines/*.yaml")
     config = load_run_config(recipe, args.set, extra=_run_overrides(args))
+    prestart_workers(config.engine)  # worker imports overlap everything up to the cluster's start
+    from .run import run
+
     result = run(config, args.out, overwrite=args.overwrite, progress=not args.no_progress,
                  on_start=lambda plan: print(plan.line(), flush=True))
     report, timings = result.report, result.report["timings"]

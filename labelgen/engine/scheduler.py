@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import multiprocessing
 import re
 
 from ..config import read_yaml
@@ -97,10 +98,32 @@ def open_client(engine: EngineConfig, *, gpu: bool):
 
     # a worker that dies mid-task makes the scheduler resubmit the task elsewhere, up to this many times
     # (in-process schedulers only; an external scheduler keeps its own setting)
-    with dask.config.set({"distributed.scheduler.allowed-failures": engine.retries}):
+    settings = {"distributed.scheduler.allowed-failures": engine.retries}
+    if _forks_workers(engine):
+        prestart_workers(engine)  # a no-op when the caller started it earlier
+        settings["distributed.worker.multiprocessing-method"] = "forkserver"
+    with dask.config.set(settings):
         cluster = _start_cluster(engine, gpu)
     with cluster, Client(cluster) as client:
         yield client
+
+
+def _forks_workers(engine: EngineConfig) -> bool:
+    return (engine.scheduler == "processes" and not engine.cluster.kind
+            and "forkserver" in multiprocessing.get_all_start_methods())
+
+
+def prestart_workers(engine: EngineConfig) -> None:
+    """Start the fork server that local worker processes are forked from, with the shard task's modules and
+    kernels preloaded (engine/worker_preload.py): its ~1.5 s of imports then overlap the caller's own work,
+    and are paid once rather than once per worker. Only for the embedded cluster of worker processes; a
+    worker that dies is restarted the dask default way (spawned). Safe to call again."""
+    if not _forks_workers(engine):
+        return
+    import multiprocessing.forkserver
+
+    multiprocessing.get_context("forkserver").set_forkserver_preload(["labelgen.engine.worker_preload"])
+    multiprocessing.forkserver.ensure_running()
 
 
 def _start_cluster(engine: EngineConfig, gpu: bool):

@@ -174,7 +174,9 @@ def test_killed_workers_cost_only_a_retry(tmp_path):
         while time.time() < deadline and not list((out / "shards").glob("*.json")):
             time.sleep(0.01)
         for child in psutil.Process().children(recursive=True):
-            if "spawn_main" in " ".join(child.cmdline()):
+            # worker processes: forked by multiprocessing's fork server, or spawned (the way dask restarts them)
+            forked = "forkserver" in " ".join(child.parent().cmdline())
+            if forked or "spawn_main" in " ".join(child.cmdline()):
                 child.kill()
                 killed.append(child.pid)
 

@@ -111,10 +111,11 @@ def _one_thread_per_task(device: str) -> None:
 
 
 def warm_up(keypoints: bool = False) -> None:
-    """Load (or compile, the first time on a machine) the numba kernels, so a worker's first shard is not
-    charged a few seconds of start-up; run once per worker before the shards. keypoints: also those of the
-    keypoint stage (compiling them takes ~10 s once per machine, loading them ~1 s)."""
-    from ...ops.labels import compute_labels
+    """Load (or compile, the first time on a machine) the numba kernels a shard uses, so a worker's first
+    shard is not charged them (the first numba call of a process costs ~0.5 s); run once per worker.
+    keypoints: also those of the keypoint stage (compiling them takes ~10 s once per machine, loading ~1 s)."""
+    from ...fields import stored_label_names
+    from ...ops.labels import compute_labels_batch
     from ...shards.encoding import pack_flags, quantise_normal, quantise_stability
 
     if keypoints:
@@ -123,11 +124,14 @@ def warm_up(keypoints: bool = False) -> None:
         board = np.repeat(np.kron(np.indices((4, 4)).sum(axis=0) % 2 * 200, np.ones((6, 6))), 3).reshape(24, 24, 3)
         detect_keypoints(board.astype(np.uint8), KeypointConfig(num_homographies=2))
 
-    depth = np.full((8, 8), 2.0, np.float32)
-    labels = compute_labels(depth, np.array([[8.0, 0, 4], [0, 8.0, 4], [0, 0, 1]]), classes=np.zeros((8, 8), np.uint8))
+    depth = np.full((1, 8, 8), 2.0, np.float32)
+    labels = {key: value[0] for key, value in compute_labels_batch(
+        depth, np.array([[[8.0, 0, 4], [0, 8.0, 4], [0, 0, 1]]]), classes=np.zeros((1, 8, 8), np.uint8),
+        keys=stored_label_names()).items()}
     pack_flags(labels["semantic"], labels["normal_valid"], labels["stability_valid"])
     quantise_normal(labels["normal"])
     quantise_stability(labels["stability"])
+    ShardStats().add({**labels, "unmapped": {}})
 
 
 def _on_worker(task: ShardTask) -> ShardTask:
