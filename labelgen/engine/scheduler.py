@@ -138,5 +138,8 @@ def _start_cluster(engine: EngineConfig, gpu: bool):
         cluster = LocalCluster(n_workers=1 if threads else engine.workers,
                                threads_per_worker=engine.workers if threads else 1, processes=not threads,
                                dashboard_address=None, resources={GPU_RESOURCE: 1} if gpu else None,
-                               silence_logs=logging.WARNING)
+                               silence_logs=logging.WARNING,
+                               # no dashboard, and the scheduler's bare HTTP server on any free port (by
+                               # default it tries 8787 and warns when another cluster holds it)
+                               scheduler_kwargs={"dashboard_address": ":0"})
     return cluster
