@@ -11,6 +11,7 @@ import logging
 import sys
 import time
 import traceback
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -143,35 +144,47 @@ def _on_worker(task: ShardTask) -> ShardTask:
     return task
 
 
+def _load_batch(lines, task: ShardTask, taxonomy) -> tuple[list, list, float]:
+    """(raw samples, failures, seconds) of reading manifest lines."""
+    start = time.perf_counter()
+    raws, failures = [], []
+    for line in lines:
+        try:
+            raws.append(load_sample(SampleRecord.from_json(line), Path(task.root), taxonomy=taxonomy,
+                                    spec=task.labels.spec, policy=task.policy))
+        except Exception as err:  # noqa: BLE001 - recorded in the report, the shard goes on
+            failures.append(_failure(err, line, task.shard_no))
+    return raws, failures, time.perf_counter() - start
+
+
 def _label_into(writer: ShardWriter, task: ShardTask, records) -> dict:
     """Load, label and add `records` to `writer`; returns the part of a marker they make: samples (names
-    written), failures, statistics and stage timings."""
+    written), failures, statistics and stage timings. The next batch is read in a helper thread while this one
+    is labelled and written (decoding and numba kernels release the GIL), so load_s overlaps the others."""
     from ...taxonomy import load_taxonomy
 
     taxonomy = load_taxonomy(task.pack.taxonomy_tables)
-    root = Path(task.root)
     failures, names, stats = [], [], ShardStats()
     timings = {"load_s": 0.0, "label_s": 0.0, "write_s": 0.0}
-    batch = task.labels.batch_size
-    for start in range(0, len(records), batch):
-        t0 = time.perf_counter()
-        raws = []
-        for line in records[start:start + batch]:
-            try:
-                raws.append(load_sample(SampleRecord.from_json(line), root, taxonomy=taxonomy, spec=task.labels.spec,
-                                        policy=task.policy))
-            except Exception as err:  # noqa: BLE001 - recorded in the report, the shard goes on
-                failures.append(_failure(err, line, task.shard_no))
-        t1 = time.perf_counter()
-        samples = _label_isolating(raws, task, failures)
-        t2 = time.perf_counter()
-        for sample in samples:
-            writer.add(sample)
-            stats.add(sample)
-            names.append(sample["name"])
-        timings["load_s"] += t1 - t0
-        timings["label_s"] += t2 - t1
-        timings["write_s"] += time.perf_counter() - t2
+    size = task.labels.batch_size if task.labels.device != "cpu" else 1  # the CPU labels one at a time
+    batches = [records[start:start + size] for start in range(0, len(records), size)]
+    with ThreadPoolExecutor(1, thread_name_prefix="labelgen-read") as reader:
+        ahead = [reader.submit(_load_batch, batch, task, taxonomy) for batch in batches[:1]]
+        for k in range(len(batches)):
+            raws, failed, load_s = ahead.pop().result()
+            if k + 1 < len(batches):
+                ahead.append(reader.submit(_load_batch, batches[k + 1], task, taxonomy))
+            failures.extend(failed)
+            t1 = time.perf_counter()
+            samples = _label_isolating(raws, task, failures)
+            t2 = time.perf_counter()
+            for sample in samples:
+                writer.add(sample)
+                stats.add(sample)
+                names.append(sample["name"])
+            timings["load_s"] += load_s
+            timings["label_s"] += t2 - t1
+            timings["write_s"] += time.perf_counter() - t2
     return {"samples": names, "failures": failures, **stats.to_marker(), "timings": timings}
 
 
