@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from .ops.normals import clean_normals, normals_from_depth
+from .ops.normals import clean_normals, normal_valid_from_depth, normals_from_depth
 from .ops.semantics import semantic_labels
 from .ops.stability import depth_stability
 
@@ -72,14 +72,20 @@ class Field:
 
 
 def _normals(depth, K, normals):
-    return normals_from_depth(depth, K) if normals is None else clean_normals(normals)
+    return (normals_from_depth(depth, K) if normals is None else clean_normals(normals))[:1]
+
+
+def _normal_valid(depth, normals):
+    """The mask on its own: a run that does not store depth normals (the reader recomputes them) skips them."""
+    return (normal_valid_from_depth(depth),) if normals is None else clean_normals(normals)[1:]
 
 
 def _semantic(classes):
     return (classes,)
 
 
-NORMALS = LabelOp(("depth", "K", "normals"), ("normal", "normal_valid"), _normals)
+NORMALS = LabelOp(("depth", "K", "normals"), ("normal",), _normals)
+NORMAL_VALID = LabelOp(("depth", "normals"), ("normal_valid",), _normal_valid)
 SEMANTIC = LabelOp(("classes",), ("semantic",), _semantic)
 STABILITY = LabelOp(("depth", "spec"), ("stability", "stability_valid"), depth_stability)
 SEMANTIC_VECTOR = LabelOp(("semantic", "normal", "normal_valid", "spec"), ("semantic_weight", "sn_vector", "sn_valid"),
@@ -98,7 +104,7 @@ FIELDS: dict[str, Field] = {f.name: f for f in (
     Field("normal", "float32", "H x W x 3", storage="normal", op=NORMALS, fill=0.0, flips_x=True,
           valid="normal_valid", preview=("normals", "normals"),
           doc="unit, towards the camera; int8 on disk, or recomputed from depth when computed from it"),
-    Field("normal_valid", "bool", "H x W", storage="flags", op=NORMALS, fill=False, tensor="mask"),
+    Field("normal_valid", "bool", "H x W", storage="flags", op=NORMAL_VALID, fill=False, tensor="mask"),
     Field("stability", "float32", "H x W", storage="unit_uint8", op=STABILITY, fill=0.0, valid="stability_valid",
           preview=("stability s*", "unit"), doc="s* in [eps, 1]; round(255 s*) on disk"),
     Field("stability_valid", "bool", "H x W", storage="flags", op=STABILITY, fill=False, tensor="mask"),

@@ -94,6 +94,33 @@ def normals_from_depth(depth, K):
     return NORMALS(depth, K)
 
 
+_CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+
+
+def _normal_valid_cpu(depth: np.ndarray) -> np.ndarray:
+    valid = valid_depth(depth)
+    out = stack_maps([cv2.erode(v.view(np.uint8), _CROSS, borderType=cv2.BORDER_CONSTANT, borderValue=0).view(bool)
+                      for v in valid])
+    out[:, [0, -1]] = False
+    out[:, :, [0, -1]] = False
+    return out
+
+
+def _normal_valid_torch(depth: torch.Tensor) -> torch.Tensor:
+    return neighbour_valid(valid_depth(depth))
+
+
+# depth (B, H, W) -> normal_valid (B, H, W): the mask of NORMALS without computing the normals
+NORMAL_VALID = KernelTwin("normal_valid", _normal_valid_cpu, _normal_valid_torch)
+
+
+def normal_valid_from_depth(depth):
+    """normal_valid of normals_from_depth without the normals' work: pixel and its 4 neighbours valid, never
+    on the image border (a run that does not store depth normals needs only this). depth: (B, H, W) numpy
+    or torch -> bool (B, H, W) of the same kind."""
+    return NORMAL_VALID(depth)
+
+
 def clean_normals(normals):
     """Renormalise given normals (B, H, W, 3), numpy or torch; zero, tiny or non-finite vectors become invalid.
 

@@ -48,6 +48,21 @@ def test_given_normals_are_used():
     np.testing.assert_allclose(out["normal"][..., 0], -1.0)
 
 
+@pytest.mark.parametrize("backend", [None, "torch"])
+def test_mask_without_normals_equals_the_normals_mask(backend):
+    depth, _ = scene()
+    depth[10, 10], depth[20, 5], depth[15, 30] = np.nan, np.inf, -1.0   # invalid in every way, inside
+    depth[29, 17] = 0
+    keys = ("normal_valid", "stability", "stability_valid")
+    lean = compute_labels_batch(depth[None], K[None], keys=keys, backend=backend)
+    full = compute_labels_batch(depth[None], K[None], backend=backend)
+    assert "normal" not in lean
+    for key in keys:
+        np.testing.assert_array_equal(lean[key], full[key])
+    assert not lean["normal_valid"][0, [0, -1]].any() and not lean["normal_valid"][0, :, [0, -1]].any()
+    assert not lean["normal_valid"][0, 9:12, 9:12][[0, 1, 1, 2], [1, 0, 2, 1]].any()  # 4-neighbours of the NaN
+
+
 def test_batched_equals_per_image(device):
     scenes = [scene(s) for s in range(3)]
     batch = compute_labels_batch(torch.tensor(np.stack([d for d, _ in scenes]), device=device),

@@ -40,6 +40,7 @@ CASES = {
     "percentiles": [((_depth()[0],), ((1.0, 50.0, 99.0),)), ((np.zeros((4, 4), np.float32),), ((1.0,),))],
     "stability": [((_depth(),), (spec,)) for spec in SPECS],
     "normals": [((_depth(), K), ())],
+    "normal_valid": [((_depth(),), ())],
     "semantic_vector": [(_classes_and_normals(), (LabelSpec(),)),
                         (_classes_and_normals(), (LabelSpec(class_weights=(0.0, 0.3, 0.7, 1.0)),))],
 }

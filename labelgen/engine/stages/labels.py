@@ -36,6 +36,11 @@ def _on_stored_grid(raw: RawSample, long_side: int | None) -> dict:
     return arrays
 
 
+def _stored_keys(sample: dict) -> tuple[str, ...]:
+    """Normals computed from depth are not stored (the reader recomputes them), so only their mask is made."""
+    return tuple(key for key in stored_label_names() if key != "normal" or sample["normal_source"] != "depth")
+
+
 def _batch_key(sample: dict):
     return sample["depth"].shape, sample["normals"] is None, sample["classes"] is None
 
@@ -60,7 +65,7 @@ def label_samples(raws: list[RawSample], cfg: LabelStageConfig) -> list[dict]:
             stack_maps([s["depth"] for s in batch]), stack_maps([s["K"] for s in batch]),
             classes=None if first["classes"] is None else stack_maps([s["classes"] for s in batch]),
             normals=None if first["normals"] is None else stack_maps([s["normals"] for s in batch]),
-            spec=cfg.spec, device=cfg.device, keys=stored_label_names())
+            spec=cfg.spec, device=cfg.device, keys=_stored_keys(first))
         for k, sample in enumerate(batch):
             sample.update({key: value[k] for key, value in labels.items()})
     if cfg.keypoints.enabled:
