@@ -5,7 +5,7 @@ import argparse
 from pathlib import Path
 
 from ..errors import ConfigError
-from .extractors import SPEC_HELP
+from .extractor_specs import SPEC_HELP
 
 POSE_HELP = """\
 Relative pose AUC@5/10/20 (percent) over the pairs of a manifest made by `labelgen index megadepth` (K and

@@ -15,8 +15,7 @@ import numpy as np
 
 from ..errors import ConfigError, InputError
 from ..train.export import extract_images, load_model, read_rgb, to_tensor
-
-SPEC_HELP = "sift, orb, a GESS checkpoint PATH.pt, or features:FILE.h5 (export-features output)"
+from .extractor_specs import SPEC_HELP
 
 
 @dataclass(frozen=True)

@@ -25,15 +25,16 @@ import functools
 import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import cv2
 import numpy as np
-import torch
-import torch.nn.functional as F
 
 from ..errors import ConfigError, ShapeError
 from . import keypoint_kernels as kernels
+
+if TYPE_CHECKING:  # response_torch imports torch itself: the CPU keypoint stage and a run's config never load it
+    import torch
 
 # a warped image has a hard edge where the warp leaves the image; responses within this many pixels
 # of it are dropped (teacher support radius + 1 for the 3x3 block over 3x3 Sobel of the defaults)
@@ -116,6 +117,9 @@ class StructureTensorTeacher:
 
     def response_torch(self, gray: torch.Tensor) -> torch.Tensor:
         """(B, 1, H, W) float tensor in [0, 1] -> (B, 1, H, W) response, on gray's device and in its dtype."""
+        import torch
+        import torch.nn.functional as F
+
         sobel = torch.tensor([[[-1.0, 0.0, 1.0], [-2.0, 0.0, 2.0], [-1.0, 0.0, 1.0]]], dtype=gray.dtype,
                              device=gray.device)
         gradients = F.conv2d(F.pad(gray, (1, 1, 1, 1), mode="reflect"), torch.stack([sobel, sobel.transpose(1, 2)]))

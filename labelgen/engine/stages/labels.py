@@ -4,12 +4,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from itertools import groupby
 
-import torch
-
 from ...fields import stored_label_names
 from ...io.sample import RawSample
 from ...ops.keypoints import KeypointConfig, detect_keypoints, get_teacher
-from ...ops.keypoints_torch import detect_keypoints_batch, has_torch_response
 from ...ops.labels import compute_labels_batch
 from ...ops.resize import resize_sample_arrays, stored_size
 from ...ops.stacking import stack_maps
@@ -76,11 +73,14 @@ def label_samples(raws: list[RawSample], cfg: LabelStageConfig) -> list[dict]:
 def _add_keypoints(samples: list[dict], cfg: LabelStageConfig) -> None:
     """Keypoint targets of every sample: batched by image size on a CUDA device when the teacher has a torch
     response, else one image at a time on the CPU (OpenCV-only teachers such as FAST)."""
-    if torch.device(cfg.device).type == "cuda" and has_torch_response(get_teacher(cfg.keypoints.detector)):
-        for batch in _batches(samples, lambda sample: sample["image"].shape, cfg.batch_size):
-            found = detect_keypoints_batch([sample["image"] for sample in batch], cfg.keypoints, cfg.device)
-            for sample, (xy, scores) in zip(batch, found):
-                sample["keypoints"], sample["keypoint_scores"] = xy, scores
-        return
+    if cfg.device.startswith("cuda"):  # keypoints_torch imports torch: only where the device is a GPU
+        from ...ops.keypoints_torch import detect_keypoints_batch, has_torch_response
+
+        if has_torch_response(get_teacher(cfg.keypoints.detector)):
+            for batch in _batches(samples, lambda sample: sample["image"].shape, cfg.batch_size):
+                found = detect_keypoints_batch([sample["image"] for sample in batch], cfg.keypoints, cfg.device)
+                for sample, (xy, scores) in zip(batch, found):
+                    sample["keypoints"], sample["keypoint_scores"] = xy, scores
+            return
     for sample in samples:
         sample["keypoints"], sample["keypoint_scores"] = detect_keypoints(sample["image"], cfg.keypoints)

@@ -1,6 +1,7 @@
 import numpy as np
 
 from labelgen.engine.stages import labels
+from labelgen.ops import keypoints_torch
 from labelgen.ops.keypoints import KeypointConfig, detect_keypoints
 from labelgen.ops.keypoints_torch import detect_keypoints_batch
 
@@ -17,7 +18,8 @@ def run_keypoints(monkeypatch, detector):
         batches.append((len(images), images[0].shape, str(device)))
         return detect_keypoints_batch(images, config, "cpu")
 
-    monkeypatch.setattr(labels, "detect_keypoints_batch", on_cpu)
+    # the stage imports keypoints_torch (and torch) only on a CUDA worker, so the batched call is patched there
+    monkeypatch.setattr(keypoints_torch, "detect_keypoints_batch", on_cpu)
     samples = [{"image": textured(*shape, seed)} for seed, shape in enumerate([(40, 48), (32, 40), (40, 48), (40, 48)])]
     config = labels.LabelStageConfig(device="cuda", batch_size=2,
                                      keypoints=KeypointConfig(detector=detector, num_homographies=3))
