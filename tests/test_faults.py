@@ -295,14 +295,16 @@ def relative_out_external_workers(data):
 def finalize_checks_shards(data):
     from labelgen.engine import run as run_module
 
-    real = run_module.pack_shard
+    def then_lose(real):
+        def write_then_lose(task, *args):
+            marker = real(task, *args)
+            (Path(task.out_dir) / marker["file"]).unlink()
+            return marker
+        return write_then_lose
 
-    def pack_then_lose(task):
-        marker = real(task)
-        (Path(task.out_dir) / marker["file"]).unlink()
-        return marker
-
-    with mock.patch.object(run_module, "pack_shard", pack_then_lose):
+    # a shard's marker comes from pack_shard, or from merge_parts when its parts ran on several workers
+    with mock.patch.object(run_module, "pack_shard", then_lose(run_module.pack_shard)), \
+            mock.patch.object(run_module, "merge_parts", then_lose(run_module.merge_parts)):
         result = data.run()
     assert result.code == 1 and not (data.out / "index.json").exists()
     assert [f["kind"] for f in result.report["failures"]] == ["shard_missing"]

@@ -183,12 +183,46 @@ def run(config: RunConfig, out_dir, *, overwrite: bool = False, progress: bool =
             handler.close()
 
 
-def _start_workers(cluster: contextlib.ExitStack, config: RunConfig, gpu: bool, start: float):
-    """Open the client (starting a local cluster) into `cluster` and warm the workers up; returns (client,
-    seconds since `start` until the workers were ready)."""
-    client = cluster.enter_context(open_client(config.engine, gpu=gpu))
-    client.run(warm_up, config.keypoints.enabled)
-    return client, time.perf_counter() - start
+class _Workers:
+    """The run's dask client, opened and closed in one helper thread: the workers start (seconds: processes,
+    imports) while the caller indexes, and shut down while it writes the report. Both ends run in the same
+    thread because dask keeps the current client in a context variable of the thread that entered it."""
+
+    def __init__(self, config: RunConfig, gpu: bool, start: float):
+        self._thread = ThreadPoolExecutor(1, thread_name_prefix="labelgen-workers")
+        self._stack = contextlib.ExitStack()
+        self._starting = self._thread.submit(self._start, config, gpu, start)
+        self._closing = None
+
+    def _start(self, config: RunConfig, gpu: bool, start: float):
+        client = self._stack.enter_context(open_client(config.engine, gpu=gpu))
+        client.run(warm_up, config.keypoints.enabled)
+        return client, time.perf_counter() - start
+
+    def ready(self):
+        """(client, seconds from the run's start until the workers were warm); waits for them."""
+        return self._starting.result()
+
+    def close(self):
+        """Start shutting the workers down (after their start, in the helper thread); returns its future."""
+        if self._closing is None:
+            self._closing = self._thread.submit(self._stack.close)
+        return self._closing
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        error = self.close().exception()  # waits for the start, then for the shutdown
+        self._thread.shutdown()
+        started = self._starting.exception()
+        if started is not None and exc is not None and started is not exc:
+            log.error("starting the workers failed too: %r", started)
+        if error is not None and exc_type is None:
+            raise error
+        if error is not None:
+            log.error("shutting the workers down failed too: %r", error)
+        return False
 
 
 def _run(config: RunConfig, out_dir: Path, meta: dict, fingerprint: str, progress: bool, on_start) -> RunResult:
@@ -196,10 +230,7 @@ def _run(config: RunConfig, out_dir: Path, meta: dict, fingerprint: str, progres
     local = not (config.engine.scheduler.startswith("tcp://") or config.engine.cluster.kind)
     device = resolve_device(config.engine.device) if local else config.engine.device  # remote: on the worker
     gpu = wants_gpu(config.engine, device)
-    with contextlib.ExitStack() as cluster, ThreadPoolExecutor(1, thread_name_prefix="labelgen-workers") as helper:
-        # the workers start (seconds: processes, imports) while this thread indexes the input; on an error the
-        # helper's exit waits for the start to finish, then the stack closes what it opened
-        starting = helper.submit(_start_workers, cluster, config, gpu, start)
+    with _Workers(config, gpu, start) as workers:
         indexed = index_inputs(config.input, out_dir)
         index_s = time.perf_counter() - start
         log.info("indexed %d samples, %d pairs, %d problems", len(indexed.result.records),
@@ -210,15 +241,15 @@ def _run(config: RunConfig, out_dir: Path, meta: dict, fingerprint: str, progres
         log.info(plan.line())
         if on_start is not None:
             on_start(plan)
-        client, start_up_s = starting.result()
+        client, start_up_s = workers.ready()
         markers, shard_errors, labelling_s = _schedule(client, tasks, config, gpu, progress)
-        closing = []  # the workers shut down while the report is written, once they drew its preview
 
         def rows_on_the_workers(indices: list[int]) -> list:
+            """The report's preview rows, drawn where the reader's kernels are loaded; then the workers go."""
             from ..report.sheet import read_sheet_row
 
             rows = client.gather(client.map(read_sheet_row, [str(out_dir)] * len(indices), indices, pure=False))
-            closing.append(helper.submit(cluster.close))
+            workers.close()
             return rows
         shard_errors += misplaced_shards(out_dir, markers)
         timings = {"index_s": index_s, "start_up_s": start_up_s, "labelling_s": labelling_s,
@@ -230,12 +261,9 @@ def _run(config: RunConfig, out_dir: Path, meta: dict, fingerprint: str, progres
             if shard_errors:
                 from ..report.html import write_report
 
-                closing.append(helper.submit(cluster.close))
+                workers.close()
                 write_json_atomic(out_dir / REPORT_FILE, report)
                 write_report(out_dir)
             else:
                 finalize(out_dir, markers, indexed.result.pairs, meta, report, row_reader=rows_on_the_workers)
-        if not closing:  # no preview was drawn (no sample written)
-            closing.append(helper.submit(cluster.close))
-        closing[0].result()
     return RunResult(out_dir, report, complete=not shard_errors, finalize_s=time.perf_counter() - finishing)
