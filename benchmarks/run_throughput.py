@@ -179,7 +179,9 @@ def labelgen_run(root: Path, out: Path, args) -> dict:
     env = {**os.environ, "PYTHONPATH": f"{REPO}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
     start = time.perf_counter()
     first_line = None
-    with subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env) as proc:
+    # cwd: `python -m` puts the working directory first on sys.path, ahead of PYTHONPATH
+    with subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
+                          cwd=REPO) as proc:
         lines = []
         for line in proc.stdout:
             if first_line is None:
