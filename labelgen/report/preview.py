@@ -53,7 +53,7 @@ def downsample(sample: dict, max_side: int = MAX_SIDE) -> dict:
     for field in map_fields():
         if field.name != "image" and field.name in sample:
             small[field.name] = _nearest(sample[field.name], hw)
-    small["sn_norm"] = _vector_norm(small["sn_vector"])
+    small["sn_norm"] = vector_norm(small["sn_vector"])
     if sample.get("keypoints") is not None:
         order = np.argsort(-np.asarray(sample["keypoint_scores"]), kind="stable")[:MAX_KEYPOINTS]
         small["keypoints"] = np.asarray(sample["keypoints"], np.float32)[order] * np.float32(
@@ -74,11 +74,11 @@ def _heatmap(fig, ax, values, valid, cmap):
     fig.colorbar(image, ax=ax, fraction=0.046, pad=0.02)
 
 
-def _vector_norm(vectors: np.ndarray) -> np.ndarray:
+def vector_norm(vectors: np.ndarray) -> np.ndarray:
     return np.sqrt((vectors ** 2).sum(-1))
 
 
-def _valid(s, field) -> np.ndarray:
+def valid_mask(s, field) -> np.ndarray:
     return s[field.valid] if field.valid else np.ones(s[field.name].shape[:2], bool)
 
 
@@ -86,9 +86,9 @@ def _valid(s, field) -> np.ndarray:
 STYLES: dict[str, Callable] = {
     "image": lambda fig, ax, s, f: ax.imshow(s[f.name]),
     "classes": lambda fig, ax, s, f: ax.imshow(semantic_rgb(s[f.name]), interpolation="nearest"),
-    "normals": lambda fig, ax, s, f: ax.imshow(normal_rgb(s[f.name], _valid(s, f)), interpolation="nearest"),
-    "unit": lambda fig, ax, s, f: _heatmap(fig, ax, s[f.name], _valid(s, f), "viridis"),
-    "norm": lambda fig, ax, s, f: _heatmap(fig, ax, _vector_norm(s[f.name]), _valid(s, f), "magma"),
+    "normals": lambda fig, ax, s, f: ax.imshow(normal_rgb(s[f.name], valid_mask(s, f)), interpolation="nearest"),
+    "unit": lambda fig, ax, s, f: _heatmap(fig, ax, s[f.name], valid_mask(s, f), "viridis"),
+    "norm": lambda fig, ax, s, f: _heatmap(fig, ax, vector_norm(s[f.name]), valid_mask(s, f), "magma"),
 }
 
 

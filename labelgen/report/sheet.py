@@ -1,6 +1,7 @@
-"""The report's preview: an HTML table of small PNGs, one row per sample, one column per label, drawn with
-numpy and OpenCV (the matplotlib contact sheet of `labelgen preview` costs seconds to import and render,
-too much for a page written at the end of every run). Same columns and colourings as the preview."""
+"""The report's preview: an HTML table of small PNGs, one row per sample, one column per field that declares a
+preview (labelgen.fields) plus keypoints, drawn with numpy and OpenCV (the matplotlib contact sheet of
+`labelgen preview` costs seconds to import and render, too much for a page written at the end of every run).
+Same columns and colourings as the preview: each preview style has a cell renderer here."""
 from __future__ import annotations
 
 import html
@@ -9,11 +10,25 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from ..fields import FIELDS
 from .colours import CLASS_COLOURS, CLASS_LABELS, heat_lut, heat_rgb, normal_rgb, semantic_rgb
 from .plots import png_data_uri
-from .preview import MAX_KEYPOINTS, MAX_SIDE, downsample
+from .preview import MAX_KEYPOINTS, MAX_SIDE, downsample, valid_mask, vector_norm
 
-_HEATS = {"stability s*": ("stability", "stability_valid", "viridis"), "|V*|": ("sn_norm", "sn_valid", "magma")}
+HEAT_STYLES = {"unit": "viridis", "norm": "magma"}  # preview styles drawn through a colour map (0..1)
+
+# how a preview style (Field.preview, see preview.STYLES) colours a downsampled field: (sample, field) -> RGB
+CELL_STYLES = {
+    "image": lambda s, f: s[f.name],
+    "classes": lambda s, f: semantic_rgb(s[f.name]),
+    "normals": lambda s, f: normal_rgb(s[f.name], valid_mask(s, f)),
+    "unit": lambda s, f: heat_rgb(s[f.name], valid_mask(s, f), HEAT_STYLES["unit"]),
+    "norm": lambda s, f: heat_rgb(vector_norm(s[f.name]), valid_mask(s, f), HEAT_STYLES["norm"]),
+}
+
+
+def _preview_fields():
+    return [f for f in FIELDS.values() if f.preview is not None]
 
 
 def _keypoints(s: dict) -> np.ndarray:
@@ -39,10 +54,7 @@ class SheetRow:
 def sheet_row(sample: dict, max_side: int = MAX_SIDE) -> SheetRow:
     """The row of one read-contract sample (downsampled, see preview.downsample)."""
     s = downsample(sample, max_side)
-    cells = {"image": s["image"], "reliability": semantic_rgb(s["semantic"]),
-             "normals": normal_rgb(s["normal"], s["normal_valid"])}
-    for title, (key, valid, cmap) in _HEATS.items():
-        cells[title] = heat_rgb(s[key], s[valid], cmap)
+    cells = {f.preview[0]: CELL_STYLES[f.preview[1]](s, f) for f in _preview_fields()}
     cells["keypoints"] = _keypoints(s)
     return SheetRow(s["name"], {title: _png(cell) for title, cell in cells.items()}, s.get("keypoints") is not None)
 
@@ -76,7 +88,8 @@ def legend() -> str:
     """Class swatches and the colour scales of the heat-map columns."""
     swatches = "".join(f'<span class="swatch" style="background: rgb{tuple(rgb)}"></span>'
                        f"{html.escape(CLASS_LABELS[c])} " for c, rgb in CLASS_COLOURS.items())
-    scales = " ".join(f"{html.escape(title)}: {_scale(cmap)}" for title, (_, _, cmap) in _HEATS.items())
+    scales = " ".join(f"{html.escape(f.preview[0])}: {_scale(HEAT_STYLES[f.preview[1]])}" for f in _preview_fields()
+                      if f.preview[1] in HEAT_STYLES)
     return f'<p class="legend">reliability: {swatches}&nbsp; {scales}; invalid pixels grey.</p>'
 
 

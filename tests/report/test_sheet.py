@@ -4,6 +4,7 @@ import re
 import cv2
 import numpy as np
 
+from labelgen.fields import Field, register_field, unregister_field
 from labelgen.report.colours import CLASS_COLOURS, INVALID_GREY, heat_lut
 from labelgen.report.plots import class_fraction_svg, stability_histogram_svg
 from labelgen.report.sheet import contact_sheet, sheet_row
@@ -54,3 +55,16 @@ def test_charts_are_inline_svg_scaled_to_the_data():
     histogram = stability_histogram_svg(np.linspace(0, 1, 5), [0, 1, 2, 4])
     heights = [float(h) for h in re.findall(r'<rect [^>]*height="([0-9.]+)"', histogram)]
     assert heights == [0, heights[3] / 4, heights[3] / 2, heights[3]] and "http" not in svg + histogram
+
+
+def test_a_registered_field_with_a_preview_gets_its_column():
+    field = Field("ramp", "float32", "H x W", preview=("ramp", "unit"))
+    register_field(field)
+    try:
+        sample = _read_contract(make_sample("s/0"))
+        sample["ramp"] = sample["stability"]
+        cells = _table(contact_sheet([sheet_row(sample)]))["s/0"]
+    finally:
+        unregister_field("ramp")
+    assert list(cells) == [*BASE_TITLES, "ramp"]
+    np.testing.assert_array_equal(cells["ramp"][5, 10], heat_lut("viridis")[round(sample["ramp"][5, 10] * 255)])
