@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from .ops.normals import clean_normals, normal_valid_from_depth, normals_from_depth
+from .ops.normals import clean_normals, given_normal_valid, normal_valid_from_depth, normals_from_depth
 from .ops.semantics import semantic_labels
 from .ops.stability import depth_stability
 
@@ -77,7 +77,7 @@ def _normals(depth, K, normals):
 
 def _normal_valid(depth, normals):
     """The mask on its own: a run that does not store depth normals (the reader recomputes them) skips them."""
-    return (normal_valid_from_depth(depth),) if normals is None else clean_normals(normals)[1:]
+    return (normal_valid_from_depth(depth) if normals is None else given_normal_valid(normals)),
 
 
 def _semantic(classes):

@@ -121,16 +121,30 @@ def normal_valid_from_depth(depth):
     return NORMAL_VALID(depth)
 
 
+def _array_module(x):
+    if is_tensor(x):
+        import torch
+
+        return torch
+    return np
+
+
+def _norm_and_mask(normals):
+    norm = _array_module(normals).sqrt((normals * normals).sum(-1))
+    return norm, (norm > 1e-3) & (norm < float("inf"))
+
+
+def given_normal_valid(normals):
+    """The mask clean_normals gives, without renormalising: (B, H, W, 3) numpy or torch -> bool (B, H, W)."""
+    return _norm_and_mask(normals)[1]
+
+
 def clean_normals(normals):
     """Renormalise given normals (B, H, W, 3), numpy or torch; zero, tiny or non-finite vectors become invalid.
 
     Returns (normal (B, H, W, 3) unit or 0, normal_valid (B, H, W) bool).
     """
-    if is_tensor(normals):
-        import torch as xp
-    else:
-        xp = np
-    norm = xp.sqrt((normals * normals).sum(-1))
-    ok = (norm > 1e-3) & (norm < float("inf"))
+    xp = _array_module(normals)
+    norm, ok = _norm_and_mask(normals)
     scale = xp.where(ok, 1.0 / xp.where(ok, norm, 1.0), 0.0)
     return xp.where(ok[..., None], normals * scale[..., None], 0.0), ok
