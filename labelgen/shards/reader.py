@@ -19,7 +19,7 @@ from ..fields import FIELDS, derived_ops
 from ..io.jsonfile import read_json
 from ..spec import LabelSpec
 from .coarse import coarse_grid, coarse_K
-from .codecs import shift_K, stored_groups, window_keypoints  # noqa: F401 (re-exported for the trainer data)
+from .codecs import stored_groups
 from .integrity import attrs_crc32
 from .schema import COARSE_STRIDE, SAMPLES_GROUP, SCHEMA_VERSION
 

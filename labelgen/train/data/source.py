@@ -89,7 +89,8 @@ class InMemoryDataset:
     def read(self, key, window=None) -> dict:
         """The sample, or its window (y0, x0, h, w) with K shifted and keypoints moved, like the shard reader."""
         from ...fields import map_fields
-        from ...shards.reader import check_window, shift_K, window_keypoints
+        from ...shards.codecs import shift_K, window_keypoints
+        from ...shards.reader import check_window
 
         sample = self._sample(key)
         if window is None:
