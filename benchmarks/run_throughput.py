@@ -168,20 +168,22 @@ def plain_script_ms(root: Path, items: list[dict], out: Path) -> float:
 
 # ---- labelgen run, the command a user types ----------------------------------------------------------------
 
-def labelgen_run(root: Path, out: Path, args) -> dict:
-    """Run the recipe as a subprocess; return its report plus the command's own wall time."""
-    command = [sys.executable, "-m", "labelgen.cli", "run", str(RECIPE), "--root", str(root), "--out", str(out),
+def labelgen_run(root: Path, out: Path, args, repo: Path = REPO) -> dict:
+    """Run the recipe of `repo` (default this checkout) as a subprocess, with that checkout's labelgen; return
+    its report plus the command's own wall time."""
+    recipe = repo / RECIPE.relative_to(REPO)
+    command = [sys.executable, "-m", "labelgen.cli", "run", str(recipe), "--root", str(root), "--out", str(out),
                "--workers", "2", "--no-progress", "--overwrite",
                "--set", f"input.scene_info={SCENE_INFO_DIR}", "--set", "input.trust_pickle=true",
                "--set", "output.long_side=null", "--set", f"keypoints.enabled={str(args.keypoints).lower()}"]
     if args.shard_size:
         command += ["--shard-size", str(args.shard_size)]
-    env = {**os.environ, "PYTHONPATH": f"{REPO}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
+    env = {**os.environ, "PYTHONPATH": f"{repo}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
     start = time.perf_counter()
     first_line = None
     # cwd: `python -m` puts the working directory first on sys.path, ahead of PYTHONPATH
     with subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
-                          cwd=REPO) as proc:
+                          cwd=repo) as proc:
         lines = []
         for line in proc.stdout:
             if first_line is None:
@@ -192,8 +194,8 @@ def labelgen_run(root: Path, out: Path, args) -> dict:
         raise RuntimeError(f"labelgen run failed ({proc.returncode}):\n{''.join(lines)}")
     report = json.loads((out / "report.json").read_text())
     shutil.rmtree(out)
-    finalize = re.search(r"finalize ([0-9.]+) s", lines[-1])
-    return {**report, "command_s": wall, "first_line": first_line, "finalize_s": float(finalize[1])}
+    finalize = re.search(r"finalize ([0-9.]+) s", lines[-1])  # absent from older versions' summaries
+    return {**report, "command_s": wall, "first_line": first_line, "finalize_s": float(finalize[1]) if finalize else None}
 
 
 def report_repeat(repeat: int, n: int, floor: float, script: float | None, run: dict) -> dict:
@@ -222,6 +224,9 @@ def summarise(rows: list[dict]) -> None:
         print(f"script / labelgen: {spread([r['script_ms'] / r['labelgen_ms'] for r in rows], 1)}")
     print(f"fixed cost of the command (s): {spread([r['fixed_s'] for r in rows], 2)}; first line (s): "
           f"{spread([r['first_line_s'] for r in rows], 2)}")
+    if "baseline_command_s" in rows[0]:
+        print(f"whole command, baseline / this checkout: "
+              f"{spread([r['baseline_command_s'] / r['command_s'] for r in rows], 2)}")
 
 
 def main():
@@ -232,6 +237,8 @@ def main():
     parser.add_argument("--keypoints", action="store_true", help="keypoint stage on (off by default)")
     parser.add_argument("--no-script", action="store_true", help="skip the (slow) plain script")
     parser.add_argument("--data", type=Path, help="keep the generated tree here and reuse it next time")
+    parser.add_argument("--baseline", type=Path, help="another labelgen checkout (e.g. `git worktree add B REV`): "
+                        "its command is timed on the same data right after each run, whole-command wall time")
     args = parser.parse_args()
     work = Path(tempfile.mkdtemp(prefix="labelgen-bench-"))
     try:
@@ -253,6 +260,11 @@ def main():
                 floor = (floor_before + floor_ms(pool, root, items)) / 2
                 script = None if args.no_script else plain_script_ms(root, items, work / "script")
                 rows.append(report_repeat(repeat, n, floor, script, run))
+                if args.baseline:
+                    baseline = labelgen_run(root, work / "baseline", args, repo=args.baseline.resolve())
+                    rows[-1]["baseline_command_s"] = baseline["command_s"]
+                    print(f"  baseline {args.baseline}: command {baseline['command_s']:.2f} s "
+                          f"({baseline['command_s'] / run['command_s']:.2f}x this checkout's)")
         summarise(rows)
         print(json.dumps(rows))
     finally:
