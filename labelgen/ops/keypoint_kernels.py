@@ -71,94 +71,69 @@ def _row_inside(region, y, lo, hi):
 
 
 @numba.njit(**_JIT)
-def _padded_row(gray, k, dst):
-    """Image row k as f32 with one reflect-101 pixel each side: dst[x + 1] = gray[k, x]."""
-    w = gray.shape[1]
-    src = gray[k]
-    for x in range(w):
-        dst[x + 1] = np.float32(src[x])
-    dst[0], dst[w + 1] = dst[2], dst[w - 1]
-
-
-@numba.njit(**_JIT)
-def _product_row(up, mid, down, xx, xy, yy):
-    """Products of the 3x3 Sobel gradients of one row, from its three padded image rows (entry x + 1 is
-    column x, reflect-101 ends), into padded product rows of the same layout (vectorised; the views may
-    start anywhere: entry 0 of each is the column left of the first one computed)."""
-    for x in range(1, xx.size - 1):
-        ix = (up[x + 1] - up[x - 1]) + np.float32(2.0) * (mid[x + 1] - mid[x - 1]) + (down[x + 1] - down[x - 1])
-        iy = (down[x - 1] - up[x - 1]) + np.float32(2.0) * (down[x] - up[x]) + (down[x + 1] - up[x + 1])
-        xx[x], xy[x], yy[x] = ix * ix, ix * iy, iy * iy
-
-
-@numba.njit(**_JIT)
-def _gray_slot(gray, grays, tags, k):
-    """Slot of padded image row k in the 3-row ring ``grays``, converted when it is not there."""
-    slot = k % 3
-    if tags[slot] != k:
-        _padded_row(gray, k, grays[slot])
-        tags[slot] = k
-    return slot
-
-
-@numba.njit(**_JIT)
-def _product_slot(gray, grays, gray_tags, products, tags, k, c0, c1):
-    """Slot of the product rows of image row k in the 3-row ring ``products``, computed for the columns
-    [c0, c1) when not there (plus the reflect-101 column beyond an image border)."""
+def sobel_gradients(gray, gx, gy):
+    """3x3 Sobel gradients of an (H, W) image (H, W >= 2) into f32 (H, W) gx, gy, reflect-101 borders:
+    gx = (up_r - up_l) + 2 (mid_r - mid_l) + (down_r - down_l), gy likewise of down - up. For uint8 input
+    every value is an exact integer, equal to cv2.Sobel(gray, cv2.CV_16S, ...), which is faster there."""
     h, w = gray.shape
-    slot = k % 3
-    if tags[slot] != k:
-        up = grays[_gray_slot(gray, grays, gray_tags, _reflect(k - 1, h))]
-        mid = grays[_gray_slot(gray, grays, gray_tags, k)]
-        down = grays[_gray_slot(gray, grays, gray_tags, _reflect(k + 1, h))]
-        xx, xy, yy = products[slot, 0], products[slot, 1], products[slot, 2]
-        _product_row(up[c0:c1 + 2], mid[c0:c1 + 2], down[c0:c1 + 2], xx[c0:c1 + 2], xy[c0:c1 + 2], yy[c0:c1 + 2])
-        for row in (xx, xy, yy):
-            if c0 == 0:
-                row[0] = row[2]
-            if c1 == w:
-                row[w + 1] = row[w - 1]
-        tags[slot] = k
-    return slot
+    two = np.float32(2.0)
+    for y in range(h):
+        up, mid, down = gray[_reflect(y - 1, h)], gray[y], gray[_reflect(y + 1, h)]
+        for x in range(w):
+            left, right = _reflect(x - 1, w), _reflect(x + 1, w)
+            gx[y, x] = ((np.float32(up[right]) - np.float32(up[left]))
+                        + two * (np.float32(mid[right]) - np.float32(mid[left]))
+                        + (np.float32(down[right]) - np.float32(down[left])))
+            gy[y, x] = ((np.float32(down[left]) - np.float32(up[left]))
+                        + two * (np.float32(down[x]) - np.float32(up[x]))
+                        + (np.float32(down[right]) - np.float32(up[right])))
 
 
 @numba.njit(**_JIT)
-def structure_response(gray, kind, scale, region, box, out):
-    """Corner response of the 3x3 structure tensor of 3x3 Sobel gradients, f32 (H, W) into ``out``.
+def _vertical_sum(p0, p1, p2, q0, q1, q2, dst):
+    """dst[x] = p0 q0 + p1 q1 + p2 q2 in f32, summed in that order (the gradient products of three rows)."""
+    for x in range(dst.size):
+        dst[x] = (np.float32(p0[x]) * np.float32(q0[x]) + np.float32(p1[x]) * np.float32(q1[x])
+                  + np.float32(p2[x]) * np.float32(q2[x]))
 
-    gray: (H, W) uint8 or float32, H, W >= 2; kind: MIN_EIGENVALUE ((a + c) - sqrt((a - c)^2 + 4 b^2) =
-    2 lambda_min, in f32 as OpenCV) or HARRIS (det - 0.04 trace^2, clipped at 0); scale multiplies the result. Only pixels
-    inside ``region`` and the box (y0, y1, x0, x1) get a response; every other pixel of ``out`` is set to 0.
-    Borders are reflect-101, as OpenCV's Sobel and boxFilter. For uint8 input the tensor entries are exact
-    integers (below 2^24), so the result does not depend on the order of the sums.
+
+@numba.njit(**_JIT)
+def structure_response(gx, gy, kind, scale, region, box, out):
+    """Corner response of the 3x3 structure tensor (a, b; b, c) of (H, W) gradients gx, gy, f32 into (H, W) ``out``.
+
+    gx, gy: int16 or float32 3x3 Sobel gradients (sobel_gradients, or cv2.Sobel CV_16S of a uint8 image); kind:
+    MIN_EIGENVALUE ((a + c) - sqrt((a - c)^2 + 4 b^2) = 2 lambda_min, in f32 as OpenCV) or HARRIS (det - 0.04
+    trace^2, clipped at 0); scale multiplies the result. Only pixels inside ``region`` and the box (y0, y1, x0, x1)
+    get a response; it reads the gradients up to 1 px beyond the box (they need be valid nowhere else). Every other
+    pixel of ``out`` is set to 0. The 3x3 sums reflect-101 at the image border, as OpenCV's boxFilter. For
+    gradients of a uint8 image every tensor entry is an exact integer (below 2^24): no result depends on the order
+    of the sums.
     """
-    h, w = gray.shape
+    h, w = gx.shape
     y0, y1, x0, x1 = box
     scale = np.float32(scale)
-    out[:] = 0.0
-    grays = np.empty((3, w + 2), np.float32)       # ring of padded image rows
-    products = np.empty((3, 3, w + 2), np.float32)  # ring of padded product rows (slot, xx/xy/yy, x)
-    gray_tags = np.full(3, -1, np.int64)
-    product_tags = np.full(3, -1, np.int64)
-    sums = np.empty((3, w + 2), np.float32)          # vertical 3-row sums of the products
-    c0, c1 = max(x0 - 1, 0), min(x1 + 1, w)  # product columns the box needs
-    for y in range(y0, y1):
-        lo, hi = _row_inside(region, y, x0, x1)
+    sums = np.empty((3, w + 2), np.float32)  # vertical sums of xx, xy, yy; entry k is column lo - 1 + k
+    for y in range(h):
+        lo, hi = _row_inside(region, y, x0, x1) if y0 <= y < y1 else (0, 0)
         if lo >= hi:
+            out[y] = 0.0
             continue
-        p = products[_product_slot(gray, grays, gray_tags, products, product_tags, _reflect(y - 1, h), c0, c1)]
-        q = products[_product_slot(gray, grays, gray_tags, products, product_tags, y, c0, c1)]
-        r = products[_product_slot(gray, grays, gray_tags, products, product_tags, _reflect(y + 1, h), c0, c1)]
-        # loops run over views from index 0: numba then knows no index is negative and vectorises them
+        out[y, :lo] = 0.0
+        out[y, hi:] = 0.0
+        up, down = _reflect(y - 1, h), _reflect(y + 1, h)
+        c0, c1 = max(lo - 1, 0), min(hi + 1, w)  # the columns read; a column beyond the border is reflected below
+        p0, p1, p2 = gx[up, c0:c1], gx[y, c0:c1], gx[down, c0:c1]
+        q0, q1, q2 = gy[up, c0:c1], gy[y, c0:c1], gy[down, c0:c1]
+        k0, k1, n = c0 - lo + 1, c1 - lo + 1, hi - lo + 2
+        _vertical_sum(p0, p1, p2, p0, p1, p2, sums[0, k0:k1])
+        _vertical_sum(p0, p1, p2, q0, q1, q2, sums[1, k0:k1])
+        _vertical_sum(q0, q1, q2, q0, q1, q2, sums[2, k0:k1])
         for channel in range(3):
-            _add3(p[channel, lo:hi + 2], q[channel, lo:hi + 2], r[channel, lo:hi + 2], sums[channel, lo:hi + 2])
-        _corner_row(sums[0, lo:hi + 2], sums[1, lo:hi + 2], sums[2, lo:hi + 2], kind, scale, out[y, lo:hi])
-
-
-@numba.njit(**_JIT)
-def _add3(p, q, r, dst):
-    for x in range(dst.size):
-        dst[x] = p[x] + q[x] + r[x]
+            if lo == 0:
+                sums[channel, 0] = sums[channel, 2]
+            if hi == w:
+                sums[channel, n - 1] = sums[channel, n - 3]
+        _corner_row(sums[0, :n], sums[1, :n], sums[2, :n], kind, scale, out[y, lo:hi])
 
 
 @numba.njit(**_JIT)

@@ -11,8 +11,9 @@ Defaults (documented in the README): shi_tomasi teacher (cv2.cornerMinEigenVal's
 aggregated response, border 4 px. Deterministic for a given seed: the homographies depend on the
 seed and the image size only.
 
-This module is the CPU path: warped images are OpenCV uint8 warps, the built-in teachers' responses and the
-warps back are fused numba kernels (keypoint_kernels), bit-identical across runs, processes and thread counts.
+This module is the CPU path: warped images are OpenCV uint8 warps with OpenCV's integer Sobel gradients, the
+built-in teachers' responses and the warps back are fused numba kernels (keypoint_kernels); bit-identical across
+runs, processes and thread counts.
 keypoints_torch runs the same adaptation batched on a GPU for teachers with a torch response.
 
 A user with SuperPoint weights plugs a teacher in by name (``register_teacher``) or by import path
@@ -90,6 +91,25 @@ class KeypointConfig:
 
 
 # ----------------------------------------------------------------------------- teachers
+def _uint8_sobel(gray: np.ndarray, gx: np.ndarray, gy: np.ndarray) -> None:
+    """3x3 Sobel gradients of a uint8 (H, W) image into int16 (H, W) gx, gy (exact integers, reflect-101 at the
+    image border; a view's outermost pixel ring reads the pixels beyond the view)."""
+    cv2.Sobel(gray, cv2.CV_16S, 1, 0, dst=gx, ksize=3, borderType=cv2.BORDER_REFLECT_101)
+    cv2.Sobel(gray, cv2.CV_16S, 0, 1, dst=gy, ksize=3, borderType=cv2.BORDER_REFLECT_101)
+
+
+def sobel_gradients(gray: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(gx, gy) 3x3 Sobel gradients of an (H, W) image, reflect-101: int16 for uint8 (OpenCV, exact), else f32
+    (keypoint_kernels.sobel_gradients, one fixed order of operations)."""
+    if gray.dtype == np.uint8:
+        gx, gy = np.empty(gray.shape, np.int16), np.empty(gray.shape, np.int16)
+        _uint8_sobel(gray, gx, gy)
+    else:
+        gx, gy = np.empty(gray.shape, np.float32), np.empty(gray.shape, np.float32)
+        kernels.sobel_gradients(gray, gx, gy)
+    return gx, gy
+
+
 class StructureTensorTeacher:
     """Corner response of the 3x3 structure tensor (a, b; b, c) of 3x3 Sobel gradients, reflect-101 borders.
 
@@ -110,10 +130,14 @@ class StructureTensorTeacher:
         if min(gray.shape) < 2:
             out[:] = 0.0
             return out
-        scale = self.scale / 255.0 ** self.power if gray.dtype == np.uint8 else self.scale
-        kernels.structure_response(gray, self.kind, scale, _WHOLE_IMAGE, np.array([0, gray.shape[0], 0, gray.shape[1]]),
-                                   out)
+        gx, gy = sobel_gradients(gray)
+        kernels.structure_response(gx, gy, self.kind, self.scale_for(gray.dtype), _WHOLE_IMAGE,
+                                   np.array([0, gray.shape[0], 0, gray.shape[1]]), out)
         return out
+
+    def scale_for(self, dtype: np.dtype) -> float:
+        """The factor on the raw tensor response of an image of this dtype (uint8 is read as gray / 255)."""
+        return self.scale / 255.0 ** self.power if dtype == np.uint8 else self.scale
 
     def response_torch(self, gray: torch.Tensor) -> torch.Tensor:
         """(B, 1, H, W) float tensor in [0, 1] -> (B, 1, H, W) response, on gray's device and in its dtype."""
@@ -308,15 +332,18 @@ def aggregate_response(gray: np.ndarray, teacher: KeypointTeacher, config: Keypo
     total = np.array(teacher.response(gray if fused else gray / np.float32(255.0)), np.float32)
     warped = np.zeros_like(gray)
     response = np.empty_like(total)
+    if fused:
+        gx, gy = np.empty((h, w), np.int16), np.empty((h, w), np.int16)
+        scale = teacher.scale_for(gray.dtype)
     for H, seen, box, span in zip(warps.homographies[1:], warps.seen, warps.boxes, warps.spans):
         if fused:
-            # the response of the box reads the image up to 2 px beyond it; the rest of `warped` is not read
+            # the response of the box reads gradients 1 px and pixels 2 px beyond it; the rest is not read
             y0, y1, x0, x1 = max(box[0] - 2, 0), min(box[1] + 2, h), max(box[2] - 2, 0), min(box[3] + 2, w)
             shift = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]])
             cv2.warpPerspective(gray, shift @ H, (x1 - x0, y1 - y0), dst=warped[y0:y1, x0:x1],
                                 flags=cv2.INTER_LINEAR, borderValue=0)
-            kernels.structure_response(warped, teacher.kind, teacher.scale / 255.0 ** teacher.power, seen, box,
-                                       response)
+            _uint8_sobel(warped[y0:y1, x0:x1], gx[y0:y1, x0:x1], gy[y0:y1, x0:x1])
+            kernels.structure_response(gx, gy, teacher.kind, scale, seen, box, response)
         else:
             cv2.warpPerspective(gray, H, (w, h), dst=warped, flags=cv2.INTER_LINEAR, borderValue=0)
             response[:] = teacher.response(warped / np.float32(255.0))

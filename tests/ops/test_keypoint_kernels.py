@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from labelgen.ops import keypoint_kernels as kk
-from labelgen.ops.keypoints import KeypointConfig, _polygon_region, adaptation
+from labelgen.ops.keypoints import KeypointConfig, _polygon_region, adaptation, sobel_gradients
 
 WHOLE = np.zeros((0, 3))
 
@@ -18,8 +18,30 @@ def full_box(gray):
 
 def response(gray, kind, scale=1.0, region=WHOLE, box=None):
     out = np.full(gray.shape, np.nan, np.float32)
-    kk.structure_response(gray, kind, scale, region, full_box(gray) if box is None else np.asarray(box), out)
+    kk.structure_response(*sobel_gradients(gray), kind, scale, region, full_box(gray) if box is None else np.asarray(box),
+                          out)
     return out
+
+
+def test_sobel_gradients_are_opencvs_and_exact_for_uint8():
+    gray = random_gray()
+    gx, gy = np.empty(gray.shape, np.float32), np.empty(gray.shape, np.float32)
+    kk.sobel_gradients(gray, gx, gy)  # the f32 kernel on uint8 input: exact integers
+    for ours, dx, dy in ((gx, 1, 0), (gy, 0, 1)):
+        np.testing.assert_array_equal(ours, cv2.Sobel(gray, cv2.CV_16S, dx, dy, ksize=3))
+    fx, fy = sobel_gradients(gray.astype(np.float32) / 255.0)
+    np.testing.assert_allclose(fx, cv2.Sobel(gray.astype(np.float32) / 255.0, cv2.CV_32F, 1, 0), atol=1e-5)
+    np.testing.assert_allclose(fy, cv2.Sobel(gray.astype(np.float32) / 255.0, cv2.CV_32F, 0, 1), atol=1e-5)
+
+
+def test_int16_and_float_gradients_of_a_uint8_image_give_the_same_bits():
+    gray = random_gray()
+    gx, gy = np.empty(gray.shape, np.float32), np.empty(gray.shape, np.float32)
+    kk.sobel_gradients(gray, gx, gy)
+    for kind in (kk.MIN_EIGENVALUE, kk.HARRIS):
+        from_float = np.empty(gray.shape, np.float32)
+        kk.structure_response(gx, gy, kind, 1.0, WHOLE, full_box(gray), from_float)
+        np.testing.assert_array_equal(response(gray, kind), from_float)
 
 
 @pytest.mark.parametrize("dtype", [np.uint8, np.float32])
