@@ -161,16 +161,6 @@ def zero_outside(array, region):
 
 
 @numba.njit(**_JIT)
-def inside_mask(region, h, w):
-    """(H, W) f32: 1 inside ``region``, 0 outside."""
-    mask = np.zeros((h, w), np.float32)
-    for y in range(h):
-        lo, hi = _row_inside(region, y, 0, w)
-        mask[y, lo:hi] = 1.0
-    return mask
-
-
-@numba.njit(**_JIT)
 def _sample_positions(H, y, lo, n, ww, wh, index, ax, ay):
     """Bilinear sample positions of the n pixels lo, lo + 1, ... of row y under H, clamped to the
     (wh, ww) image: flat index of the top-left neighbour and the two weights. In f32 with one division
@@ -228,6 +218,83 @@ def add_warped_back(warped, H, span, total, tile_rows=16, tile_cols=64):
                 if lo < hi:
                     _sample_positions(H, top + r, lo, hi - lo, ww, wh, index, ax, ay)
                     _add_samples(flat, ww, index, ax, ay, hi - lo, out, (top + r) * w + lo)
+
+
+@numba.njit(**_JIT)
+def _moved(region, margin):
+    """The half-planes of ``region`` moved inwards by ``margin`` px in Chebyshev distance (outwards if negative)."""
+    moved = region.copy()
+    for k in range(region.shape[0]):
+        moved[k, 2] -= margin * (abs(region[k, 0]) + abs(region[k, 1]))
+    return moved
+
+
+@numba.njit(**_JIT)
+def _row_under(region, H, y, lo, hi):
+    """(x0, x1) f64, the x range within [lo, hi - 1] of row y whose unclamped positions H @ (x, y, 1) satisfy every
+    half-plane of ``region`` (x0 > x1 when none), for an H whose denominator is positive over the row."""
+    x0, x1 = float(lo), float(hi - 1)
+    bx, by, bw = H[0, 1] * y + H[0, 2], H[1, 1] * y + H[1, 2], H[2, 1] * y + H[2, 2]
+    for k in range(region.shape[0]):
+        a, b, c = region[k, 0], region[k, 1], region[k, 2]
+        slope = a * H[0, 0] + b * H[1, 0] + c * H[2, 0]  # the half-plane times the denominator, linear in x
+        offset = a * bx + b * by + c * bw
+        if slope > 0.0:
+            x0 = max(x0, -offset / slope)
+        elif slope < 0.0:
+            x1 = min(x1, -offset / slope)
+        elif offset < 0.0:
+            return 1.0, 0.0
+    return x0, x1
+
+
+@numba.njit(**_JIT)
+def add_coverage(seen, H, span, total):
+    """total[y, x] += bilinear(mask, H @ (x, y, 1)) over the pixels of ``span``, in place, where mask (the size of
+    total) is 1 inside the region ``seen`` and 0 outside: bit for bit what add_warped_back of that mask adds.
+
+    Only pixels whose sample is near the edge of ``seen`` are sampled. Deeper inside than 1.5 px (Chebyshev, in
+    the frame H maps to) all four neighbours are 1, so the sample is exactly 1.0; farther outside than 1.5 px it
+    is exactly 0. Both ranges of a row come from the half-planes in f64, a pixel narrower than they are.
+    """
+    h, w = total.shape
+    mask_lo, mask_hi = np.empty(h, np.int64), np.empty(h, np.int64)
+    for j in range(h):
+        mask_lo[j], mask_hi[j] = _row_inside(seen, j, 0, w)
+    inner, outer = _moved(seen, 1.5), _moved(seen, -1.5)
+    index = np.empty(w, np.int32)
+    ax = np.empty(w, np.float32)
+    ay = np.empty(w, np.float32)
+    for y in range(h):
+        lo, hi = _row_span(span, y, 0, w)
+        if lo >= hi:
+            continue
+        row = total[y]
+        sure, near = (lo, lo), (lo, hi)
+        if H[2, 0] * lo + H[2, 1] * y + H[2, 2] > 0.0 and H[2, 0] * (hi - 1) + H[2, 1] * y + H[2, 2] > 0.0:
+            x0, x1 = _row_under(inner, H, y, lo, hi)
+            sure = (min(max(math.ceil(x0) + 1, lo), hi), min(max(math.floor(x1), lo), hi))
+            x0, x1 = _row_under(outer, H, y, lo, hi)
+            near = (min(max(math.floor(x0) - 1, lo), hi), min(max(math.ceil(x1) + 2, lo), hi))
+        if sure[0] < sure[1]:
+            for x in range(sure[0], sure[1]):
+                row[x] += np.float32(1.0)
+            segments = ((near[0], sure[0]), (sure[1], near[1]))
+        else:
+            segments = ((near[0], near[1]), (near[1], near[1]))
+        for start, stop in segments:
+            if start >= stop:
+                continue
+            _sample_positions(H, y, start, stop - start, w, h, index, ax, ay)
+            for t in range(stop - start):
+                i, j = index[t] % w, index[t] // w
+                top_left = np.float32(mask_lo[j] <= i < mask_hi[j])
+                top_right = np.float32(mask_lo[j] <= i + 1 < mask_hi[j])
+                bottom_left = np.float32(mask_lo[j + 1] <= i < mask_hi[j + 1])
+                bottom_right = np.float32(mask_lo[j + 1] <= i + 1 < mask_hi[j + 1])
+                upper = top_left + ax[t] * (top_right - top_left)
+                lower = bottom_left + ax[t] * (bottom_right - bottom_left)
+                row[start + t] += upper + ay[t] * (lower - upper)
 
 
 @numba.njit(**_JIT)

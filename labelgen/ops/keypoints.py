@@ -317,8 +317,8 @@ def coverage_weight(config: KeypointConfig, hw: tuple[int, int]) -> np.ndarray:
     warps = adaptation(config, hw)
     count = np.ones(hw, np.float32)
     for H, seen, span in zip(warps.homographies[1:], warps.seen, warps.spans):
-        kernels.add_warped_back(kernels.inside_mask(seen, *hw), H, span, count)
-    return (1.0 / count).astype(np.float32)
+        kernels.add_coverage(seen, H, span, count)
+    return np.divide(np.float32(1.0), count, out=count)
 
 
 # ----------------------------------------------------------------------------- stage

@@ -12,6 +12,15 @@ def random_gray(h=37, w=53, seed=0):
     return (np.random.default_rng(seed).random((h, w)) * 255).astype(np.uint8)
 
 
+def inside_mask(region, h, w):
+    """(H, W) f32: 1 inside ``region``, 0 outside."""
+    mask = np.zeros((h, w), np.float32)
+    for y in range(h):
+        lo, hi = kk._row_inside(region, y, 0, w)
+        mask[y, lo:hi] = 1.0
+    return mask
+
+
 def full_box(gray):
     return np.array([0, gray.shape[0], 0, gray.shape[1]])
 
@@ -64,7 +73,7 @@ def test_region_and_box_limit_the_response_and_zero_the_rest():
     full = response(gray, kk.MIN_EIGENVALUE)
     limited = response(gray, kk.MIN_EIGENVALUE, region=region, box=box)
     expected = np.zeros_like(full)
-    inside = kk.inside_mask(region, *gray.shape).astype(bool)
+    inside = inside_mask(region, *gray.shape).astype(bool)
     inside[:box[0]], inside[box[1]:], inside[:, :box[2]], inside[:, box[3]:] = False, False, False, False
     expected[inside] = full[inside]
     np.testing.assert_array_equal(limited, expected)
@@ -73,10 +82,10 @@ def test_region_and_box_limit_the_response_and_zero_the_rest():
 
 def test_polygon_region_erodes_in_chebyshev_distance():
     square = np.array([[10.0, 10.0], [30.0, 10.0], [30.0, 30.0], [10.0, 30.0]])
-    mask = kk.inside_mask(_polygon_region(square, 3.0), 40, 40)
+    mask = inside_mask(_polygon_region(square, 3.0), 40, 40)
     ys, xs = np.nonzero(mask)
     assert (xs.min(), xs.max(), ys.min(), ys.max()) == (13, 27, 13, 27)
-    grown = kk.inside_mask(_polygon_region(square[::-1], -1.0), 40, 40)  # either orientation
+    grown = inside_mask(_polygon_region(square[::-1], -1.0), 40, 40)  # either orientation
     assert grown.sum() == 23 * 23
     mask[ys, xs] = 0
     kk.zero_outside(mask, WHOLE)  # nothing to zero: the whole image is inside
@@ -136,3 +145,17 @@ def test_local_maxima_and_greedy_nms():
     order = np.argsort(-response[ys, xs], kind="stable")
     assert list(kk.greedy_nms(ys, xs, order, 6, 8, 1, 0)) == [0, 2]
     assert list(kk.greedy_nms(ys, xs, order, 6, 8, 1, 1)) == [0]
+
+
+@pytest.mark.parametrize("config", [KeypointConfig(num_homographies=9, seed=4),
+                                    KeypointConfig(num_homographies=9, seed=1, max_perspective=0.3,
+                                                   max_rotation_deg=80.0, scale_range=(0.4, 2.5))])
+@pytest.mark.parametrize("hw", [(61, 83), (120, 90), (7, 300)])
+def test_add_coverage_is_the_warped_back_mask_bit_for_bit(config, hw):
+    warps = adaptation(config, hw)
+    for H, seen, span in zip(warps.homographies[1:], warps.seen, warps.spans):
+        start = 1.0 + np.random.default_rng(0).random(hw).astype(np.float32)
+        dense, fast = start.copy(), start.copy()
+        kk.add_warped_back(inside_mask(seen, *hw), H, span, dense)
+        kk.add_coverage(seen, H, span, fast)
+        np.testing.assert_array_equal(fast, dense)
