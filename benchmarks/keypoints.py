@@ -2,10 +2,12 @@
 
 Run: python benchmarks/keypoints.py [--homographies 16] [--repeats 3] [--baseline REV] [--no-torch] [--size 1600]
 (--size: the long side, 4:3; 1024 is the shipped recipes' stored grid). Prints ms/image, wall and CPU (process time = worker time), for
-  - the CPU path (labelgen.ops.keypoints.detect_keypoints),
+  - the CPU path (labelgen.ops.keypoints.detect_keypoints), on an image of a size seen before (its homographies
+    and coverage cached) and of a new size (native MegaDepth sizes mostly differ: 1600x1063, 1600x1066, ...),
   - the torch path on the CPU (labelgen.ops.keypoints_torch; on a GPU it is benchmarks/gpu_stages.py),
-  - with --baseline REV: labelgen/ops/keypoints.py as of git revision REV (e.g. the OpenCV-only path before the
-    fused kernels, 07a6db1), loaded from git for comparison only,
+  - with --baseline REV: labelgen/ops/keypoints.py (and keypoint_kernels.py where REV has it) as of git revision
+    REV (e.g. 07a6db1, the OpenCV-only path before the fused kernels), loaded from git for comparison only, timed
+    in turns with the CPU path,
 and how many of the CPU path's keypoints each other path finds within 1 px (both ways).
 The image is a demo view (labelgen.demo, rendered boxes with cell texture) written as JPEG and read back.
 """
@@ -24,6 +26,7 @@ import numpy as np
 import torch
 
 from labelgen.demo.synthetic import make_demo_dataset
+from labelgen.ops import keypoints
 from labelgen.ops.keypoints import KeypointConfig, detect_keypoints
 from labelgen.ops.keypoints_torch import detect_keypoints_batch
 
@@ -39,27 +42,54 @@ def demo_image(size=(1200, 1600)) -> np.ndarray:
 
 def baseline_module(revision: str, folder: Path):
     """labelgen/ops/keypoints.py at a git revision, written to ``folder`` and imported as a sibling of
-    labelgen.ops.keypoints (its relative imports resolve against labelgen.ops)."""
-    path = folder / "keypoints_baseline.py"
-    path.write_text(subprocess.run(["git", "show", f"{revision}:labelgen/ops/keypoints.py"], cwd=REPO, check=True,
-                                   capture_output=True, text=True).stdout)
-    spec = importlib.util.spec_from_file_location("labelgen.ops.keypoints_baseline", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up while it runs
-    spec.loader.exec_module(module)
-    return module
+    labelgen.ops.keypoints (its relative imports resolve against labelgen.ops), with that revision's
+    keypoint_kernels.py where it has one."""
+    def source(name: str) -> str | None:
+        shown = subprocess.run(["git", "show", f"{revision}:labelgen/ops/{name}.py"], cwd=REPO, check=False,
+                               capture_output=True, text=True)
+        return shown.stdout if shown.returncode == 0 else None
+
+    def load(name: str, text: str):
+        path = folder / f"{name}_baseline.py"
+        path.write_text(text)
+        spec = importlib.util.spec_from_file_location(f"labelgen.ops.{name}_baseline", path)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[spec.name] = module  # dataclasses look their module up while it runs
+        spec.loader.exec_module(module)
+        return module
+
+    text = source("keypoints")
+    if text is None:
+        raise SystemExit(f"{revision} has no labelgen/ops/keypoints.py")
+    kernels = source("keypoint_kernels")
+    if kernels is not None:
+        load("keypoint_kernels", kernels)
+        text = text.replace("from . import keypoint_kernels as kernels",
+                            "from . import keypoint_kernels_baseline as kernels")
+    return load("keypoints", text)
 
 
-def timed(fn, repeats: int) -> tuple[float, float, object]:
-    """(wall ms, CPU ms) per call, best of ``repeats`` after one warm-up call, and the last result."""
-    result = fn()
-    walls, cpus = [], []
+def timed(fns: dict, repeats: int) -> dict:
+    """name -> (wall ms, CPU ms, last result) per call of each function, best of ``repeats`` after one warm-up
+    call each; the functions take turns, so load from elsewhere on the machine falls on all of them alike."""
+    results = {name: fn() for name, fn in fns.items()}
+    walls, cpus = {name: [] for name in fns}, {name: [] for name in fns}
     for _ in range(repeats):
-        wall, cpu = time.perf_counter(), time.process_time()
-        result = fn()
-        walls.append(time.perf_counter() - wall)
-        cpus.append(time.process_time() - cpu)
-    return min(walls) * 1e3, min(cpus) * 1e3, result
+        for name, fn in fns.items():
+            wall, cpu = time.perf_counter(), time.process_time()
+            results[name] = fn()
+            walls[name].append(time.perf_counter() - wall)
+            cpus[name].append(time.process_time() - cpu)
+    return {name: (min(walls[name]) * 1e3, min(cpus[name]) * 1e3, results[name]) for name in fns}
+
+
+def new_size(detect):
+    """``detect`` on an image of a size not seen before: the per-size caches emptied first."""
+    def call():
+        keypoints.adaptation.cache_clear()
+        keypoints.coverage_weight.cache_clear()
+        return detect()
+    return call
 
 
 def match_rates(a: np.ndarray, b: np.ndarray, tolerance: float = 1.0) -> tuple[float, float]:
@@ -81,23 +111,28 @@ def main():
     config = KeypointConfig(num_homographies=args.homographies)
     print(f"{image.shape[1]}x{image.shape[0]} demo image, {args.homographies} homographies, 1 thread, "
           f"best of {args.repeats}")
-    wall, cpu, (xy, _) = timed(lambda: detect_keypoints(image, config), args.repeats)
-    print(f"  CPU path (fused numba)        {wall:7.1f} ms wall {cpu:7.1f} ms CPU   {len(xy)} keypoints")
-    rows = []
+    fns = {"CPU path": lambda: detect_keypoints(image, config),
+           "CPU path, new image size": new_size(lambda: detect_keypoints(image, config))}
     if args.baseline:
         with tempfile.TemporaryDirectory() as folder:
             old = baseline_module(args.baseline, Path(folder))
         old_config = old.KeypointConfig(num_homographies=args.homographies)
-        rows.append((f"baseline {args.baseline}", *timed(lambda: old.detect_keypoints(image, old_config),
-                                                         args.repeats)))
+        fns[f"baseline {args.baseline}"] = lambda: old.detect_keypoints(image, old_config)
+        if hasattr(old, "coverage_weight"):
+            def old_new_size():
+                old.adaptation.cache_clear()
+                old.coverage_weight.cache_clear()
+                return old.detect_keypoints(image, old_config)
+            fns[f"baseline {args.baseline}, new image size"] = old_new_size
     if not args.no_torch:
-        rows.append(("torch path on the CPU", *timed(lambda: detect_keypoints_batch([image], config, "cpu")[0],
-                                                     max(1, args.repeats // 2))))
-    for name, other_wall, other_cpu, (other_xy, _) in rows:
+        fns["torch path on the CPU"] = lambda: detect_keypoints_batch([image], config, "cpu")[0]
+    rows = timed(fns, args.repeats)
+    wall, cpu, (xy, _) = rows.pop("CPU path")
+    print(f"  {'CPU path (fused numba)':40s} {wall:7.1f} ms wall {cpu:7.1f} ms CPU   {len(xy)} keypoints")
+    for name, (other_wall, other_cpu, (other_xy, _)) in rows.items():
         to_other, from_other = match_rates(xy, other_xy)
-        print(f"  {name:29s} {other_wall:7.1f} ms wall {other_cpu:7.1f} ms CPU   = {other_cpu / cpu:.2f}x the CPU "
+        print(f"  {name:40s} {other_wall:7.1f} ms wall {other_cpu:7.1f} ms CPU   = {other_cpu / cpu:.2f}x the CPU "
               f"path's CPU time; its keypoints within 1 px: {to_other:.3f} / {from_other:.3f} (both ways)")
-
 
 if __name__ == "__main__":
     main()
