@@ -7,31 +7,37 @@ import sys
 
 from .errors import LabelgenError
 
-# module path of each subcommand group; each module defines register(subparsers) that adds its
-# parser(s) and sets `func` (args -> exit code) as the default.
-COMMAND_MODULES = (
-    "labelgen.engine.cli",
-    "labelgen.taxonomy.cli",
-    "labelgen.train.cli",
-    "labelgen.io.index_cli",
-    "labelgen.report.cli",
-    "labelgen.eval.cli",
-)
+# module of each subcommand group -> the command words it registers: each module defines register(subparsers)
+# that adds those parsers and sets `func` (args -> exit code) as their default. `labelgen WORD ...` imports
+# only WORD's module: the others pull in numpy, OpenCV and h5py (~0.3 s), and `labelgen run` starts its worker
+# processes' imports as early as it can (engine/cli.py).
+COMMAND_MODULES = {
+    "labelgen.engine.cli": ("run", "verify", "inspect"),
+    "labelgen.taxonomy.cli": ("taxonomy",),
+    "labelgen.train.cli": ("train", "export-features"),
+    "labelgen.io.index_cli": ("index",),
+    "labelgen.report.cli": ("preview", "report"),
+    "labelgen.eval.cli": ("eval",),
+}
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The `labelgen` parser; given a command word, with only the subcommands of its module (all otherwise)."""
     from ._version import __version__
 
     parser = argparse.ArgumentParser(prog="labelgen", description="GESS pseudo-labels: index, run, verify, train.")
     parser.add_argument("--version", action="version", version=f"labelgen {__version__}")
     subparsers = parser.add_subparsers(dest="command", required=True)
-    for module_name in COMMAND_MODULES:
+    modules = [name for name, words in COMMAND_MODULES.items() if command in words] or list(COMMAND_MODULES)
+    for module_name in modules:
         importlib.import_module(module_name).register(subparsers)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else argv
+    # the command word comes first: the top-level parser takes no option with a value (-h before it: all)
+    parser = build_parser(argv[0] if argv else None)
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)

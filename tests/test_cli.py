@@ -34,3 +34,35 @@ def test_a_genuine_bug_still_raises(command):
     command(ZeroDivisionError("a bug"))
     with pytest.raises(ZeroDivisionError):
         cli.main(["inspect", "out"])
+
+
+def _commands(parser) -> set[str]:
+    import argparse
+
+    action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return set(action.choices)
+
+
+def test_each_module_registers_the_words_it_is_listed_with():
+    for words in cli.COMMAND_MODULES.values():
+        for word in words:
+            assert _commands(cli.build_parser(word)) == set(words)
+    every = {word for words in cli.COMMAND_MODULES.values() for word in words}
+    assert _commands(cli.build_parser()) == _commands(cli.build_parser("no-such-command")) == every
+
+
+def test_a_command_imports_its_module_only(tmp_path):
+    import subprocess
+    import sys
+
+    code = ("import sys; from labelgen.cli import build_parser; build_parser('run'); "
+            "print(sorted(m for m in ('numpy', 'cv2', 'h5py', 'numba', 'distributed', 'labelgen.taxonomy.cli', "
+            "'labelgen.io.index_cli') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=tmp_path)
+    assert out.stdout.strip() == "[]"
+
+
+def test_options_before_the_command_see_every_command(capsys):
+    with pytest.raises(SystemExit):
+        cli.main(["--help"])
+    assert "export-features" in capsys.readouterr().out
