@@ -30,14 +30,19 @@ def _run_overrides(args) -> dict:
 
 
 def _cmd_run(args) -> int:
-    from .config import load_run_config
+    from .engine_config import peek_engine
     from .scheduler import prestart_workers
 
     recipe = Path(args.pipeline)
     if not recipe.is_file():
         raise ConfigError("no such recipe file", path=recipe, hint="see pipelines/*.yaml")
-    config = load_run_config(recipe, args.set, extra=_run_overrides(args))
-    prestart_workers(config.engine)  # worker imports overlap everything up to the cluster's start
+    extra = _run_overrides(args)
+    engine = peek_engine(recipe, args.set, extra)
+    if engine is not None:  # first: the workers' ~1 s of imports overlaps everything up to the cluster's start
+        prestart_workers(engine)
+    from .config import load_run_config
+
+    config = load_run_config(recipe, args.set, extra=extra)
     from .run import run
 
     result = run(config, args.out, overwrite=args.overwrite, progress=not args.no_progress,

@@ -4,7 +4,6 @@ from __future__ import annotations
 import hashlib
 import json
 from dataclasses import dataclass, field
-from typing import Literal
 
 from ..config import load_structured, to_plain
 from ..errors import ConfigError
@@ -14,8 +13,7 @@ from ..io.megadepth import MegaDepthInput
 from ..ops.keypoints import KeypointConfig
 from ..shards.schema import Compression
 from ..spec import LabelSpec
-
-SCHEDULERS = ("threads", "processes")
+from .engine_config import SCHEDULERS, EngineConfig
 
 
 @dataclass(frozen=True)
@@ -29,38 +27,6 @@ class OutputConfig:
 @dataclass(frozen=True)
 class SemanticsConfig:
     tables: list[str] = field(default_factory=list)   # user taxonomy CSVs, override the packaged tables
-
-
-@dataclass(frozen=True)
-class ClusterConfig:
-    """dask-jobqueue SLURMCluster settings (engine.cluster.kind: slurm)."""
-
-    kind: Literal["slurm"] | None = None
-    queue: str | None = None
-    account: str | None = None
-    cores: int = 8
-    processes: int = 1                  # dask workers per job; 1 per GPU on GPU nodes
-    memory: str = "32GB"
-    walltime: str = "04:00:00"
-    gpus_per_job: int = 0               # adds --gres=gpu:N and a GPU=N worker resource
-    minimum_jobs: int = 1
-    maximum_jobs: int = 8
-    lifetime: str | None = None         # worker --lifetime; null = 90 % of walltime (retire before SLURM kills it)
-    lifetime_stagger: str | None = "5m"
-    job_extra_directives: list[str] = field(default_factory=list)
-    local_directory: str | None = None
-    config_file: str | None = None      # YAML with more SLURMCluster keywords (--cluster-config)
-
-
-@dataclass(frozen=True)
-class EngineConfig:
-    scheduler: str = "processes"        # threads | processes | tcp://HOST:PORT
-    workers: int = 2
-    device: str = "auto"                # auto | cpu | cuda
-    batch_size: int = 8                 # samples labelled together (GPU batches)
-    retries: int = 2                    # resubmissions of a shard whose worker died
-    limit: int | None = None            # first N samples only
-    cluster: ClusterConfig = field(default_factory=ClusterConfig)
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,7 @@ import re
 from ..config import read_yaml
 from ..device import resolve_device
 from ..errors import ConfigError
-from .config import ClusterConfig, EngineConfig
+from .engine_config import ClusterConfig, EngineConfig
 
 log = logging.getLogger("labelgen.engine")
 GPU_RESOURCE = "GPU"
