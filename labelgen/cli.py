@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import argparse
+import atexit
+import gc
 import importlib
 import sys
 
@@ -34,7 +36,16 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+def _skip_the_last_collection() -> None:
+    """At exit, leave what is still loaded (dask, numpy, OpenCV: some 10^5 objects) out of the interpreter's
+    last garbage collection, ~0.1 s after a command's last line. Registered before the libraries' own exit
+    handlers, so it runs after them; once per process however often main() runs (tests)."""
+    atexit.unregister(gc.freeze)
+    atexit.register(gc.freeze)
+
+
 def main(argv: list[str] | None = None) -> int:
+    _skip_the_last_collection()
     argv = sys.argv[1:] if argv is None else argv
     # the command word comes first: the top-level parser takes no option with a value (-h before it: all)
     parser = build_parser(argv[0] if argv else None)

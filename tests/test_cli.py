@@ -66,3 +66,15 @@ def test_options_before_the_command_see_every_command(capsys):
     with pytest.raises(SystemExit):
         cli.main(["--help"])
     assert "export-features" in capsys.readouterr().out
+
+
+def test_at_exit_what_is_still_loaded_is_left_out_of_the_last_collection(tmp_path):
+    import subprocess
+    import sys
+
+    # registered before main(): runs after main's handler
+    code = ("import atexit, gc, os; atexit.register(lambda: os.write(1, str(gc.get_freeze_count() > 0).encode()))\n"
+            "from labelgen.cli import main\n"
+            "assert gc.get_freeze_count() == 0 and main(['inspect', 'no-such-out']) == main(['inspect', 'x']) == 2")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=tmp_path)
+    assert out.stdout == "True"
