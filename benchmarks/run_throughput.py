@@ -227,6 +227,8 @@ def summarise(rows: list[dict]) -> None:
     if "baseline_command_s" in rows[0]:
         print(f"whole command, baseline / this checkout: "
               f"{spread([r['baseline_command_s'] / r['command_s'] for r in rows], 2)}")
+        print(f"baseline's fixed cost (s): {spread([r['baseline_fixed_s'] for r in rows], 2)}; first line (s): "
+              f"{spread([r['baseline_first_line_s'] for r in rows], 2)}")
 
 
 def main():
@@ -262,9 +264,13 @@ def main():
                 rows.append(report_repeat(repeat, n, floor, script, run))
                 if args.baseline:
                     baseline = labelgen_run(root, work / "baseline", args, repo=args.baseline.resolve())
-                    rows[-1]["baseline_command_s"] = baseline["command_s"]
+                    fixed = baseline["command_s"] - baseline["timings"]["labelling_s"]
+                    rows[-1].update(baseline_command_s=baseline["command_s"], baseline_fixed_s=fixed,
+                                    baseline_first_line_s=baseline["first_line"][0])
                     print(f"  baseline {args.baseline}: command {baseline['command_s']:.2f} s "
-                          f"({baseline['command_s'] / run['command_s']:.2f}x this checkout's)")
+                          f"({baseline['command_s'] / run['command_s']:.2f}x this checkout's) = labelling "
+                          f"{baseline['timings']['labelling_s']:.2f} s + fixed {fixed:.2f} s; first line after "
+                          f"{baseline['first_line'][0]:.2f} s")
         summarise(rows)
         print(json.dumps(rows))
     finally:
