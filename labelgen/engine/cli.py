@@ -32,6 +32,7 @@ def _run_overrides(args) -> dict:
 def _cmd_run(args) -> int:
     from .engine_config import peek_engine
     from .scheduler import prestart_workers
+    from .startup import loading_for_good
 
     recipe = Path(args.pipeline)
     if not recipe.is_file():
@@ -40,11 +41,11 @@ def _cmd_run(args) -> int:
     engine = peek_engine(recipe, args.set, extra)
     if engine is not None:  # first: the workers' ~1 s of imports overlaps everything up to the cluster's start
         prestart_workers(engine)
-    from .config import load_run_config
+    with loading_for_good():  # the recipe's classes import the label stages (~0.5 s): ~40 ms less
+        from .config import load_run_config
 
-    config = load_run_config(recipe, args.set, extra=extra)
-    from .run import run
-
+        config = load_run_config(recipe, args.set, extra=extra)
+        from .run import run
     result = run(config, args.out, overwrite=args.overwrite, progress=not args.no_progress,
                  on_start=lambda plan: print(plan.line(), flush=True))
     report, timings = result.report, result.report["timings"]

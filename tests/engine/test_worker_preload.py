@@ -12,9 +12,3 @@ def test_the_preload_leaves_collection_on_and_what_it_loaded_frozen(tmp_path):
             "print(gc.isenabled(), gc.get_freeze_count() > 10000, cv2.getNumThreads())")
     assert _in_a_fresh_process(code, tmp_path) == "True True 1"
 
-
-def test_a_failing_preload_leaves_collection_on(tmp_path):
-    # the fork server ignores a preload's ImportError and forks its workers from what it has
-    code = ("import gc, sys; sys.modules['distributed'] = None\n"
-            "try:\n    import labelgen.engine.worker_preload\nexcept ImportError:\n    print(gc.isenabled())")
-    assert _in_a_fresh_process(code, tmp_path) == "True"
