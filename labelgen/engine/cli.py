@@ -30,16 +30,22 @@ def _run_overrides(args) -> dict:
 
 
 def _cmd_run(args) -> int:
-    from .config import load_run_config
+    from .engine_config import peek_engine
     from .scheduler import prestart_workers
+    from .startup import loading_for_good
 
     recipe = Path(args.pipeline)
     if not recipe.is_file():
         raise ConfigError("no such recipe file", path=recipe, hint="see pipelines/*.yaml")
-    config = load_run_config(recipe, args.set, extra=_run_overrides(args))
-    prestart_workers(config.engine)  # worker imports overlap everything up to the cluster's start
-    from .run import run
+    extra = _run_overrides(args)
+    engine = peek_engine(recipe, args.set, extra)
+    if engine is not None:  # first: the workers' ~1 s of imports overlaps everything up to the cluster's start
+        prestart_workers(engine)
+    with loading_for_good():  # the recipe's classes import the label stages (~0.5 s): ~40 ms less
+        from .config import load_run_config
 
+        config = load_run_config(recipe, args.set, extra=extra)
+        from .run import run
     result = run(config, args.out, overwrite=args.overwrite, progress=not args.no_progress,
                  on_start=lambda plan: print(plan.line(), flush=True))
     report, timings = result.report, result.report["timings"]
