@@ -1,8 +1,9 @@
 """`labelgen run` at native size next to the floor and a plain researcher script, same data, same run.
 
-Run: python benchmarks/run_throughput.py [--images 16] [--repeats 2] [--shard-size 64] [--keypoints]
+Run: python benchmarks/run_throughput.py [--images 16] [--repeats 2] [--shard-size 64] [--keypoints] [--varied-sizes]
 Builds a MegaDepth-layout tree (labelgen.demo: jpg + h5 `depth` + LoFTR-style scene_info with K), half
-1600x1194 and half 1242x827 views, then times, per repeat:
+1600x1194 and half 1242x827 views (--varied-sizes: a scene of two views per size, each scene's a few pixels
+shorter than the last of its kind, as undistorted MegaDepth images mostly differ), then times, per repeat:
   - floor: decode jpg + h5 depth and compute the spec labels with OpenCV/numpy in 2 warm processes,
     nothing written (its labels are checked against labelgen's once);
   - plain script: one process, h5py + cv2 reads, scipy filters, np.gradient normals, one compressed npz
@@ -43,13 +44,20 @@ SIZES = ((1194, 1600), (827, 1242))  # (H, W) of MegaDepth's two common native s
 FLOOR_PROCESSES = 2
 
 
-def build_tree(root: Path, n_images: int) -> list[dict]:
-    """Half the views at each of SIZES, one scene per size (unless root holds them already); returns
-    [{image, depth, K}] relative to root."""
-    per_size = max(1, n_images // len(SIZES))
+def varied_sizes(n_scenes: int) -> list[tuple[int, int]]:
+    """(H, W) of n_scenes scenes: SIZES in turn, each one a few pixels shorter than the last of its kind."""
+    return [(h - 3 * (k // len(SIZES)), w) for k, (h, w) in ((k, SIZES[k % len(SIZES)]) for k in range(n_scenes))]
+
+
+def build_tree(root: Path, n_images: int, varied: bool = False) -> list[dict]:
+    """Half the views at each of SIZES, one scene per size, or (varied) scenes of two views, each scene its
+    own size (unless root holds them already); returns [{image, depth, K}] relative to root."""
     if not (root / SCENE_INFO_DIR).is_dir():
-        for k, size in enumerate(SIZES):
-            make_demo_dataset(root, n_scenes=1, n_images=per_size, size=size, first_scene=k + 1)
+        per_size = max(1, n_images // len(SIZES))
+        scenes = [(2, size) for size in varied_sizes(max(1, n_images // 2))] if varied else \
+            [(per_size, size) for size in SIZES]
+        for k, (n, size) in enumerate(scenes):
+            make_demo_dataset(root, n_scenes=1, n_images=n, size=size, first_scene=k + 1)
     index = index_megadepth(root, scene_info=SCENE_INFO_DIR, trust_pickle=True)
     return [{"image": r.image, "depth": r.depth, "K": np.asarray(r.K, np.float64)} for r in index.records]
 
@@ -238,6 +246,8 @@ def main():
     parser.add_argument("--shard-size", type=int, default=None, help="default: the recipe's")
     parser.add_argument("--keypoints", action="store_true", help="keypoint stage on (off by default)")
     parser.add_argument("--no-script", action="store_true", help="skip the (slow) plain script")
+    parser.add_argument("--varied-sizes", action="store_true", help="each scene of two views its own size "
+                        "(use another --data folder than for the two-size tree)")
     parser.add_argument("--data", type=Path, help="keep the generated tree here and reuse it next time")
     parser.add_argument("--baseline", type=Path, help="another labelgen checkout (e.g. `git worktree add B REV`): "
                         "its command is timed on the same data right after each run, whole-command wall time")
@@ -246,10 +256,11 @@ def main():
     try:
         root = args.data or work / "data"
         t0 = time.perf_counter()
-        items = build_tree(root, args.images)
+        items = build_tree(root, args.images, args.varied_sizes)
         n = len(items)
-        print(f"{n} MegaDepth-layout views ({', '.join(f'{w}x{h}' for h, w in SIZES)}) built in "
-              f"{time.perf_counter() - t0:.0f} s")
+        sizes = sorted({cv2.imread(str(root / item["image"])).shape[:2] for item in items}, reverse=True)
+        print(f"{n} MegaDepth-layout views ({len(sizes)} sizes: {', '.join(f'{w}x{h}' for h, w in sizes[:4])}"
+              f"{', ...' if len(sizes) > 4 else ''}) built in {time.perf_counter() - t0:.0f} s")
         print(check_floor(root, items[0]))
         rows = []
         context = multiprocessing.get_context("spawn")
