@@ -329,7 +329,8 @@ def aggregate_response(gray: np.ndarray, teacher: KeypointTeacher, config: Keypo
     h, w = gray.shape
     warps = adaptation(config, (h, w))
     fused = isinstance(teacher, StructureTensorTeacher)
-    total = np.array(teacher.response(gray if fused else gray / np.float32(255.0)), np.float32)
+    # the fused response is a new f32 array; a user teacher's may be a view or another dtype
+    total = teacher.response(gray) if fused else np.array(teacher.response(gray / np.float32(255.0)), np.float32)
     warped = np.zeros_like(gray)
     response = np.empty_like(total)
     if fused:
