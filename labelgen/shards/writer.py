@@ -58,14 +58,14 @@ class ShardWriter:
 
     def map(self, group, key: str, array: np.ndarray) -> None:
         """An (H, W[, C]) map, chunked for windowed reads, compressed, Fletcher-32 checksummed per chunk."""
-        group.create_dataset(key, data=array, chunks=map_chunks(array), fletcher32=True, track_times=False,
-                             **filter_kwargs(self.compression, array.dtype.kind))
+        _placed(group.create_dataset(key, data=array, chunks=map_chunks(array), fletcher32=True,
+                                     track_times=False, **filter_kwargs(self.compression, array.dtype.kind)))
 
     def array(self, group, key: str, array: np.ndarray) -> None:
         """A small array (JPEG bytes, points, the coarse grid), one checksummed chunk."""
         array = np.ascontiguousarray(array)
-        group.create_dataset(key, data=array, chunks=array.shape if array.size else None,
-                             fletcher32=array.size > 0, track_times=False)
+        _placed(group.create_dataset(key, data=array, chunks=array.shape if array.size else None,
+                                     fletcher32=array.size > 0, track_times=False))
 
     def add(self, sample: dict) -> None:
         """Append one sample: every stored field of labelgen.fields (optional ones may be None or absent),
@@ -141,6 +141,13 @@ class ShardWriter:
         if exc_type is not None:
             self.abort()
         return False
+
+
+def _placed(dataset) -> None:
+    """Flush a new dataset's chunks now: HDF5 allocates their place in the file when they leave its chunk
+    cache, which otherwise happens when the Dataset object is freed (for one caught in a reference cycle, at a
+    garbage collection whose moment varies), so the same samples could give files of different bytes."""
+    dataset.id.flush()
 
 
 def fsync_dir(folder) -> None:

@@ -87,3 +87,20 @@ def test_a_really_full_tmpfs_never_crashes_the_process(tmp_path, samples):
         assert list(mount.iterdir()) == []
     finally:
         subprocess.run(["umount", str(mount)], check=True)
+
+
+def test_the_same_samples_give_the_same_bytes_however_long_datasets_live(tmp_path, samples, monkeypatch):
+    """Chunks are placed when they are written, not when the Dataset object happens to be freed (a garbage
+    collection in a worker): a writer whose datasets all stay referenced writes the same file."""
+    plain = _write(tmp_path / "a.h5", samples[:2])
+    held = []
+    create = h5py.Group.create_dataset
+
+    def holding(self, *args, **kwargs):
+        dataset = create(self, *args, **kwargs)
+        held.append(dataset)
+        return dataset
+
+    monkeypatch.setattr(h5py.Group, "create_dataset", holding)
+    assert _write(tmp_path / "b.h5", samples[:2]) == plain
+    assert held
