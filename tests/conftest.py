@@ -6,6 +6,8 @@ import torch
 from labelgen.demo.synthetic import SCENE_INFO_DIR, make_demo_dataset
 from labelgen.io.megadepth import index_megadepth
 
+from .services import slurm, slurm_clean  # noqa: F401 - the real services' fixtures, for every test
+
 
 def pytest_addoption(parser):
     parser.addoption("--device", default="cpu", help="torch device the label tests run on (cpu or cuda)")

@@ -30,6 +30,17 @@ def _run_overrides(args) -> dict:
 
 
 def _cmd_run(args) -> int:
+    from .interrupts import RunInterrupted, signals_interrupt_the_run
+
+    with signals_interrupt_the_run():
+        try:
+            return _run_command(args)
+        except RunInterrupted as stop:
+            print(f"labelgen run: {stop.line()}", file=sys.stderr, flush=True)
+            return stop.exit_code
+
+
+def _run_command(args) -> int:
     from .engine_config import peek_engine
     from .scheduler import prestart_workers
     from .startup import loading_for_good
@@ -46,7 +57,7 @@ def _cmd_run(args) -> int:
 
         config = load_run_config(recipe, args.set, extra=extra)
         from .run import run
-    result = run(config, args.out, overwrite=args.overwrite, progress=not args.no_progress,
+    result = run(config, args.out, overwrite=args.overwrite, progress=not args.no_progress, verbose=args.verbose,
                  on_start=lambda plan: print(plan.line(), flush=True))
     report, timings = result.report, result.report["timings"]
     left_out = [p for p in report["index_problems"] if p.get("name")]
@@ -101,6 +112,7 @@ def register(subparsers) -> None:
     p.add_argument("--device", help="auto | cpu | cuda")
     p.add_argument("--overwrite", action="store_true", help="replace outputs made with another config")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--verbose", action="store_true", help="dask's log lines on the console too (always in OUT/run.log)")
     p.set_defaults(func=_cmd_run)
     v = subparsers.add_parser("verify", help="check a dataset's schema, counts and checksums")
     v.add_argument("out")

@@ -15,12 +15,12 @@ from ..errors import ConfigError, OutputError
 from ..report.run_report import REPORT_HTML_FILE
 from ..shards.index import PAIRS_FILE, SHARDS_DIR
 from ..shards.reader import INDEX_FILE
-from ..shards.writer import TMP_MARK, write_json_atomic
+from ..shards.writer import write_json_atomic
 from ..spec import SPEC_VERSION
 from .config import RunConfig, fingerprinted
+from .ownership import RUN_FILE, remove_temp_files
 from .stages.finalize import REPORT_FILE
 
-RUN_FILE = "run.json"
 LOCK_FILE = ".lock"
 OUTPUTS = (SHARDS_DIR, INDEX_FILE, PAIRS_FILE, REPORT_FILE, REPORT_HTML_FILE)   # what a changed config clears
 MAX_LISTED = 8
@@ -132,6 +132,5 @@ def prepare_output(out_dir: Path, config: RunConfig, fingerprint: str, provenanc
         if unreadable or differs or (previous is not None and overwrite):
             _clear(out_dir)
         (out_dir / SHARDS_DIR).mkdir(parents=True, exist_ok=True)
-        for stale in [*out_dir.glob(f"*{TMP_MARK}*"), *(out_dir / SHARDS_DIR).glob(f"*{TMP_MARK}*")]:
-            stale.unlink()
+        remove_temp_files(out_dir)
         write_json_atomic(run_file, current)

@@ -2,31 +2,40 @@
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import logging
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from tqdm import tqdm
 
 from .._version import __version__
 from ..device import resolve_device
+from ..errors import LabelgenError, OutputError
 from ..shards.index import SHARDS_DIR, dataset_meta
 from ..shards.schema import SCHEMA_VERSION
 from ..shards.writer import write_json_atomic
 from .config import RunConfig
+from .interrupts import RunInterrupted
 from .output_folder import exclusive, prepare_output, writing_into
-from .scheduler import GPU_RESOURCE, open_client, wants_gpu
+from .ownership import claim, new_run_id, release, remove_temp_files
+from .run_log import LOG_FILE, logging_into
+from .scheduler import (
+    GPU_RESOURCE,
+    describe_slurm_jobs,
+    import_cluster_backend,
+    open_client,
+    prestart_workers,
+    wants_gpu,
+)
 from .stages.finalize import REPORT_FILE, build_report, finalize, misplaced_shards, samples_per_second
 from .stages.index import index_inputs
 from .stages.labels import LabelStageConfig
-from .stages.pack import PackConfig, ShardTask, merge_parts, pack_part, pack_shard, part_records, warm_up
+from .stages.pack import PackConfig, ShardTask, merge_parts, pack_part, pack_shard, part_records
 
 log = logging.getLogger("labelgen.engine")
-LOG_FILE = "run.log"
 
 
 @dataclass
@@ -52,23 +61,15 @@ class RunStart:
                 f"device {self.device} -> {self.out_dir}")
 
 
-def _workers(engine) -> str:
+def _workers(engine, gpu: bool) -> str:
     if engine.scheduler.startswith("tcp://"):
         return f"the dask cluster at {engine.scheduler}"
     if engine.cluster.kind:
-        return f"{engine.cluster.kind} jobs ({engine.cluster.minimum_jobs} to {engine.cluster.maximum_jobs})"
+        return describe_slurm_jobs(engine.cluster, gpu=gpu)
     return f"{engine.workers} worker{'s' * (engine.workers != 1)} ({engine.scheduler})"
 
 
-def _attach_log(out_dir: Path) -> logging.Handler:
-    handler = logging.FileHandler(out_dir / LOG_FILE)
-    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
-    logging.getLogger("labelgen").addHandler(handler)
-    logging.getLogger("labelgen").setLevel(logging.INFO)
-    return handler
-
-
-def _tasks(config: RunConfig, indexed, out_dir: Path, meta: dict, device: str, fingerprint: str):
+def _tasks(config: RunConfig, indexed, out_dir: Path, meta: dict, device: str, fingerprint: str, run_id: str):
     records = [r.to_json() for r in indexed.result.records]
     if config.engine.limit:
         records = records[:config.engine.limit]
@@ -79,9 +80,15 @@ def _tasks(config: RunConfig, indexed, out_dir: Path, meta: dict, device: str, f
                       taxonomy_tables=tuple(str(Path(table).absolute()) for table in config.semantics.tables))
     size = config.output.shard_size
     return [ShardTask(shard_no=k, records=tuple(records[start:start + size]), root=str(indexed.root),
-                      out_dir=str(out_dir.absolute()), meta=meta, fingerprint=fingerprint, labels=labels, pack=pack,
-                      policy=config.input.policy())
+                      out_dir=str(out_dir.absolute()), meta=shard_meta(meta), fingerprint=fingerprint, labels=labels,
+                      pack=pack, policy=config.input.policy(), run_id=run_id)
             for k, start in enumerate(range(0, len(records), size))]
+
+
+def shard_meta(meta: dict) -> dict:
+    """What a shard records of how it was made: the dataset's meta less the engine section (where it ran), so
+    the same recipe gives the same shard bytes on any scheduler; index.json and run.json keep all of it."""
+    return {**meta, "config": {key: value for key, value in meta["config"].items() if key != "engine"}}
 
 
 # when shards are fewer than this many per worker thread, each is labelled in parts on several workers
@@ -101,7 +108,7 @@ def _submit(client, tasks: list[ShardTask], config: RunConfig, gpu: bool) -> dic
     """Submit every shard, split into part tasks plus a merge when shards are few; returns future -> (task,
     kind, samples it covers) with kind "shard" (whole shard or merge: gives the marker) or "part"."""
     options = {"retries": config.engine.retries, "pure": False, "resources": {GPU_RESOURCE: 1} if gpu else None}
-    run_id = hashlib.sha256(f"{tasks[0].out_dir}|{tasks[0].fingerprint}".encode()).hexdigest()[:12] if tasks else ""
+    run_id = tasks[0].run_id if tasks else ""
     slots = max(1, sum(client.nthreads().values()))
     futures = {}
     for task in tasks:
@@ -119,11 +126,24 @@ def _submit(client, tasks: list[ShardTask], config: RunConfig, gpu: bool) -> dic
     return futures
 
 
-def _schedule(client, tasks: list[ShardTask], config: RunConfig, gpu: bool, progress: bool):
+@dataclass
+class _Progress:
+    """What an interrupted run reports: shards in the plan, and which of them are complete."""
+
+    total: int | None = None
+    complete: set = field(default_factory=set)
+
+
+def _final_error(record: dict) -> OutputError:
+    return OutputError(record["message"], path=record.get("path"), kind=record["kind"], hint=record.get("hint"))
+
+
+def _schedule(client, tasks: list[ShardTask], config: RunConfig, gpu: bool, progress: bool, done: _Progress):
     """Run the shard tasks; return (markers in shard order, shard errors, labelling wall time in s).
 
     The labelling time runs from the first submission to the last result; the bar shows the same
-    samples/s as the summary and the report: samples written by this run (not resumed) per second of it."""
+    samples/s as the summary and the report: samples written by this run (not resumed) per second of it.
+    An output error no retry can fix (pack.FINAL_OUTPUT_KINDS) cancels the rest and is raised."""
     from distributed import as_completed
 
     markers, errors, written = {}, [], 0
@@ -142,13 +162,17 @@ def _schedule(client, tasks: list[ShardTask], config: RunConfig, gpu: bool, prog
                     errors.append({"kind": "shard_failed", "error": type(err).__name__, "message": str(err),
                                    "path": f"{SHARDS_DIR}/shard-{task.shard_no:05d}.h5", "hint": "rerun to retry it",
                                    "name": None, "shard": task.shard_no})
-            else:
-                if kind == "shard":
-                    markers[task.shard_no] = result
-                    log.info("shard %d: %d samples, %d failures%s", task.shard_no, len(result["samples"]),
-                             len(result["failures"]), " (already complete)" if result["resumed"] else "")
-                if covered and not result["resumed"]:
-                    written += len(result["samples"])
+                continue
+            if "final" in result:
+                client.cancel(list(futures))
+                raise _final_error(result["final"])
+            if kind == "shard":
+                markers[task.shard_no] = result
+                done.complete.add(task.shard_no)
+                log.info("shard %d: %d samples, %d failures%s", task.shard_no, len(result["samples"]),
+                         len(result["failures"]), " (already complete)" if result["resumed"] else "")
+            if covered and not result["resumed"]:
+                written += len(result["samples"])
             bar.set_postfix_str(_rate(written, time.perf_counter() - start), refresh=False)
             bar.update(covered)
         labelling_s = time.perf_counter() - start
@@ -161,26 +185,60 @@ def _rate(written: int, seconds: float) -> str:
     return f"{samples_per_second(written, seconds):.2f} samples/s"
 
 
-def run(config: RunConfig, out_dir, *, overwrite: bool = False, progress: bool = True,
+def run(config: RunConfig, out_dir, *, overwrite: bool = False, progress: bool = True, verbose: bool = False,
         on_start: Callable[[RunStart], None] | None = None) -> RunResult:
     """Run a recipe into out_dir; a rerun of the same command resumes. on_start is called once the input is
-    indexed, before workers start (the CLI prints RunStart.line())."""
+    indexed, before workers start (the CLI prints RunStart.line()). verbose: dask's log lines on the console too
+    (always in OUT/run.log). A RunInterrupted (labelgen.engine.interrupts) leaves with its shard counts filled in,
+    after the workers and SLURM jobs are stopped and the run's temp files removed."""
     from ..taxonomy import load_taxonomy
 
     out_dir = Path(out_dir).absolute()  # workers of an external scheduler have another working directory
+    import_cluster_backend(config.engine)   # in this (main) thread: see its docstring
     meta = dataset_meta(config.spec, config.to_dict(), load_taxonomy(config.semantics.tables).hash())
     provenance = {"taxonomy_hash": meta["taxonomy_hash"], "labelgen": __version__,
                   "spec_version": config.spec.version, "shard_schema": SCHEMA_VERSION}
     fingerprint = config.output_fingerprint(provenance)
-    with exclusive(out_dir):
+    run_id, done = new_run_id(), _Progress()
+    with exclusive(out_dir), contextlib.ExitStack() as stack:
         prepare_output(out_dir, config, fingerprint, provenance, overwrite)
-        with writing_into(out_dir, "opening run.log"):
-            handler = _attach_log(out_dir)
+        with writing_into(out_dir, f"opening {LOG_FILE}"):
+            stack.enter_context(logging_into(out_dir, verbose))
+            stack.callback(_end_of_run, out_dir, run_id)
+            claim(out_dir, run_id)
         try:
-            return _run(config, out_dir, meta, fingerprint, progress, on_start)
-        finally:
-            logging.getLogger("labelgen").removeHandler(handler)
-            handler.close()
+            return _run(config, out_dir, meta, fingerprint, run_id, progress, verbose, on_start, done)
+        except RunInterrupted as stop:
+            stop.shards_total = done.total
+            stop.shards_done = len(done.complete | _markers_on_disk(out_dir, fingerprint)) if done.total else 0
+            log.warning("interrupted by %s: %s", stop, stop.line())
+            raise
+
+
+def _markers_on_disk(out_dir: Path, fingerprint: str) -> set[int]:
+    """Shards whose marker of this configuration and file are in OUT (also those whose result the run had not
+    received yet when it stopped; cheap: no checksum is computed)."""
+    import json
+
+    found = set()
+    for path in (out_dir / SHARDS_DIR).glob("shard-*.json"):
+        try:
+            marker = json.loads(path.read_text())
+        except (OSError, ValueError):  # unreadable: that shard is not complete (a rerun rebuilds it)
+            continue
+        if marker.get("fingerprint") == fingerprint and (out_dir / marker.get("file", "")).is_file():
+            found.add(marker.get("shard"))
+    return found
+
+
+def _end_of_run(out_dir: Path, run_id: str) -> None:
+    """Once the workers are down: the run's tasks still running elsewhere drop their output, and no temp file
+    in OUT belongs to anyone now."""
+    release(out_dir, run_id)
+    try:
+        log.info("removed %d temp file(s)", remove_temp_files(out_dir))
+    except OSError as err:
+        log.warning("could not remove the temp files: %r", err)
 
 
 class _Workers:
@@ -188,19 +246,41 @@ class _Workers:
     imports) while the caller indexes, and shut down while it writes the report. Both ends run in the same
     thread because dask keeps the current client in a context variable of the thread that entered it."""
 
-    def __init__(self, config: RunConfig, gpu: bool, start: float):
+    def __init__(self, config: RunConfig, gpu: bool, start: float, log_file: str | None):
         self._thread = ThreadPoolExecutor(1, thread_name_prefix="labelgen-workers")
         self._stack = contextlib.ExitStack()
-        self._starting = self._thread.submit(self._start, config, gpu, start)
+        self._starting = self._thread.submit(self._start, config, gpu, start, log_file)
         self._closing = None
 
-    def _start(self, config: RunConfig, gpu: bool, start: float):
-        client = self._stack.enter_context(open_client(config.engine, gpu=gpu))
-        client.run(warm_up, config.keypoints.enabled)
+    def _start(self, config: RunConfig, gpu: bool, start: float, log_file: str | None):
+        from .worker_setup import WorkerSetup
+
+        client = self._open(config, gpu)
+        client.wait_for_workers(1)  # a SLURM run: its first job's worker, which may take a while to be scheduled
+        client.register_plugin(WorkerSetup(config.keypoints.enabled, log_file))
         return client, time.perf_counter() - start
 
+    def _open(self, config: RunConfig, gpu: bool):
+        """Open the client; a local cluster that failed to start (its fork server killed, say) is tried once
+        more, then its failure is one LabelgenError."""
+        try:
+            return self._stack.enter_context(open_client(config.engine, gpu=gpu))
+        except LabelgenError:
+            raise
+        except Exception as err:
+            if config.engine.scheduler.startswith("tcp://") or config.engine.cluster.kind:
+                raise
+            log.warning("the local workers failed to start (%r); starting them again", err)
+        prestart_workers(config.engine)  # a fresh fork server if the old one is gone
+        try:
+            return self._stack.enter_context(open_client(config.engine, gpu=gpu))
+        except Exception as err:
+            log.exception("the local workers failed to start again")
+            raise LabelgenError(f"the local dask workers could not start: {err}", kind="workers_failed",
+                                hint=f"see {LOG_FILE} in the output folder; rerun the same command") from None
+
     def ready(self):
-        """(client, seconds from the run's start until the workers were warm); waits for them."""
+        """(client, seconds from the run's start until the first worker was ready); waits for it."""
         return self._starting.result()
 
     def close(self):
@@ -225,24 +305,32 @@ class _Workers:
         return False
 
 
-def _run(config: RunConfig, out_dir: Path, meta: dict, fingerprint: str, progress: bool, on_start) -> RunResult:
+def _local_log_file(config: RunConfig, out_dir: Path, verbose: bool) -> str | None:
+    """OUT/run.log for the dask lines of local worker processes (whose stderr is the console), else None."""
+    local_processes = config.engine.scheduler == "processes" and not config.engine.cluster.kind
+    return str(out_dir / LOG_FILE) if local_processes and not verbose else None
+
+
+def _run(config: RunConfig, out_dir: Path, meta: dict, fingerprint: str, run_id: str, progress: bool,
+         verbose: bool, on_start, done: _Progress) -> RunResult:
     start = time.perf_counter()
     local = not (config.engine.scheduler.startswith("tcp://") or config.engine.cluster.kind)
     device = resolve_device(config.engine.device) if local else config.engine.device  # remote: on the worker
     gpu = wants_gpu(config.engine, device)
-    with _Workers(config, gpu, start) as workers:
+    with _Workers(config, gpu, start, _local_log_file(config, out_dir, verbose)) as workers:
         indexed = index_inputs(config.input, out_dir)
         index_s = time.perf_counter() - start
         log.info("indexed %d samples, %d pairs, %d problems", len(indexed.result.records),
                  len(indexed.result.pairs), len(indexed.result.problems))
-        tasks = _tasks(config, indexed, out_dir, meta, device, fingerprint)
+        tasks = _tasks(config, indexed, out_dir, meta, device, fingerprint, run_id)
+        done.total = len(tasks)
         plan = RunStart(samples=sum(len(t.records) for t in tasks), shards=len(tasks),
-                        workers=_workers(config.engine), device=device, out_dir=out_dir)
+                        workers=_workers(config.engine, gpu), device=device, out_dir=out_dir)
         log.info(plan.line())
         if on_start is not None:
             on_start(plan)
         client, start_up_s = workers.ready()
-        markers, shard_errors, labelling_s = _schedule(client, tasks, config, gpu, progress)
+        markers, shard_errors, labelling_s = _schedule(client, tasks, config, gpu, progress, done)
 
         def rows_on_the_workers(indices: list[int]) -> list:
             """The report's preview rows, drawn where the reader's kernels are loaded; then the workers go."""
@@ -251,7 +339,12 @@ def _run(config: RunConfig, out_dir: Path, meta: dict, fingerprint: str, progres
             rows = client.gather(client.map(read_sheet_row, [str(out_dir)] * len(indices), indices, pure=False))
             workers.close()
             return rows
-        shard_errors += misplaced_shards(out_dir, markers)
+        missing = misplaced_shards(out_dir, markers)
+        if missing:  # the summary counts what is in OUT
+            gone = {error["shard"] for error in missing}
+            markers = [m for m in markers if m["shard"] not in gone]
+            done.complete -= gone
+        shard_errors += missing
         timings = {"index_s": index_s, "start_up_s": start_up_s, "labelling_s": labelling_s,
                    "wall_s": time.perf_counter() - start}
         report = build_report(markers, indexed.result.problems, samples_total=plan.samples, timings=timings,

@@ -4,6 +4,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import multiprocessing
+import os
 import re
 
 from ..config import read_yaml
@@ -13,6 +14,7 @@ from .engine_config import ClusterConfig, EngineConfig
 
 log = logging.getLogger("labelgen.engine")
 GPU_RESOURCE = "GPU"
+PROCESSES_PER_JOB_ENV = "LABELGEN_WORKER_PROCESSES"   # exported by labelgen's SLURM job script
 
 
 def worker_device(name: str) -> str:
@@ -21,8 +23,12 @@ def worker_device(name: str) -> str:
 
 
 def _worker_rank() -> int:
-    """Trailing number of this dask worker's name (LocalCluster: 0..N-1; dask-jobqueue: the process index
-    within its job), 0 outside a worker."""
+    """This worker process's index among the dask workers sharing its GPUs: LocalCluster names workers 0..N-1;
+    a dask-jobqueue job of N > 1 processes names them JOB-0..JOB-(N-1) (`dask worker --nworkers N` appends the
+    index), and a job of one process is rank 0 whatever its job number (the job script exports
+    PROCESSES_PER_JOB_ENV). 0 outside a worker."""
+    if os.environ.get(PROCESSES_PER_JOB_ENV) == "1":
+        return 0
     try:
         from distributed import get_worker
 
@@ -48,13 +54,23 @@ def _seconds(walltime: str) -> int:
     return int(days or 0) * 86400 + parts[0] * 3600 + parts[1] * 60 + parts[2]
 
 
-def slurm_cluster(cluster: ClusterConfig, *, gpu: bool):
-    """A dask_jobqueue.SLURMCluster from the config (not yet scaled). One dask worker per GPU: set
-    processes = gpus_per_job so each worker process owns one device (CUDA_VISIBLE_DEVICES is per job)."""
-    try:
-        from dask_jobqueue import SLURMCluster
-    except ImportError:
-        raise ConfigError("--cluster slurm needs dask-jobqueue", hint="pip install 'labelgen[cluster]'") from None
+def import_cluster_backend(engine: EngineConfig) -> None:
+    """Import dask_jobqueue now, in the calling (main) thread, for a SLURM run: it installs a SIGINT handler at
+    import, which fails in any other thread (the workers start in a helper thread) and would replace the run's
+    own. Its handlers are put back as they were."""
+    if engine.cluster.kind != "slurm":
+        return
+    from .interrupts import keeping_signal_handlers
+
+    with keeping_signal_handlers():
+        try:
+            import dask_jobqueue  # noqa: F401
+        except ImportError:
+            raise ConfigError("--cluster slurm needs dask-jobqueue", hint="pip install 'labelgen[cluster]'") from None
+
+
+def slurm_keywords(cluster: ClusterConfig, *, gpu: bool) -> dict:
+    """The SLURMCluster keywords of the config, the cluster YAML (--cluster-config) winning over them."""
     kwargs = {"cores": cluster.cores, "processes": cluster.processes, "memory": cluster.memory,
               "walltime": cluster.walltime}
     for key in ("queue", "account", "local_directory"):
@@ -63,7 +79,8 @@ def slurm_cluster(cluster: ClusterConfig, *, gpu: bool):
     extra = read_yaml(cluster.config_file) if cluster.config_file else {}
     directives = list(cluster.job_extra_directives) + list(extra.pop("job_extra_directives", []))
     extra_args = list(extra.pop("worker_extra_args", []))
-    kwargs.update(extra)  # the cluster YAML wins over labelgen's defaults
+    prologue = list(extra.pop("job_script_prologue", []))
+    kwargs.update(extra)
     lifetime = cluster.lifetime or f"{int(_seconds(kwargs['walltime']) * 0.9)}s"
     extra_args += ["--lifetime", lifetime]
     if cluster.lifetime_stagger:
@@ -72,9 +89,30 @@ def slurm_cluster(cluster: ClusterConfig, *, gpu: bool):
         directives.append(f"--gres=gpu:{cluster.gpus_per_job}")
     if gpu or cluster.gpus_per_job:
         extra_args += ["--resources", f"{GPU_RESOURCE}=1"]
-    kwargs.update(job_extra_directives=directives, worker_extra_args=extra_args)
+    # the job's worker processes share CUDA_VISIBLE_DEVICES; each takes the GPU of its rank (worker_device)
+    prologue.append(f"export {PROCESSES_PER_JOB_ENV}={kwargs['processes']}")
+    kwargs.update(job_extra_directives=directives, worker_extra_args=extra_args, job_script_prologue=prologue)
+    return kwargs
+
+
+def describe_slurm_jobs(cluster: ClusterConfig, *, gpu: bool) -> str:
+    """What the run's first line says about its SLURM jobs: how many, and each one's resources."""
+    kwargs = slurm_keywords(cluster, gpu=gpu)
+    cores, processes, gpus = int(kwargs["cores"]), int(kwargs["processes"]), cluster.gpus_per_job
+    return (f"slurm jobs ({cluster.minimum_jobs} to {cluster.maximum_jobs}; each {cores} core{'s' * (cores != 1)}, "
+            f"{kwargs['memory']}, {gpus} GPU{'s' * (gpus != 1)}, {processes} worker process{'es' * (processes != 1)}"
+            f", walltime {kwargs['walltime']})")
+
+
+def slurm_cluster(cluster: ClusterConfig, *, gpu: bool):
+    """A dask_jobqueue.SLURMCluster from the config (not yet scaled). One dask worker per GPU: set
+    processes = gpus_per_job so each worker process owns one device."""
     try:
-        return SLURMCluster(**kwargs)
+        from dask_jobqueue import SLURMCluster
+    except ImportError:
+        raise ConfigError("--cluster slurm needs dask-jobqueue", hint="pip install 'labelgen[cluster]'") from None
+    try:
+        return SLURMCluster(**slurm_keywords(cluster, gpu=gpu))
     except TypeError as err:
         raise ConfigError(f"bad SLURMCluster setting: {err}", path=cluster.config_file) from None
 

@@ -9,6 +9,10 @@ from .startup import loading_for_good
 # pipe open after the command had finished); and the workers' start, which waits for this module, is ~0.1 s
 # sooner without collections
 with loading_for_good():
+    from .interrupts import ignore_terminal_interrupts
+
+    ignore_terminal_interrupts()  # inherited by every worker forked from here: the run stops them itself
+
     import cv2
 
     cv2.setNumThreads(1)

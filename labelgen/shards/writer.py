@@ -6,6 +6,7 @@ import hashlib
 import json
 import os
 import uuid
+from collections.abc import Callable
 from pathlib import Path
 
 import h5py
@@ -34,13 +35,15 @@ class ShardWriter:
     """Writes samples into `path` via a private temp file; `commit()` fsyncs, renames and returns sha256.
     The file is built in memory (a shard is tens of MB) and reaches the disk in one write at commit.
 
-    meta: JSON-ready dict stored as file attributes (spec, config, versions). Leaving the context without
+    meta: JSON-ready dict stored as file attributes (spec, config, versions); run_id, when given, is part of the
+    temp file's name (whose run left it). Leaving the context without
     commit (an exception, a kill) leaves only the temp file, which the next run removes.
     """
 
-    def __init__(self, path, meta: dict, *, compression: str = "zstd", jpeg_quality: int = 95):
+    def __init__(self, path, meta: dict, *, compression: str = "zstd", jpeg_quality: int = 95, run_id: str = ""):
         self.path = Path(path)
-        self.tmp_path = self.path.with_name(f"{self.path.name}{TMP_MARK}{uuid.uuid4().hex[:12]}")
+        self.tmp_path = self.path.with_name(f"{self.path.name}{TMP_MARK}{run_id}{'-' * bool(run_id)}"
+                                            f"{uuid.uuid4().hex[:12]}")
         self.compression = compression
         self.jpeg_quality = jpeg_quality
         self.count = 0
@@ -106,9 +109,10 @@ class ShardWriter:
         self.tmp_path.write_bytes(image)
         return self.tmp_path
 
-    def commit(self) -> str:
+    def commit(self, before_rename: Callable[[], None] | None = None) -> str:
         """Write the file, fsync, rename onto the final path; return its sha256. A failed write (a full disk)
-        removes the temp file and raises a LabelgenError naming the folder."""
+        removes the temp file and raises a LabelgenError naming the folder. before_rename() runs between the
+        fsync and the rename; if it raises, the temp file is removed and nothing is renamed."""
         self._file.attrs["num_samples"] = self.count
         self._file.attrs["sample_names"] = json.dumps(self.names)
         self._file.flush()
@@ -119,8 +123,13 @@ class ShardWriter:
                 handle.write(image)
                 handle.flush()
                 os.fsync(handle.fileno())
+            if before_rename is not None:
+                before_rename()
             os.replace(self.tmp_path, self.path)
             fsync_dir(self.path.parent)
+        except LabelgenError:
+            self.tmp_path.unlink(missing_ok=True)
+            raise
         except OSError as err:
             self.tmp_path.unlink(missing_ok=True)
             raise LabelgenError(f"cannot write a {len(image) / 1e6:.1f} MB shard: {err.strerror or err}",

@@ -23,6 +23,7 @@ from ...io.policy import InputPolicy
 from ...io.sample import load_sample
 from ...shards.index import shard_filename
 from ...shards.writer import ShardWriter, file_sha256, write_json_atomic
+from ..ownership import Superseded, check_owner
 from ..stats import ShardStats
 from .labels import LabelStageConfig, label_samples
 
@@ -49,6 +50,7 @@ class ShardTask:
     labels: LabelStageConfig
     pack: PackConfig
     policy: InputPolicy = field(default_factory=InputPolicy)   # which input files may be read (root, pixels)
+    run_id: str = ""               # the invocation that submitted it (ownership.check_owner)
 
 
 def marker_path(out_dir, shard_no: int) -> Path:
@@ -189,13 +191,41 @@ def _label_into(writer: ShardWriter, task: ShardTask, records) -> dict:
 
 
 def _writer(task: ShardTask, path) -> ShardWriter:
-    return ShardWriter(path, task.meta, compression=task.pack.compression, jpeg_quality=task.pack.jpeg_quality)
+    return ShardWriter(path, task.meta, compression=task.pack.compression, jpeg_quality=task.pack.jpeg_quality,
+                       run_id=task.run_id)
+
+
+# errors about the output folder that no retry can fix: the task returns them, so dask does not retry it, and
+# the run stops at once with the one line (every shard complete so far stays: a rerun resumes)
+FINAL_OUTPUT_KINDS = ("disk_full", "output_not_writable", "output_not_visible")
+
+
+def _output_errors_are_final(task_function):
+    """Run a shard task; an OSError writing OUT becomes an OutputError naming the folder, and one of the
+    FINAL_OUTPUT_KINDS is returned as {"final": record} instead of raised (dask would retry it)."""
+    import functools
+
+    @functools.wraps(task_function)
+    def task_with_final_errors(task: ShardTask, *args):
+        from ..output_folder import writing_into
+
+        try:
+            with writing_into(task.out_dir, f"writing shard {task.shard_no}"):
+                return task_function(task, *args)
+        except Superseded as err:
+            log.warning("%s", err)
+            return {"superseded": True, "resumed": False}
+        except LabelgenError as err:
+            if err.kind in FINAL_OUTPUT_KINDS:
+                return {"final": err.to_record(), "resumed": False}
+            raise
+    return task_with_final_errors
 
 
 def _commit(task: ShardTask, writer: ShardWriter, built: dict) -> dict:
     """Commit the shard file, write its marker (after the rename: the marker vouches for the file)."""
     t0 = time.perf_counter()
-    digest = writer.commit()
+    digest = writer.commit(before_rename=lambda: check_owner(task.out_dir, task.run_id))
     built["timings"]["write_s"] += time.perf_counter() - t0
     marker = {"shard": task.shard_no, "file": shard_filename(task.shard_no), "sha256": digest,
               "bytes": writer.path.stat().st_size, "names": [r["name"] for r in task.records],
@@ -207,8 +237,10 @@ def _commit(task: ShardTask, writer: ShardWriter, built: dict) -> dict:
     return {**marker, "resumed": False}
 
 
+@_output_errors_are_final
 def pack_shard(task: ShardTask) -> dict:
     """Build (or confirm) one shard; return its marker dict."""
+    check_owner(task.out_dir, task.run_id)
     done = completed_marker(task)
     if done is not None:
         return {**done, "resumed": True}
@@ -224,10 +256,12 @@ def part_records(records: tuple, index: int, count: int) -> tuple:
     return records[start:start + size + (index < extra)]
 
 
+@_output_errors_are_final
 def pack_part(task: ShardTask, index: int, count: int) -> dict:
     """Label part `index` of `count` of a shard into a file of its own (a detached temp file next to the
     shard), so that parts of one shard run on several workers; merge_parts then writes the shard.
     Returns the part's marker fields plus "file", or {"resumed": True} when the shard is already complete."""
+    check_owner(task.out_dir, task.run_id)
     if completed_marker(task) is not None:
         return {"resumed": True}
     task = _on_worker(task)
@@ -235,15 +269,21 @@ def pack_part(task: ShardTask, index: int, count: int) -> dict:
     with _writer(task, part_path) as writer:
         built = _label_into(writer, task, part_records(task.records, index, count))
         t0 = time.perf_counter()
+        check_owner(task.out_dir, task.run_id)
         built["file"] = str(writer.detach())
     built["timings"]["write_s"] += time.perf_counter() - t0
     return {**built, "resumed": False}
 
 
+@_output_errors_are_final
 def merge_parts(task: ShardTask, *parts: dict) -> dict:
     """The shard's one writer: append the parts' samples in order (stored bytes copied as they are), commit,
     write the marker, then delete the part files (a failed merge leaves them for its retry; the next run
     removes leftovers). Returns the marker, like pack_shard."""
+    for part in parts:
+        if "final" in part or "superseded" in part:
+            return part
+    check_owner(task.out_dir, task.run_id)
     done = completed_marker(task)
     if done is not None:
         marker = {**done, "resumed": True}

@@ -1,0 +1,86 @@
+"""Which run owns an output folder now, as its shard tasks see it from any worker.
+
+`labelgen run` writes OUT/.run-id (a fresh id per invocation) under its lock and removes it when it ends. A shard
+task checks it before it writes anything into OUT and again just before it renames a file into place, so
+- a worker that does not see OUT (another machine without the shared file system) stops the run at once with
+  `output_not_visible`, instead of writing its shard somewhere else;
+- a task of an earlier run that is still running on an external cluster after its client died (or was
+  interrupted) drops its output instead of writing over the current run's files.
+"""
+from __future__ import annotations
+
+import uuid
+from pathlib import Path
+
+from ..errors import OutputError
+from ..shards.writer import TMP_MARK
+
+RUN_FILE = "run.json"
+OWNER_FILE = ".run-id"
+
+
+def new_run_id() -> str:
+    return uuid.uuid4().hex[:12]
+
+
+def claim(out_dir: Path, run_id: str) -> None:
+    """Make run_id the folder's owner (call under the folder's lock)."""
+    tmp = out_dir / f"{OWNER_FILE}{TMP_MARK}{run_id}"
+    tmp.write_text(run_id)
+    tmp.replace(out_dir / OWNER_FILE)
+
+
+def release(out_dir: Path, run_id: str) -> None:
+    """The run has ended: its tasks that are still running anywhere write nothing more."""
+    owner = out_dir / OWNER_FILE
+    try:
+        if owner.read_text() == run_id:
+            owner.unlink()
+    except OSError:
+        pass  # already gone (or never written: the run stopped before it claimed the folder)
+
+
+class Superseded(OutputError):
+    """A task of a run that has ended: its output is dropped."""
+
+    default_kind = "superseded"
+
+
+def check_owner(out_dir, run_id: str) -> None:
+    """Raise OutputError(output_not_visible) when this machine does not see the run's output folder, and
+    Superseded when the run that started this task has ended. A task built outside `labelgen run` (no run id)
+    is not checked."""
+    if not run_id:
+        return
+    out_dir = Path(out_dir)
+    if not (out_dir / RUN_FILE).is_file():
+        raise OutputError("this worker does not see the run's output folder (its run.json is not there)",
+                          path=out_dir, kind="output_not_visible",
+                          hint="every worker must see the output folder at the same absolute path: put --out on a "
+                               "file system shared by all nodes")
+    try:
+        owner = (out_dir / OWNER_FILE).read_text()
+    except OSError:
+        owner = None
+    if owner != run_id:
+        raise Superseded(f"run {run_id} has ended (the folder's run is {owner}); this task's output is dropped",
+                         path=out_dir)
+
+
+def temp_files(out_dir: Path) -> list[Path]:
+    """Every temp file labelgen writes in OUT and OUT/shards."""
+    from ..shards.index import SHARDS_DIR
+
+    return [*out_dir.glob(f"*{TMP_MARK}*"), *(out_dir / SHARDS_DIR).glob(f"*{TMP_MARK}*")]
+
+
+def remove_temp_files(out_dir: Path) -> int:
+    """Remove them all (no task of a live run owns any: call once the run's workers are done); returns how many."""
+    removed = 0
+    for path in temp_files(out_dir):
+        try:
+            path.unlink()
+            removed += 1
+        except FileNotFoundError:
+            pass
+    return removed

@@ -1,0 +1,57 @@
+"""OUT/run.log: labelgen's own log and, unless --verbose, dask's. dask logs to the console by default (a worker's
+"Compute Failed" block with its traceback for every failed try, a nanny's restarts, a scheduler's warnings); a
+run's console is for labelgen's lines, so those go to the file instead."""
+from __future__ import annotations
+
+import contextlib
+import logging
+from pathlib import Path
+
+LOG_FILE = "run.log"
+DASK_LOGGERS = ("distributed", "dask", "dask_jobqueue", "tornado")
+_FORMAT = "%(asctime)s %(levelname)s %(name)s: %(message)s"
+
+
+def _file_handler(path) -> logging.Handler:
+    handler = logging.FileHandler(path)
+    handler.setFormatter(logging.Formatter(_FORMAT))
+    return handler
+
+
+def route_dask_logs(handler: logging.Handler, keep_console: bool = False) -> list:
+    """Send dask's loggers to `handler` (and, with keep_console, to where they went); returns what to pass to
+    restore_dask_logs."""
+    saved = []
+    for name in DASK_LOGGERS:
+        logger = logging.getLogger(name)
+        saved.append((logger, list(logger.handlers), logger.propagate))
+        logger.handlers = [*(logger.handlers if keep_console else []), handler]
+        logger.propagate = False
+    return saved
+
+
+def restore_dask_logs(saved: list) -> None:
+    for logger, handlers, propagate in saved:
+        logger.handlers = handlers
+        logger.propagate = propagate
+
+
+@contextlib.contextmanager
+def logging_into(out_dir: Path, verbose: bool = False):
+    """labelgen's log (INFO and up) and dask's (with verbose: also on the console) into OUT/run.log."""
+    handler = _file_handler(Path(out_dir) / LOG_FILE)
+    labelgen = logging.getLogger("labelgen")
+    labelgen.addHandler(handler)
+    labelgen.setLevel(logging.INFO)
+    saved = route_dask_logs(handler, keep_console=verbose)
+    try:
+        yield
+    finally:
+        restore_dask_logs(saved)
+        labelgen.removeHandler(handler)
+        handler.close()
+
+
+def worker_logs_into(path: str) -> None:
+    """On a local worker process (whose stderr is the run's console): its dask log lines into OUT/run.log."""
+    route_dask_logs(_file_handler(path))
