@@ -104,15 +104,26 @@ def parts_per_shard(n_shards: int, slots: int, shard_len: int, min_part: int = 1
     return max(1, min(wanted, shard_len // max(1, min_part)))
 
 
+def _slots(client, engine) -> int:
+    """Worker threads the plan is made for: from the config where it says (the embedded cluster; SLURM's
+    largest size, maximum_jobs x cores), so the same command splits shards the same way, and so writes the
+    same shard bytes, however many workers are up at submission; an external cluster's as connected."""
+    if engine.cluster.kind:
+        return engine.cluster.maximum_jobs * engine.cluster.cores
+    if not engine.scheduler.startswith("tcp://"):
+        return engine.workers
+    return max(1, sum(client.nthreads().values()))
+
+
 def _submit(client, tasks: list[ShardTask], config: RunConfig, gpu: bool) -> dict:
     """Submit every shard, split into part tasks plus a merge when shards are few; returns future -> (task,
     kind, samples it covers) with kind "shard" (whole shard or merge: gives the marker) or "part"."""
     options = {"retries": config.engine.retries, "pure": False, "resources": {GPU_RESOURCE: 1} if gpu else None}
     run_id = tasks[0].run_id if tasks else ""
-    slots = max(1, sum(client.nthreads().values()))
+    slots = _slots(client, config.engine)
     futures = {}
     for task in tasks:
-        min_part = task.labels.batch_size if task.labels.device != "cpu" else 1
+        min_part = task.labels.batch_size if gpu else 1  # a GPU batch; "auto" on a remote CPU worker is 1
         count = parts_per_shard(len(tasks), slots, len(task.records), min_part)
         key = f"labelgen-shard-{task.shard_no:05d}-{run_id}"
         if count == 1:

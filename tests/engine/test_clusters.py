@@ -1,0 +1,189 @@
+"""`labelgen run` against real engines (tests/services.py): a single-node SLURM through dask-jobqueue and an
+external dask cluster, with worker jobs cancelled, retired and killed in the middle of a run. Each run goes
+through the `labelgen` command in a process of its own, as a user would start it."""
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from labelgen.demo.synthetic import SCENE_INFO_DIR, make_demo_dataset
+from labelgen.io.megadepth import index_megadepth
+from labelgen.shards.verify import verify_dataset
+
+from ..services import dask_cluster, wait_until
+
+pytest.importorskip("dask_jobqueue")
+
+FAST = ["keypoints.num_homographies=2", "output.shard_size=4"]
+RECIPE = "input: {kind: manifest, normals: given}\nengine: {scheduler: processes, workers: 2}\n"
+SLOW = ["keypoints.num_homographies=24", "output.shard_size=1"]   # 12 shards of ~1 s each: time to interfere
+
+
+@pytest.fixture(scope="module")
+def tree(tmp_path_factory):
+    """12 demo views of 240 x 320, their manifest and a recipe for them."""
+    root = tmp_path_factory.mktemp("cluster_tree")
+    (root / "recipe.yaml").write_text(RECIPE)
+    make_demo_dataset(root, n_scenes=2, n_images=6, size=(240, 320))
+    index_megadepth(root, scene_info=SCENE_INFO_DIR, trust_pickle=True, moge="moge",
+                    segmentation="segmentation").write(root / "manifest.jsonl")
+    return root
+
+
+def command(tree, out, settings, *extra) -> list[str]:
+    args = [sys.executable, "-m", "labelgen.cli", "run", str(tree / "recipe.yaml"), "--manifest",
+            str(tree / "manifest.jsonl"), "--root", str(tree), "--out", str(out), "--no-progress"]
+    for setting in settings:
+        args += ["--set", setting]
+    return args + list(extra)
+
+
+def start(args, cwd) -> subprocess.Popen:
+    return subprocess.Popen(args, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+
+
+def finish(proc: subprocess.Popen, timeout: float = 240) -> tuple[int, str, str]:
+    out, err = proc.communicate(timeout=timeout)
+    return proc.returncode, out, err
+
+
+def digests(out) -> list[str]:
+    return [shard["sha256"] for shard in json.loads((out / "index.json").read_text())["shards"]]
+
+
+def markers(out) -> int:
+    return len(list((out / "shards").glob("shard-*.json")))
+
+
+def temps(out) -> list:
+    return [p.name for p in [*out.glob("*.tmp-*"), *(out / "shards").glob("*.tmp-*")]]
+
+
+def assert_clean_complete(out, expected_digests):
+    """Verified, the same shard bytes as the local run, and no temp file left."""
+    assert verify_dataset(out) == []
+    assert digests(out) == expected_digests
+    assert temps(out) == []
+
+
+@pytest.fixture(scope="module")
+def local(tree, tmp_path_factory):
+    """Shard digests of local runs (embedded cluster, 2 processes) of the FAST and SLOW recipes."""
+    found = {}
+    for name, settings in (("fast", FAST), ("slow", SLOW)):
+        out = tmp_path_factory.mktemp(f"local_{name}")
+        code, _, err = finish(start(command(tree, out, settings), out.parent))
+        assert code == 0, err
+        found[name] = digests(out)
+    return found
+
+
+# ------------------------------------------------------------------------------------------------- SLURM
+def slurm_args(tmp_path, *settings) -> list[str]:
+    """--cluster slurm on the test node: 1-core jobs, at most 2 at once, scheduler and workers on loopback."""
+    logs = tmp_path / "slurm-logs"
+    logs.mkdir(exist_ok=True)
+    extra = tmp_path / "slurm.yaml"
+    extra.write_text(f"interface: lo\nlog_directory: {logs}\n")
+    cluster = ["engine.cluster.cores=1", "engine.cluster.memory=2GB", "engine.cluster.maximum_jobs=2",
+               "engine.cluster.walltime=00:10:00", *settings]
+    return [*[arg for setting in cluster for arg in ("--set", setting)], "--cluster", "slurm", "--cluster-config",
+            str(extra)]
+
+
+def test_a_slurm_run_gives_the_local_run_bit_for_bit_and_leaves_no_job(slurm_clean, tree, local, tmp_path):
+    out = tmp_path / "out"
+    code, stdout, err = finish(start(command(tree, out, FAST, *slurm_args(tmp_path)), tmp_path))
+    assert code == 0, err
+    assert "on slurm jobs (1 to 2; each 1 core, 2GB, 0 GPUs, 1 worker process" in stdout
+    assert "Traceback" not in err
+    assert_clean_complete(out, local["fast"])
+    assert slurm_clean.jobs() == []
+
+
+def test_a_worker_job_cancelled_mid_run_costs_nothing(slurm_clean, tree, local, tmp_path):
+    out = tmp_path / "out"
+    proc = start(command(tree, out, SLOW, *slurm_args(tmp_path)), tmp_path)
+    wait_until(lambda: markers(out) >= 2 and slurm_clean.running_jobs(), 180, "two shards and a running job")
+    victim = slurm_clean.running_jobs()[0]
+    slurm_clean.cancel(victim)
+    code, _, err = finish(proc)
+    if code != 0:  # allowed: one clear line, and the rerun completes
+        assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+        code, _, err = finish(start(command(tree, out, SLOW, *slurm_args(tmp_path)), tmp_path))
+    assert code == 0, err
+    assert_clean_complete(out, local["slow"])
+    assert victim not in [job for job, _ in slurm_clean.jobs()]
+    wait_until(lambda: not slurm_clean.jobs(), 30, "squeue to empty")
+
+
+def test_worker_jobs_past_their_lifetime_retire_and_the_run_completes_on_new_ones(slurm_clean, tree, local,
+                                                                                   tmp_path):
+    out = tmp_path / "out"
+    proc = start(command(tree, out, SLOW, *slurm_args(tmp_path, "engine.cluster.lifetime=5s",
+                                                       "engine.cluster.lifetime_stagger=null")), tmp_path)
+    seen: set = set()
+
+    def watch():
+        seen.update(job for job, _ in slurm_clean.jobs())
+        return proc.poll() is not None
+    wait_until(watch, 240, "the run to end", poll=0.5)
+    code, _, err = finish(proc)
+    assert code == 0, err
+    assert len(seen) > 2, f"jobs seen: {sorted(seen)}"   # the first two retired; later ones finished the run
+    assert_clean_complete(out, local["slow"])
+    wait_until(lambda: not slurm_clean.jobs(), 30, "squeue to empty")
+
+
+def test_no_job_is_left_after_a_failed_run_or_sigint(slurm_clean, tree, tmp_path):
+    broken = tmp_path / "broken"   # every image missing: the run fails (exit 1) after its jobs started
+    broken.mkdir()
+    lines = (tree / "manifest.jsonl").read_text().splitlines()
+    (broken / "manifest.jsonl").write_text("\n".join(lines) + "\n")
+    (broken / "recipe.yaml").write_text(RECIPE)
+    failed = command(broken, tmp_path / "failed", FAST, *slurm_args(tmp_path))
+    code, _, err = finish(start(failed, tmp_path))
+    assert code == 1 and "Traceback" not in err, err
+    assert slurm_clean.jobs() == []
+
+    out = tmp_path / "interrupted"
+    proc = start(command(tree, out, SLOW, *slurm_args(tmp_path)), tmp_path)
+    wait_until(lambda: markers(out) >= 1 and slurm_clean.running_jobs(), 180, "a shard and a running job")
+    proc.send_signal(signal.SIGINT)
+    code, _, err = finish(proc)
+    assert code == 130, err
+    assert err.strip().startswith("labelgen run: interrupted: ") and len(err.strip().splitlines()) == 1, err
+    assert temps(out) == []
+    wait_until(lambda: not slurm_clean.jobs(), 30, "squeue to empty after SIGINT")
+
+
+# ---------------------------------------------------------------------------------------- external dask
+def test_an_external_cluster_survives_a_sigkilled_worker(tree, local, tmp_path):
+    out = tmp_path / "out"
+    with dask_cluster(tmp_path / "dask-logs", n_workers=2) as cluster:
+        proc = start(command(tree, out, SLOW, "--scheduler", cluster.address), tmp_path)
+        wait_until(lambda: markers(out) >= 2, 180, "two shards")
+        cluster.kill_worker(0)
+        code, _, err = finish(proc)
+    assert code == 0, err
+    assert_clean_complete(out, local["slow"])
+
+
+def test_interrupting_an_external_cluster_run_then_resuming_it(tree, local, tmp_path):
+    """Its tasks still running on the workers when the client goes write nothing more into OUT."""
+    out = tmp_path / "out"
+    with dask_cluster(tmp_path / "dask-logs", n_workers=2) as cluster:
+        proc = start(command(tree, out, SLOW, "--scheduler", cluster.address), tmp_path)
+        wait_until(lambda: markers(out) >= 1, 180, "a shard")
+        proc.send_signal(signal.SIGTERM)
+        code, _, err = finish(proc)
+        assert code == 143 and err.strip().startswith("labelgen run: interrupted:"), err
+        time.sleep(3)   # the orphaned tasks finish on the workers meanwhile
+        assert temps(out) == []
+        code, _, err = finish(start(command(tree, out, SLOW, "--scheduler", cluster.address), tmp_path))
+    assert code == 0, err
+    assert_clean_complete(out, local["slow"])
