@@ -1,67 +1,17 @@
 """`labelgen run` against real engines (tests/services.py): a single-node SLURM through dask-jobqueue and an
 external dask cluster, with worker jobs cancelled, retired and killed in the middle of a run. Each run goes
 through the `labelgen` command in a process of its own, as a user would start it."""
-import json
 import signal
-import subprocess
-import sys
 import time
 
 import pytest
 
-from labelgen.demo.synthetic import SCENE_INFO_DIR, make_demo_dataset
-from labelgen.io.megadepth import index_megadepth
 from labelgen.shards.verify import verify_dataset
 
 from ..services import dask_cluster, wait_until
+from .runs import FAST, RECIPE, SLOW, command, digests, finish, markers, start, temps
 
 pytest.importorskip("dask_jobqueue")
-
-FAST = ["keypoints.num_homographies=2", "output.shard_size=4"]
-RECIPE = "input: {kind: manifest, normals: given}\nengine: {scheduler: processes, workers: 2}\n"
-SLOW = ["keypoints.num_homographies=24", "output.shard_size=1"]   # 12 shards of ~1 s each: time to interfere
-
-
-@pytest.fixture(scope="module")
-def tree(tmp_path_factory):
-    """12 demo views of 240 x 320, their manifest and a recipe for them."""
-    root = tmp_path_factory.mktemp("cluster_tree")
-    (root / "recipe.yaml").write_text(RECIPE)
-    make_demo_dataset(root, n_scenes=2, n_images=6, size=(240, 320))
-    index_megadepth(root, scene_info=SCENE_INFO_DIR, trust_pickle=True, moge="moge",
-                    segmentation="segmentation").write(root / "manifest.jsonl")
-    return root
-
-
-def command(tree, out, settings, *extra) -> list[str]:
-    args = [sys.executable, "-m", "labelgen.cli", "run", str(tree / "recipe.yaml"), "--manifest",
-            str(tree / "manifest.jsonl"), "--root", str(tree), "--out", str(out), "--no-progress"]
-    for setting in settings:
-        args += ["--set", setting]
-    return args + list(extra)
-
-
-def start(args, cwd) -> subprocess.Popen:
-    return subprocess.Popen(args, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
-
-
-def finish(proc: subprocess.Popen, timeout: float = 240) -> tuple[int, str, str]:
-    out, err = proc.communicate(timeout=timeout)
-    return proc.returncode, out, err
-
-
-def digests(out) -> list[str]:
-    return [shard["sha256"] for shard in json.loads((out / "index.json").read_text())["shards"]]
-
-
-def markers(out) -> int:
-    return len(list((out / "shards").glob("shard-*.json")))
-
-
-def temps(out) -> list:
-    return [p.name for p in [*out.glob("*.tmp-*"), *(out / "shards").glob("*.tmp-*")]]
-
 
 def assert_clean_complete(out, expected_digests):
     """Verified, the same shard bytes as the local run, and no temp file left."""
