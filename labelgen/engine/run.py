@@ -334,6 +334,7 @@ def _run(config: RunConfig, out_dir: Path, meta: dict, fingerprint: str, run_id:
         log.info("indexed %d samples, %d pairs, %d problems", len(indexed.result.records),
                  len(indexed.result.pairs), len(indexed.result.problems))
         tasks = _tasks(config, indexed, out_dir, meta, device, fingerprint, run_id)
+        plan_s = time.perf_counter() - start - index_s
         done.total = len(tasks)
         plan = RunStart(samples=sum(len(t.records) for t in tasks), shards=len(tasks),
                         workers=_workers(config.engine, gpu), device=device, out_dir=out_dir)
@@ -356,7 +357,7 @@ def _run(config: RunConfig, out_dir: Path, meta: dict, fingerprint: str, run_id:
             markers = [m for m in markers if m["shard"] not in gone]
             done.complete -= gone
         shard_errors += missing
-        timings = {"index_s": index_s, "start_up_s": start_up_s, "labelling_s": labelling_s,
+        timings = {"index_s": index_s, "plan_s": plan_s, "start_up_s": start_up_s, "labelling_s": labelling_s,
                    "wall_s": time.perf_counter() - start}
         report = build_report(markers, indexed.result.problems, samples_total=plan.samples, timings=timings,
                               meta=meta, scheduler=config.engine.scheduler, shard_errors=shard_errors)

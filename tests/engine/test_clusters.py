@@ -1,6 +1,7 @@
 """`labelgen run` against real engines (tests/services.py): a single-node SLURM through dask-jobqueue and an
 external dask cluster, with worker jobs cancelled, retired and killed in the middle of a run. Each run goes
 through the `labelgen` command in a process of its own, as a user would start it."""
+import json
 import signal
 import time
 
@@ -51,6 +52,8 @@ def test_a_slurm_run_gives_the_local_run_bit_for_bit_and_leaves_no_job(slurm_cle
     assert code == 0, err
     assert "on slurm jobs (1 to 2; each 1 core, 2GB, 0 GPUs, 1 worker process" in stdout
     assert "Traceback" not in err
+    # "workers ready" is the first job's worker up (python and labelgen started in a job), not the scheduler's
+    assert json.loads((out / "report.json").read_text())["timings"]["start_up_s"] >= 1.0
     assert_clean_complete(out, local["fast"])
     assert slurm_clean.jobs() == []
 

@@ -13,7 +13,7 @@ import pytest
 from labelgen.engine.ownership import OWNER_FILE
 from labelgen.shards.verify import verify_dataset
 
-from ..services import dask_cluster, wait_until
+from ..services import dask_cluster, unavailable, wait_until
 from .runs import FAST, SLOW, command, digests, finish, markers, start, temps
 
 
@@ -97,7 +97,7 @@ def tiny_disk(tmp_path):
     mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=600k", "tmpfs", str(mount)], capture_output=True,
                              check=False)
     if mounted.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here: {mounted.stderr.decode().strip()}")
+        unavailable(f"cannot mount a tmpfs here: {mounted.stderr.decode().strip()}")
     yield mount
     subprocess.run(["umount", "-l", str(mount)], check=False)
 
@@ -121,7 +121,7 @@ def test_a_full_output_disk_stops_the_run_at_once_in_one_line_and_a_rerun_resume
 def test_a_worker_that_cannot_see_the_output_folder_stops_the_run_naming_the_cause(tree, tmp_path):
     """The worker runs in a mount namespace of its own, with an empty file system over the output's parent."""
     if shutil.which("unshare") is None or subprocess.run(["unshare", "-m", "true"], check=False).returncode != 0:
-        pytest.skip("needs unshare -m (root)")
+        unavailable("needs unshare -m (root) to give a worker its own view of the file system")
     hidden = tmp_path / "hidden"
     hidden.mkdir()
     out = hidden / "out"

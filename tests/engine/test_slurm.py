@@ -36,3 +36,46 @@ def test_cluster_yaml_wins_and_lifetime_follows_walltime(tmp_path):
     for expected in ("#SBATCH -t 02:00:00", "#SBATCH --constraint=a100", "--lifetime 6480s", "--nthreads 32",
                      "#SBATCH --mem=187G", "tcp://127.0.0.1:"):  # 200 GB = 186.3 GiB
         assert expected in script, expected
+
+
+def test_each_worker_process_of_a_gpu_job_takes_its_own_gpu(tmp_path, monkeypatch):
+    """gpus_per_job 2, processes 2: both processes of a job see CUDA_VISIBLE_DEVICES=0,1; `dask worker
+    --nworkers 2` names them JOB-0 and JOB-1, and each takes the GPU of that rank. A one-process job is rank 0
+    whatever its job number (its name ends in the job's)."""
+    import distributed
+
+    from labelgen.engine import scheduler
+
+    extra = tmp_path / "slurm.yaml"
+    extra.write_text(LOOPBACK)
+    cluster = slurm_cluster(ClusterConfig(kind="slurm", cores=2, processes=2, gpus_per_job=2,
+                                          config_file=str(extra)), gpu=True)
+    try:
+        script = cluster.job_script()
+    finally:
+        cluster.close()
+    for expected in ("#SBATCH --gres=gpu:2", "--nworkers 2", "--resources GPU=1",
+                     f"export {scheduler.PROCESSES_PER_JOB_ENV}=2"):
+        assert expected in script, expected
+
+    class Named:
+        def __init__(self, name):
+            self.name = name
+    for name, processes, rank in (("SLURMCluster-7-0", "2", 0), ("SLURMCluster-7-1", "2", 1),
+                                  ("SLURMCluster-7", "1", 0), ("3", None, 3)):
+        monkeypatch.setattr(distributed, "get_worker", lambda name=name: Named(name))
+        if processes is None:
+            monkeypatch.delenv(scheduler.PROCESSES_PER_JOB_ENV, raising=False)
+        else:
+            monkeypatch.setenv(scheduler.PROCESSES_PER_JOB_ENV, processes)
+        assert scheduler._worker_rank() == rank, name
+
+
+def test_the_first_line_names_the_jobs_resources(tmp_path):
+    from labelgen.engine.scheduler import describe_slurm_jobs
+
+    extra = tmp_path / "slurm.yaml"
+    extra.write_text("memory: 64GB\n")
+    line = describe_slurm_jobs(ClusterConfig(kind="slurm", cores=8, processes=2, gpus_per_job=2, maximum_jobs=4,
+                                             config_file=str(extra)), gpu=True)
+    assert line == ("slurm jobs (1 to 4; each 8 cores, 64GB, 2 GPUs, 2 worker processes, walltime 04:00:00)")
