@@ -1,4 +1,4 @@
-"""Depth maps: MegaDepth h5, npy/npz arrays, EXR, 16-bit PNG in millimetres, MoGe-2 folders.
+"""Depth maps: MegaDepth h5, npy/npz arrays, EXR, 16-bit PNG in millimetres, MoGe-2 folders, COLMAP MVS maps.
 
 Every reader returns float32 (H, W) in the file's units with 0 = invalid.
 """
@@ -21,10 +21,11 @@ try:  # registers the extra HDF5 compression filters (blosc, lz4, zstd ...) some
 except ImportError:  # gzip-compressed MegaDepth files need no plugin
     pass
 
-DEPTH_FORMATS = ("h5", "npy", "npz", "exr", "png16", "moge")
+DEPTH_FORMATS = ("h5", "npy", "npz", "exr", "png16", "moge", "colmap")
 H5_DATASET = "depth"
 DEPTH_ARRAY_NAMES = ("depth",)
 MISSING_HINT = "some MegaDepth images have no depth map; drop the sample or supply one"
+COLMAP_HEADER_MAX = 64  # bytes that can hold "W&H&C&"; a longer header is not COLMAP's
 
 
 def _depth_file(path, *, folder: bool = False) -> Path:
@@ -94,6 +95,45 @@ def read_png16_depth(path) -> np.ndarray:
     return data.astype(np.float32) / 1000.0
 
 
+def colmap_depth_header(path) -> tuple[int, int, int]:
+    """(H, W, header bytes) of a COLMAP MVS map (`NAME.geometric.bin`: the text "W&H&C&", then W*H*C
+    little-endian float32), checked against input.max_pixels and against the file's size before any read."""
+    path = _depth_file(path)
+    with open(path, "rb") as handle:
+        head = handle.read(COLMAP_HEADER_MAX)
+    fields = head.split(b"&", 3)
+    if len(fields) < 4 or not all(field.isdigit() for field in fields[:3]):
+        raise InputError("not a COLMAP depth map: no 'W&H&C&' header", path=path, kind="unreadable_depth",
+                         hint="expected COLMAP's stereo/depth_maps/NAME.geometric.bin or .photometric.bin")
+    W, H, C = (int(field) for field in fields[:3])
+    if C != 1 or min(W, H) < 1:
+        raise ShapeError(f"COLMAP map header says {W}x{H} with {C} channels; a depth map is W x H x 1", path=path,
+                         hint="a normal map (3 channels) is not a depth map; give stereo/depth_maps/")
+    check_pixels((H, W), path=path, what="depth")
+    header = sum(len(field) for field in fields[:3]) + 3
+    expected, size = header + 4 * W * H, path.stat().st_size
+    if size != expected:
+        shorter = size < expected
+        raise InputError(f"{size} bytes, but its {W}&{H}&{C}& header needs {expected}", path=path,
+                         kind="truncated_depth" if shorter else "unreadable_depth",
+                         hint="the file is cut short; rerun colmap patch_match_stereo or copy it again" if shorter
+                         else "not a COLMAP depth map, or damaged; regenerate it")
+    return H, W, header
+
+
+def read_colmap_depth(path) -> np.ndarray:
+    """A COLMAP MVS depth map as float32 (H, W). Its floats are column-major in (W, H), which is row-major
+    in (H, W)."""
+    path = Path(path)
+    H, W, header = colmap_depth_header(path)
+    with open(path, "rb") as handle:
+        handle.seek(header)
+        data = np.fromfile(handle, dtype="<f4", count=H * W)
+    if data.size != H * W:  # the file shrank after the header check
+        raise InputError("COLMAP depth map is shorter than its header says", path=path, kind="truncated_depth")
+    return data.reshape(H, W).astype(np.float32, copy=False)
+
+
 def read_depth(path, depth_format: str) -> np.ndarray:
     """Raw depth float32 (H, W) from `path` in `depth_format` (one of DEPTH_FORMATS); see sanitize_depth."""
     path = Path(path)
@@ -107,6 +147,8 @@ def read_depth(path, depth_format: str) -> np.ndarray:
         return read_png16_depth(path)
     if depth_format == "moge":
         return moge.read_moge_depth(path)
+    if depth_format == "colmap":
+        return read_colmap_depth(path)
     raise InputError(f"unknown depth format {depth_format!r}; use one of {list(DEPTH_FORMATS)}", path=path,
                      kind="bad_manifest")
 
@@ -144,4 +186,6 @@ def depth_size(path, depth_format: str) -> tuple[int, int] | None:
             raise InputError(err.message, path=path, kind="unreadable_depth") from None
     if depth_format == "exr":
         return exr.exr_size(path)
+    if depth_format == "colmap":
+        return colmap_depth_header(path)[:2]
     return None

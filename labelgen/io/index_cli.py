@@ -1,9 +1,10 @@
-"""`labelgen index megadepth|folder`: turn real input trees into plain JSON-lines manifests."""
+"""`labelgen index megadepth|folder|colmap`: turn real input trees into plain JSON-lines manifests."""
 from __future__ import annotations
 
 import argparse
 
 from ..errors import ConfigError
+from .colmap import index_colmap
 from .folder import index_folder
 from .indexing import IndexResult
 from .megadepth import MEGADEPTH1500_TEST_SCENES, index_megadepth
@@ -22,6 +23,15 @@ ROOT/segmentation/ (COCO panoptic <stem>.png + one .json; detectron2 <stem>.npz 
 <stem>.png + vocabulary.txt with --seg-index-base), ROOT/cameras.json {stem: {"K": [[..]], "pose": [[..]]}},
 ROOT/pairs.txt ("stem_i stem_j [overlap]"; a name with spaces in double quotes).
 Every file must resolve inside ROOT (symlinks included) unless --allow-outside-root."""
+
+COLMAP_HELP = """\
+Layout (folders relative to ROOT): --sparse, a COLMAP model (cameras, images, points3D as .bin or .txt; read
+with pycolmap); --images, the images under the names the model gives; --depth (default stereo/depth_maps when
+it exists), depth maps NAME.geometric.bin, else NAME.photometric.bin (COLMAP MVS), or STEM.h5 / STEM.npy.
+Cameras must be undistorted (PINHOLE, SIMPLE_PINHOLE, or zero distortion); images of a distorted camera are
+left out as distorted_camera. Pairs come from shared 3D points (D2-Net's overlap and scale ratio).
+MegaDepth without its pickled scene_info: --sparse Undistorted_SfM/<scene>/sparse --images
+phoenix/S6/zl548/MegaDepth_v1/<scene>/dense0/imgs --depth .../dense0/depths --scene <scene>."""
 
 
 def _scene_list(text: str) -> list[str]:
@@ -62,6 +72,20 @@ def register(subparsers) -> None:
     _policy_arguments(folder)
     folder.set_defaults(func=_run_folder)
 
+    colmap = kinds.add_parser("colmap", help="index a COLMAP reconstruction (your SfM, or MegaDepth's)",
+                              description=COLMAP_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
+    colmap.add_argument("--root", required=True, help="data root; the folders below are relative to it")
+    colmap.add_argument("--sparse", default="sparse", help="model folder (default sparse)")
+    colmap.add_argument("--images", default="images", help="image folder (default images)")
+    colmap.add_argument("--depth", help="depth map folder (default stereo/depth_maps when it exists)")
+    colmap.add_argument("--scene", help="name samples <scene>/<stem> (MegaDepth: the scene id)")
+    colmap.add_argument("--min-overlap", type=float, default=0.0, help="keep pairs with overlap above this")
+    colmap.add_argument("--max-overlap", type=float, default=1.0, help="keep pairs with overlap up to this")
+    colmap.add_argument("--max-scale-ratio", type=float, help="keep pairs whose D2-Net scale ratio is up to this")
+    colmap.add_argument("--out", required=True, help="manifest to write, FILE.jsonl")
+    _policy_arguments(colmap)
+    colmap.set_defaults(func=_run_colmap)
+
 
 def _policy_arguments(parser) -> None:
     parser.add_argument("--max-pixels", type=int, default=DEFAULT_MAX_PIXELS,
@@ -87,6 +111,12 @@ def _run_megadepth(args) -> int:
 
 def _run_folder(args) -> int:
     return _report(index_folder(args.root, seg_index_base=args.seg_index_base, policy=_policy(args)), args.out)
+
+
+def _run_colmap(args) -> int:
+    return _report(index_colmap(args.root, sparse_dir=args.sparse, images=args.images, depth=args.depth,
+                                scene=args.scene, min_overlap=args.min_overlap, max_overlap=args.max_overlap,
+                                max_scale_ratio=args.max_scale_ratio, policy=_policy(args)), args.out)
 
 
 def _report(result: IndexResult, out) -> int:

@@ -24,11 +24,14 @@ IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
 @dataclass
 class IndexResult:
     """records: usable samples; pairs: (name_i, name_j, overlap) between records; problems: JSON records of
-    the samples (or files) left out, each with "kind", "message", "path", "hint" and, where known, "name"."""
+    the samples (or files) left out, each with "kind", "message", "path", "hint" and, where known, "name";
+    directed_overlaps: (name_i, name_j) of a pair -> (overlap of i, overlap of j) where the two directions
+    differ (the share of i's points that j sees, and of j's that i sees), written beside the pair."""
 
     records: list[SampleRecord] = field(default_factory=list)
     pairs: list[tuple[str, str, float]] = field(default_factory=list)
     problems: list[dict] = field(default_factory=list)
+    directed_overlaps: dict[tuple[str, str], tuple[float, float]] = field(default_factory=dict)
 
     def add_problem(self, error: InputError, name: str | None = None) -> None:
         self.problems.append({**error.to_record(), "name": name})
@@ -54,7 +57,7 @@ class IndexResult:
         """Write FILE.jsonl, FILE.pairs.jsonl and FILE.problems.json; return the three paths."""
         manifest_path = Path(manifest_path)
         write_manifest(manifest_path, self.records)
-        write_pairs(pairs_path(manifest_path), self.pairs)
+        write_pairs(pairs_path(manifest_path), self.pairs, self.directed_overlaps)
         problems_path(manifest_path).write_text(json.dumps(self.problems, indent=1) + "\n")
         return [manifest_path, pairs_path(manifest_path), problems_path(manifest_path)]
 

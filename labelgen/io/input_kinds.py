@@ -7,6 +7,7 @@ from pathlib import Path
 
 from ..demo.kind import DemoInput, index_demo_input
 from ..errors import ConfigError
+from .colmap import ColmapInput, index_colmap_input
 from .folder import FolderInput, index_folder_input
 from .indexing import IndexResult
 from .input_config import InputConfig, InputKind
@@ -25,6 +26,7 @@ def read_manifest_input(cfg: InputConfig, out_dir: Path) -> tuple[Path, IndexRes
 INPUT_KINDS = {
     "megadepth": InputKind("megadepth", MegaDepthInput, index_megadepth_input),
     "folder": InputKind("folder", FolderInput, index_folder_input),
+    "colmap": InputKind("colmap", ColmapInput, index_colmap_input),
     "manifest": InputKind("manifest", InputConfig, read_manifest_input, needs_root=False),
     "demo": InputKind("demo", DemoInput, index_demo_input, needs_root=False),
 }

@@ -1,7 +1,8 @@
 """Manifests: JSON lines, one sample a line, read without pickle; and the pairs file beside each manifest.
 
 A line: {"name", "image", "depth", "depth_format", "K", "pose", "normals", "segmentation", "source"}, paths
-relative to the data root given at run time. The pairs file `<stem>.pairs.jsonl` holds {"i", "j", "overlap"}.
+relative to the data root given at run time. The pairs file `<stem>.pairs.jsonl` holds {"i", "j", "overlap"}
+(+ "overlap_i", "overlap_j", the two directed overlaps, where an indexer knows they differ).
 """
 from __future__ import annotations
 
@@ -173,8 +174,16 @@ def write_manifest(path, records) -> None:
     _write_lines(Path(path), (record.to_json() for record in records))
 
 
-def write_pairs(path, pairs) -> None:
-    _write_lines(Path(path), ({"i": i, "j": j, "overlap": float(overlap)} for i, j, overlap in pairs))
+def write_pairs(path, pairs, directed: dict | None = None) -> None:
+    """One line per pair; "overlap_i", "overlap_j" added where `directed` holds the pair's two directions."""
+    directed = directed or {}
+
+    def row(i, j, overlap) -> dict:
+        both = directed.get((i, j))
+        extra = {} if both is None else {"overlap_i": float(both[0]), "overlap_j": float(both[1])}
+        return {"i": i, "j": j, "overlap": float(overlap), **extra}
+
+    _write_lines(Path(path), (row(*pair) for pair in pairs))
 
 
 def _sibling(manifest_path, suffix: str) -> Path:

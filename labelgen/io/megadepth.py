@@ -10,7 +10,7 @@ from ..errors import ConfigError, InputError
 from .indexing import IMAGE_SUFFIXES, IndexResult, add_checked
 from .input_config import InputConfig
 from .manifest import SampleRecord
-from .policy import InputPolicy, applied
+from .policy import InputPolicy, applied, folder_in_root
 from .scene_info import SceneInfo, load_scene_info, scene_of
 from .segmentation import SegmentationFolder
 
@@ -143,19 +143,9 @@ def index_megadepth(root, *, scene_info=None, scenes=None, exclude_test: bool = 
         raise ConfigError(f"data root {root} is not a folder")
     with applied(policy, root):
         return _index(root, scene_info, keep=_scene_filter(scenes, exclude_test), trust_pickle=trust_pickle,
-                      moge_dir=_folder_in(root, moge, "moge"), seg_root=_folder_in(root, segmentation, "segmentation"),
+                      moge_dir=folder_in_root(root, moge, "moge"),
+                      seg_root=folder_in_root(root, segmentation, "segmentation"),
                       seg_index_base=seg_index_base, min_overlap=min_overlap, require_depth=require_depth)
-
-
-def _folder_in(root: Path, folder, key: str) -> Path | None:
-    """input.moge / input.segmentation as a path under root (records hold paths relative to root)."""
-    if folder is None:
-        return None
-    path = Path(folder) if Path(folder).is_absolute() else root / folder
-    if not path.is_relative_to(root):
-        raise ConfigError(f"input.{key} {path} lies outside the data root {root}",
-                          hint="give a folder inside the data root, relative to it")
-    return path
 
 
 def _index(root: Path, scene_info, *, keep, trust_pickle: bool, moge_dir: Path | None, seg_root: Path | None,

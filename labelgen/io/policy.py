@@ -16,7 +16,7 @@ import stat
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import InputError
+from ..errors import ConfigError, InputError
 
 DEFAULT_MAX_PIXELS = 64_000_000    # 64 MP: MegaDepth's largest images are about 1600 x 1600
 OUTSIDE_ROOT_HINT = ("labelgen reads only files inside the data root; for data symlinked in on purpose set "
@@ -115,3 +115,15 @@ def check_pixels(shape, *, path, what: str) -> None:
                          f"{limit / 1e6:g} MP", path=path, kind="too_many_pixels",
                          hint="a damaged or hostile header, or a genuinely huge file: raise input.max_pixels "
                               "(labelgen index: --max-pixels) if it is genuine")
+
+
+def folder_in_root(root: Path, folder, key: str) -> Path | None:
+    """input.<key>, a folder relative to root or absolute, as a path under root (records hold paths relative
+    to root); ConfigError when it lies outside. None stays None."""
+    if folder is None:
+        return None
+    path = Path(folder) if Path(folder).is_absolute() else root / folder
+    if not path.is_relative_to(root):
+        raise ConfigError(f"input.{key} {path} lies outside the data root {root}",
+                          hint="give a folder inside the data root, relative to it")
+    return path

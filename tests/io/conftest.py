@@ -23,6 +23,17 @@ def write_h5(path: Path, depth: np.ndarray, dataset="depth") -> None:
         out.create_dataset(dataset, data=depth.astype(np.float32), compression="gzip", chunks=(8, 8))
 
 
+def write_colmap_array(path: Path, array: np.ndarray) -> None:
+    """A map as COLMAP's scripts/python/read_write_dense.py write_array writes it: "W&H&C&", then the
+    (W, H, C) transpose flattened in column-major (Fortran) order as float32."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    array = array[..., None] if array.ndim == 2 else array
+    height, width, channels = array.shape
+    path.write_text(f"{width}&{height}&{channels}&")
+    with open(path, "ab") as out:
+        np.transpose(array, (1, 0, 2)).reshape(-1, order="F").astype("<f4").tofile(out)
+
+
 def object_array(items) -> np.ndarray:
     array = np.empty(len(items), dtype=object)
     for k, item in enumerate(items):

@@ -6,7 +6,7 @@ from labelgen.errors import InputError
 from labelgen.io.depth import depth_size, read_depth, sanitize_depth
 from labelgen.io.exr import write_exr
 
-from .conftest import write_h5
+from .conftest import write_colmap_array, write_h5
 
 DEPTH = np.arange(1, 16 * 24 + 1, dtype=np.float32).reshape(16, 24) / 10
 
@@ -105,3 +105,42 @@ def test_empty_array_files_are_unreadable_not_a_crash(tmp_path, name):
         with pytest.raises(InputError) as err:
             call()
         assert err.value.kind == "unreadable_depth"
+
+
+def test_colmap_map_is_column_major_in_width_height(tmp_path):
+    write_colmap_array(tmp_path / "a.jpg.geometric.bin", DEPTH)
+    data = (tmp_path / "a.jpg.geometric.bin").read_bytes()
+    assert data[:8] == b"24&16&1&"
+    np.testing.assert_array_equal(np.frombuffer(data[8:16], "<f4"), DEPTH[0, :2])  # x runs fastest
+    assert depth_size(tmp_path / "a.jpg.geometric.bin", "colmap") == (16, 24)
+    np.testing.assert_array_equal(read_depth(tmp_path / "a.jpg.geometric.bin", "colmap"), DEPTH)  # not transposed
+
+
+@pytest.mark.parametrize("content, kind", [
+    (b"24&16&1&" + b"\0" * (4 * 24 * 16 - 4), "truncated_depth"),    # shorter than its header says
+    (b"24&16&1&" + b"\0" * (4 * 24 * 16 + 4), "unreadable_depth"),   # longer
+    (b"100000&10000&1&" + b"\0" * 64, "too_many_pixels"),            # 10^9 pixels claimed: refused before reading
+    (b"24&16&3&" + b"\0" * (4 * 24 * 16 * 3), "bad_shape"),          # a normal map
+    (b"\x89PNG\r\n\x1a\n" + b"\0" * 64, "unreadable_depth"),         # no header
+    (b"24&-16&1&", "unreadable_depth"),
+    (b"", "unreadable_depth"),
+])
+def test_colmap_map_header_is_checked_against_the_file_before_reading(tmp_path, content, kind):
+    (tmp_path / "d.bin").write_bytes(content)
+    for call in (lambda: depth_size(tmp_path / "d.bin", "colmap"), lambda: read_depth(tmp_path / "d.bin", "colmap")):
+        with pytest.raises(InputError) as err:
+            call()
+        assert err.value.kind == kind and "d.bin" in str(err.value)
+
+
+def test_colmap_map_nan_and_negative_depth_are_invalid(tmp_path):
+    depth = DEPTH.copy()
+    depth[0, :3] = [np.nan, -1.0, np.inf]
+    write_colmap_array(tmp_path / "d.bin", depth)
+    clean = sanitize_depth(read_depth(tmp_path / "d.bin", "colmap"), path=tmp_path / "d.bin")
+    np.testing.assert_array_equal(clean[0, :3], 0)
+    np.testing.assert_array_equal(clean[1:], DEPTH[1:])
+    write_colmap_array(tmp_path / "bad.bin", np.full((4, 6), -2.0))
+    with pytest.raises(InputError) as err:
+        sanitize_depth(read_depth(tmp_path / "bad.bin", "colmap"), path=tmp_path / "bad.bin")
+    assert err.value.kind == "no_valid_depth"

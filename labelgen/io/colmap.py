@@ -1,0 +1,254 @@
+"""Index a COLMAP reconstruction (your own SfM, or MegaDepth's Undistorted_SfM/<scene>/sparse) with pycolmap.
+
+    <root>/sparse/cameras|images|points3D .bin or .txt   (rigs, frames too from COLMAP >= 3.12; legacy
+                                                          three-file models are read as well)
+    <root>/images/<image name>                           (the name as the model writes it, subfolders kept)
+    <root>/stereo/depth_maps/<image name>.geometric.bin  (else .photometric.bin; or <stem>.h5 / <stem>.npy)
+K comes from each undistorted camera, the pose is the image's world-to-camera, and pairs come from the
+covisibility of the model's 3D points as D2-Net's MegaDepth preprocessing computes it.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path, PurePosixPath
+
+import numpy as np
+from scipy import sparse
+
+from ..errors import ConfigError, InputError
+from .images import image_size
+from .indexing import IndexResult, add_checked
+from .input_config import InputConfig
+from .manifest import SampleRecord
+from .policy import InputPolicy, applied, folder_in_root, input_file
+
+MODEL_FILES = ("cameras", "images", "points3D")
+RIG_FILES = ("rigs", "frames")
+DEFAULT_DEPTH = "stereo/depth_maps"
+UNDISTORT_HINT = ("undistort the images first: colmap image_undistorter --image_path IMAGES --input_path SPARSE "
+                  "--output_path DENSE, then index DENSE (its images/, sparse/ and stereo/)")
+# (suffix appended to the image name, or to its stem, depth_format)
+DEPTH_CANDIDATES = ((".geometric.bin", True, "colmap"), (".photometric.bin", True, "colmap"),
+                    (".h5", False, "h5"), (".npy", False, "npy"))
+
+
+def _pycolmap():
+    try:
+        import pycolmap
+    except ImportError:
+        raise ConfigError("input.kind colmap reads models with pycolmap, which is not installed",
+                          hint="pip install 'labelgen[colmap]'") from None
+    return pycolmap
+
+
+def _model_format(sparse_dir: Path) -> str:
+    """"bin" or "txt", chosen as COLMAP does (binary when all three .bin files are there); the model's files
+    are checked to be regular files inside the data root."""
+    for suffix in ("bin", "txt"):
+        if all(os.path.lexists(sparse_dir / f"{name}.{suffix}") for name in MODEL_FILES):
+            for name in MODEL_FILES + RIG_FILES:
+                if os.path.lexists(sparse_dir / f"{name}.{suffix}"):
+                    input_file(sparse_dir / f"{name}.{suffix}", what="COLMAP model file", missing_kind="bad_model")
+            return suffix
+    nested = sorted(p.name for p in sparse_dir.iterdir() if p.is_dir()) if sparse_dir.is_dir() else []
+    raise ConfigError(f"no COLMAP model (cameras, images, points3D as .bin or .txt) in {sparse_dir}",
+                      hint=f"point --sparse (input.sparse) at one model folder, e.g. {sparse_dir.name}/{nested[0]}"
+                      if nested else "point --sparse (input.sparse) at the folder that holds cameras.bin")
+
+
+def _binary_sizes(model) -> dict[str, int]:
+    """Byte sizes of cameras.bin, images.bin and points3D.bin as COLMAP writes `model`."""
+    cameras = 8 + sum(24 + 8 * len(camera.params) for camera in model.cameras.values())
+    images = 8 + sum(4 + 56 + 4 + len(image.name.encode()) + 1 + 8 + 24 * image.num_points2D()
+                     for image in model.images.values())
+    points = 8 + sum(51 + 8 * point.track.length() for point in model.points3D.values())
+    return {"cameras": cameras, "images": images, "points3D": points}
+
+
+def load_model(sparse_dir: Path):
+    """The pycolmap.Reconstruction in `sparse_dir`. InputError kind "unreadable_model" when pycolmap cannot
+    read it, "truncated_model" when a .bin file is not the size its content needs (COLMAP reads a cut file
+    silently, filling in what is missing)."""
+    pycolmap = _pycolmap()
+    suffix = _model_format(sparse_dir)
+    try:
+        model = pycolmap.Reconstruction(str(sparse_dir))
+    except Exception as err:  # pycolmap raises ValueError, IndexError, RuntimeError for damaged files
+        raise InputError(f"pycolmap cannot read the model: {err}", path=sparse_dir, kind="unreadable_model",
+                         hint="the model is damaged or incomplete; export it again (colmap model_converter)") from None
+    if suffix == "bin":
+        for name, expected in _binary_sizes(model).items():
+            path = sparse_dir / f"{name}.bin"
+            if path.stat().st_size != expected:
+                raise InputError(f"{path.stat().st_size} bytes, but the {name} it holds need {expected}", path=path,
+                                 kind="truncated_model", hint="the file was cut short or damaged; copy or export "
+                                                              "the model again (colmap model_converter)")
+    return model
+
+
+def _depth_for(depth_dir: Path | None, image_name: str) -> tuple[Path, str] | None:
+    if depth_dir is None:
+        return None
+    stem = PurePosixPath(image_name).with_suffix("").as_posix()
+    for suffix, on_name, depth_format in DEPTH_CANDIDATES:
+        path = depth_dir / f"{image_name if on_name else stem}{suffix}"
+        if os.path.lexists(path):  # a FIFO or folder by that name is found too, and refused by the checks
+            return path, depth_format
+    return None
+
+
+def _check_camera_size(image_path: Path, camera) -> None:
+    """K belongs to the camera's W x H: an image of another size (resized) would get a wrong K."""
+    H, W = image_size(image_path)
+    if (H, W) != (camera.height, camera.width):
+        raise InputError(f"image is {W}x{H} but its COLMAP camera {camera.camera_id} is {camera.width}x"
+                         f"{camera.height}", path=image_path, kind="bad_intrinsics",
+                         hint="give the images the model was made from (colmap image_undistorter's images/)")
+
+
+def _record(model, image, *, root: Path, images_dir: Path, depth_dir: Path | None, scene: str | None,
+            source: str) -> SampleRecord:
+    """The sample of one model image; InputError for a distorted camera, an unposed or resized image."""
+    camera = model.cameras[image.camera_id]
+    stem = PurePosixPath(image.name).with_suffix("").as_posix()
+    name = f"{scene}/{stem}" if scene else stem
+    image_path = images_dir / image.name
+    if not camera.is_undistorted():
+        raise InputError(f"camera {image.camera_id} is {camera.model_name} with distortion "
+                         f"{camera.params_to_string()}", path=image_path, kind="distorted_camera", hint=UNDISTORT_HINT)
+    if not image.has_pose:
+        raise InputError(f"image {image.name} is not registered (no pose) in the model", path=image_path,
+                         kind="no_pose", hint="only registered images have a pose; rerun the mapper or drop it")
+    _check_camera_size(image_path, camera)
+    pose = np.eye(4)
+    pose[:3] = image.cam_from_world().matrix()
+    depth = _depth_for(depth_dir, image.name)
+    return SampleRecord(name=name, image=image_path.relative_to(root).as_posix(), K=camera.calibration_matrix(),
+                        depth=None if depth is None else depth[0].relative_to(root).as_posix(),
+                        depth_format=None if depth is None else depth[1], pose=pose,
+                        source={"colmap": source, "image_id": int(image.image_id)})
+
+
+@dataclass
+class Covisibility:
+    """The 3D points each image sees: ids[k] sorted int64, ndepth[k] their depth in image k over its mean
+    focal length (D2-Net's normalised depth), both (n_k,)."""
+
+    ids: list[np.ndarray]
+    ndepth: list[np.ndarray]
+
+    @classmethod
+    def of(cls, model, images) -> Covisibility:
+        ids, ndepth = [], []
+        for image in images:
+            seen = np.unique([point.point3D_id for point in image.get_observation_points2D()]).astype(np.int64)
+            xyz = np.array([model.points3D[int(k)].xyz for k in seen], np.float64).reshape(-1, 3)
+            depth = image.cam_from_world().matrix()[2] @ np.concatenate([xyz.T, np.ones((1, len(seen)))])
+            ids.append(seen)
+            ndepth.append(depth / model.cameras[image.camera_id].mean_focal_length())
+        return cls(ids, ndepth)
+
+    def shared_counts(self) -> sparse.csr_matrix:
+        """(n_images, n_images) number of 3D points seen by both images, upper triangle (i < j) only."""
+        rows = np.repeat(np.arange(len(self.ids)), [len(ids) for ids in self.ids])
+        columns = np.concatenate(self.ids) if self.ids else np.zeros(0, np.int64)
+        _, columns = np.unique(columns, return_inverse=True)
+        incidence = sparse.csr_matrix((np.ones(len(rows), np.int64), (rows, columns)),
+                                      shape=(len(self.ids), int(columns.max(initial=-1)) + 1))
+        return sparse.triu(incidence @ incidence.T, k=1).tocsr()
+
+    def scale_ratio(self, i: int, j: int) -> float:
+        """D2-Net's scale ratio of a pair: min over shared points of max(d_i / d_j, d_j / d_i)."""
+        _, in_i, in_j = np.intersect1d(self.ids[i], self.ids[j], assume_unique=True, return_indices=True)
+        d_i, d_j = self.ndepth[i][in_i], self.ndepth[j][in_j]
+        return float(np.min(np.maximum(d_i / d_j, d_j / d_i)))
+
+
+def covisible_pairs(cover: Covisibility, names: list[str], *, min_overlap: float, max_overlap: float,
+                    max_scale_ratio: float | None) -> tuple[list[tuple[str, str, float]], dict]:
+    """Pairs (name_i, name_j, overlap) with i < j and min_overlap < overlap <= max_overlap (and scale ratio
+    <= max_scale_ratio), where overlap = min of the directed overlaps shared / seen_by_i and shared / seen_by_j,
+    as the scene_info route combines D2-Net's matrix; and {(name_i, name_j): (overlap_i, overlap_j)} where
+    the two directions differ."""
+    seen = np.array([len(ids) for ids in cover.ids], np.float64)
+    shared = cover.shared_counts().tocoo()
+    pairs, directed = [], {}
+    for i, j, count in sorted(zip(shared.row.tolist(), shared.col.tolist(), shared.data.tolist())):
+        overlap_i, overlap_j = count / seen[i], count / seen[j]
+        overlap = min(overlap_i, overlap_j)
+        if not min_overlap < overlap <= max_overlap:
+            continue
+        if max_scale_ratio is not None and cover.scale_ratio(i, j) > max_scale_ratio:
+            continue
+        pairs.append((names[i], names[j], overlap))
+        if overlap_i != overlap_j:
+            directed[names[i], names[j]] = (overlap_i, overlap_j)
+    return pairs, directed
+
+
+def index_colmap(root, *, sparse_dir="sparse", images="images", depth=None, scene: str | None = None,
+                 min_overlap: float = 0.0, max_overlap: float = 1.0, max_scale_ratio: float | None = None,
+                 policy: InputPolicy | None = None) -> IndexResult:
+    """Index the COLMAP model in `sparse_dir` with its images in `images` and depth maps in `depth` (default
+    stereo/depth_maps when it exists), all relative to `root` or absolute inside it, into records, pairs and
+    problems. Sample names are the image names without suffix, under `scene/` when given. A model that cannot
+    be read stops the index (InputError); a bad image or depth map costs its sample only."""
+    root = Path(root)
+    if not root.is_dir():
+        raise ConfigError(f"data root {root} is not a folder")
+    if not 0.0 <= min_overlap <= max_overlap <= 1.0:
+        raise ConfigError(f"need 0 <= min_overlap ({min_overlap}) <= max_overlap ({max_overlap}) <= 1")
+    if max_scale_ratio is not None and max_scale_ratio < 1.0:
+        raise ConfigError(f"max_scale_ratio must be >= 1 (a ratio of depths max(a/b, b/a)), got {max_scale_ratio}")
+    if depth is None and (root / DEFAULT_DEPTH).is_dir():
+        depth = DEFAULT_DEPTH
+    sparse_path, images_dir = folder_in_root(root, sparse_dir, "sparse"), folder_in_root(root, images, "images")
+    depth_dir = folder_in_root(root, depth, "depth")
+    for key, folder in (("images", images_dir), ("depth", depth_dir)):
+        if folder is not None and not folder.is_dir():
+            raise ConfigError(f"input.{key} {folder} is not a folder")
+    with applied(policy, root):
+        model = load_model(sparse_path)
+        result, kept, seen = IndexResult(), [], set()
+        source = sparse_path.relative_to(root).as_posix()
+        for image_id in sorted(model.images):
+            image = model.images[image_id]
+            try:
+                record = _record(model, image, root=root, images_dir=images_dir, depth_dir=depth_dir, scene=scene,
+                                 source=source)
+            except InputError as err:
+                result.add_problem(err, PurePosixPath(image.name).with_suffix("").as_posix())
+                continue
+            if record.name in seen:
+                result.add_problem(InputError(f"another image is also named {record.name}; the first is kept",
+                                              path=root / record.image, kind="duplicate_image"), record.name)
+                continue
+            seen.add(record.name)
+            before = len(result.records)
+            add_checked(result, root, record)
+            if len(result.records) > before:
+                kept.append(image)
+    result.pairs, result.directed_overlaps = covisible_pairs(
+        Covisibility.of(model, kept), [record.name for record in result.records], min_overlap=min_overlap,
+        max_overlap=max_overlap, max_scale_ratio=max_scale_ratio)
+    return result
+
+
+@dataclass(frozen=True)
+class ColmapInput(InputConfig):
+    """input.* of kind colmap (see index_colmap)."""
+
+    sparse: str = "sparse"               # the model folder (cameras, images, points3D)
+    images: str = "images"
+    depth: str | None = None             # depth map folder; default stereo/depth_maps when it exists
+    scene: str | None = None             # sample names <scene>/<stem> (MegaDepth: the scene id)
+    max_overlap: float = 1.0
+    max_scale_ratio: float | None = None  # D2-Net's depth scale ratio of a pair; None: no limit
+
+
+def index_colmap_input(cfg: ColmapInput, out_dir: Path) -> tuple[Path, IndexResult]:
+    root = Path(cfg.root)
+    return root, index_colmap(root, sparse_dir=cfg.sparse, images=cfg.images, depth=cfg.depth, scene=cfg.scene,
+                              min_overlap=cfg.min_overlap, max_overlap=cfg.max_overlap,
+                              max_scale_ratio=cfg.max_scale_ratio, policy=cfg.policy())
