@@ -74,8 +74,9 @@ def load_model(sparse_dir: Path):
     suffix = _model_format(sparse_dir)
     try:
         model = pycolmap.Reconstruction(str(sparse_dir))
-    except Exception as err:  # pycolmap raises ValueError, IndexError, RuntimeError for damaged files
-        raise InputError(f"pycolmap cannot read the model: {err}", path=sparse_dir, kind="unreadable_model",
+    except Exception as err:  # noqa: BLE001 - pycolmap raises ValueError, IndexError ... for damaged files
+        raise InputError(f"pycolmap cannot read the model: {' '.join(str(err).split())}", path=sparse_dir,
+                         kind="unreadable_model",
                          hint="the model is damaged or incomplete; export it again (colmap model_converter)") from None
     if suffix == "bin":
         for name, expected in _binary_sizes(model).items():
@@ -171,7 +172,7 @@ def covisible_pairs(cover: Covisibility, names: list[str], *, min_overlap: float
     <= max_scale_ratio), where overlap = min of the directed overlaps shared / seen_by_i and shared / seen_by_j,
     as the scene_info route combines D2-Net's matrix; and {(name_i, name_j): (overlap_i, overlap_j)} where
     the two directions differ."""
-    seen = np.array([len(ids) for ids in cover.ids], np.float64)
+    seen = [len(ids) for ids in cover.ids]
     shared = cover.shared_counts().tocoo()
     pairs, directed = [], {}
     for i, j, count in sorted(zip(shared.row.tolist(), shared.col.tolist(), shared.data.tolist())):
