@@ -1,19 +1,25 @@
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from labelgen import open_dataset
 from labelgen.cli import main
+from labelgen.engine.config import load_run_config
+from labelgen.engine.run import run
 from labelgen.errors import ConfigError, InputError
 from labelgen.io.colmap import Covisibility, index_colmap
 from labelgen.io.manifest import read_pairs
+from labelgen.io.megadepth import index_megadepth
 
-from .conftest import write_colmap_array, write_h5, write_jpg
+from .conftest import MEGADEPTH, object_array, write_colmap_array, write_h5, write_jpg
 
 pycolmap = pytest.importorskip("pycolmap")
 
 HW = (16, 24)
+RECIPE = Path(__file__).resolve().parents[2] / "pipelines" / "colmap.yaml"
 # image -> (camera id, xyzw quaternion, translation, 3D point ids it sees)
 IMAGES = {
     "a.jpg": (1, [0.1, 0.2, 0.3, 0.9], [1.0, 2.0, 3.0], [1, 2, 3, 4, 5, 6]),
@@ -216,3 +222,87 @@ def test_cli_writes_pairs_with_both_directions_and_fails_in_one_line(scene, caps
     err = capsys.readouterr().err
     assert err.startswith(f"labelgen index: error: {scene / 'sparse'}: pycolmap cannot read the model")
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+MD_IMAGES = {"a.jpg": (1, [0.1, 0.2, 0.3, 0.9], [1.0, 2.0, 3.0], [1, 2, 3, 4, 5, 6]),
+             "b.jpg": (2, [0.0, -0.1, 0.05, 1.0], [0.5, 0.0, 2.0], [4, 5, 6, 7, 8]),
+             "c.jpg": (1, [0.02, 0.0, 0.0, 1.0], [0.0, 0.1, 4.0], [5, 10, 11, 12]),
+             "e.jpg": (2, [0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [6, 7, 8])}
+MD_CAMERAS = {1: ("PINHOLE", [20.0, 21.0, 12.0, 8.0]), 2: ("PINHOLE", [18.0, 18.5, 11.0, 8.5])}
+
+
+def d2net_scene_info(sparse_txt, scene: str, with_depth: set) -> dict:
+    """What D2-Net's megadepth_utils/preprocess_scene.py stores, computed from the model's text files:
+    K from PINHOLE params, pose from QW QX QY QZ TX TY TZ, overlap[i, j] = |shared| / |points of i|."""
+    cameras = {}
+    for line in (sparse_txt / "cameras.txt").read_text().splitlines():
+        if not line.startswith("#"):
+            fields = line.split()
+            fx, fy, cx, cy = map(float, fields[4:8])
+            cameras[int(fields[0])] = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1]])
+    lines = [line for line in (sparse_txt / "images.txt").read_text().splitlines() if not line.startswith("#")]
+    names, intrinsics, poses, points = [], [], [], []
+    for header, observations in zip(lines[::2], lines[1::2]):
+        fields = header.split()
+        qw, qx, qy, qz, *t = map(float, fields[1:8])
+        pose = np.eye(4)
+        pose[:3, :3], pose[:3, 3] = rotation([qx, qy, qz, qw]), t
+        names.append(fields[9])
+        intrinsics.append(cameras[int(fields[8])])
+        poses.append(pose)
+        values = observations.split()
+        points.append({int(k) for k in values[2::3] if int(k) != -1})
+    n = len(names)
+    overlap = np.full((n, n), -1.0)
+    for i in range(n):
+        for j in range(i + 1, n):
+            if names[i] in with_depth and names[j] in with_depth:
+                overlap[i, j] = len(points[i] & points[j]) / len(points[i])
+                overlap[j, i] = len(points[i] & points[j]) / len(points[j])
+    dense = f"{MEGADEPTH.as_posix()}/{scene}/dense0"
+    return {"image_paths": object_array([f"Undistorted_SfM/{scene}/images/{name}" for name in names]),
+            "depth_paths": object_array([f"{dense}/depths/{name[:-4]}.h5" if name in with_depth else None
+                                         for name in names]),
+            "intrinsics": object_array(intrinsics), "poses": object_array(poses), "overlap_matrix": overlap}
+
+
+def test_megadepth_scene_indexed_from_its_sparse_model_equals_the_scene_info_route(tmp_path):
+    root, scene = tmp_path, "0001"
+    undistorted, dense = root / "Undistorted_SfM" / scene, root / MEGADEPTH / scene / "dense0"
+    model = build_model(MD_IMAGES, MD_CAMERAS)
+    (undistorted / "sparse").mkdir(parents=True)
+    model.write(str(undistorted / "sparse"))
+    for name in ("rigs.bin", "frames.bin"):  # MegaDepth's models are COLMAP 3.4 three-file models
+        (undistorted / "sparse" / name).unlink()
+    for k, name in enumerate(MD_IMAGES):
+        for folder in (undistorted / "images", dense / "imgs"):
+            write_jpg(folder / name, HW, seed=k)
+        if name != "e.jpg":
+            write_h5(dense / "depths" / f"{name[:-4]}.h5", np.full(HW, 2.0 + k))
+    (tmp_path / "txt").mkdir()
+    model.write_text(str(tmp_path / "txt"))
+    (root / "scene_info").mkdir()
+    np.savez(root / "scene_info" / f"{scene}.npz",
+             **d2net_scene_info(tmp_path / "txt", scene, with_depth={"a.jpg", "b.jpg", "c.jpg"}))
+    pickled = index_megadepth(root, scene_info="scene_info", trust_pickle=True)
+    plain = index_colmap(root, sparse_dir=undistorted / "sparse", images=dense / "imgs", depth=dense / "depths",
+                         scene=scene)
+    assert [r.name for r in plain.records] == [r.name for r in pickled.records] == ["0001/a", "0001/b", "0001/c"]
+    for mine, theirs in zip(plain.records, pickled.records):
+        assert (mine.image, mine.depth, mine.depth_format) == (theirs.image, theirs.depth, theirs.depth_format)
+        np.testing.assert_allclose(mine.K, theirs.K, atol=1e-12)
+        np.testing.assert_allclose(mine.pose, theirs.pose, atol=1e-12)
+    assert kinds(plain) == kinds(pickled) == {"0001/e": "missing_depth"}
+    assert [(i, j) for i, j, _ in plain.pairs] == [(i, j) for i, j, _ in pickled.pairs]
+    np.testing.assert_allclose([o for *_, o in plain.pairs], [o for *_, o in pickled.pairs], atol=1e-12)
+
+
+def test_a_run_of_the_recipe_writes_the_covisibility_pairs(scene, tmp_path):
+    config = load_run_config(RECIPE, [f"input.root={scene}", "input.min_overlap=0", "engine.scheduler=threads",
+                                      "engine.workers=1", "keypoints.num_homographies=2", "output.shard_size=2"])
+    out = tmp_path / "out"
+    result = run(config, out, progress=False)
+    assert result.complete and result.report["samples_written"] == 3
+    assert open_dataset(out).pairs == [("a", "b", 0.5), ("a", "sub/c", pytest.approx(1 / 6)), ("b", "sub/c", 0.2)]
+    rows = read_pairs(out / "manifest.pairs.jsonl")
+    assert len(rows) == 3 and json.loads((out / "manifest.pairs.jsonl").read_text().splitlines()[0])["overlap_j"] == 0.6
