@@ -133,35 +133,39 @@ def _record(model, image, *, root: Path, images_dir: Path, depth_dir: Path | Non
 
 @dataclass
 class Covisibility:
-    """The 3D points each image sees: ids[k] sorted int64, ndepth[k] their depth in image k over its mean
-    focal length (D2-Net's normalised depth), both (n_k,)."""
+    """The 3D points each image sees: points[k] sorted int64 rows of the model's point table, ndepth[k] their
+    depth in image k over its mean focal length (D2-Net's normalised depth), both (n_k,)."""
 
-    ids: list[np.ndarray]
+    points: list[np.ndarray]
     ndepth: list[np.ndarray]
+    num_points: int
 
     @classmethod
     def of(cls, model, images) -> Covisibility:
-        ids, ndepth = [], []
+        point_ids = np.array(sorted(model.points3D), np.int64)
+        xyz1 = np.ones((len(point_ids), 4))
+        for row, point_id in enumerate(point_ids.tolist()):
+            xyz1[row, :3] = model.points3D[point_id].xyz
+        points, ndepth = [], []
         for image in images:
-            seen = np.unique([point.point3D_id for point in image.get_observation_points2D()]).astype(np.int64)
-            xyz = np.array([model.points3D[int(k)].xyz for k in seen], np.float64).reshape(-1, 3)
-            depth = image.cam_from_world().matrix()[2] @ np.concatenate([xyz.T, np.ones((1, len(seen)))])
-            ids.append(seen)
+            seen = np.unique(np.array([p.point3D_id for p in image.get_observation_points2D()], np.int64))
+            rows = np.searchsorted(point_ids, seen)
+            points.append(rows)
+            depth = xyz1[rows] @ image.cam_from_world().matrix()[2]
             ndepth.append(depth / model.cameras[image.camera_id].mean_focal_length())
-        return cls(ids, ndepth)
+        return cls(points, ndepth, len(point_ids))
 
     def shared_counts(self) -> sparse.csr_matrix:
         """(n_images, n_images) number of 3D points seen by both images, upper triangle (i < j) only."""
-        rows = np.repeat(np.arange(len(self.ids)), [len(ids) for ids in self.ids])
-        columns = np.concatenate(self.ids) if self.ids else np.zeros(0, np.int64)
-        _, columns = np.unique(columns, return_inverse=True)
+        rows = np.repeat(np.arange(len(self.points)), [len(points) for points in self.points])
+        columns = np.concatenate(self.points) if self.points else np.zeros(0, np.int64)
         incidence = sparse.csr_matrix((np.ones(len(rows), np.int64), (rows, columns)),
-                                      shape=(len(self.ids), int(columns.max(initial=-1)) + 1))
+                                      shape=(len(self.points), self.num_points))
         return sparse.triu(incidence @ incidence.T, k=1).tocsr()
 
     def scale_ratio(self, i: int, j: int) -> float:
         """D2-Net's scale ratio of a pair: min over shared points of max(d_i / d_j, d_j / d_i)."""
-        _, in_i, in_j = np.intersect1d(self.ids[i], self.ids[j], assume_unique=True, return_indices=True)
+        _, in_i, in_j = np.intersect1d(self.points[i], self.points[j], assume_unique=True, return_indices=True)
         d_i, d_j = self.ndepth[i][in_i], self.ndepth[j][in_j]
         return float(np.min(np.maximum(d_i / d_j, d_j / d_i)))
 
@@ -172,7 +176,7 @@ def covisible_pairs(cover: Covisibility, names: list[str], *, min_overlap: float
     <= max_scale_ratio), where overlap = min of the directed overlaps shared / seen_by_i and shared / seen_by_j,
     as the scene_info route combines D2-Net's matrix; and {(name_i, name_j): (overlap_i, overlap_j)} where
     the two directions differ."""
-    seen = [len(ids) for ids in cover.ids]
+    seen = [len(points) for points in cover.points]
     shared = cover.shared_counts().tocoo()
     pairs, directed = [], {}
     for i, j, count in sorted(zip(shared.row.tolist(), shared.col.tolist(), shared.data.tolist())):
@@ -188,6 +192,17 @@ def covisible_pairs(cover: Covisibility, names: list[str], *, min_overlap: float
     return pairs, directed
 
 
+def check_pair_limits(min_overlap: float, max_overlap: float, max_scale_ratio: float | None) -> None:
+    """ConfigError unless 0 <= min_overlap <= max_overlap <= 1 and max_scale_ratio is None or >= 1."""
+    if not 0.0 <= min_overlap <= max_overlap <= 1.0:
+        raise ConfigError(f"need 0 <= min_overlap ({min_overlap}) <= max_overlap ({max_overlap}) <= 1",
+                          hint="input.min_overlap / input.max_overlap (labelgen index: --min-overlap / "
+                               "--max-overlap) are fractions of shared 3D points")
+    if max_scale_ratio is not None and max_scale_ratio < 1.0:
+        raise ConfigError(f"max_scale_ratio must be >= 1 or null, got {max_scale_ratio}",
+                          hint="input.max_scale_ratio (--max-scale-ratio) bounds max(d_i / d_j, d_j / d_i) >= 1")
+
+
 def index_colmap(root, *, sparse_dir="sparse", images="images", depth=None, scene: str | None = None,
                  min_overlap: float = 0.0, max_overlap: float = 1.0, max_scale_ratio: float | None = None,
                  policy: InputPolicy | None = None) -> IndexResult:
@@ -198,10 +213,7 @@ def index_colmap(root, *, sparse_dir="sparse", images="images", depth=None, scen
     root = Path(root)
     if not root.is_dir():
         raise ConfigError(f"data root {root} is not a folder")
-    if not 0.0 <= min_overlap <= max_overlap <= 1.0:
-        raise ConfigError(f"need 0 <= min_overlap ({min_overlap}) <= max_overlap ({max_overlap}) <= 1")
-    if max_scale_ratio is not None and max_scale_ratio < 1.0:
-        raise ConfigError(f"max_scale_ratio must be >= 1 (a ratio of depths max(a/b, b/a)), got {max_scale_ratio}")
+    check_pair_limits(min_overlap, max_overlap, max_scale_ratio)
     if depth is None and (root / DEFAULT_DEPTH).is_dir():
         depth = DEFAULT_DEPTH
     sparse_path, images_dir = folder_in_root(root, sparse_dir, "sparse"), folder_in_root(root, images, "images")
@@ -246,6 +258,9 @@ class ColmapInput(InputConfig):
     scene: str | None = None             # sample names <scene>/<stem> (MegaDepth: the scene id)
     max_overlap: float = 1.0
     max_scale_ratio: float | None = None  # D2-Net's depth scale ratio of a pair; None: no limit
+
+    def __post_init__(self):
+        check_pair_limits(self.min_overlap, self.max_overlap, self.max_scale_ratio)
 
 
 def index_colmap_input(cfg: ColmapInput, out_dir: Path) -> tuple[Path, IndexResult]:

@@ -306,3 +306,14 @@ def test_a_run_of_the_recipe_writes_the_covisibility_pairs(scene, tmp_path):
     assert open_dataset(out).pairs == [("a", "b", 0.5), ("a", "sub/c", pytest.approx(1 / 6)), ("b", "sub/c", 0.2)]
     rows = read_pairs(out / "manifest.pairs.jsonl")
     assert len(rows) == 3 and json.loads((out / "manifest.pairs.jsonl").read_text().splitlines()[0])["overlap_j"] == 0.6
+
+
+@pytest.mark.parametrize("override, words", [
+    ("input.max_overlap=2", "max_overlap"), ("input.max_scale_ratio=0.5", "max_scale_ratio"),
+    ("input.scene_info=scene_info", "valid keys of input with kind=colmap"),
+])
+def test_recipe_keys_are_checked(override, words):
+    with pytest.raises(ConfigError) as err:
+        load_run_config(RECIPE, ["input.root=/data", override])
+    assert words in str(err.value)
+    assert load_run_config(RECIPE, ["input.root=/data", "input.max_scale_ratio=1.5"]).input.max_scale_ratio == 1.5
