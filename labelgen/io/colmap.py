@@ -108,16 +108,24 @@ def _check_camera_size(image_path: Path, camera) -> None:
                          hint="give the images the model was made from (colmap image_undistorter's images/)")
 
 
+def _sample_name(image_name: str, scene: str | None) -> str:
+    stem = PurePosixPath(image_name).with_suffix("").as_posix()
+    return f"{scene}/{stem}" if scene else stem
+
+
 def _record(model, image, *, root: Path, images_dir: Path, depth_dir: Path | None, scene: str | None,
             source: str) -> SampleRecord:
-    """The sample of one model image; InputError for a distorted camera, an unposed or resized image."""
+    """The sample of one model image; InputError for a distorted camera, an unposed or resized image, or a
+    name that leaves the image folder."""
     camera = model.cameras[image.camera_id]
-    stem = PurePosixPath(image.name).with_suffix("").as_posix()
-    name = f"{scene}/{stem}" if scene else stem
     image_path = images_dir / image.name
+    if PurePosixPath(image.name).is_absolute() or ".." in PurePosixPath(image.name).parts:
+        raise InputError(f"image name {image.name!r} leaves the image folder", path=images_dir, kind="outside_root",
+                         hint="COLMAP image names are paths relative to the image folder")
     if not camera.is_undistorted():
-        raise InputError(f"camera {image.camera_id} is {camera.model_name} with distortion "
-                         f"{camera.params_to_string()}", path=image_path, kind="distorted_camera", hint=UNDISTORT_HINT)
+        raise InputError(f"camera {image.camera_id} is {camera.model_name} with non-zero distortion (parameters "
+                         f"{camera.params_to_string()})", path=image_path, kind="distorted_camera",
+                         hint=UNDISTORT_HINT)
     if not image.has_pose:
         raise InputError(f"image {image.name} is not registered (no pose) in the model", path=image_path,
                          kind="no_pose", hint="only registered images have a pose; rerun the mapper or drop it")
@@ -125,7 +133,7 @@ def _record(model, image, *, root: Path, images_dir: Path, depth_dir: Path | Non
     pose = np.eye(4)
     pose[:3] = image.cam_from_world().matrix()
     depth = _depth_for(depth_dir, image.name)
-    return SampleRecord(name=name, image=image_path.relative_to(root).as_posix(), K=camera.calibration_matrix(),
+    return SampleRecord(name=_sample_name(image.name, scene), image=image_path.relative_to(root).as_posix(), K=camera.calibration_matrix(),
                         depth=None if depth is None else depth[0].relative_to(root).as_posix(),
                         depth_format=None if depth is None else depth[1], pose=pose,
                         source={"colmap": source, "image_id": int(image.image_id)})
@@ -231,7 +239,7 @@ def index_colmap(root, *, sparse_dir="sparse", images="images", depth=None, scen
                 record = _record(model, image, root=root, images_dir=images_dir, depth_dir=depth_dir, scene=scene,
                                  source=source)
             except InputError as err:
-                result.add_problem(err, PurePosixPath(image.name).with_suffix("").as_posix())
+                result.add_problem(err, _sample_name(image.name, scene))
                 continue
             if record.name in seen:
                 result.add_problem(InputError(f"another image is also named {record.name}; the first is kept",

@@ -185,8 +185,21 @@ def test_photometric_h5_and_npy_depth_and_a_size_unlike_the_camera(scene):
 
 def test_resized_image_is_refused_for_its_camera(scene):
     write_jpg(scene / "images" / "a.jpg", (32, 48))
-    result = index_colmap(scene)
-    assert kinds(result)["a"] == "bad_intrinsics" and "camera 1 is 24x16" in result.problems[0]["message"]
+    result = index_colmap(scene, scene="s1")
+    assert kinds(result) == {"s1/a": "bad_intrinsics", "s1/d": "distorted_camera"}
+    assert "camera 1 is 24x16" in result.problems[0]["message"]
+
+
+def test_image_names_leaving_the_image_folder_are_refused(tmp_path):
+    images = {"../a.jpg": IMAGES["a.jpg"], "/tmp/b.jpg": IMAGES["b.jpg"], "c.jpg": IMAGES["sub/c.jpg"]}
+    model = build_model(images)
+    (tmp_path / "s" / "sparse").mkdir(parents=True)
+    model.write(str(tmp_path / "s" / "sparse"))
+    write_jpg(tmp_path / "s" / "images" / "c.jpg", HW)
+    write_colmap_array(tmp_path / "s" / "stereo" / "depth_maps" / "c.jpg.geometric.bin", np.full(HW, 2.0))
+    result = index_colmap(tmp_path / "s")
+    assert [r.name for r in result.records] == ["c"]
+    assert kinds(result) == {"../a": "outside_root", "/tmp/b": "outside_root"}
 
 
 def test_truncated_or_missing_model_stops_the_index(scene):
