@@ -115,8 +115,8 @@ def _sample_name(image_name: str, scene: str | None) -> str:
 
 def _record(model, image, *, root: Path, images_dir: Path, depth_dir: Path | None, scene: str | None,
             source: str) -> SampleRecord:
-    """The sample of one model image; InputError for a distorted camera, an unposed or resized image, or a
-    name that leaves the image folder."""
+    """The sample of one model image (a model holds registered images only, so each has a pose); InputError
+    for a distorted camera, a resized image, or a name that leaves the image folder."""
     camera = model.cameras[image.camera_id]
     image_path = images_dir / image.name
     if PurePosixPath(image.name).is_absolute() or ".." in PurePosixPath(image.name).parts:
@@ -126,9 +126,6 @@ def _record(model, image, *, root: Path, images_dir: Path, depth_dir: Path | Non
         raise InputError(f"camera {image.camera_id} is {camera.model_name} with non-zero distortion (parameters "
                          f"{camera.params_to_string()})", path=image_path, kind="distorted_camera",
                          hint=UNDISTORT_HINT)
-    if not image.has_pose:
-        raise InputError(f"image {image.name} is not registered (no pose) in the model", path=image_path,
-                         kind="no_pose", hint="only registered images have a pose; rerun the mapper or drop it")
     _check_camera_size(image_path, camera)
     pose = np.eye(4)
     pose[:3] = image.cam_from_world().matrix()

@@ -1,5 +1,6 @@
 import json
 import shutil
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -330,3 +331,10 @@ def test_recipe_keys_are_checked(override, words):
         load_run_config(RECIPE, ["input.root=/data", override])
     assert words in str(err.value)
     assert load_run_config(RECIPE, ["input.root=/data", "input.max_scale_ratio=1.5"]).input.max_scale_ratio == 1.5
+
+
+def test_without_pycolmap_the_kind_says_what_to_install(scene, monkeypatch):
+    monkeypatch.setitem(sys.modules, "pycolmap", None)  # import pycolmap now raises ImportError
+    with pytest.raises(ConfigError) as err:
+        index_colmap(scene)
+    assert "labelgen[colmap]" in err.value.hint
