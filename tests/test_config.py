@@ -30,8 +30,8 @@ def test_keys_the_input_kind_never_reads_are_an_error_naming_the_valid_ones():
     assert "seg_index_base" in err.value.hint and "scene_info" not in err.value.hint
     assert load_run_config(None, ["input.kind=demo", "input.demo.n_images=2"]).input.demo.n_images == 2
     with pytest.raises(ConfigError, match="not an input kind") as err:
-        load_run_config(None, ["input.kind=colmap"])
-    assert "megadepth" in err.value.hint
+        load_run_config(None, ["input.kind=nerf"])
+    assert "megadepth" in err.value.hint and "colmap" in err.value.hint
 
 
 def test_input_kind_picks_the_config_class():
