@@ -14,6 +14,7 @@ from labelgen.errors import ConfigError, InputError
 from labelgen.io.colmap import Covisibility, index_colmap
 from labelgen.io.manifest import read_pairs
 from labelgen.io.megadepth import index_megadepth
+from labelgen.io.sample import load_sample
 
 from .conftest import MEGADEPTH, object_array, write_colmap_array, write_h5, write_jpg
 
@@ -168,6 +169,20 @@ def test_bad_depth_maps_and_missing_images_cost_their_sample(scene):
     assert kinds(result) == {"a": "truncated_depth", "b": "too_many_pixels", "sub/c": "missing_image",
                              "d": "distorted_camera"}
     assert all(p["path"] and p["message"] for p in result.problems)
+
+
+def test_nan_and_negative_depth_are_invalid_pixels_and_an_all_invalid_map_fails_its_sample(scene):
+    maps = scene / "stereo" / "depth_maps"
+    depth = np.full(HW, 2.0)
+    depth[0, :2] = [np.nan, -3.0]
+    write_colmap_array(maps / "a.jpg.geometric.bin", depth)
+    write_colmap_array(maps / "b.jpg.geometric.bin", np.where(np.eye(*HW) > 0, np.nan, -1.0))
+    a, b, _ = index_colmap(scene).records  # headers are fine: the values are read when a sample is loaded
+    loaded = load_sample(a, scene).depth
+    assert (loaded[0, :2] == 0).all() and (loaded[1:] == 2).all()
+    with pytest.raises(InputError) as err:
+        load_sample(b, scene)
+    assert err.value.kind == "no_valid_depth" and "b.jpg.geometric.bin" in str(err.value)
 
 
 def test_photometric_h5_and_npy_depth_and_a_size_unlike_the_camera(scene):
