@@ -126,17 +126,25 @@ def test_an_external_cluster_survives_a_sigkilled_worker(tree, local, tmp_path):
     assert_clean_complete(out, local["slow"])
 
 
-def test_interrupting_an_external_cluster_run_then_resuming_it(tree, local, tmp_path):
-    """Its tasks still running on the workers when the client goes write nothing more into OUT."""
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGKILL])
+def test_an_external_cluster_run_stopped_then_rerun_at_once(tree, local, tmp_path, signum):
+    """The stopped run's tasks still running on the workers write nothing into OUT: after SIGTERM the run
+    released the folder; after kill -9 of the client the rerun owns it (its temps carry its own run id)."""
     out = tmp_path / "out"
+    settings = [*SLOW, "output.shard_size=6"]   # 2 shards on 2 worker threads: labelled in parts
     with dask_cluster(tmp_path / "dask-logs", n_workers=2) as cluster:
-        proc = start(command(tree, out, SLOW, "--scheduler", cluster.address), tmp_path)
-        wait_until(lambda: markers(out) >= 1, 180, "a shard")
-        proc.send_signal(signal.SIGTERM)
+        proc = start(command(tree, out, settings, "--scheduler", cluster.address), tmp_path)
+        wait_until(lambda: list((out / "shards").glob("*.part*.tmp-*")) if (out / "shards").is_dir() else [],
+                   180, "a part written")
+        proc.send_signal(signum)
         code, _, err = finish(proc)
-        assert code == 143 and err.strip().startswith("labelgen run: interrupted:"), err
-        time.sleep(3)   # the orphaned tasks finish on the workers meanwhile
-        assert temps(out) == []
-        code, _, err = finish(start(command(tree, out, SLOW, "--scheduler", cluster.address), tmp_path))
-    assert code == 0, err
-    assert_clean_complete(out, local["slow"])
+        if signum == signal.SIGTERM:
+            assert code == 143 and err.strip().startswith("labelgen run: interrupted:"), err
+            assert temps(out) == []
+        else:
+            assert code == -signal.SIGKILL
+        code, _, err = finish(start(command(tree, out, settings, "--scheduler", cluster.address), tmp_path))
+        assert code == 0, err
+        time.sleep(3)   # the stopped run's orphaned part tasks end on the workers meanwhile
+        assert verify_dataset(out) == [] and temps(out) == []
+    assert json.loads((out / "shards" / "shard-00000.json").read_text())["parts"] == 2

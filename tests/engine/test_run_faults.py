@@ -118,7 +118,8 @@ def test_a_full_output_disk_stops_the_run_at_once_in_one_line_and_a_rerun_resume
     assert verify_dataset(moved) == [] and markers(moved) == 12 and kept < 12
 
 
-def test_a_worker_that_cannot_see_the_output_folder_stops_the_run_naming_the_cause(tree, tmp_path):
+@pytest.mark.parametrize("shard_size", [1, 12])   # 12 shards: whole-shard tasks; 1 shard: labelled in parts
+def test_a_worker_that_cannot_see_the_output_folder_stops_the_run_naming_the_cause(tree, tmp_path, shard_size):
     """The worker runs in a mount namespace of its own, with an empty file system over the output's parent."""
     if shutil.which("unshare") is None or subprocess.run(["unshare", "-m", "true"], check=False).returncode != 0:
         unavailable("needs unshare -m (root) to give a worker its own view of the file system")
@@ -133,8 +134,8 @@ def test_a_worker_that_cannot_see_the_output_folder_stops_the_run_naming_the_cau
                                  stderr=subprocess.STDOUT, start_new_session=True)
         try:
             wait_until(lambda: cluster.connected_workers() >= 2, 60, "the blind worker")
-            code, _, err = finish(start(command(tree, out, [*FAST, "output.shard_size=1"], "--scheduler",
-                                                cluster.address), tmp_path))
+            code, _, err = finish(start(command(tree, out, [*FAST, f"output.shard_size={shard_size}"],
+                                                "--scheduler", cluster.address), tmp_path))
         finally:
             os.killpg(blind.pid, signal.SIGKILL)
             blind.wait()
