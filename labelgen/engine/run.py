@@ -348,9 +348,14 @@ def _run(config: RunConfig, out_dir: Path, meta: dict, fingerprint: str, run_id:
             """The report's preview rows, drawn where the reader's kernels are loaded; then the workers go."""
             from ..report.sheet import read_sheet_row
 
-            rows = client.gather(client.map(read_sheet_row, [str(out_dir)] * len(indices), indices, pure=False))
+            try:
+                rows = client.gather(client.map(read_sheet_row, [str(out_dir)] * len(indices), indices, pure=False))
+            except Exception as err:  # noqa: BLE001 - workers gone (retired SLURM jobs): drawn here instead
+                log.warning("the report's preview rows could not be drawn on the workers (%r); drawing them here",
+                            err)
+                rows = None
             workers.close()
-            return rows
+            return rows if rows is not None else [read_sheet_row(str(out_dir), i) for i in indices]
         missing = misplaced_shards(out_dir, markers)
         if missing:  # the summary counts what is in OUT
             gone = {error["shard"] for error in missing}
