@@ -67,7 +67,7 @@ def write_slurm_conf(state: Path) -> Path:
     host = socket.gethostname().split(".")[0]
     for sub in ("state", "spool", "log"):
         (state / sub).mkdir(parents=True, exist_ok=True)
-    conf = state / "slurm.conf"
+    conf, node = state / "slurm.conf", _node_line()
     conf.write_text("\n".join([
         "ClusterName=labelgen-test", f"SlurmctldHost={host}(127.0.0.1)", "SlurmUser=root",
         "AuthType=auth/munge", "ProctrackType=proctrack/linuxproc", "TaskPlugin=task/none",
@@ -78,8 +78,8 @@ def write_slurm_conf(state: Path) -> Path:
         f"SlurmctldPidFile={state / 'slurmctld.pid'}", f"SlurmdPidFile={state / 'slurmd.pid'}",
         f"SlurmctldLogFile={state / 'log' / 'slurmctld.log'}", f"SlurmdLogFile={state / 'log' / 'slurmd.log'}",
         "SchedulerParameters=sched_interval=1", "MinJobAge=2",
-        _node_line(), f"PartitionName=debug Nodes={_node_line().split()[0].split('=')[1]} Default=YES "
-                      "MaxTime=INFINITE State=UP", ""]))
+        node, f"PartitionName=debug Nodes={node.split()[0].split('=')[1]} Default=YES MaxTime=INFINITE State=UP",
+        ""]))
     (state / "cgroup.conf").write_text("CgroupPlugin=cgroup/v1\n")
     return conf
 
@@ -116,9 +116,9 @@ class Slurm:
 
 
 def _munge_works() -> bool:
-    encoded = subprocess.run(["munge", "-n"], capture_output=True, timeout=10)
+    encoded = subprocess.run(["munge", "-n"], capture_output=True, timeout=10, check=False)
     return encoded.returncode == 0 and subprocess.run(["unmunge"], input=encoded.stdout, capture_output=True,
-                                                      timeout=10).returncode == 0
+                                                      timeout=10, check=False).returncode == 0
 
 
 def _start_munge() -> bool:

@@ -38,6 +38,7 @@ def test_a_signal_to_the_process_group_ends_in_one_line_and_the_rerun_resumes(tr
     args = command(tree, out, SLOW, "--set", "engine.workers=1")
     proc = start(args, tmp_path)
     wait_until(lambda: markers(out) >= 2, 120, "two shards")
+    run_processes = psutil.Process(proc.pid).children(recursive=True)   # fork server, workers
     os.killpg(proc.pid, signum)   # as a terminal's Ctrl-C reaches every process of the group
     returned, _, err = finish(proc)
     assert returned == code
@@ -45,7 +46,9 @@ def test_a_signal_to_the_process_group_ends_in_one_line_and_the_rerun_resumes(tr
     assert line.startswith("labelgen run: interrupted: ") and "/12 shards complete; rerun the same command" in line
     assert int(line.split("interrupted: ")[1].split("/")[0]) >= 2
     assert temps(out) == [] and not (out / OWNER_FILE).exists()
-    assert not [p for p in psutil.Process().children(recursive=True) if "labelgen" in " ".join(p.cmdline())]
+    assert run_processes   # all gone soon after (multiprocessing's resource tracker waits for its pipe to close)
+    wait_until(lambda: not [p for p in run_processes if p.is_running() and p.status() != psutil.STATUS_ZOMBIE],
+               10, "the run's worker processes to end")
     returned, _, err = finish(start(args, tmp_path))
     assert returned == 0, err
     assert verify_dataset(out) == [] and digests(out) == baseline
