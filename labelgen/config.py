@@ -121,15 +121,25 @@ def merge(base: dict, extra: dict) -> dict:
 
 def load_structured(cls, path=None, overrides=(), extra: dict | None = None):
     """Defaults of dataclass `cls` < the YAML file at `path` < `extra` < `section.key=value` overrides.
-    Errors from the file name it."""
+    Errors from the file name it; those of an override (the file alone builds) name --set."""
     document = merge(read_yaml(path) if path is not None else {}, extra or {})
+    overridden = merge(document, parse_overrides(overrides))
     try:
-        document = merge(document, parse_overrides(overrides))
-        return build(cls, document)
+        return build(cls, overridden)
     except ConfigError as err:
-        if path is None or err.path:
+        if err.path or (path is None and not overrides):
             raise
+        if overrides and _builds(cls, document):
+            raise ConfigError(f"in --set: {err.message}", hint=err.hint, kind=err.kind) from None
         raise ConfigError(err.message, path=path, hint=err.hint, kind=err.kind) from None
+
+
+def _builds(cls, document: dict) -> bool:
+    try:
+        build(cls, document)
+    except ConfigError:
+        return False
+    return True
 
 
 def read_yaml(path) -> dict:

@@ -78,3 +78,119 @@ def test_at_exit_what_is_still_loaded_is_left_out_of_the_last_collection(tmp_pat
             "assert gc.get_freeze_count() == 0 and main(['inspect', 'no-such-out']) == main(['inspect', 'x']) == 2")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=tmp_path)
     assert out.stdout == "True"
+
+
+# which commands print a message of a module (or of one function of it) that names no command itself
+MESSAGES_REACH = {
+    "labelgen/config.py": ("run", "train"),
+    "labelgen/device.py": ("run", "train", "export-features", "eval pose", "eval homography"),
+    "labelgen/engine/": ("run",),
+    "labelgen/eval/": ("eval pose", "eval homography"),
+    "labelgen/eval/pose.py": ("eval pose",),
+    "labelgen/io/": ("run", "index megadepth", "index folder"),
+    "labelgen/io/megadepth.py": ("run", "index megadepth"),
+    "labelgen/io/scene_info.py": ("run", "index megadepth"),
+    "labelgen/io/folder.py": ("run", "index folder"),
+    "labelgen/io/index_cli.py": ("index megadepth",),
+    "labelgen/io/index_cli.py:_folder_description": ("index folder",),
+    "labelgen/train/cli.py:run_train": ("train",),
+    "labelgen/train/cli.py:run_export": ("export-features",),
+}
+FLAG = r"(?<![\w-])--[a-z][a-z0-9-]*"
+# a program named in a message: its flags are checked against it (other programs' flags are not labelgen's)
+PROGRAM = r"\b(?:labelgen [a-z-]+(?: [a-z]+)?|moge infer|dask worker|dask scheduler)"
+
+
+def _message_strings(path):
+    """(enclosing function or None, text) of every string literal of a module, f-strings with {} for their
+    fields; argparse's own definitions, docstrings and single words (another program's arguments) left out."""
+    import ast
+
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    skipped, found = set(), []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call) and getattr(node.func, "attr", "") in ("add_argument", "add_parser"):
+            skipped.update(id(sub) for sub in ast.walk(node))
+        if isinstance(node, (ast.Module, ast.FunctionDef, ast.ClassDef)) and ast.get_docstring(node):
+            skipped.add(id(node.body[0].value))
+
+    def visit(node, function):
+        if id(node) in skipped:
+            return
+        if isinstance(node, ast.JoinedStr):
+            text = "".join(part.value if isinstance(part, ast.Constant) else "{}" for part in node.values)
+            found.append((function, text))
+            return
+        if isinstance(node, ast.Constant) and isinstance(node.value, str):
+            found.append((function, node.value))
+        for child in ast.iter_child_nodes(node):
+            visit(child, child.name if isinstance(child, ast.FunctionDef) else function)
+    visit(tree, None)
+    return [(function, text) for function, text in found if any(c.isspace() for c in text.strip())]
+
+
+def _parsers():
+    """'run', 'index megadepth', ... -> the option strings of that (sub)command's parser."""
+    import argparse
+
+    def walk(parser, prefix):
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for word, sub in action.choices.items():
+                    yield f"{prefix}{word}", {o for a in sub._actions for o in a.option_strings}
+                    yield from walk(sub, f"{prefix}{word} ")
+    return dict(walk(cli.build_parser(), ""))
+
+
+def _reached_by(module: str, function: str | None):
+    keys = [f"{module}:{function}", *sorted((k for k in MESSAGES_REACH if module.startswith(k)), key=len,
+                                             reverse=True)]
+    return next((MESSAGES_REACH[k] for k in keys if k in MESSAGES_REACH), None)
+
+
+def _flags_and_commands(text: str, parsers: dict):
+    """(flag, the command a clause of text names before it, "other" for another program, or None)."""
+    import re
+
+    for clause in re.split(r"[;()`]|\.\s", text):
+        named = None
+        for match in re.finditer(f"{PROGRAM}|{FLAG}", clause):
+            word = match.group()
+            if word.startswith("--"):
+                yield word, named
+            elif word.startswith("labelgen "):
+                command = word.removeprefix("labelgen ")
+                command = command if command in parsers else command.rsplit(" ", 1)[0]
+                named = command if command in parsers else None
+            else:
+                named = "other"
+
+
+def test_every_flag_a_message_names_exists_for_the_command_that_prints_it():
+    from pathlib import Path
+
+    parsers = _parsers()
+    package = Path(cli.__file__).parent
+    wrong = []
+    for path in sorted(package.rglob("*.py")):
+        module = f"labelgen/{path.relative_to(package).as_posix()}"
+        for function, text in _message_strings(path):
+            for flag, named in _flags_and_commands(text, parsers):
+                commands = (named,) if named else _reached_by(module, function)
+                if commands is None:
+                    wrong.append(f"{module}: {flag} in {text!r}: add the module to MESSAGES_REACH")
+                    continue
+                for command in [c for c in commands if c != "other"]:
+                    subcommands = [c for c in parsers if c.startswith(f"{command} ")] or [command]
+                    wrong += [f"{module}: {flag} in {text!r}: `labelgen {c}` has no such flag"
+                              for c in subcommands if flag not in parsers[c]]
+    assert wrong == []
+
+
+def test_the_flag_walk_finds_a_flag_the_command_lacks():
+    parsers = _parsers()
+    found = list(_flags_and_commands("pass --trust-pickle; labelgen index megadepth: --trust-pickle; run `moge "
+                                     "infer --maps`; (labelgen index: --max-pixels)", parsers))
+    assert found == [("--trust-pickle", None), ("--trust-pickle", "index megadepth"), ("--maps", "other"),
+                     ("--max-pixels", "index")]
+    assert "--trust-pickle" not in parsers["run"] and "--set" in parsers["run"]

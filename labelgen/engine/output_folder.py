@@ -90,11 +90,22 @@ def _flatten(tree, prefix: str = "") -> dict:
 
 def config_differences(previous: dict, current: dict) -> list[str]:
     """'key: old -> new' for every fingerprinted key (labelgen.engine.config.fingerprinted) that differs between
-    a previous run.json and the current one (both as written by prepare_output)."""
+    a previous run.json and the current one (both as written by prepare_output). A changed input.kind comes
+    first and stands for the input keys only one of the two kinds has."""
     old = _flatten(fingerprinted(previous.get("config") or {}, previous.get("provenance") or {}))
     new = _flatten(fingerprinted(current["config"], current["provenance"]))
+    kind_changed = "input.kind" in old and old.get("input.kind") != new.get("input.kind")
+    keys = sorted(set(old) | set(new), key=lambda key: (key != "input.kind", key))
     return [f"{key}: {json.dumps(old.get(key, NOT_RECORDED))} -> {json.dumps(new.get(key, NOT_RECORDED))}"
-            for key in sorted(set(old) | set(new)) if old.get(key, NOT_RECORDED) != new.get(key, NOT_RECORDED)]
+            for key in keys if old.get(key, NOT_RECORDED) != new.get(key, NOT_RECORDED)
+            and not (kind_changed and key.startswith("input.") and (key not in old or key not in new))]
+
+
+def holds_labels(out_dir: Path) -> bool:
+    """Whether out_dir holds anything a run labelled: a shard, a shard's marker or index.json (a run that
+    failed before its first shard leaves none, and its folder then takes any configuration)."""
+    return (out_dir / INDEX_FILE).exists() or any((out_dir / SHARDS_DIR).glob("shard-*[0-9].h5")) or any(
+        (out_dir / SHARDS_DIR).glob("shard-*[0-9].json"))
 
 
 def _clear(out_dir: Path) -> None:
@@ -105,10 +116,12 @@ def _clear(out_dir: Path) -> None:
 
 def prepare_output(out_dir: Path, config: RunConfig, fingerprint: str, provenance: dict, overwrite: bool) -> None:
     """Refuse to mix a different config into old outputs (naming what differs); clear them with overwrite;
-    drop stale temp files; write OUT/run.json. OSErrors become OutputError."""
+    drop stale temp files; write OUT/run.json. A folder that holds no label takes any config (its run.json
+    may be that of a run that failed at the start). OSErrors become OutputError."""
     run_file = out_dir / RUN_FILE
     current = {"fingerprint": fingerprint, "config": config.to_dict(), "provenance": provenance}
-    previous, unreadable = _read_previous(run_file)
+    labelled = holds_labels(out_dir)
+    previous, unreadable = _read_previous(run_file) if labelled else (None, None)
     old_spec = (previous or {}).get("config", {}).get("spec", {}).get("version", 1)
     if previous is not None and old_spec != SPEC_VERSION and not overwrite:
         raise ConfigError(f"this output folder was made with label spec version {old_spec}; this labelgen "
@@ -129,7 +142,7 @@ def prepare_output(out_dir: Path, config: RunConfig, fingerprint: str, provenanc
                           f"labelgen version ({listed or 'an older labelgen recorded no details'})", path=out_dir,
                           hint="use the same recipe and --set values to resume, another --out, or --overwrite")
     with writing_into(out_dir, "preparing it for this run"):
-        if unreadable or differs or (previous is not None and overwrite):
+        if unreadable or differs or not labelled or (previous is not None and overwrite):
             _clear(out_dir)
         (out_dir / SHARDS_DIR).mkdir(parents=True, exist_ok=True)
         for stale in [*out_dir.glob(f"*{TMP_MARK}*"), *(out_dir / SHARDS_DIR).glob(f"*{TMP_MARK}*")]:

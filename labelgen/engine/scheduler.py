@@ -89,8 +89,8 @@ def open_client(engine: EngineConfig, *, gpu: bool):
             client = Client(engine.scheduler, timeout="30s")
         except OSError as err:
             raise ConfigError(f"cannot reach the dask scheduler at {engine.scheduler}: {err}",
-                              hint="start it with `dask scheduler` and workers with `dask worker ADDRESS`"
-                                   " (add --resources GPU=1 on GPU workers)") from None
+                              hint="start it with `dask scheduler` and workers with `dask worker ADDRESS`, on a GPU "
+                                   "node `dask worker ADDRESS --resources GPU=1`") from None
         with client:
             yield client
         return

@@ -83,7 +83,7 @@ def _extractors(args, long_side: int | None) -> list:
     if args.max_keypoints < 1 or args.batch_size < 1 or args.nms < 0:
         raise ConfigError("--max-keypoints and --batch-size must be >= 1, --nms >= 0")
     if long_side is not None and long_side < 8:
-        raise ConfigError(f"--resize {long_side}: the long side must be >= 8 px")
+        raise ConfigError(f"labelgen eval pose --resize {long_side}: the long side must be >= 8 px")
     if args.ransac_px <= 0:
         raise ConfigError("--ransac-px must be positive")
     specs = list(dict.fromkeys(args.extractor))

@@ -71,7 +71,9 @@ class _Tree:
 
 def _scene_filter(scenes, exclude_test: bool):
     if scenes and exclude_test:
-        raise ConfigError("give either --scenes or --exclude-test, not both")
+        raise ConfigError("input.scenes and input.exclude_test both given: choose one",
+                          hint="labelgen run: --set input.scenes=null or --set input.exclude_test=false; labelgen "
+                               "index megadepth: --scenes or --exclude-test, not both")
     wanted = {str(scene).strip() for scene in scenes} if scenes else None
     return lambda scene: (wanted is None or scene in wanted) and not (exclude_test and
                                                                       scene in MEGADEPTH1500_TEST_SCENES)
@@ -92,7 +94,12 @@ def _scene_info_files(root: Path, scene_info) -> list[Path]:
     if path.is_file():
         return [path]
     if not path.is_dir():
-        raise ConfigError(f"--scene-info {path} is neither a file nor a folder")
+        layout = "" if (root / MEGADEPTH_DIR).is_dir() else f", and {root} holds no {MEGADEPTH_DIR} either"
+        raise ConfigError(f"no scene_info file or folder here: the scene_info {str(scene_info)!r} is looked "
+                          f"for relative to the data root {root}{layout}", path=path, kind="missing_scene_info",
+                          hint="give the --root that holds phoenix/ and the scene_info folder, or the scene_info "
+                               "path: labelgen run: --set input.scene_info=PATH; labelgen index megadepth: "
+                               "--scene-info PATH")
     return sorted(path.glob("*.npz"))
 
 
@@ -173,8 +180,9 @@ def _index(root: Path, scene_info, *, keep, trust_pickle: bool, moge_dir: Path |
     seen: set[str] = set()
     if scene_info is None:
         if tree.megadepth is None:
-            raise ConfigError(f"no {MEGADEPTH_DIR} folder under {root}",
-                              hint="give the folder that holds phoenix/, or pass --scene-info")
+            raise ConfigError(f"no {MEGADEPTH_DIR} folder under the data root", path=root,
+                              kind="not_megadepth", hint="give the --root that holds phoenix/, or a scene_info: "
+                              "labelgen run: --set input.scene_info=PATH; labelgen index megadepth: --scene-info PATH")
         for record in _walk_records(tree, keep):
             scene = record.name.split("/")[0]
             if record.name in seen:

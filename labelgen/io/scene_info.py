@@ -56,8 +56,9 @@ def _open(path: Path, trust_pickle: bool):
     if needs_pickle and not trust_pickle:
         raise InputError(
             f"{PICKLE_RISK}; refusing to load it", path=path, kind="untrusted_pickle",
-            hint="pass --trust-pickle (trust_pickle=True) only for files from a source you trust; the manifest "
-                 "`labelgen index` writes is plain JSON, so later runs read it without pickle and can share it")
+            hint="only for files from a source you trust: labelgen run: --set input.trust_pickle=true; labelgen "
+                 "index megadepth: --trust-pickle; the manifest either writes is plain JSON, so later runs read it "
+                 "without pickle and can share it")
     try:
         with np.load(path, allow_pickle=needs_pickle) as data:
             return {key: data[key] for key in data.files}

@@ -45,3 +45,52 @@ def test_a_recipe_without_processes_starts_no_fork_server(started, tmp_path):
     recipe.write_text(RECIPE.read_text().replace("scheduler: processes", "scheduler: threads"))
     assert main(["run", str(recipe), "--out", str(tmp_path / "out")]) == 2
     assert started == ["recipe"]
+
+
+MEGADEPTH_GT = RECIPE.with_name("megadepth_gt.yaml")
+QUICK = ["--scheduler", "threads", "--workers", "1", "--set", "keypoints.enabled=false", "--set",
+         "input.exclude_test=false", "--set", "input.scene_info=scene_info_0.1_0.7"]
+
+
+def test_a_failed_start_leaves_its_folder_open_to_the_hinted_fix(demo_tree, tmp_path, capsys):
+    root, _ = demo_tree
+    out = tmp_path / "out"
+    assert main(["run", str(MEGADEPTH_GT), "--root", str(root), "--out", str(out), *QUICK]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("labelgen run: error: ") and "\n" not in err
+    assert "labelgen run: --set input.trust_pickle=true" in err      # a flag `labelgen run` has
+    fix = ["--set", "input.trust_pickle=true"]
+    assert main(["run", str(MEGADEPTH_GT), "--root", str(root), "--out", str(out), *QUICK, *fix, "--no-progress"]) == 0
+    assert "labelgen run: 6/6 samples" in capsys.readouterr().out
+
+
+def test_a_root_without_the_scene_info_says_what_was_looked_for(demo_tree, tmp_path, capsys):
+    root, _ = demo_tree
+    wrong = root / "phoenix"
+    assert main(["run", str(MEGADEPTH_GT), "--root", str(wrong), "--out", str(tmp_path / "out"), *QUICK]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"labelgen run: error: {wrong}/scene_info_0.1_0.7: no scene_info file or folder here")
+    assert f"relative to the data root {wrong}, and {wrong} holds no phoenix/S6/zl548/MegaDepth_v1" in err
+    assert "labelgen run: --set input.scene_info=PATH" in err and "\n" not in err
+
+
+def test_a_set_typo_is_blamed_on_set_not_the_recipe(tmp_path, capsys):
+    assert main(["run", str(RECIPE), "--out", str(tmp_path / "out"), "--set", "spec.epss=0.3"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("labelgen run: error: in --set: unknown config key(s) ['spec.epss']") and str(RECIPE) not in err
+    recipe = tmp_path / "typo.yaml"
+    recipe.write_text(RECIPE.read_text() + "spec: {epss: 0.3}\n")
+    assert main(["run", str(recipe), "--out", str(tmp_path / "out")]) == 2
+    assert capsys.readouterr().err.startswith(f"labelgen run: error: {recipe}: unknown config key(s) ['spec.epss']")
+
+
+def test_another_recipe_into_a_labelled_folder_leads_with_the_input_kind(demo_tree, tmp_path, capsys):
+    root, _ = demo_tree
+    out = tmp_path / "out"
+    args = [*QUICK, "--set", "input.trust_pickle=true", "--no-progress"]
+    assert main(["run", str(MEGADEPTH_GT), "--root", str(root), "--out", str(out), *args]) == 0
+    capsys.readouterr()
+    assert main(["run", str(RECIPE), "--out", str(out), "--scheduler", "threads"]) == 2
+    err = capsys.readouterr().err
+    assert 'different configuration, taxonomy or labelgen version (input.kind: "megadepth" -> "demo"' in err
+    assert "not recorded" not in err

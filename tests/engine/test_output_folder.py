@@ -36,6 +36,30 @@ def test_a_refused_rerun_names_the_keys_that_differ(tmp_path):
     assert not (tmp_path / "shards" / "shard-00000.h5").exists()
 
 
+@pytest.mark.parametrize("label", ["shards/shard-00003.h5", "shards/shard-00003.json", "index.json"])
+def test_a_folder_without_labels_takes_any_config_and_one_with_labels_does_not(tmp_path, label):
+    prepare(tmp_path)
+    (tmp_path / "shards" / "shard-00000.h5.tmp-1234").write_bytes(b"x")   # what a failed start may leave
+    (tmp_path / "report.json").write_text("{}")
+    prepare(tmp_path, "spec.eps=0.3")
+    assert json.loads((tmp_path / RUN_FILE).read_text())["config"]["spec"]["eps"] == 0.3
+    assert not (tmp_path / "report.json").exists() and list((tmp_path / "shards").iterdir()) == []
+    (tmp_path / RUN_FILE).write_text("{not json")
+    prepare(tmp_path)
+    (tmp_path / label).write_bytes(b"x")
+    with pytest.raises(ConfigError, match="spec.eps: 0.2 -> 0.3"):
+        prepare(tmp_path, "spec.eps=0.3")
+
+
+def test_a_different_input_kind_leads_the_differences_without_the_kinds_own_keys():
+    previous = load_run_config(None, ["input.kind=demo"]).to_dict()
+    current = load_run_config(None, ["input.kind=megadepth", "input.root=/data", "spec.eps=0.3"]).to_dict()
+    changes = config_differences({"config": previous, "provenance": PROVENANCE},
+                                 {"config": current, "provenance": PROVENANCE})
+    assert changes[0] == 'input.kind: "demo" -> "megadepth"'
+    assert "spec.eps: 0.2 -> 0.3" in changes and not any("not recorded" in change for change in changes)
+
+
 def test_differences_of_a_run_json_without_provenance():
     config = load_run_config(None, ["input.kind=demo"]).to_dict()
     changes = config_differences({"config": config}, {"config": config, "provenance": PROVENANCE})
@@ -46,6 +70,7 @@ def test_differences_of_a_run_json_without_provenance():
 @pytest.mark.parametrize("content", ["{not json", "[" * 100_000, '{"config": {}}', "\xff\xfe"])
 def test_an_unreadable_run_json_is_refused_unless_overwrite(tmp_path, content):
     prepare(tmp_path)
+    (tmp_path / "shards" / "shard-00000.h5").write_bytes(b"x")
     (tmp_path / RUN_FILE).write_text(content, encoding="latin-1")
     with pytest.raises(OutputError) as err:
         prepare(tmp_path)
