@@ -29,6 +29,24 @@ def _run_overrides(args) -> dict:
     return {k: v for k, v in sections.items() if v}
 
 
+def summary_line(result) -> str:
+    """The last line of `labelgen run` (a RunResult): what was written, what a resume kept, the throughput."""
+    report, timings = result.report, result.report["timings"]
+    left_out = sum(1 for p in report["index_problems"] if p.get("name"))
+    written = f"{report['samples_written']}/{report['samples_total']} samples"
+    failed = f"{len(report['failures']) + left_out} failure(s) ({left_out} left out at indexing)"
+    resumed = report.get("shards_resumed", 0)
+    if result.complete and resumed and resumed == report["num_shards"]:
+        return (f"labelgen run: all {resumed} shard(s) already complete; nothing to do ({written}, {failed}) "
+                f"-> {result.out_dir}")
+    kept = (f" ({report['samples_resumed']} samples in {resumed} of them resumed from an earlier run)"
+            if resumed else "")
+    return (f"labelgen run: {written} in {report['num_shards']} shard(s){kept}, {failed}, "
+            f"{report['samples_per_s']:.2f} samples/s over {timings['labelling_s']:.2f} s of labelling (apart from "
+            f"it: index {timings['index_s']:.2f} s and workers ready {timings['start_up_s']:.2f} s after the start, "
+            f"finalize {result.finalize_s:.2f} s) -> {result.out_dir}")
+
+
 def _cmd_run(args) -> int:
     from .engine_config import peek_engine
     from .scheduler import prestart_workers
@@ -48,14 +66,9 @@ def _cmd_run(args) -> int:
         from .run import run
     result = run(config, args.out, overwrite=args.overwrite, progress=not args.no_progress,
                  on_start=lambda plan: print(plan.line(), flush=True))
-    report, timings = result.report, result.report["timings"]
+    report = result.report
     left_out = [p for p in report["index_problems"] if p.get("name")]
-    print(f"labelgen run: {report['samples_written']}/{report['samples_total']} samples in "
-          f"{report['num_shards']} shard(s), {len(report['failures']) + len(left_out)} failure(s) "
-          f"({len(left_out)} left out at indexing), {report['samples_per_s']:.2f} samples/s over "
-          f"{timings['labelling_s']:.2f} s of labelling (apart from it: index {timings['index_s']:.2f} s and "
-          f"workers ready {timings['start_up_s']:.2f} s after the start, finalize {result.finalize_s:.2f} s) "
-          f"-> {result.out_dir}")
+    print(summary_line(result))
     for failure in [*left_out, *report["failures"]][:10]:
         print(f"  failed {failure.get('name') or failure.get('path')}: [{failure['kind']}] {failure['message']}")
     if not result.complete:

@@ -94,3 +94,22 @@ def test_another_recipe_into_a_labelled_folder_leads_with_the_input_kind(demo_tr
     err = capsys.readouterr().err
     assert 'different configuration, taxonomy or labelgen version (input.kind: "megadepth" -> "demo"' in err
     assert "not recorded" not in err
+
+
+def test_a_rerun_says_what_it_resumed_and_a_finished_one_that_there_is_nothing_to_do(demo_tree, tmp_path, capsys):
+    root, manifest = demo_tree
+    out = tmp_path / "out"
+    args = ["run", str(RECIPE), "--manifest", str(manifest), "--root", str(root), "--out", str(out),
+            "--scheduler", "threads", "--workers", "1", "--shard-size", "2", "--no-progress",
+            "--set", "keypoints.enabled=false"]
+    assert main(args) == 0
+    assert ") resumed" not in capsys.readouterr().out
+    assert main(args) == 0
+    assert capsys.readouterr().out.splitlines()[-1] == (
+        "labelgen run: all 3 shard(s) already complete; nothing to do (6/6 samples, 0 failure(s) (0 left out at "
+        f"indexing)) -> {out}")
+    (out / "shards" / "shard-00001.h5").unlink()
+    assert main(args) == 0
+    last = capsys.readouterr().out.splitlines()[-1]
+    assert last.startswith("labelgen run: 6/6 samples in 3 shard(s) (4 samples in 2 of them resumed from an "
+                           "earlier run), 0 failure(s)")

@@ -55,6 +55,7 @@ def build_report(markers: list[dict], index_problems: list[dict], *, samples_tot
         "stability_histogram": {"edges": np.linspace(0, 1, STABILITY_BINS + 1).tolist(),
                                 "counts": stability.tolist()},
         "samples_resumed": written - sum(len(m["samples"]) for m in fresh),
+        "shards_resumed": len(markers) - len(fresh),
         "timings": {**timings, **stage},
         "samples_per_s": samples_per_second(sum(len(m["samples"]) for m in fresh), timings.get("labelling_s", 0.0)),
         "bytes_per_sample": total_bytes / written if written else 0.0,
