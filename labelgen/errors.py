@@ -33,6 +33,13 @@ class LabelgenError(Exception):
                 "path": self.path, "hint": self.hint}
 
 
+def record_line(record: dict) -> str:
+    """A to_record() dict (or a failure record with kind and message) as one line: [kind] path: message (hint)."""
+    where = f"{record['path']}: " if record.get("path") else ""
+    hint = f" ({record['hint']})" if record.get("hint") else ""
+    return f"[{record['kind']}] {where}{record['message']}{hint}"
+
+
 class InputError(LabelgenError):
     """A user-supplied file or array is missing, unreadable or malformed."""
 

@@ -70,13 +70,17 @@ def _cmd_run(args) -> int:
     left_out = [p for p in report["index_problems"] if p.get("name")]
     print(summary_line(result))
     for failure in [*left_out, *report["failures"]][:10]:
-        print(f"  failed {failure.get('name') or failure.get('path')}: [{failure['kind']}] {failure['message']}")
+        where = f" ({failure['path']})" if failure.get("name") and failure.get("path") else ""
+        print(f"  failed {failure.get('name') or failure.get('path')}: [{failure['kind']}] {failure['message']}{where}")
     if not result.complete:
         print("labelgen run: some shards failed; rerun the same command to retry them", file=sys.stderr)
         return 1
     if report["samples_written"] == 0:
-        print("labelgen run: no sample could be labelled; see the failures above and OUT/report.json",
-              file=sys.stderr)
+        root = report["data_root"]
+        if config.input.manifest and not config.input.root:
+            root += " (the manifest's folder: pass --root DIR if the manifest's paths are relative to another)"
+        print(f"labelgen run: no sample could be labelled; the samples' paths were read under {root}; see the "
+              "failures above and OUT/report.json", file=sys.stderr)
         return 1
     return 0
 

@@ -255,7 +255,8 @@ def _run(config: RunConfig, out_dir: Path, meta: dict, fingerprint: str, progres
         timings = {"index_s": index_s, "start_up_s": start_up_s, "labelling_s": labelling_s,
                    "wall_s": time.perf_counter() - start}
         report = build_report(markers, indexed.result.problems, samples_total=plan.samples, timings=timings,
-                              meta=meta, scheduler=config.engine.scheduler, shard_errors=shard_errors)
+                              meta=meta, scheduler=config.engine.scheduler, shard_errors=shard_errors,
+                              data_root=str(indexed.root))
         finishing = time.perf_counter()
         with writing_into(out_dir, "writing the index and the report"):
             if shard_errors:

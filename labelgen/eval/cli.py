@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from ..errors import ConfigError
@@ -98,15 +99,19 @@ def _config(args, extractor, **protocol) -> dict:
             "max_keypoints": args.max_keypoints, "matcher": "mutual_nn", "labelgen": __version__}
 
 
-def _finish(table: list[dict], columns, written: list[Path], evaluated: bool) -> int:
-    """Print the table and what was written; exit 1 when not a single pair could be evaluated."""
+def _finish(table: list[dict], columns, written: list[Path], rows: list[dict]) -> int:
+    """Print the table and what was written; exit 1 when not a single pair (of the per-pair rows, each with
+    its "failure" record or None) could be evaluated, printing the first failure."""
+    from ..errors import record_line
     from .results import format_table
 
     print(format_table(table, columns))
     print("wrote " + ", ".join(str(path) for path in written))
-    if not evaluated:
-        print("no pair could be evaluated; see the failures in results.json")
-    return 0 if evaluated else 1
+    if any(row["failure"] is None for row in rows):
+        return 0
+    why = f"the first failure: {record_line(rows[0]['failure'])}" if rows else "there were no pairs"
+    print(f"labelgen eval: no pair could be evaluated; {why}; every failure is in {written[0]}", file=sys.stderr)
+    return 1
 
 
 def run_pose(args) -> int:
@@ -135,8 +140,8 @@ def run_pose(args) -> int:
     write_pairs_csv(written[1], results)
     errors = {name: [row["error_deg"] for row in result["per_pair"]] for name, result in results.items()}
     pose_curve_png(written[2], errors)
-    evaluated = any(row["failure"] is None for result in results.values() for row in result["per_pair"])
-    return _finish(table, POSE_COLUMNS, written, evaluated)
+    rows = [row for result in results.values() for row in result["per_pair"]]
+    return _finish(table, POSE_COLUMNS, written, rows)
 
 
 def run_homography(args) -> int:
@@ -162,6 +167,5 @@ def run_homography(args) -> int:
     written = [args.out / "results.json", args.out / "mma.png"]
     write_json(written[0], combined(results, table))
     mma_png(written[1], results)
-    evaluated = any(row["failure"] is None for result in results.values()
-                    for sequence in result["per_sequence"] for row in sequence["pairs"])
-    return _finish(table, homography_columns(args.auc_px), written, evaluated)
+    rows = [row for result in results.values() for sequence in result["per_sequence"] for row in sequence["pairs"]]
+    return _finish(table, homography_columns(args.auc_px), written, rows)

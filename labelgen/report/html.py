@@ -88,6 +88,7 @@ def summary_section(report: dict, index: dict) -> str:
         ("bytes per sample", _bytes(report.get("bytes_per_sample"))),
         ("device", report.get("device", NOT_RECORDED)),
         ("scheduler", report.get("scheduler", NOT_RECORDED)),
+        ("data root", report.get("data_root") or NOT_RECORDED),
         ("labelgen version", index.get("labelgen_version", NOT_RECORDED)),
         ("spec version", index.get("spec_version", NOT_RECORDED)),
         ("taxonomy hash", index.get("taxonomy_hash") or NOT_RECORDED),

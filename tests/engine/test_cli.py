@@ -113,3 +113,18 @@ def test_a_rerun_says_what_it_resumed_and_a_finished_one_that_there_is_nothing_t
     last = capsys.readouterr().out.splitlines()[-1]
     assert last.startswith("labelgen run: 6/6 samples in 3 shard(s) (4 samples in 2 of them resumed from an "
                            "earlier run), 0 failure(s)")
+
+
+def test_when_nothing_is_found_the_paths_tried_and_the_root_are_printed(demo_tree, tmp_path, capsys):
+    _, manifest = demo_tree
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    moved = elsewhere / manifest.name
+    moved.write_text(manifest.read_text())   # the manifest alone: the root defaults to its folder
+    assert main(["run", str(RECIPE), "--manifest", str(moved), "--out", str(tmp_path / "out"), "--scheduler",
+                 "threads", "--no-progress"]) == 1
+    captured = capsys.readouterr()
+    first = next(line for line in captured.out.splitlines() if line.startswith("  failed "))
+    assert "[missing_image] image file not found" in first and f"({elsewhere}/" in first
+    assert (f"the samples' paths were read under {elsewhere} (the manifest's folder: pass --root DIR"
+            in captured.err)

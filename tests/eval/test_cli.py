@@ -90,3 +90,13 @@ def test_nothing_evaluable_exits_1(hpatches, tmp_path, capsys):
     results = json.loads((tmp_path / "o" / "results.json").read_text())
     kinds = {row["failure"]["kind"] for row in results["per_sequence"][0]["pairs"]}
     assert kinds == {"missing_homography"} and results["auc@5"] == 0.0
+
+
+def test_eval_pose_with_a_wrong_root_prints_the_first_failure(pose_manifest, tmp_path, capsys):
+    wrong = tmp_path / "not_the_root"
+    wrong.mkdir()
+    assert main(["eval", "pose", "--manifest", str(pose_manifest), "--root", str(wrong), "--extractor", "orb",
+                 "--out", str(tmp_path / "o"), "--no-progress"]) == 1
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert last.startswith(f"labelgen eval: no pair could be evaluated; the first failure: [missing_image] {wrong}/")
+    assert last.endswith(f"every failure is in {tmp_path / 'o' / 'results.json'}")

@@ -21,11 +21,12 @@ def samples_per_second(written: int, labelling_s: float) -> float:
 
 
 def build_report(markers: list[dict], index_problems: list[dict], *, samples_total: int, timings: dict,
-                 meta: dict, scheduler: str, shard_errors: list[dict]) -> dict:
+                 meta: dict, scheduler: str, shard_errors: list[dict], data_root: str | None = None) -> dict:
     """Aggregate the shards' markers into the run report (format in labelgen/report/). Throughput and
     stage timings count only the shards built by this run, not those a resume found complete.
     samples_total: the samples handed to the shards; the report's samples_total adds those left out at
-    indexing (index problems that name a sample), so that written + failed = every sample the input named."""
+    indexing (index problems that name a sample), so that written + failed = every sample the input named.
+    data_root: the folder the samples' paths were read under."""
     left_out = sum(1 for problem in index_problems if problem.get("name"))
     samples_total += left_out
     written = sum(len(m["samples"]) for m in markers)
@@ -60,6 +61,7 @@ def build_report(markers: list[dict], index_problems: list[dict], *, samples_tot
         "samples_per_s": samples_per_second(sum(len(m["samples"]) for m in fresh), timings.get("labelling_s", 0.0)),
         "bytes_per_sample": total_bytes / written if written else 0.0,
         "device": ", ".join(sorted({m.get("device", "?") for m in markers})) or "-", "scheduler": scheduler,
+        "data_root": data_root,
         "config": meta["config"], "spec": meta["spec"],
     }
 
