@@ -107,14 +107,15 @@ def _record(root: Path, image: Path, cameras: dict, segmentation: SegmentationFo
     if normals is None and (moge_dir / moge.NORMAL_FILE).is_file():
         normals = moge_dir, "moge"
     camera = _camera(cameras, stem, root)
-    K = camera.get("K")
+    K, K_file = camera.get("K"), CAMERAS_FILE
     if K is None and (moge_dir / moge.FOV_FILE).is_file():
-        K = moge.read_fov_K(moge_dir, image_size(image))
+        K, K_file = moge.read_fov_K(moge_dir, image_size(image)), rel(moge_dir / moge.FOV_FILE)
     return SampleRecord(
         name=stem, image=rel(image), K=K, depth=None if depth is None else rel(depth[0]),
         depth_format=None if depth is None else depth[1], pose=camera.get("pose"),
         normals=None if normals is None else {"format": normals[1], "path": rel(normals[0])},
-        segmentation=segmentation.entry(stem), source={"folder": rel(image.parent)})
+        segmentation=segmentation.entry(stem),
+        source={"folder": rel(image.parent), **({"K": K_file} if K is not None else {})})
 
 
 def index_folder(root, *, seg_index_base: int | None = None, policy: InputPolicy | None = None) -> IndexResult:

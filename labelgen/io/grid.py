@@ -1,6 +1,8 @@
 """Bring auxiliary arrays onto the image grid and check camera matrices."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from ..errors import InputError, ShapeError
@@ -39,8 +41,17 @@ def resample_to_grid(array: np.ndarray, image_hw: tuple[int, int], *, path, what
     return array[rows[:, None], cols[None, :]]
 
 
-def validate_K(K, *, path=None, where: str = "K") -> np.ndarray:
-    """K as float64 (3, 3); InputError kind "bad_intrinsics" unless finite 3x3 with fx, fy > 0."""
+def intrinsics_file(record, root: Path) -> Path | None:
+    """The file a SampleRecord's K was read from (source "K": cameras.json or a fov.json; or the scene_info,
+    both relative to the data root); None when the indexer did not record it."""
+    name = record.source.get("K") or record.source.get("scene_info")
+    return root / name if name else None
+
+
+def validate_K(K, *, path=None, where: str = "K", source=None) -> np.ndarray:
+    """K as float64 (3, 3); InputError kind "bad_intrinsics" unless finite 3x3 with fx, fy > 0, naming
+    `source` (the file K was read from) when given, else `path`."""
+    path = source or path
     try:
         arr = np.asarray(K, dtype=np.float64)
     except (TypeError, ValueError):
@@ -51,7 +62,9 @@ def validate_K(K, *, path=None, where: str = "K") -> np.ndarray:
                          kind="bad_intrinsics", hint="give K as [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]")
     if not np.isfinite(arr).all() or arr[0, 0] <= 0 or arr[1, 1] <= 0:
         raise InputError(f"{where} must be finite with fx, fy > 0, got {arr.tolist()}", path=path,
-                         kind="bad_intrinsics", hint="check the intrinsics source (scene_info, cameras.json, fov.json)")
+                         kind="bad_intrinsics",
+                         hint=f"fix {where} in {source}" if source else "check where K came from (scene_info, "
+                              "cameras.json or fov.json)")
     return arr
 
 

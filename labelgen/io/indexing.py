@@ -11,7 +11,7 @@ import numpy as np
 
 from ..errors import InputError
 from .depth import depth_size
-from .grid import check_aspect, validate_K, validate_pose
+from .grid import check_aspect, intrinsics_file, validate_K, validate_pose
 from .images import image_size
 from .manifest import SampleRecord, pairs_path, problems_path, valid_overlap, write_manifest, write_pairs
 from .policy import check_pixels, input_file
@@ -94,13 +94,14 @@ def check_record(root: Path, record: SampleRecord, *,
     if record.K is None:
         raise InputError(f"no intrinsics for {record.name}", path=image_path, kind="no_intrinsics",
                          hint="labels from depth need K: give a scene_info (MegaDepth), cameras.json or fov.json")
-    K = validate_K(record.K, path=image_path, where=f"K of {record.name}")
+    K = validate_K(record.K, path=image_path, where=f"K of {record.name}", source=intrinsics_file(record, root))
     pose = validate_pose(record.pose, path=image_path, where=f"pose of {record.name}")
     H, W = image_hw
     if not (0 < K[0, 2] < W and 0 < K[1, 2] < H):
         raise InputError(f"principal point ({K[0, 2]:.1f}, {K[1, 2]:.1f}) lies outside the {W}x{H} image",
                          path=image_path, kind="bad_intrinsics",
-                         hint="K does not belong to this image size (resized image?)")
+                         hint=f"K does not belong to this image size (resized image?); K was read from "
+                              f"{intrinsics_file(record, root) or 'the manifest'}")
     return K, pose
 
 

@@ -23,6 +23,7 @@ from .policy import regular_file
 from .segmentation import SEGMENTATION_FORMATS
 
 REQUIRED_KEYS = ("name", "image", "K")
+RUN_MANIFEST = "manifest.jsonl"     # the manifest `labelgen run` indexes into its output folder
 OPTIONAL_KEYS = ("depth", "depth_format", "pose", "normals", "segmentation", "source")
 
 
@@ -105,9 +106,17 @@ def _check_entry(entry, key: str, required: dict, fail) -> None:
             fail(f"{key} {name!r} must be a path string")
 
 
-def _read_lines(path: Path):
-    """(line number, parsed JSON) for each non-blank line; InputError on a missing file or bad JSON."""
-    regular_file(path, what="file", missing_kind="missing_manifest")
+def _read_lines(path: Path, what: str):
+    """(line number, parsed JSON) for each non-blank line of a JSON-lines file; InputError on a missing file,
+    a folder or bad JSON."""
+    if path.is_dir():
+        inside = path / RUN_MANIFEST
+        raise InputError(f"a {what} is a .jsonl file, not a folder", path=path, kind="not_a_file",
+                         hint=f"did you mean {inside}? `labelgen run` keeps the manifest it indexed as "
+                              f"OUT/{RUN_MANIFEST}" if inside.is_file() else
+                              f"give the .jsonl file: `labelgen run` keeps the manifest it indexed as OUT/{RUN_MANIFEST}, "
+                              "`labelgen index` writes it where --out says")
+    regular_file(path, what=what, missing_kind="missing_manifest")
     try:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as err:
@@ -126,7 +135,7 @@ def read_manifest(path) -> list[SampleRecord]:
     """All records of a JSON-lines manifest, validated; names must be unique."""
     path = Path(path)
     records, seen = [], {}
-    for number, data in _read_lines(path):
+    for number, data in _read_lines(path, "manifest"):
         record = SampleRecord.from_json(data, path=path, line=number)
         if record.name in seen:
             raise InputError(f"line {number}: name {record.name!r} already used on line {seen[record.name]}",
@@ -140,7 +149,7 @@ def read_pairs(path) -> list[tuple[str, str, float]]:
     """(name_i, name_j, overlap) of each line of a pairs file."""
     path = Path(path)
     pairs = []
-    for number, data in _read_lines(path):
+    for number, data in _read_lines(path, "pairs file"):
         try:
             i, j, overlap = data["i"], data["j"], float(data["overlap"])
         except (KeyError, TypeError, ValueError):

@@ -9,7 +9,7 @@ import numpy as np
 from ..errors import InputError
 from ..spec import LabelSpec
 from .depth import read_depth, sanitize_depth
-from .grid import resample_to_grid, validate_K, validate_pose
+from .grid import intrinsics_file, resample_to_grid, validate_K, validate_pose
 from .images import read_image_file
 from .manifest import SampleRecord
 from .normals import read_normals
@@ -57,7 +57,7 @@ def _load(record: SampleRecord, root: Path, taxonomy, spec: LabelSpec | None) ->
     image, image_jpeg = read_image_file(image_path)
     image_hw = image.shape[:2]
     sources = {"image": str(image_path.resolve())}
-    K = validate_K(record.K, path=image_path, where=f"K of {record.name}")
+    K = validate_K(record.K, path=image_path, where=f"K of {record.name}", source=intrinsics_file(record, root))
     pose = validate_pose(record.pose, path=image_path, where=f"pose of {record.name}")
 
     if record.depth is None:

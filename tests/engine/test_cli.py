@@ -128,3 +128,41 @@ def test_when_nothing_is_found_the_paths_tried_and_the_root_are_printed(demo_tre
     assert "[missing_image] image file not found" in first and f"({elsewhere}/" in first
     assert (f"the samples' paths were read under {elsewhere} (the manifest's folder: pass --root DIR"
             in captured.err)
+
+
+def test_a_bad_K_names_the_file_it_was_read_from(tmp_path, capsys):
+    import json
+
+    import cv2
+    import numpy as np
+
+    root = tmp_path / "mine"
+    for stem in ("good", "nan"):
+        (root / "images").mkdir(parents=True, exist_ok=True)
+        (root / "depth").mkdir(exist_ok=True)
+        cv2.imwrite(str(root / "images" / f"{stem}.jpg"), np.full((16, 24, 3), 128, np.uint8))
+        np.save(root / "depth" / f"{stem}.npy", np.full((16, 24), 2.0, np.float32))
+    K = [[20.0, 0, 12.0], [0, 20.0, 8.0], [0, 0, 1]]
+    (root / "cameras.json").write_text(json.dumps({"good": {"K": K}, "nan": {"K": [[float("nan"), 0, 12.0], *K[1:]]}}))
+    assert main(["run", str(RECIPE.with_name("folder.yaml")), "--root", str(root), "--out", str(tmp_path / "out"),
+                 "--scheduler", "threads", "--set", "keypoints.enabled=false", "--set", "input.normals=depth",
+                 "--no-progress"]) == 0
+    failed = [line for line in capsys.readouterr().out.splitlines() if line.startswith("  failed ")]
+    assert len(failed) == 1 and failed[0].startswith("  failed nan: [bad_intrinsics] K of nan must be finite")
+    assert failed[0].endswith(f"({root / 'cameras.json'})")
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert report["index_problems"][0]["hint"] == f"fix K of nan in {root / 'cameras.json'}"
+
+
+def test_a_folder_given_as_the_manifest_points_to_the_manifest_inside(demo_tree, tmp_path, capsys):
+    root, manifest = demo_tree
+    out = tmp_path / "out"
+    out.mkdir()
+    assert main(["run", str(RECIPE), "--manifest", str(out), "--out", str(tmp_path / "o2")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (f"labelgen run: error: {out}: a manifest is a .jsonl file, not a folder (give the .jsonl file: "
+                   "`labelgen run` keeps the manifest it indexed as OUT/manifest.jsonl, `labelgen index` writes it "
+                   "where --out says)")
+    (out / "manifest.jsonl").write_text(manifest.read_text())
+    assert main(["run", str(RECIPE), "--manifest", str(out), "--out", str(tmp_path / "o2")]) == 2
+    assert f"(did you mean {out / 'manifest.jsonl'}? `labelgen run` keeps" in capsys.readouterr().err

@@ -51,6 +51,7 @@ def test_folder_index(folder_root):
     assert (by_name["c"].depth, by_name["c"].depth_format) == ("moge/c", "moge")
     assert by_name["c"].normals == {"format": "moge", "path": "moge/c"}
     np.testing.assert_allclose(by_name["c"].K, fov_to_K(60.0, 45.0, HW))
+    assert by_name["a"].source["K"] == "cameras.json" and by_name["c"].source["K"] == "moge/c/fov.json"
     assert [(p["name"], p["kind"]) for p in result.problems] == [("d", "missing_depth")]
     assert result.pairs == [("a", "b", 0.5)]
 

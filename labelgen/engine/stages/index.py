@@ -7,9 +7,8 @@ from pathlib import Path
 from ...io.indexing import IndexResult
 from ...io.input_config import InputConfig
 from ...io.input_kinds import input_kind, read_manifest_input
+from ...io.manifest import RUN_MANIFEST as MANIFEST_FILE
 from ..output_folder import writing_into
-
-MANIFEST_FILE = "manifest.jsonl"
 
 
 @dataclass
