@@ -88,5 +88,5 @@ def test_missing_inputs_are_typed_errors(pose_manifest, pose_scene, tmp_path):
         load_pose_pairs(pose_manifest, tmp_path / "nowhere")
     with pytest.raises(InputError, match="no pairs file"):
         load_pose_pairs(pose_manifest, pose_scene.root, tmp_path / "none.jsonl")
-    with pytest.raises(InputError, match="file not found"):
+    with pytest.raises(InputError, match="manifest not found"):
         load_pose_pairs(tmp_path / "missing.jsonl", pose_scene.root)
