@@ -29,6 +29,18 @@ def _run_overrides(args) -> dict:
     return {k: v for k, v in sections.items() if v}
 
 
+def _compiles_kernels(config) -> bool:
+    """Whether this run's workers (local ones: they share this machine's numba cache) will compile kernels
+    the cache lacks, which keeps them silent for tens of seconds."""
+    from .stages.pack import KERNEL_MODULES, KEYPOINT_KERNEL_MODULES
+    from .startup import uncached_kernel_modules
+
+    if config.engine.scheduler.startswith("tcp://") or config.engine.cluster.kind:
+        return False
+    modules = KERNEL_MODULES + (KEYPOINT_KERNEL_MODULES if config.keypoints.enabled else ())
+    return bool(uncached_kernel_modules(modules))
+
+
 def summary_line(result) -> str:
     """The last line of `labelgen run` (a RunResult): what was written, what a resume kept, the throughput."""
     report, timings = result.report, result.report["timings"]
@@ -64,6 +76,9 @@ def _cmd_run(args) -> int:
 
         config = load_run_config(recipe, args.set, extra=extra)
         from .run import run
+    if _compiles_kernels(config):
+        print("labelgen run: compiling labelgen's kernels for this machine, once (a minute or so; later runs "
+              "load them in a second)", flush=True)
     result = run(config, args.out, overwrite=args.overwrite, progress=not args.no_progress,
                  on_start=lambda plan: print(plan.line(), flush=True))
     report = result.report

@@ -166,3 +166,27 @@ def test_a_folder_given_as_the_manifest_points_to_the_manifest_inside(demo_tree,
     (out / "manifest.jsonl").write_text(manifest.read_text())
     assert main(["run", str(RECIPE), "--manifest", str(out), "--out", str(tmp_path / "o2")]) == 2
     assert f"(did you mean {out / 'manifest.jsonl'}? `labelgen run` keeps" in capsys.readouterr().err
+
+
+def test_a_run_that_will_compile_kernels_says_so_first(demo_tree, tmp_path, capsys, monkeypatch):
+    import sys
+
+    from labelgen.engine.stages import pack
+
+    kernels = tmp_path / "kernels_first_run.py"
+    kernels.write_text("import numba\n\n\n@numba.njit(cache=True)\ndef twice(x):\n    return 2 * x\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setattr(pack, "KERNEL_MODULES", (kernels.stem,))   # a fresh module: nothing cached for it
+    root, manifest = demo_tree
+    args = ["run", str(RECIPE), "--manifest", str(manifest), "--root", str(root), "--scheduler", "threads",
+            "--set", "keypoints.enabled=false", "--no-progress"]
+    try:
+        assert main([*args, "--out", str(tmp_path / "a")]) == 0
+        lines = capsys.readouterr().out.splitlines()
+        assert lines[0].startswith("labelgen run: compiling labelgen's kernels for this machine, once")
+        assert lines[1].startswith("labelgen run: starting 6 samples")
+        sys.modules[kernels.stem].twice(1)   # compiled: the next run says nothing of it
+        assert main([*args, "--out", str(tmp_path / "b")]) == 0
+        assert "compiling" not in capsys.readouterr().out
+    finally:
+        sys.modules.pop(kernels.stem, None)

@@ -35,3 +35,43 @@ def test_a_failing_import_freezes_nothing_and_collection_goes_on(collection_rest
     with pytest.raises(ImportError), loading_for_good():
         import labelgen.no_such_module  # noqa: F401
     assert gc.isenabled() and gc.get_freeze_count() == before
+
+
+KERNEL_SOURCE = '''import numba
+
+
+@numba.njit(cache=True)
+def twice(x):
+    return {factor} * x
+'''
+
+
+@pytest.fixture
+def kernel_module(tmp_path, monkeypatch):
+    """A module of one numba kernel (cache=True) in a fresh folder, under a name of its own: nothing of it is
+    cached yet."""
+    import sys
+
+    monkeypatch.syspath_prepend(str(tmp_path))
+    path = tmp_path / f"kernels_{tmp_path.name}.py"
+    path.write_text(KERNEL_SOURCE.format(factor=2))
+    yield path
+    sys.modules.pop(path.stem, None)
+
+
+def test_a_module_whose_kernels_are_not_compiled_on_this_machine_is_named(kernel_module):
+    import importlib
+    import os
+    import sys
+
+    from labelgen.engine.startup import uncached_kernel_modules
+
+    name = kernel_module.stem
+    assert uncached_kernel_modules([name]) == [name]
+    assert sys.modules[name].twice(3) == 6   # compiles and writes the cache
+    assert uncached_kernel_modules([name]) == []
+    kernel_module.write_text(KERNEL_SOURCE.format(factor=3))   # an upgrade: the cached code is stale
+    stat = kernel_module.stat()
+    os.utime(kernel_module, ns=(stat.st_atime_ns, stat.st_mtime_ns + 10**9))
+    importlib.reload(sys.modules[name])
+    assert uncached_kernel_modules([name]) == [name]

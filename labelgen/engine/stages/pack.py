@@ -111,6 +111,11 @@ def _one_thread_per_task(device: str) -> None:
         torch.set_num_threads(1)
 
 
+# the modules of the numba kernels warm_up compiles (without and with the keypoint stage)
+KERNEL_MODULES = ("labelgen.ops.cpu_kernels", "labelgen.shards.encoding", "labelgen.engine.stats")
+KEYPOINT_KERNEL_MODULES = ("labelgen.ops.keypoint_kernels",)
+
+
 def warm_up(keypoints: bool = False) -> None:
     """Load (or compile, the first time on a machine) the numba kernels a shard uses, so a worker's first
     shard is not charged them (the first numba call of a process costs ~0.5 s); run once per worker.
