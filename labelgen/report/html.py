@@ -19,6 +19,7 @@ from .plots import CLASS_ORDER, class_fraction_svg, stability_histogram_svg
 from .preview import choose_indices
 from .run_report import REPORT_HTML_FILE, RUN_REPORT_FILE, read_run_report
 from .sheet import SheetRow, contact_sheet, sheet_row
+from .timings import phases, worker_stages
 
 PREVIEW_ROWS = 4
 RowReader = Callable[[list[int]], list[SheetRow]]
@@ -93,10 +94,28 @@ def summary_section(report: dict, index: dict) -> str:
         ("spec version", index.get("spec_version", NOT_RECORDED)),
         ("taxonomy hash", index.get("taxonomy_hash") or NOT_RECORDED),
     ]
-    parts = ["<h2>Run summary</h2>", _key_value_table(rows)]
-    timings = report.get("timings")
-    if timings:
-        parts += ["<h3>Timings</h3>", _key_value_table((k, _number(v, " s")) for k, v in timings.items())]
+    return "".join(["<h2>Run summary</h2>", _key_value_table(rows), timings_section(report.get("timings"))])
+
+
+def timings_section(timings: dict | None) -> str:
+    """The wall-clock phases (adding up to the wall time) and, apart, the shard stages' summed worker time."""
+    if not timings:
+        return ""
+    parts = ["<h3>Timings</h3>"]
+    wall = phases(timings)
+    if wall is None:
+        parts.append(_key_value_table((k, _number(v, " s")) for k, v in timings.items()))
+    else:
+        parts += [_note("Wall clock from the run's start; the phases follow each other and add up to the wall "
+                        f"time. The workers were ready {timings['start_up_s']:.2f} s after the start, "
+                        f"{min(timings['start_up_s'], timings['index_s']):.2f} s of it during indexing."),
+                  _key_value_table((label, _number(seconds, " s")) for label, seconds in wall)]
+    stages = worker_stages(timings)
+    if stages:
+        parts += [_note("Worker time of the shards this run built, summed over shards: several workers run at "
+                        "once and each reads its next batch while it labels one, so these overlap the labelling "
+                        "above and each other."),
+                  _key_value_table((label, _number(seconds, " s")) for label, seconds in stages)]
     return "".join(parts)
 
 

@@ -32,3 +32,21 @@ def test_report_command_rewrites_report_html(dataset_dir, capsys):
 def test_report_command_on_an_empty_folder_is_an_error(tmp_path, capsys):
     assert main(["report", str(tmp_path)]) == 2
     assert "not a labelgen output folder" in capsys.readouterr().err
+
+
+def test_report_timings_are_in_words_and_add_up(dataset_dir, capsys):
+    import re
+
+    timings = {"index_s": 5.19, "start_up_s": 45.34, "labelling_s": 1.2, "wall_s": 46.76, "load_s": 1.0,
+               "label_s": 2.0, "write_s": 0.5}
+    write_run_report(dataset_dir, run_report(timings=timings))
+    assert main(["report", str(dataset_dir)]) == 0
+    page = (dataset_dir / "report.html").read_text()
+    section = page[page.index("<h3>Timings</h3>"):page.index("<h2>Failures</h2>")]
+    assert "_s<" not in section   # no raw report.json keys
+    rows = dict(re.findall(r"<tr><th>([^<]+)</th><td class=\"num\">([0-9.]+) s</td></tr>", section))
+    assert rows["waiting for the workers after indexing"] == "40.15"
+    phases = [float(rows[label]) for label in rows if not label.startswith(("run wall", "reading", "computing",
+                                                                            "encoding"))]
+    assert len(phases) == 4 and abs(sum(phases) - float(rows["run wall time (before index.json and the report)"])) < 0.02
+    assert "ready 45.34 s after the start, 5.19 s of it during indexing" in section
