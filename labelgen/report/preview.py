@@ -18,7 +18,18 @@ import numpy as np
 
 from ..errors import InputError
 from ..fields import FIELDS, map_fields
-from .colours import CLASS_COLOURS, CLASS_LABELS, INVALID_GREY, normal_rgb, semantic_rgb
+from .colours import (
+    CLASS_COLOURS,
+    CLASS_LABELS,
+    INVALID_GREY,
+    KEYPOINT_MAP,
+    KEYPOINT_SCALE,
+    KEYPOINT_TICKS,
+    keypoint_positions,
+    normal_key,
+    normal_rgb,
+    semantic_rgb,
+)
 
 if TYPE_CHECKING:  # matplotlib is imported by the functions that draw (report.html does not use them)
     from matplotlib.figure import Figure
@@ -100,12 +111,16 @@ def _draw_keypoints(fig, ax, s):
         return
     xy = s["keypoints"]
     H, W = s["image"].shape[:2]
-    ax.scatter(xy[:, 0], xy[:, 1], s=12, c=s["keypoint_scores"], cmap="cool", edgecolors="black",
-               linewidths=0.4)
+    points = ax.scatter(xy[:, 0], xy[:, 1], s=12, c=keypoint_positions(s["keypoint_scores"]), cmap=KEYPOINT_MAP,
+                        vmin=0.0, vmax=1.0, edgecolors="black", linewidths=0.4)
+    bar = fig.colorbar(points, ax=ax, fraction=0.046, pad=0.02)
+    bar.set_ticks([position for position, _ in KEYPOINT_TICKS], labels=[label for _, label in KEYPOINT_TICKS])
+    bar.set_label(KEYPOINT_SCALE, fontsize=8)
     ax.set_xlim(-0.5, W - 0.5)
     ax.set_ylim(H - 0.5, -0.5)
-    ax.text(0.02, 0.98, f"{len(xy)}", transform=ax.transAxes, ha="left", va="top", color="white", fontsize=9,
-            bbox={"facecolor": "black", "alpha": 0.6, "pad": 1})
+    top = float(np.max(s["keypoint_scores"])) if len(xy) else 0.0
+    ax.text(0.02, 0.98, f"{len(xy)}, highest score {top:.3g}", transform=ax.transAxes, ha="left", va="top",
+            color="white", fontsize=9, bbox={"facecolor": "black", "alpha": 0.6, "pad": 1})
 
 
 @dataclass(frozen=True)
@@ -133,16 +148,25 @@ def columns_for(samples: list[dict]) -> tuple[Column, ...]:
     return base_columns() + ((KEYPOINT_COLUMN,) if has_keypoints else ())
 
 
-def class_legend_handles() -> list[Patch]:
+def _patches(named_colours) -> list[Patch]:
     from matplotlib.patches import Patch
 
-    return [Patch(facecolor=np.array(CLASS_COLOURS[c]) / 255.0, edgecolor="0.3", label=CLASS_LABELS[c])
-            for c in CLASS_COLOURS]
+    return [Patch(facecolor=np.array(rgb) / 255.0, edgecolor="0.3", label=name) for name, rgb in named_colours]
+
+
+def class_legend_handles() -> list[Patch]:
+    return _patches((CLASS_LABELS[c], rgb) for c, rgb in CLASS_COLOURS.items())
+
+
+def normal_key_handles() -> list[Patch]:
+    """The normals column's key: the colour of a normal facing each NORMAL_KEY direction."""
+    return _patches(normal_key())
 
 
 def render_preview(samples: list[dict], *, max_side: int = MAX_SIDE) -> Figure:
     """Contact sheet of read-contract samples: figure of len(samples) x len(columns) image axes (plus colour
-    bars), column titles on the first row, sample names on the left, class legend on top.
+    bars, keypoints' too), column titles on the first row, sample names on the left, the class legend and the
+    normals' key on top.
     Size: (columns * COLUMN_INCHES, rows * ROW_INCHES + LEGEND_INCHES) inches at DPI."""
     if not samples:
         raise InputError("nothing to preview: no samples given", kind="empty_preview",
@@ -163,9 +187,13 @@ def render_preview(samples: list[dict], *, max_side: int = MAX_SIDE) -> Figure:
             if row == 0:
                 ax.set_title(column.title, fontsize=12)
         grid[row, 0].set_ylabel(sample["name"], fontsize=9)
-    fig.legend(handles=class_legend_handles(), loc="outside upper center", ncol=len(CLASS_COLOURS),
+    fig.legend(handles=class_legend_handles(), loc="outside upper left", ncol=len(CLASS_COLOURS),
                fontsize=10, frameon=False, title="reliability classes", title_fontsize=10)
-    fig.preview_layout = {"rows": [s["name"] for s in small], "columns": [c.title for c in columns]}
+    fig.legend(handles=normal_key_handles(), loc="outside upper right", ncol=len(normal_key()), fontsize=10,
+               frameon=False, title="normals: the way a surface faces", title_fontsize=10)
+    fig.preview_layout = {"rows": [s["name"] for s in small], "columns": [c.title for c in columns],
+                          "normals_key": [name for name, _ in normal_key()],
+                          "keypoint_scale": KEYPOINT_SCALE if KEYPOINT_COLUMN in columns else None}
     return fig
 
 

@@ -11,7 +11,19 @@ import cv2
 import numpy as np
 
 from ..fields import FIELDS
-from .colours import CLASS_COLOURS, CLASS_LABELS, heat_lut, heat_rgb, normal_rgb, semantic_rgb
+from .colours import (
+    CLASS_COLOURS,
+    CLASS_LABELS,
+    KEYPOINT_MAP,
+    KEYPOINT_SCALE,
+    KEYPOINT_TICKS,
+    heat_lut,
+    heat_rgb,
+    keypoint_positions,
+    normal_key,
+    normal_rgb,
+    semantic_rgb,
+)
 from .plots import png_data_uri
 from .preview import MAX_KEYPOINTS, MAX_SIDE, downsample, valid_mask, vector_norm
 
@@ -35,7 +47,7 @@ def _keypoints(s: dict) -> np.ndarray:
     image = np.array(s["image"])  # a copy: the image column shows it without markers
     if s.get("keypoints") is None:
         return image
-    colours = heat_lut("cool")[np.rint(np.clip(s["keypoint_scores"], 0, 1) * 255).astype(np.uint8)]
+    colours = heat_lut(KEYPOINT_MAP)[np.rint(keypoint_positions(s["keypoint_scores"]) * 255).astype(np.uint8)]
     for (x, y), colour in zip(s["keypoints"][:MAX_KEYPOINTS], colours):
         cv2.circle(image, (round(float(x)), round(float(y))), 2, tuple(int(c) for c in colour), -1, cv2.LINE_AA)
     return image
@@ -78,19 +90,27 @@ def _png(rgb: np.ndarray) -> bytes:
     return data.tobytes()
 
 
-def _scale(cmap: str) -> str:
+def _scale(cmap: str, low: str = "0", high: str = "1") -> str:
     lut = heat_lut(cmap)
     stops = ", ".join("#{:02x}{:02x}{:02x}".format(*rgb) for rgb in [*lut[::32].tolist(), lut[-1].tolist()])
-    return f'0 <span class="bar" style="background: linear-gradient(to right, {stops})"></span> 1'
+    return f'{low} <span class="bar" style="background: linear-gradient(to right, {stops})"></span> {high}'
 
 
-def legend() -> str:
-    """Class swatches and the colour scales of the heat-map columns."""
-    swatches = "".join(f'<span class="swatch" style="background: rgb{tuple(rgb)}"></span>'
-                       f"{html.escape(CLASS_LABELS[c])} " for c, rgb in CLASS_COLOURS.items())
-    scales = " ".join(f"{html.escape(f.preview[0])}: {_scale(HEAT_STYLES[f.preview[1]])}" for f in _preview_fields()
-                      if f.preview[1] in HEAT_STYLES)
-    return f'<p class="legend">reliability: {swatches}&nbsp; {scales}; invalid pixels grey.</p>'
+def _swatches(named_colours) -> str:
+    return "".join(f'<span class="swatch" style="background: rgb{tuple(rgb)}"></span>{html.escape(name)} '
+                   for name, rgb in named_colours)
+
+
+def legend(keypoints: bool) -> str:
+    """Class swatches, the normals' key, and the colour scales of the heat-map columns and of keypoints."""
+    classes = _swatches((CLASS_LABELS[c], rgb) for c, rgb in CLASS_COLOURS.items())
+    scales = [f"{html.escape(f.preview[0])}: {_scale(HEAT_STYLES[f.preview[1]])}" for f in _preview_fields()
+              if f.preview[1] in HEAT_STYLES]
+    if keypoints:
+        scales.append(f"keypoints, {html.escape(KEYPOINT_SCALE)}: "
+                      f"{_scale(KEYPOINT_MAP, KEYPOINT_TICKS[0][1], KEYPOINT_TICKS[-1][1])}")
+    return (f'<p class="legend">reliability: {classes}<br>normals, the way each faces: {_swatches(normal_key())}'
+            f'<br>{"; ".join(scales)}; invalid pixels grey.</p>')
 
 
 def contact_sheet(rows: list[SheetRow]) -> str:
@@ -101,4 +121,4 @@ def contact_sheet(rows: list[SheetRow]) -> str:
                    + "".join(f'<td><img src="{png_data_uri(row.cells[title])}" alt="{html.escape(title)} of '
                              f'{html.escape(row.name)}"></td>' for title in titles) + "</tr>"
                    for row in rows)
-    return f'<table class="sheet"><tr><th></th>{head}</tr>{body}</table>{legend()}'
+    return f'<table class="sheet"><tr><th></th>{head}</tr>{body}</table>{legend("keypoints" in titles)}'

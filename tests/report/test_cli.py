@@ -50,3 +50,18 @@ def test_report_timings_are_in_words_and_add_up(dataset_dir, capsys):
                                                                             "encoding"))]
     assert len(phases) == 4 and abs(sum(phases) - float(rows["run wall time (before index.json and the report)"])) < 0.02
     assert "ready 45.34 s after the start, 5.19 s of it during indexing" in section
+
+
+def test_preview_and_report_carry_the_keypoint_scale_and_the_normals_key(dataset_dir, tmp_path):
+    from labelgen.report.colours import KEYPOINT_SCALE
+
+    target = tmp_path / "preview.png"
+    assert main(["preview", str(dataset_dir), "--names", "scene/01", "-o", str(target)]) == 0
+    layout = json.loads(Image.open(target).text["Description"])
+    assert layout["keypoint_scale"] == KEYPOINT_SCALE
+    assert layout["normals_key"] == ["right", "left", "up", "down", "facing the camera"]
+    write_run_report(dataset_dir, run_report())
+    assert main(["report", str(dataset_dir)]) == 0
+    page = (dataset_dir / "report.html").read_text()
+    assert "keypoints, score / the sample&#x27;s highest (log): 1/100" in page
+    assert "normals, the way each faces:" in page

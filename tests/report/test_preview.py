@@ -60,16 +60,32 @@ def test_small_samples_are_not_resampled():
 def test_figure_has_titled_columns_name_rows_and_class_legend():
     samples = [_read_contract(make_sample("s/0")), _read_contract(make_sample("s/1", keypoints=True))]
     fig = render_preview(samples)
-    assert fig.preview_layout == {"rows": ["s/0", "s/1"], "columns": BASE_TITLES + ["keypoints"]}
+    assert fig.preview_layout["rows"] == ["s/0", "s/1"]
+    assert fig.preview_layout["columns"] == BASE_TITLES + ["keypoints"]
     titled = [ax.get_title() for ax in fig.axes if ax.get_title()]
     assert titled == BASE_TITLES + ["keypoints"]
     names = [ax.get_ylabel() for ax in fig.axes if ax.get_ylabel() in ("s/0", "s/1")]
     assert names == ["s/0", "s/1"]
-    (legend,) = fig.legends
-    assert [t.get_text() for t in legend.get_texts()] == ["volatile", "stable", "dynamic", "short_term", "ignore"]
-    # 2 rows x 6 image axes, plus a colour bar for stability and |V*| in each row
-    assert len(fig.axes) == 2 * 6 + 2 * 2
+    classes, normals = fig.legends
+    assert [t.get_text() for t in classes.get_texts()] == ["volatile", "stable", "dynamic", "short_term", "ignore"]
+    assert [t.get_text() for t in normals.get_texts()] == ["right", "left", "up", "down", "facing the camera"]
+    # 2 rows x 6 image axes, a colour bar for stability and |V*| in each row, one for the row with keypoints
+    assert len(fig.axes) == 2 * 6 + 2 * 2 + 1
     assert tuple(fig.get_size_inches()) == pytest.approx((6 * COLUMN_INCHES, 2 * ROW_INCHES + LEGEND_INCHES))
+
+
+def test_keypoints_are_coloured_on_the_one_scale_with_its_colour_bar():
+    from labelgen.report.colours import KEYPOINT_SCALE, keypoint_positions
+
+    sample = _read_contract(make_sample("s/1", keypoints=True))
+    sample["keypoint_scores"] = sample["keypoint_scores"] * 10.0   # stored scores are any range
+    fig = render_preview([sample])
+    points = next(c for ax in fig.axes for c in ax.collections if c.get_array() is not None)
+    order = np.argsort(-sample["keypoint_scores"], kind="stable")   # drawn strongest first
+    np.testing.assert_allclose(points.get_array(), keypoint_positions(sample["keypoint_scores"][order]))
+    assert (points.norm.vmin, points.norm.vmax) == (0.0, 1.0)
+    bar = next(ax for ax in fig.axes if ax.get_ylabel() == KEYPOINT_SCALE)
+    assert [t.get_text() for t in bar.get_yticklabels()] == ["1/100", "1/10", "1"]
 
 
 def test_keypoint_column_only_when_some_sample_stores_keypoints():

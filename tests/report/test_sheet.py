@@ -68,3 +68,18 @@ def test_a_registered_field_with_a_preview_gets_its_column():
         unregister_field("ramp")
     assert list(cells) == [*BASE_TITLES, "ramp"]
     np.testing.assert_array_equal(cells["ramp"][5, 10], heat_lut("viridis")[round(sample["ramp"][5, 10] * 255)])
+
+
+def test_keypoints_use_the_preview_s_scale_and_the_legend_shows_it():
+    from labelgen.report.colours import KEYPOINT_MAP, keypoint_positions, normal_key
+
+    sample = _read_contract(make_sample("s/1", keypoints=True))
+    sample["keypoints"] = np.float32([[10, 10], [30, 20]])
+    sample["keypoint_scores"] = np.float32([10.8, 1.08])   # the highest, a tenth of it
+    page = contact_sheet([sheet_row(sample)])
+    cell = _table(page)["s/1"]["keypoints"]
+    for (x, y), position in zip(sample["keypoints"], keypoint_positions(sample["keypoint_scores"])):
+        np.testing.assert_allclose(cell[int(y), int(x)], heat_lut(KEYPOINT_MAP)[round(position * 255)], atol=2)
+    assert "keypoints, score / the sample&#x27;s highest (log): 1/100" in page
+    assert all(name in page for name, _ in normal_key())
+    assert "keypoints, score" not in contact_sheet([sheet_row(_read_contract(make_sample("s/0")))])
