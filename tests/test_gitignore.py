@@ -1,5 +1,6 @@
 """The files the README's commands write into the checkout are ignored by git (.gitignore)."""
 import fnmatch
+import itertools
 import re
 from pathlib import Path
 
@@ -14,7 +15,7 @@ def readme_outputs(text: str) -> set[str]:
     paths = set()
     for command in COMMAND.findall(text):
         words = command.replace("\\\n", " ").split()
-        for flag, value in zip(words, words[1:]):
+        for flag, value in itertools.pairwise(words):
             if flag in OUTPUT_FLAGS and not value.startswith("/") and not re.search(r"[A-Z\[\]]", value):
                 paths.add(value.rstrip("`,."))
                 if value.endswith(".jsonl"):

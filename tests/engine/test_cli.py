@@ -155,7 +155,7 @@ def test_a_bad_K_names_the_file_it_was_read_from(tmp_path, capsys):
 
 
 def test_a_folder_given_as_the_manifest_points_to_the_manifest_inside(demo_tree, tmp_path, capsys):
-    root, manifest = demo_tree
+    _, manifest = demo_tree
     out = tmp_path / "out"
     out.mkdir()
     assert main(["run", str(RECIPE), "--manifest", str(out), "--out", str(tmp_path / "o2")]) == 2
