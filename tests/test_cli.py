@@ -80,25 +80,24 @@ def test_at_exit_what_is_still_loaded_is_left_out_of_the_last_collection(tmp_pat
     assert out.stdout == "True"
 
 
-# which commands print a message of a module (or of one function of it) that names no command itself
+# which commands print a message of a module, of one function of it or of a module-level constant (module:name),
+# that names no command itself; besides these, labelgen/io/KIND.py reaches `labelgen run` and `labelgen index
+# KIND`, and labelgen/io/index_cli.py:KIND_HELP `labelgen index KIND` (see _reached_by)
 MESSAGES_REACH = {
     "labelgen/config.py": ("run", "train"),
     "labelgen/device.py": ("run", "train", "export-features", "eval pose", "eval homography"),
     "labelgen/engine/": ("run",),
     "labelgen/eval/": ("eval pose", "eval homography"),
     "labelgen/eval/pose.py": ("eval pose",),
-    "labelgen/io/": ("run", "index megadepth", "index folder"),
-    "labelgen/io/megadepth.py": ("run", "index megadepth"),
+    "labelgen/io/": ("run", "index"),
     "labelgen/io/scene_info.py": ("run", "index megadepth"),
-    "labelgen/io/folder.py": ("run", "index folder"),
-    "labelgen/io/index_cli.py": ("index megadepth",),
-    "labelgen/io/index_cli.py:_folder_description": ("index folder",),
+    "labelgen/io/index_cli.py": ("index",),
     "labelgen/train/cli.py:run_train": ("train",),
     "labelgen/train/cli.py:run_export": ("export-features",),
 }
 FLAG = r"(?<![\w-])--[a-z][a-z0-9-]*"
 # a program named in a message: its flags are checked against it (other programs' flags are not labelgen's)
-PROGRAM = r"\b(?:labelgen [a-z-]+(?: [a-z]+)?|moge infer|dask worker|dask scheduler)"
+PROGRAM = r"\b(?:labelgen [a-z-]+(?: [a-z]+)?|moge infer|dask worker|dask scheduler|colmap [a-z_]+)"
 
 
 def _message_strings(path):
@@ -124,7 +123,12 @@ def _message_strings(path):
         if isinstance(node, ast.Constant) and isinstance(node.value, str):
             found.append((function, node.value))
         for child in ast.iter_child_nodes(node):
-            visit(child, child.name if isinstance(child, ast.FunctionDef) else function)
+            if isinstance(child, ast.FunctionDef):
+                visit(child, child.name)
+            elif isinstance(node, ast.Module) and isinstance(child, ast.Assign) and len(child.targets) == 1:
+                visit(child, getattr(child.targets[0], "id", None))   # a module-level constant, by its name
+            else:
+                visit(child, function)
     visit(tree, None)
     return [(function, text) for function, text in found if any(c.isspace() for c in text.strip())]
 
@@ -142,10 +146,18 @@ def _parsers():
     return dict(walk(cli.build_parser(), ""))
 
 
-def _reached_by(module: str, function: str | None):
-    keys = [f"{module}:{function}", *sorted((k for k in MESSAGES_REACH if module.startswith(k)), key=len,
-                                             reverse=True)]
-    return next((MESSAGES_REACH[k] for k in keys if k in MESSAGES_REACH), None)
+def _reached_by(module: str, function: str | None, parsers: dict):
+    """The commands that print a message of `module` (in `function` or the module-level constant of that name)."""
+    kind = module.removeprefix("labelgen/io/").removesuffix(".py")
+    help_of = (function or "").removesuffix("_HELP").lower()
+    if module == "labelgen/io/index_cli.py" and f"index {help_of}" in parsers:
+        return (f"index {help_of}",)
+    if f"{module}:{function}" in MESSAGES_REACH or module in MESSAGES_REACH:
+        return MESSAGES_REACH.get(f"{module}:{function}") or MESSAGES_REACH[module]
+    if module.startswith("labelgen/io/") and f"index {kind}" in parsers:
+        return ("run", f"index {kind}")
+    prefixes = sorted((k for k in MESSAGES_REACH if module.startswith(k)), key=len, reverse=True)
+    return MESSAGES_REACH[prefixes[0]] if prefixes else None
 
 
 def _flags_and_commands(text: str, parsers: dict):
@@ -176,7 +188,7 @@ def test_every_flag_a_message_names_exists_for_the_command_that_prints_it():
         module = f"labelgen/{path.relative_to(package).as_posix()}"
         for function, text in _message_strings(path):
             for flag, named in _flags_and_commands(text, parsers):
-                commands = (named,) if named else _reached_by(module, function)
+                commands = (named,) if named else _reached_by(module, function, parsers)
                 if commands is None:
                     wrong.append(f"{module}: {flag} in {text!r}: add the module to MESSAGES_REACH")
                     continue

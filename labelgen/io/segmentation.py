@@ -357,8 +357,8 @@ def _detect_semantic(folder: SegmentationFolder, stem: str) -> dict | None:
     if folder.index_base not in (0, 1):
         raise ConfigError("semantic label PNGs need their index base", path=folder.folder,
                           hint="1 for ADE20K SceneParsing PNGs (0 = void), 0 for mmsegmentation/detectron2 "
-                               "predictions; labelgen run: --set input.seg_index_base=1; labelgen index: "
-                               "--seg-index-base 1")
+                               "predictions; labelgen run: --set input.seg_index_base=1; labelgen index megadepth or "
+                               "folder: --seg-index-base 1")
     return {"path": folder.rel(png), "vocabulary": folder.rel(folder.vocabulary), "index_base": folder.index_base}
 
 
