@@ -8,6 +8,7 @@ import errno
 import fcntl
 import json
 import os
+import re
 import shutil
 from pathlib import Path
 
@@ -23,6 +24,7 @@ from .stages.finalize import REPORT_FILE
 RUN_FILE = "run.json"
 LOCK_FILE = ".lock"
 OUTPUTS = (SHARDS_DIR, INDEX_FILE, PAIRS_FILE, REPORT_FILE, REPORT_HTML_FILE)   # what a changed config clears
+SHARD_OR_MARKER = re.compile(r"shard-\d+\.(h5|json)")   # not a part file or a temp file
 MAX_LISTED = 8
 NOT_RECORDED = "(not recorded)"
 
@@ -104,8 +106,8 @@ def config_differences(previous: dict, current: dict) -> list[str]:
 def holds_labels(out_dir: Path) -> bool:
     """Whether out_dir holds anything a run labelled: a shard, a shard's marker or index.json (a run that
     failed before its first shard leaves none, and its folder then takes any configuration)."""
-    return (out_dir / INDEX_FILE).exists() or any((out_dir / SHARDS_DIR).glob("shard-*[0-9].h5")) or any(
-        (out_dir / SHARDS_DIR).glob("shard-*[0-9].json"))
+    return (out_dir / INDEX_FILE).exists() or any(SHARD_OR_MARKER.fullmatch(path.name)
+                                                  for path in (out_dir / SHARDS_DIR).glob("shard-*"))
 
 
 def _clear(out_dir: Path) -> None:
@@ -122,6 +124,7 @@ def prepare_output(out_dir: Path, config: RunConfig, fingerprint: str, provenanc
     current = {"fingerprint": fingerprint, "config": config.to_dict(), "provenance": provenance}
     labelled = holds_labels(out_dir)
     previous, unreadable = _read_previous(run_file) if labelled else (None, None)
+    failed_start = not labelled and os.path.lexists(run_file)   # its leftovers go, whatever its config
     old_spec = (previous or {}).get("config", {}).get("spec", {}).get("version", 1)
     if previous is not None and old_spec != SPEC_VERSION and not overwrite:
         raise ConfigError(f"this output folder was made with label spec version {old_spec}; this labelgen "
@@ -142,7 +145,7 @@ def prepare_output(out_dir: Path, config: RunConfig, fingerprint: str, provenanc
                           f"labelgen version ({listed or 'an older labelgen recorded no details'})", path=out_dir,
                           hint="use the same recipe and --set values to resume, another --out, or --overwrite")
     with writing_into(out_dir, "preparing it for this run"):
-        if unreadable or differs or not labelled or (previous is not None and overwrite):
+        if unreadable or differs or failed_start or (previous is not None and overwrite):
             _clear(out_dir)
         (out_dir / SHARDS_DIR).mkdir(parents=True, exist_ok=True)
         for stale in [*out_dir.glob(f"*{TMP_MARK}*"), *(out_dir / SHARDS_DIR).glob(f"*{TMP_MARK}*")]:

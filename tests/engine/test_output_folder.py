@@ -39,7 +39,8 @@ def test_a_refused_rerun_names_the_keys_that_differ(tmp_path):
 @pytest.mark.parametrize("label", ["shards/shard-00003.h5", "shards/shard-00003.json", "index.json"])
 def test_a_folder_without_labels_takes_any_config_and_one_with_labels_does_not(tmp_path, label):
     prepare(tmp_path)
-    (tmp_path / "shards" / "shard-00000.h5.tmp-1234").write_bytes(b"x")   # what a failed start may leave
+    for leftover in ("shard-00000.h5.tmp-1234", "shard-00000.part1.h5"):   # what a failed start may leave
+        (tmp_path / "shards" / leftover).write_bytes(b"x")
     (tmp_path / "report.json").write_text("{}")
     prepare(tmp_path, "spec.eps=0.3")
     assert json.loads((tmp_path / RUN_FILE).read_text())["config"]["spec"]["eps"] == 0.3
@@ -58,6 +59,14 @@ def test_a_different_input_kind_leads_the_differences_without_the_kinds_own_keys
                                  {"config": current, "provenance": PROVENANCE})
     assert changes[0] == 'input.kind: "demo" -> "megadepth"'
     assert "spec.eps: 0.2 -> 0.3" in changes and not any("not recorded" in change for change in changes)
+
+
+def test_a_new_folder_s_own_files_are_left_alone(tmp_path):
+    (tmp_path / "shards").mkdir()
+    (tmp_path / "shards" / "mine.txt").write_text("not labelgen's")
+    (tmp_path / "report.json").write_text("{}")
+    prepare(tmp_path)
+    assert (tmp_path / "shards" / "mine.txt").exists() and (tmp_path / "report.json").exists()
 
 
 def test_differences_of_a_run_json_without_provenance():
