@@ -29,6 +29,36 @@ def _run_overrides(args) -> dict:
     return {k: v for k, v in sections.items() if v}
 
 
+def _compiles_kernels(config) -> bool:
+    """Whether this run's workers (local ones: they share this machine's numba cache) will compile kernels
+    the cache lacks, which keeps them silent for tens of seconds."""
+    from .stages.pack import KERNEL_MODULES, KEYPOINT_KERNEL_MODULES
+    from .startup import uncached_kernel_modules
+
+    if config.engine.scheduler.startswith("tcp://") or config.engine.cluster.kind:
+        return False
+    modules = KERNEL_MODULES + (KEYPOINT_KERNEL_MODULES if config.keypoints.enabled else ())
+    return bool(uncached_kernel_modules(modules))
+
+
+def summary_line(result) -> str:
+    """The last line of `labelgen run` (a RunResult): what was written, what a resume kept, the throughput."""
+    report, timings = result.report, result.report["timings"]
+    left_out = sum(1 for p in report["index_problems"] if p.get("name"))
+    written = f"{report['samples_written']}/{report['samples_total']} samples"
+    failed = f"{len(report['failures']) + left_out} failure(s) ({left_out} left out at indexing)"
+    resumed = report.get("shards_resumed", 0)
+    if result.complete and resumed and resumed == report["num_shards"]:
+        return (f"labelgen run: all {resumed} shard(s) already complete; nothing to do ({written}, {failed}) "
+                f"-> {result.out_dir}")
+    kept = (f" ({report['samples_resumed']} samples in {resumed} of them resumed from an earlier run)"
+            if resumed else "")
+    return (f"labelgen run: {written} in {report['num_shards']} shard(s){kept}, {failed}, "
+            f"{report['samples_per_s']:.2f} samples/s over {timings['labelling_s']:.2f} s of labelling (apart from "
+            f"it: index {timings['index_s']:.2f} s and workers ready {timings['start_up_s']:.2f} s after the start, "
+            f"finalize {result.finalize_s:.2f} s) -> {result.out_dir}")
+
+
 def _cmd_run(args) -> int:
     from .interrupts import RunInterrupted, signals_interrupt_the_run
 
@@ -57,24 +87,26 @@ def _run_command(args) -> int:
 
         config = load_run_config(recipe, args.set, extra=extra)
         from .run import run
+    if _compiles_kernels(config):
+        print("labelgen run: compiling labelgen's kernels for this machine, once (a minute or so; later runs "
+              "load them in a second)", flush=True)
     result = run(config, args.out, overwrite=args.overwrite, progress=not args.no_progress, verbose=args.verbose,
                  on_start=lambda plan: print(plan.line(), flush=True))
-    report, timings = result.report, result.report["timings"]
+    report = result.report
     left_out = [p for p in report["index_problems"] if p.get("name")]
-    print(f"labelgen run: {report['samples_written']}/{report['samples_total']} samples in "
-          f"{report['num_shards']} shard(s), {len(report['failures']) + len(left_out)} failure(s) "
-          f"({len(left_out)} left out at indexing), {report['samples_per_s']:.2f} samples/s over "
-          f"{timings['labelling_s']:.2f} s of labelling (apart from it: index {timings['index_s']:.2f} s and "
-          f"workers ready {timings['start_up_s']:.2f} s after the start, finalize {result.finalize_s:.2f} s) "
-          f"-> {result.out_dir}")
+    print(summary_line(result))
     for failure in [*left_out, *report["failures"]][:10]:
-        print(f"  failed {failure.get('name') or failure.get('path')}: [{failure['kind']}] {failure['message']}")
+        where = f" ({failure['path']})" if failure.get("name") and failure.get("path") else ""
+        print(f"  failed {failure.get('name') or failure.get('path')}: [{failure['kind']}] {failure['message']}{where}")
     if not result.complete:
         print("labelgen run: some shards failed; rerun the same command to retry them", file=sys.stderr)
         return 1
     if report["samples_written"] == 0:
-        print("labelgen run: no sample could be labelled; see the failures above and OUT/report.json",
-              file=sys.stderr)
+        root = report["data_root"]
+        if config.input.manifest and not config.input.root:
+            root += " (the manifest's folder: pass --root DIR if the manifest's paths are relative to another)"
+        print(f"labelgen run: no sample could be labelled; the samples' paths were read under {root}; see the "
+              "failures above and OUT/report.json", file=sys.stderr)
         return 1
     return 0
 

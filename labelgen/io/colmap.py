@@ -52,9 +52,10 @@ def _model_format(sparse_dir: Path) -> str:
                     input_file(sparse_dir / f"{name}.{suffix}", what="COLMAP model file", missing_kind="bad_model")
             return suffix
     nested = sorted(p.name for p in sparse_dir.iterdir() if p.is_dir()) if sparse_dir.is_dir() else []
+    target = f"one model, e.g. {sparse_dir.name}/{nested[0]}" if nested else "the folder holding cameras.bin"
     raise ConfigError(f"no COLMAP model (cameras, images, points3D as .bin or .txt) in {sparse_dir}",
-                      hint=f"point --sparse (input.sparse) at one model folder, e.g. {sparse_dir.name}/{nested[0]}"
-                      if nested else "point --sparse (input.sparse) at the folder that holds cameras.bin")
+                      hint=f"point the model folder at {target} (labelgen index colmap: --sparse; labelgen run: "
+                           "--set input.sparse=...)")
 
 
 def _binary_sizes(model) -> dict[str, int]:
@@ -201,11 +202,12 @@ def check_pair_limits(min_overlap: float, max_overlap: float, max_scale_ratio: f
     """ConfigError unless 0 <= min_overlap <= max_overlap <= 1 and max_scale_ratio is None or >= 1."""
     if not 0.0 <= min_overlap <= max_overlap <= 1.0:
         raise ConfigError(f"need 0 <= min_overlap ({min_overlap}) <= max_overlap ({max_overlap}) <= 1",
-                          hint="input.min_overlap / input.max_overlap (labelgen index: --min-overlap / "
+                          hint="input.min_overlap / input.max_overlap (labelgen index colmap: --min-overlap / "
                                "--max-overlap) are fractions of shared 3D points")
     if max_scale_ratio is not None and max_scale_ratio < 1.0:
         raise ConfigError(f"max_scale_ratio must be >= 1 or null, got {max_scale_ratio}",
-                          hint="input.max_scale_ratio (--max-scale-ratio) bounds max(d_i / d_j, d_j / d_i) >= 1")
+                          hint="input.max_scale_ratio (labelgen index colmap: --max-scale-ratio) bounds "
+                               "max(d_i / d_j, d_j / d_i) >= 1")
 
 
 def index_colmap(root, *, sparse_dir="sparse", images="images", depth=None, scene: str | None = None,

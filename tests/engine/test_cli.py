@@ -45,3 +45,148 @@ def test_a_recipe_without_processes_starts_no_fork_server(started, tmp_path):
     recipe.write_text(RECIPE.read_text().replace("scheduler: processes", "scheduler: threads"))
     assert main(["run", str(recipe), "--out", str(tmp_path / "out")]) == 2
     assert started == ["recipe"]
+
+
+MEGADEPTH_GT = RECIPE.with_name("megadepth_gt.yaml")
+QUICK = ["--scheduler", "threads", "--workers", "1", "--set", "keypoints.enabled=false", "--set",
+         "input.exclude_test=false", "--set", "input.scene_info=scene_info_0.1_0.7"]
+
+
+def test_a_failed_start_leaves_its_folder_open_to_the_hinted_fix(demo_tree, tmp_path, capsys):
+    root, _ = demo_tree
+    out = tmp_path / "out"
+    assert main(["run", str(MEGADEPTH_GT), "--root", str(root), "--out", str(out), *QUICK]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("labelgen run: error: ") and "\n" not in err
+    assert "labelgen run: --set input.trust_pickle=true" in err      # a flag `labelgen run` has
+    fix = ["--set", "input.trust_pickle=true"]
+    assert main(["run", str(MEGADEPTH_GT), "--root", str(root), "--out", str(out), *QUICK, *fix, "--no-progress"]) == 0
+    assert "labelgen run: 6/6 samples" in capsys.readouterr().out
+
+
+def test_a_root_without_the_scene_info_says_what_was_looked_for(demo_tree, tmp_path, capsys):
+    root, _ = demo_tree
+    wrong = root / "phoenix"
+    assert main(["run", str(MEGADEPTH_GT), "--root", str(wrong), "--out", str(tmp_path / "out"), *QUICK]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"labelgen run: error: {wrong}/scene_info_0.1_0.7: no scene_info file or folder here")
+    assert f"relative to the data root {wrong}, and {wrong} holds no phoenix/S6/zl548/MegaDepth_v1" in err
+    assert "labelgen run: --set input.scene_info=PATH" in err and "\n" not in err
+
+
+def test_a_set_typo_is_blamed_on_set_not_the_recipe(tmp_path, capsys):
+    assert main(["run", str(RECIPE), "--out", str(tmp_path / "out"), "--set", "spec.epss=0.3"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("labelgen run: error: in --set: unknown config key(s) ['spec.epss']") and str(RECIPE) not in err
+    recipe = tmp_path / "typo.yaml"
+    recipe.write_text(RECIPE.read_text() + "spec: {epss: 0.3}\n")
+    assert main(["run", str(recipe), "--out", str(tmp_path / "out")]) == 2
+    assert capsys.readouterr().err.startswith(f"labelgen run: error: {recipe}: unknown config key(s) ['spec.epss']")
+
+
+def test_another_recipe_into_a_labelled_folder_leads_with_the_input_kind(demo_tree, tmp_path, capsys):
+    root, _ = demo_tree
+    out = tmp_path / "out"
+    args = [*QUICK, "--set", "input.trust_pickle=true", "--no-progress"]
+    assert main(["run", str(MEGADEPTH_GT), "--root", str(root), "--out", str(out), *args]) == 0
+    capsys.readouterr()
+    assert main(["run", str(RECIPE), "--out", str(out), "--scheduler", "threads"]) == 2
+    err = capsys.readouterr().err
+    assert 'different configuration, taxonomy or labelgen version (input.kind: "megadepth" -> "demo"' in err
+    assert "not recorded" not in err
+
+
+def test_a_rerun_says_what_it_resumed_and_a_finished_one_that_there_is_nothing_to_do(demo_tree, tmp_path, capsys):
+    root, manifest = demo_tree
+    out = tmp_path / "out"
+    args = ["run", str(RECIPE), "--manifest", str(manifest), "--root", str(root), "--out", str(out),
+            "--scheduler", "threads", "--workers", "1", "--shard-size", "2", "--no-progress",
+            "--set", "keypoints.enabled=false"]
+    assert main(args) == 0
+    assert ") resumed" not in capsys.readouterr().out
+    assert main(args) == 0
+    assert capsys.readouterr().out.splitlines()[-1] == (
+        "labelgen run: all 3 shard(s) already complete; nothing to do (6/6 samples, 0 failure(s) (0 left out at "
+        f"indexing)) -> {out}")
+    (out / "shards" / "shard-00001.h5").unlink()
+    assert main(args) == 0
+    last = capsys.readouterr().out.splitlines()[-1]
+    assert last.startswith("labelgen run: 6/6 samples in 3 shard(s) (4 samples in 2 of them resumed from an "
+                           "earlier run), 0 failure(s)")
+
+
+def test_when_nothing_is_found_the_paths_tried_and_the_root_are_printed(demo_tree, tmp_path, capsys):
+    _, manifest = demo_tree
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    moved = elsewhere / manifest.name
+    moved.write_text(manifest.read_text())   # the manifest alone: the root defaults to its folder
+    assert main(["run", str(RECIPE), "--manifest", str(moved), "--out", str(tmp_path / "out"), "--scheduler",
+                 "threads", "--no-progress"]) == 1
+    captured = capsys.readouterr()
+    first = next(line for line in captured.out.splitlines() if line.startswith("  failed "))
+    assert "[missing_image] image file not found" in first and f"({elsewhere}/" in first
+    assert (f"the samples' paths were read under {elsewhere} (the manifest's folder: pass --root DIR"
+            in captured.err)
+
+
+def test_a_bad_K_names_the_file_it_was_read_from(tmp_path, capsys):
+    import json
+
+    import cv2
+    import numpy as np
+
+    root = tmp_path / "mine"
+    for stem in ("good", "nan"):
+        (root / "images").mkdir(parents=True, exist_ok=True)
+        (root / "depth").mkdir(exist_ok=True)
+        cv2.imwrite(str(root / "images" / f"{stem}.jpg"), np.full((16, 24, 3), 128, np.uint8))
+        np.save(root / "depth" / f"{stem}.npy", np.full((16, 24), 2.0, np.float32))
+    K = [[20.0, 0, 12.0], [0, 20.0, 8.0], [0, 0, 1]]
+    (root / "cameras.json").write_text(json.dumps({"good": {"K": K}, "nan": {"K": [[float("nan"), 0, 12.0], *K[1:]]}}))
+    assert main(["run", str(RECIPE.with_name("folder.yaml")), "--root", str(root), "--out", str(tmp_path / "out"),
+                 "--scheduler", "threads", "--set", "keypoints.enabled=false", "--set", "input.normals=depth",
+                 "--no-progress"]) == 0
+    failed = [line for line in capsys.readouterr().out.splitlines() if line.startswith("  failed ")]
+    assert len(failed) == 1 and failed[0].startswith("  failed nan: [bad_intrinsics] K of nan must be finite")
+    assert failed[0].endswith(f"({root / 'cameras.json'})")
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert report["index_problems"][0]["hint"] == f"fix K of nan in {root / 'cameras.json'}"
+
+
+def test_a_folder_given_as_the_manifest_points_to_the_manifest_inside(demo_tree, tmp_path, capsys):
+    _, manifest = demo_tree
+    out = tmp_path / "out"
+    out.mkdir()
+    assert main(["run", str(RECIPE), "--manifest", str(out), "--out", str(tmp_path / "o2")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (f"labelgen run: error: {out}: a manifest is a .jsonl file, not a folder (give the .jsonl file: "
+                   "`labelgen run` keeps the manifest it indexed as OUT/manifest.jsonl, `labelgen index` writes it "
+                   "where --out says)")
+    (out / "manifest.jsonl").write_text(manifest.read_text())
+    assert main(["run", str(RECIPE), "--manifest", str(out), "--out", str(tmp_path / "o2")]) == 2
+    assert f"(did you mean {out / 'manifest.jsonl'}? `labelgen run` keeps" in capsys.readouterr().err
+
+
+def test_a_run_that_will_compile_kernels_says_so_first(demo_tree, tmp_path, capsys, monkeypatch):
+    import sys
+
+    from labelgen.engine.stages import pack
+
+    kernels = tmp_path / "kernels_first_run.py"
+    kernels.write_text("import numba\n\n\n@numba.njit(cache=True)\ndef twice(x):\n    return 2 * x\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setattr(pack, "KERNEL_MODULES", (kernels.stem,))   # a fresh module: nothing cached for it
+    root, manifest = demo_tree
+    args = ["run", str(RECIPE), "--manifest", str(manifest), "--root", str(root), "--scheduler", "threads",
+            "--set", "keypoints.enabled=false", "--no-progress"]
+    try:
+        assert main([*args, "--out", str(tmp_path / "a")]) == 0
+        lines = capsys.readouterr().out.splitlines()
+        assert lines[0].startswith("labelgen run: compiling labelgen's kernels for this machine, once")
+        assert lines[1].startswith("labelgen run: starting 6 samples")
+        sys.modules[kernels.stem].twice(1)   # compiled: the next run says nothing of it
+        assert main([*args, "--out", str(tmp_path / "b")]) == 0
+        assert "compiling" not in capsys.readouterr().out
+    finally:
+        sys.modules.pop(kernels.stem, None)
