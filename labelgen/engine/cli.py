@@ -25,7 +25,8 @@ def _run_overrides(args) -> dict:
         cluster["config_file"] = args.cluster_config
     if cluster:
         engine["cluster"] = cluster
-    sections = {"input": inputs, "output": output, "engine": engine}
+    teachers = {"cache": args.teacher_cache} if args.teacher_cache else {}
+    sections = {"input": inputs, "output": output, "engine": engine, "teachers": teachers}
     return {k: v for k, v in sections.items() if v}
 
 
@@ -99,6 +100,8 @@ def register(subparsers) -> None:
     p.add_argument("--cluster-config", help="YAML of extra SLURMCluster keywords")
     p.add_argument("--workers", type=int)
     p.add_argument("--device", help="auto | cpu | cuda")
+    p.add_argument("--teacher-cache", metavar="DIR",
+                   help="cache of teacher outputs (teachers.cache; default OUT/teacher_cache), shared by runs")
     p.add_argument("--overwrite", action="store_true", help="replace outputs made with another config")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_cmd_run)

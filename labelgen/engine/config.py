@@ -13,6 +13,7 @@ from ..io.megadepth import MegaDepthInput
 from ..ops.keypoints import KeypointConfig
 from ..shards.schema import Compression
 from ..spec import LabelSpec
+from ..teachers.config import TeachersConfig, validate_teachers
 from .engine_config import SCHEDULERS, EngineConfig
 
 
@@ -36,6 +37,7 @@ class RunConfig:
     spec: LabelSpec = field(default_factory=LabelSpec)
     semantics: SemanticsConfig = field(default_factory=SemanticsConfig)
     keypoints: KeypointConfig = field(default_factory=KeypointConfig)
+    teachers: TeachersConfig = field(default_factory=TeachersConfig)
     engine: EngineConfig = field(default_factory=EngineConfig)
 
     def to_dict(self) -> dict:
@@ -49,8 +51,9 @@ class RunConfig:
 
 def fingerprinted(config: dict, provenance: dict) -> dict:
     """What decides the shards' content: the config (RunConfig.to_dict()) without engine settings and without
-    where the data lives (a shard's marker checks its sample names), plus `provenance` (taxonomy hash, versions)."""
-    data = {k: v for k, v in config.items() if k != "engine"}
+    where the data lives (a shard's marker checks its sample names), plus `provenance` (taxonomy hash, versions,
+    the teachers' models, checkpoint sha256 and settings: their config section is left to that)."""
+    data = {k: v for k, v in config.items() if k not in ("engine", "teachers")}
     data["input"] = {k: v for k, v in data.get("input", {}).items() if k not in ("root", "manifest")}
     return {**data, **provenance}
 
@@ -73,6 +76,7 @@ def validate(config: RunConfig) -> RunConfig:
     for ok, message in checks:
         if not ok:
             raise ConfigError(message)
+    validate_teachers(config.teachers)
     kind = input_kind(config.input.kind)
     if kind.needs_root and not (config.input.root or config.input.manifest):
         raise ConfigError(f"input.kind={kind.name} needs a data root", hint="pass --root DIR")

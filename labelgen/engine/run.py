@@ -17,6 +17,7 @@ from ..device import resolve_device
 from ..shards.index import SHARDS_DIR, dataset_meta
 from ..shards.schema import SCHEMA_VERSION
 from ..shards.writer import write_json_atomic
+from ..teachers.stage import TeacherStage, teacher_stage
 from .config import RunConfig
 from .output_folder import exclusive, prepare_output, writing_into
 from .scheduler import GPU_RESOURCE, open_client, wants_gpu
@@ -68,7 +69,8 @@ def _attach_log(out_dir: Path) -> logging.Handler:
     return handler
 
 
-def _tasks(config: RunConfig, indexed, out_dir: Path, meta: dict, device: str, fingerprint: str):
+def _tasks(config: RunConfig, indexed, out_dir: Path, meta: dict, device: str, fingerprint: str,
+           teachers: TeacherStage):
     records = [r.to_json() for r in indexed.result.records]
     if config.engine.limit:
         records = records[:config.engine.limit]
@@ -80,7 +82,7 @@ def _tasks(config: RunConfig, indexed, out_dir: Path, meta: dict, device: str, f
     size = config.output.shard_size
     return [ShardTask(shard_no=k, records=tuple(records[start:start + size]), root=str(indexed.root),
                       out_dir=str(out_dir.absolute()), meta=meta, fingerprint=fingerprint, labels=labels, pack=pack,
-                      policy=config.input.policy())
+                      policy=config.input.policy(), teachers=teachers)
             for k, start in enumerate(range(0, len(records), size))]
 
 
@@ -171,13 +173,16 @@ def run(config: RunConfig, out_dir, *, overwrite: bool = False, progress: bool =
     meta = dataset_meta(config.spec, config.to_dict(), load_taxonomy(config.semantics.tables).hash())
     provenance = {"taxonomy_hash": meta["taxonomy_hash"], "labelgen": __version__,
                   "spec_version": config.spec.version, "shard_schema": SCHEMA_VERSION}
+    teachers = teacher_stage(config.teachers, out_dir)
+    if teachers.teachers:  # another checkpoint or setting refuses resume like another spec
+        meta["teachers"] = provenance["teachers"] = teachers.provenance()
     fingerprint = config.output_fingerprint(provenance)
     with exclusive(out_dir):
         prepare_output(out_dir, config, fingerprint, provenance, overwrite)
         with writing_into(out_dir, "opening run.log"):
             handler = _attach_log(out_dir)
         try:
-            return _run(config, out_dir, meta, fingerprint, progress, on_start)
+            return _run(config, out_dir, meta, fingerprint, progress, on_start, teachers)
         finally:
             logging.getLogger("labelgen").removeHandler(handler)
             handler.close()
@@ -225,7 +230,8 @@ class _Workers:
         return False
 
 
-def _run(config: RunConfig, out_dir: Path, meta: dict, fingerprint: str, progress: bool, on_start) -> RunResult:
+def _run(config: RunConfig, out_dir: Path, meta: dict, fingerprint: str, progress: bool, on_start,
+         teachers: TeacherStage) -> RunResult:
     start = time.perf_counter()
     local = not (config.engine.scheduler.startswith("tcp://") or config.engine.cluster.kind)
     device = resolve_device(config.engine.device) if local else config.engine.device  # remote: on the worker
@@ -235,7 +241,7 @@ def _run(config: RunConfig, out_dir: Path, meta: dict, fingerprint: str, progres
         index_s = time.perf_counter() - start
         log.info("indexed %d samples, %d pairs, %d problems", len(indexed.result.records),
                  len(indexed.result.pairs), len(indexed.result.problems))
-        tasks = _tasks(config, indexed, out_dir, meta, device, fingerprint)
+        tasks = _tasks(config, indexed, out_dir, meta, device, fingerprint, teachers)
         plan = RunStart(samples=sum(len(t.records) for t in tasks), shards=len(tasks),
                         workers=_workers(config.engine), device=device, out_dir=out_dir)
         log.info(plan.line())

@@ -377,3 +377,13 @@ SEGMENTATION_FORMATS = {
     "detectron2": SegmentationFormat(("path", "vocabulary"), _detect_detectron2, _read_detectron2),
     "semantic": SegmentationFormat(("path", "vocabulary", "index_base"), _detect_semantic, _read_semantic),
 }
+
+
+def classify_label_map(ids: np.ndarray, names: dict[int, str], image_hw: tuple[int, int], taxonomy,
+                       unknown_class: int, *, path) -> SegmentationResult:
+    """Classes of an in-memory segment-id map (h, w) (0 = void) with its id -> category-name table, mapped
+    through the taxonomy exactly as the files above are (a segmentation teacher's output); `path` names the
+    image in errors."""
+    return _classify(_Labels(np.asarray(ids, np.int64), names, 0, Path(path or "."), "unknown_segment",
+                             "the teacher's segment map holds ids its segments do not name"),
+                     image_hw, taxonomy, unknown_class)

@@ -8,6 +8,7 @@ import numpy as np
 from ...shards.index import write_index
 from ...shards.writer import write_json_atomic
 from ...spec import CLASS_KEYS
+from ...teachers.stage import TeacherReport
 from ..stats import STABILITY_BINS
 
 REPORT_FILE = "report.json"
@@ -33,7 +34,8 @@ def build_report(markers: list[dict], index_problems: list[dict], *, samples_tot
     class_pixels = dict.fromkeys(CLASS_KEYS.values(), 0)
     unmapped: dict[str, int] = {}
     stability = np.zeros(STABILITY_BINS, np.int64)
-    stage = {"load_s": 0.0, "label_s": 0.0, "write_s": 0.0}
+    stage = {"load_s": 0.0, "teacher_s": 0.0, "label_s": 0.0, "write_s": 0.0}
+    teachers = TeacherReport()
     failures = []
     for marker in markers:
         failures.extend(marker["failures"])
@@ -44,7 +46,8 @@ def build_report(markers: list[dict], index_problems: list[dict], *, samples_tot
         stability += np.asarray(marker["stability_counts"], np.int64)
     for marker in fresh:
         for key in stage:
-            stage[key] += marker["timings"][key]
+            stage[key] += marker["timings"].get(key, 0.0)
+        teachers.merge(TeacherReport(marker.get("teachers", {})))
     failures.extend(shard_errors)
     total_bytes = sum(m["bytes"] for m in markers)
     return {
@@ -56,6 +59,7 @@ def build_report(markers: list[dict], index_problems: list[dict], *, samples_tot
                                 "counts": stability.tolist()},
         "samples_resumed": written - sum(len(m["samples"]) for m in fresh),
         "timings": {**timings, **stage},
+        "teachers": teachers.counts,   # role -> outputs computed / read from the cache / damaged entries redone
         "samples_per_s": samples_per_second(sum(len(m["samples"]) for m in fresh), timings.get("labelling_s", 0.0)),
         "bytes_per_sample": total_bytes / written if written else 0.0,
         "device": ", ".join(sorted({m.get("device", "?") for m in markers})) or "-", "scheduler": scheduler,

@@ -23,6 +23,7 @@ from ...io.policy import InputPolicy
 from ...io.sample import load_sample
 from ...shards.index import shard_filename
 from ...shards.writer import ShardWriter, file_sha256, write_json_atomic
+from ...teachers.stage import TeacherReport, TeacherStage, run_teachers
 from ..stats import ShardStats
 from .labels import LabelStageConfig, label_samples
 
@@ -49,6 +50,7 @@ class ShardTask:
     labels: LabelStageConfig
     pack: PackConfig
     policy: InputPolicy = field(default_factory=InputPolicy)   # which input files may be read (root, pixels)
+    teachers: TeacherStage = field(default_factory=TeacherStage)  # models computing normals / segmentations
 
 
 def marker_path(out_dir, shard_no: int) -> Path:
@@ -144,17 +146,26 @@ def _on_worker(task: ShardTask) -> ShardTask:
     return task
 
 
-def _load_batch(lines, task: ShardTask, taxonomy) -> tuple[list, list, float]:
-    """(raw samples, failures, seconds) of reading manifest lines."""
+def _load_batch(lines, task: ShardTask, taxonomy) -> tuple[list, list, float, TeacherReport]:
+    """(raw samples, failures, seconds, teacher report) of reading manifest lines and running the teachers
+    on them (in the reader thread: a batch's forward overlaps the labelling and writing of the one before)."""
     start = time.perf_counter()
     raws, failures = [], []
     for line in lines:
         try:
-            raws.append(load_sample(SampleRecord.from_json(line), Path(task.root), taxonomy=taxonomy,
-                                    spec=task.labels.spec, policy=task.policy))
+            record = task.teachers.without_teacher_inputs(SampleRecord.from_json(line))
+            raws.append(load_sample(record, Path(task.root), taxonomy=taxonomy, spec=task.labels.spec,
+                                    policy=task.policy))
         except Exception as err:  # noqa: BLE001 - recorded in the report, the shard goes on
             failures.append(_failure(err, line, task.shard_no))
-    return raws, failures, time.perf_counter() - start
+    load_s = time.perf_counter() - start
+    if not task.teachers.teachers:
+        return raws, failures, load_s, TeacherReport()
+    raws, report = run_teachers(
+        raws, task.teachers, task.labels.device, taxonomy=taxonomy, unknown_class=task.labels.spec.unknown_class,
+        fail=lambda err, raw: failures.append(_failure(err, {"name": raw.name, "image": raw.sources["image"]},
+                                                       task.shard_no)))
+    return raws, failures, load_s, report
 
 
 def _label_into(writer: ShardWriter, task: ShardTask, records) -> dict:
@@ -164,14 +175,17 @@ def _label_into(writer: ShardWriter, task: ShardTask, records) -> dict:
     from ...taxonomy import load_taxonomy
 
     taxonomy = load_taxonomy(task.pack.taxonomy_tables)
-    failures, names, stats = [], [], ShardStats()
-    timings = {"load_s": 0.0, "label_s": 0.0, "write_s": 0.0}
+    failures, names, stats, teachers = [], [], ShardStats(), TeacherReport()
+    timings = {"load_s": 0.0, "teacher_s": 0.0, "label_s": 0.0, "write_s": 0.0}
     size = task.labels.batch_size if task.labels.device != "cpu" else 1  # the CPU labels one at a time
+    size = max(size, task.teachers.batch_size)
     batches = [records[start:start + size] for start in range(0, len(records), size)]
     with ThreadPoolExecutor(1, thread_name_prefix="labelgen-read") as reader:
         ahead = [reader.submit(_load_batch, batch, task, taxonomy) for batch in batches[:1]]
         for k in range(len(batches)):
-            raws, failed, load_s = ahead.pop().result()
+            raws, failed, load_s, taught = ahead.pop().result()
+            teachers.merge(taught)
+            timings["teacher_s"] += taught.seconds
             if k + 1 < len(batches):
                 ahead.append(reader.submit(_load_batch, batches[k + 1], task, taxonomy))
             failures.extend(failed)
@@ -185,7 +199,8 @@ def _label_into(writer: ShardWriter, task: ShardTask, records) -> dict:
             timings["load_s"] += load_s
             timings["label_s"] += t2 - t1
             timings["write_s"] += time.perf_counter() - t2
-    return {"samples": names, "failures": failures, **stats.to_marker(), "timings": timings}
+    return {"samples": names, "failures": failures, **stats.to_marker(), "timings": timings,
+            "teachers": teachers.counts}
 
 
 def _writer(task: ShardTask, path) -> ShardWriter:
@@ -258,16 +273,18 @@ def merge_parts(task: ShardTask, *parts: dict) -> dict:
 
 
 def _merge(task: ShardTask, parts) -> dict:
-    stats, timings = ShardStats(), {"load_s": 0.0, "label_s": 0.0, "write_s": 0.0}
+    stats, teachers = ShardStats(), TeacherReport()
+    timings = {"load_s": 0.0, "teacher_s": 0.0, "label_s": 0.0, "write_s": 0.0}
     with _writer(task, Path(task.out_dir) / shard_filename(task.shard_no)) as writer:
         t0 = time.perf_counter()
         for part in parts:
             writer.copy_samples(part["file"])
             stats.merge(part)
+            teachers.merge(TeacherReport(part["teachers"]))
             for key in timings:
                 timings[key] += part["timings"][key]
         timings["write_s"] += time.perf_counter() - t0
         built = {"samples": [name for part in parts for name in part["samples"]],
                  "failures": [failure for part in parts for failure in part["failures"]],
-                 **stats.to_marker(), "timings": timings, "parts": len(parts)}
+                 **stats.to_marker(), "timings": timings, "teachers": teachers.counts, "parts": len(parts)}
         return _commit(task, writer, built)

@@ -1,0 +1,76 @@
+"""teachers.normals: moge, MoGe-2 (package dlr-moge, import name `moge`) computing normals in the run.
+
+MoGe's `normal` output is in its own camera frame (x right, y up, z towards the viewer); labelgen's is
+OpenCV's (x right, y down, z forward) with normals pointing towards the camera, so y and z change sign:
+the same signs labelgen.io.moge applies when it decodes MoGe's normal.png.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..io.moge import NORMAL_SIGNS, unit_normals
+from .checkpoints import key_mismatch
+from .config import NormalsTeacherConfig
+
+CHECKPOINT_FILE = "model.pt"
+
+
+def labelgen_normals(normal: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+    """MoGe's in-memory normal (H, W, 3) (+ its bool mask) -> labelgen's unit normals float32 (H, W, 3),
+    (0, 0, 0) outside the mask."""
+    normals = np.asarray(normal, np.float32) * NORMAL_SIGNS
+    if mask is not None:
+        normals = np.where(np.asarray(mask, bool)[..., None], normals, 0.0)
+    return unit_normals(normals)
+
+
+def load_moge_model(checkpoint: Path, device: str):
+    """MoGeModel from a model.pt (or a folder holding one) as MoGe's from_pretrained builds it, but strict:
+    missing or unexpected weights are a ConfigError naming them (from_pretrained loads with strict=False)."""
+    import torch
+    from moge.model.v2 import MoGeModel
+
+    path = checkpoint / CHECKPOINT_FILE if checkpoint.is_dir() else checkpoint
+    try:
+        saved = torch.load(path, map_location="cpu", weights_only=True)
+        model = MoGeModel(**saved["model_config"])
+    except (OSError, RuntimeError, KeyError, TypeError, AttributeError) as err:
+        raise ConfigError(f"not a MoGe-2 checkpoint ({type(err).__name__}: {err})", path=path,
+                          kind="bad_checkpoint", hint="give a MoGe-2 model.pt, e.g. of Ruicheng/moge-2-vitl-normal")
+    if not hasattr(model, "normal_head"):
+        raise ConfigError("this MoGe checkpoint has no normal head", path=path, kind="bad_checkpoint",
+                          hint="use a '-normal' MoGe-2 checkpoint, e.g. Ruicheng/moge-2-vitl-normal")
+    result = model.load_state_dict(saved["model"], strict=False)
+    key_mismatch(result.missing_keys, result.unexpected_keys, path=path, what="MoGe-2")
+    return model.to(device).eval()
+
+
+class MoGeNormals:
+    """MoGe-2 on one device; predict() takes same-size uint8 RGB images (B, H, W, 3)."""
+
+    def __init__(self, cfg: NormalsTeacherConfig, checkpoint: Path | None, device: str):
+        if checkpoint is None:
+            raise ConfigError("teachers.normals.model=moge needs teachers.normals.checkpoint",
+                              hint="e.g. --set teachers.normals.checkpoint=Ruicheng/moge-2-vitl-normal")
+        if cfg.precision == "bf16":
+            raise ConfigError("teachers.normals.precision=bf16: MoGe-2 runs in fp16 or fp32",
+                              hint="use teachers.normals.precision=fp16 or fp32")
+        self.cfg, self.device = cfg, device
+        self.model = load_moge_model(checkpoint, device)
+
+    def infer(self, images: np.ndarray) -> dict:
+        """MoGe's own infer() outputs for a batch, as numpy arrays (normal (B, H, W, 3), mask (B, H, W), ...)."""
+        import torch
+
+        batch = torch.from_numpy(np.ascontiguousarray(images)).to(self.device).permute(0, 3, 1, 2).float() / 255.0
+        fp16 = self.cfg.precision == "fp16" and self.device.startswith("cuda")
+        output = self.model.infer(batch, num_tokens=self.cfg.num_tokens, use_fp16=fp16)
+        return {key: value.float().cpu().numpy() if value.is_floating_point() else value.cpu().numpy()
+                for key, value in output.items()}
+
+    def predict(self, images: np.ndarray) -> list[dict]:
+        output = self.infer(images)
+        return [{"normals": labelgen_normals(output["normal"][k], output["mask"][k])} for k in range(len(images))]

@@ -1,0 +1,99 @@
+"""Teachers by name: the built-in ones and `module:factory` import paths; checkpoints resolved and hashed in
+the main process (ResolvedTeacher, small and picklable), models loaded once per worker process and kept."""
+from __future__ import annotations
+
+import functools
+import hashlib
+import importlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..errors import ConfigError
+from .checkpoints import checkpoint_sha256, resolve_checkpoint
+from .config import TeachersConfig, settings
+
+
+@dataclass(frozen=True)
+class Builtin:
+    """A built-in teacher: its class as "module:attr" and the file a hub id's checkpoint is (None: the
+    whole snapshot folder)."""
+
+    factory: str
+    hub_file: str | None
+
+
+BUILTIN_TEACHERS = {
+    "normals": {"moge": Builtin("labelgen.teachers.moge:MoGeNormals", "model.pt")},
+    "segmentation": {"mask2former": Builtin("labelgen.teachers.mask2former:Mask2FormerSegmentation", None)},
+}
+
+
+@dataclass(frozen=True)
+class ResolvedTeacher:
+    """One teacher of the run: role ("normals" | "segmentation"), its config, the local checkpoint (absolute
+    path or None) and its sha256."""
+
+    role: str
+    config: object
+    checkpoint: str | None
+    checkpoint_sha256: str | None
+
+    def provenance(self) -> dict:
+        """What the shards and the run fingerprint record of this teacher."""
+        return {"model": self.config.model, "checkpoint": self.config.checkpoint,
+                "checkpoint_sha256": self.checkpoint_sha256, "settings": settings(self.config)}
+
+    @property
+    def fingerprint(self) -> str:
+        """Names the teacher's outputs in the cache: model, checkpoint content and settings (not its path)."""
+        data = {k: v for k, v in self.provenance().items() if k != "checkpoint"}
+        return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:20]
+
+
+def _factory_path(role: str, model: str) -> str:
+    builtin = BUILTIN_TEACHERS[role].get(model)
+    if builtin is not None:
+        return builtin.factory
+    if ":" not in model:
+        raise ConfigError(f"teachers.{role}.model={model!r} is not a teacher",
+                          hint=f"use one of {sorted(BUILTIN_TEACHERS[role])} or an import path 'module:factory'")
+    return model
+
+
+def resolve_teacher(role: str, cfg, allow_download: bool) -> ResolvedTeacher:
+    """Check the model name, find the checkpoint locally and hash it (ConfigError when it is not there)."""
+    _factory_path(role, cfg.model)
+    builtin = BUILTIN_TEACHERS[role].get(cfg.model)
+    path = resolve_checkpoint(cfg.checkpoint, role=role, filename=builtin.hub_file if builtin else None,
+                              allow_download=allow_download)
+    return ResolvedTeacher(role, cfg, None if path is None else str(path), checkpoint_sha256(path))
+
+
+def resolve_teachers(cfg: TeachersConfig) -> dict[str, ResolvedTeacher]:
+    """role -> ResolvedTeacher for every teacher that is on."""
+    return {role: resolve_teacher(role, teacher, cfg.allow_download) for role, teacher in cfg.roles().items()}
+
+
+def _import_factory(role: str, path: str):
+    module_name, _, attr = path.partition(":")
+    try:
+        return getattr(importlib.import_module(module_name), attr)
+    except ImportError as err:
+        hint = ("pip install 'labelgen[teachers]'" if module_name.startswith("labelgen.")
+                else "use 'package.module:factory' with an importable module")
+        raise ConfigError(f"teachers.{role}: {path} cannot be imported: {err}", hint=hint) from None
+    except AttributeError as err:
+        raise ConfigError(f"teachers.{role}: {path} cannot be imported: {err}",
+                          hint="use 'package.module:factory' with an importable module") from None
+
+
+@functools.lru_cache(maxsize=4)
+def loaded_teacher(teacher: ResolvedTeacher, device: str):
+    """The teacher's model on `device`, built once per process: factory(config, checkpoint Path | None, device)."""
+    factory = _import_factory(teacher.role, _factory_path(teacher.role, teacher.config.model))
+    model = factory(teacher.config, None if teacher.checkpoint is None else Path(teacher.checkpoint), device)
+    if not callable(getattr(model, "predict", None)):
+        raise ConfigError(f"teachers.{teacher.role}.model={teacher.config.model!r} gave {type(model).__name__}, "
+                          "which has no predict(images) method", hint="see labelgen/teachers/__init__.py")
+    return model

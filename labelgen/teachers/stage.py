@@ -1,0 +1,200 @@
+"""The teacher stage of a shard task: raw samples (decoded once) -> teacher outputs, from the cache or from
+the model in same-size batches on the worker's device -> RawSample.normals / .classes, which the label stage
+then uses exactly like normals and segmentations read from files.
+
+Each role's output passes through its cache form (normals float16, segment ids int32 + names) on both
+paths, so a sample labelled from the cache is bit for bit the one labelled from a fresh forward.
+"""
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from itertools import groupby
+
+import numpy as np
+
+from ..errors import ConfigError, LabelgenError
+from ..io.manifest import SampleRecord
+from ..io.moge import unit_normals
+from ..io.sample import RawSample
+from .cache import TeacherCache, image_digest
+from .registry import ResolvedTeacher, loaded_teacher
+
+
+@dataclass(frozen=True)
+class TeacherStage:
+    """The run's teachers (in role order) and where their cache is; empty = no teacher stage."""
+
+    teachers: tuple[ResolvedTeacher, ...] = ()
+    cache_dir: str | None = None
+
+    @property
+    def batch_size(self) -> int:
+        return max([t.config.batch_size for t in self.teachers], default=1)
+
+    def without_teacher_inputs(self, record: SampleRecord) -> SampleRecord:
+        """The record without the file inputs a teacher replaces (they are not read)."""
+        return replace(record, **{t.role: None for t in self.teachers})
+
+    def provenance(self) -> dict:
+        return {t.role: t.provenance() for t in self.teachers}
+
+
+def _bad_output(teacher: ResolvedTeacher, message: str) -> ConfigError:
+    return ConfigError(f"teachers.{teacher.role}.model={teacher.config.model!r} returned {message}",
+                       kind="bad_teacher_output", hint="see the teacher interface in labelgen/teachers/__init__.py")
+
+
+def _encode_normals(teacher, output: dict, hw) -> dict[str, np.ndarray]:
+    normals = np.asarray(output.get("normals"))
+    if normals.shape != (*hw, 3) or normals.dtype.kind != "f":
+        raise _bad_output(teacher, f"normals {normals.dtype} {normals.shape}, not float ({hw[0]}, {hw[1]}, 3)")
+    return {"normals": normals.astype(np.float16)}
+
+
+def _apply_normals(raw: RawSample, arrays: dict, context: dict) -> None:
+    raw.normals = unit_normals(arrays["normals"].astype(np.float32))
+
+
+def _encode_segments(teacher, output: dict, hw) -> dict[str, np.ndarray]:
+    ids, names = np.asarray(output.get("ids")), output.get("names")
+    if ids.shape != tuple(hw) or ids.dtype.kind not in "iu" or not isinstance(names, dict):
+        raise _bad_output(teacher, f"ids {ids.dtype} {ids.shape} and names {type(names).__name__}, not integer "
+                                   f"({hw[0]}, {hw[1]}) and a dict")
+    keys = sorted(names)
+    return {"ids": ids.astype(np.int32), "segment_ids": np.array(keys, np.int32).reshape(-1),
+            "segment_names": np.array([str(names[k]) for k in keys], dtype=str).reshape(-1)}
+
+
+def _apply_segments(raw: RawSample, arrays: dict, context: dict) -> None:
+    from ..io.segmentation import classify_label_map
+
+    names = dict(zip(arrays["segment_ids"].tolist(), arrays["segment_names"].tolist()))
+    result = classify_label_map(arrays["ids"], names, raw.image.shape[:2], context["taxonomy"],
+                                context["unknown_class"], path=raw.sources.get("image"))
+    raw.classes, raw.unmapped = result.classes, dict(result.unmapped)
+
+
+@dataclass(frozen=True)
+class Role:
+    """How one role's teacher output is checked and stored (encode) and put into a RawSample (apply)."""
+
+    encode: Callable[[ResolvedTeacher, dict, tuple], dict[str, np.ndarray]]
+    apply: Callable[[RawSample, dict, dict], None]
+
+
+ROLES = {"normals": Role(_encode_normals, _apply_normals), "segmentation": Role(_encode_segments, _apply_segments)}
+
+
+@dataclass
+class TeacherReport:
+    """Per role: outputs computed, read from the cache, and cache entries found damaged; seconds spent."""
+
+    counts: dict = field(default_factory=dict)
+    seconds: float = 0.0
+
+    def count(self, role: str, what: str, n: int = 1) -> None:
+        role_counts = self.counts.setdefault(role, {"computed": 0, "cached": 0, "damaged": 0})
+        role_counts[what] += n
+
+    def merge(self, other: TeacherReport) -> None:
+        for role, counts in other.counts.items():
+            for what, n in counts.items():
+                self.count(role, what, n)
+        self.seconds += other.seconds
+
+
+def _same_size_batches(raws: list[RawSample], size: int):
+    order = sorted(range(len(raws)), key=lambda i: raws[i].image.shape)
+    for _, group in groupby(order, key=lambda i: raws[i].image.shape):
+        members = list(group)
+        for start in range(0, len(members), size):
+            yield [raws[i] for i in members[start:start + size]]
+
+
+def _forward(teacher: ResolvedTeacher, batch: list[RawSample], device: str) -> list[dict]:
+    """The teacher's encoded outputs of one same-size batch."""
+    outputs = loaded_teacher(teacher, device).predict(np.stack([raw.image for raw in batch]))
+    if len(outputs) != len(batch):
+        raise _bad_output(teacher, f"{len(outputs)} outputs for {len(batch)} images")
+    return [ROLES[teacher.role].encode(teacher, output, raw.image.shape[:2]) for raw, output in zip(batch, outputs)]
+
+
+def _forward_isolating(teacher, batch, device, fail) -> list[tuple[RawSample, dict]]:
+    """(sample, encoded output) of a batch; if the batch fails as a whole, one by one, failing only the bad."""
+    try:
+        return list(zip(batch, _forward(teacher, batch, device)))
+    except Exception as err:  # noqa: BLE001 - narrowed below, sample by sample
+        if len(batch) == 1:
+            fail(err, batch[0])
+            return []
+    done = []
+    for raw in batch:
+        try:
+            done.append((raw, _forward(teacher, [raw], device)[0]))
+        except Exception as err:  # noqa: BLE001 - recorded in the report
+            fail(err, raw)
+    return done
+
+
+def run_teachers(raws: list[RawSample], stage: TeacherStage, device: str, *, taxonomy, unknown_class: int,
+                 fail: Callable[[Exception, RawSample], None]) -> tuple[list[RawSample], TeacherReport]:
+    """Fill every raw sample's teacher inputs; returns the samples that got all of them and the counts.
+    fail(error, raw) records a sample that is dropped."""
+    start, report = time.perf_counter(), TeacherReport()
+    cache = TeacherCache(stage.cache_dir) if stage.cache_dir else None
+    context = {"taxonomy": taxonomy, "unknown_class": unknown_class}
+    digests = {id(raw): image_digest(raw.image) for raw in raws} if cache else {}
+    failed: set[int] = set()
+
+    def failing(err: Exception, raw: RawSample) -> None:
+        failed.add(id(raw))
+        fail(err, raw)
+
+    for teacher in stage.teachers:
+        role, fingerprint = ROLES[teacher.role], teacher.fingerprint
+        todo = []
+        for raw in raws:
+            if id(raw) in failed:
+                continue
+            arrays, status = cache.get(fingerprint, digests[id(raw)]) if cache else (None, "miss")
+            if status == "damaged":
+                report.count(teacher.role, "damaged")
+            if arrays is None:
+                todo.append(raw)
+                continue
+            _apply(role, raw, arrays, context, teacher, failing)
+            report.count(teacher.role, "cached")
+        for batch in _same_size_batches(todo, teacher.config.batch_size):
+            for raw, arrays in _forward_isolating(teacher, batch, device, failing):
+                if cache:
+                    cache.put(fingerprint, digests[id(raw)], arrays)
+                _apply(role, raw, arrays, context, teacher, failing)
+                report.count(teacher.role, "computed")
+    report.seconds = time.perf_counter() - start
+    return [raw for raw in raws if id(raw) not in failed], report
+
+
+def _apply(role: Role, raw: RawSample, arrays: dict, context: dict, teacher: ResolvedTeacher, fail) -> None:
+    try:
+        role.apply(raw, arrays, context)
+    except LabelgenError as err:
+        fail(err, raw)
+        return
+    raw.sources[teacher.role] = f"teacher {teacher.config.model} (checkpoint sha256 {teacher.checkpoint_sha256})"
+
+
+def teacher_stage(cfg, out_dir) -> TeacherStage:
+    """The run's TeacherStage from teachers.* (a TeachersConfig): checkpoints found locally and hashed here,
+    in the main process, so a missing one fails the run before any worker starts."""
+    from pathlib import Path
+
+    from .cache import DEFAULT_CACHE_DIR
+    from .registry import resolve_teachers
+
+    teachers = tuple(resolve_teachers(cfg).values())
+    if not teachers:
+        return TeacherStage()
+    cache_dir = Path(cfg.cache).expanduser() if cfg.cache else Path(out_dir) / DEFAULT_CACHE_DIR
+    return TeacherStage(teachers, str(cache_dir.absolute()))
