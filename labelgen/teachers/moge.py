@@ -1,17 +1,21 @@
 """teachers.normals: moge, MoGe-2 (package dlr-moge, import name `moge`) computing normals in the run.
 
-MoGe's `normal` output is in its own camera frame (x right, y up, z towards the viewer); labelgen's is
-OpenCV's (x right, y down, z forward) with normals pointing towards the camera, so y and z change sign:
-the same signs labelgen.io.moge applies when it decodes MoGe's normal.png.
+MoGe's in-memory `normal` is already in labelgen's frame (OpenCV: x right, y down, z forward; facing the
+camera, docs/labels.md section 2): its normal.png writer flips y and z for display and labelgen's reader
+(labelgen.io.moge) flips them back, so the in-run path only applies the mask and renormalises
+(tests/teachers/test_moge.py writes normal.png with MoGe's own function and reads it back to prove it).
 """
 from __future__ import annotations
 
 from pathlib import Path
 
+import pickle
+import warnings
+
 import numpy as np
 
 from ..errors import ConfigError
-from ..io.moge import NORMAL_SIGNS, unit_normals
+from ..io.moge import unit_normals
 from .checkpoints import key_mismatch
 from .config import NormalsTeacherConfig
 
@@ -21,7 +25,7 @@ CHECKPOINT_FILE = "model.pt"
 def labelgen_normals(normal: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
     """MoGe's in-memory normal (H, W, 3) (+ its bool mask) -> labelgen's unit normals float32 (H, W, 3),
     (0, 0, 0) outside the mask."""
-    normals = np.asarray(normal, np.float32) * NORMAL_SIGNS
+    normals = np.asarray(normal, np.float32)
     if mask is not None:
         normals = np.where(np.asarray(mask, bool)[..., None], normals, 0.0)
     return unit_normals(normals)
@@ -37,9 +41,9 @@ def load_moge_model(checkpoint: Path, device: str):
     try:
         saved = torch.load(path, map_location="cpu", weights_only=True)
         model = MoGeModel(**saved["model_config"])
-    except (OSError, RuntimeError, KeyError, TypeError, AttributeError) as err:
+    except (OSError, RuntimeError, pickle.UnpicklingError, EOFError, KeyError, TypeError, AttributeError) as err:
         raise ConfigError(f"not a MoGe-2 checkpoint ({type(err).__name__}: {err})", path=path,
-                          kind="bad_checkpoint", hint="give a MoGe-2 model.pt, e.g. of Ruicheng/moge-2-vitl-normal")
+                          kind="bad_checkpoint", hint="give a MoGe-2 model.pt, e.g. of Ruicheng/moge-2-vitl-normal") from None
     if not hasattr(model, "normal_head"):
         raise ConfigError("this MoGe checkpoint has no normal head", path=path, kind="bad_checkpoint",
                           hint="use a '-normal' MoGe-2 checkpoint, e.g. Ruicheng/moge-2-vitl-normal")
@@ -67,7 +71,9 @@ class MoGeNormals:
 
         batch = torch.from_numpy(np.ascontiguousarray(images)).to(self.device).permute(0, 3, 1, 2).float() / 255.0
         fp16 = self.cfg.precision == "fp16" and self.device.startswith("cuda")
-        output = self.model.infer(batch, num_tokens=self.cfg.num_tokens, use_fp16=fp16)
+        with warnings.catch_warnings():  # infer() asks for an fp32 autocast, which the CPU declines (harmless)
+            warnings.filterwarnings("ignore", "In CPU autocast", UserWarning)
+            output = self.model.infer(batch, num_tokens=self.cfg.num_tokens, use_fp16=fp16)
         return {key: value.float().cpu().numpy() if value.is_floating_point() else value.cpu().numpy()
                 for key, value in output.items()}
 

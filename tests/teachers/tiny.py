@@ -56,7 +56,7 @@ def save_tiny_moge(path, seed: int = 0):
     return model
 
 
-def save_tiny_mask2former(folder, seed: int = 0):
+def save_tiny_mask2former(folder, seed: int = 1):
     """A Mask2Former checkpoint folder (save_pretrained of model and image processor); returns the model."""
     from transformers import Mask2FormerConfig, Mask2FormerForUniversalSegmentation, SwinConfig
     from transformers.models.mask2former.image_processing_pil_mask2former import Mask2FormerImageProcessorPil
