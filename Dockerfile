@@ -15,7 +15,8 @@ COPY pyproject.toml README.md ./
 COPY labelgen ./labelgen
 COPY pipelines ./pipelines
 COPY data_manifests ./data_manifests
-RUN pip install ".[cluster]"
+RUN pip install ".[cluster,teachers]" \
+ && pip install --no-deps dlr-moge==2.0.0 dlr-utils3d==1.3
 
 WORKDIR /opt/src
 ENTRYPOINT ["labelgen"]

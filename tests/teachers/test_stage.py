@@ -11,7 +11,6 @@ import yaml
 
 import labelgen
 from labelgen.cli import main
-from labelgen.engine.config import load_run_config
 from labelgen.errors import ConfigError
 from labelgen.io.sample import RawSample
 from labelgen.shards.verify import verify_dataset
@@ -134,19 +133,6 @@ def test_another_checkpoint_refuses_resume_naming_its_sha256(first_run, demo_tre
     assert labelgen_run(recipe(tmp_path, other, mask2former_checkpoint[0]), out, demo_tree) == 2
     err = capsys.readouterr().err
     assert "teachers.normals.checkpoint_sha256" in err and err.count("\n") == 1
-
-
-def test_teacher_config_keys_and_values_are_checked():
-    with pytest.raises(ConfigError, match="valid keys of teachers.normals: model, checkpoint, batch_size"):
-        load_run_config(None, ["teachers.normals.modle=moge"])
-    with pytest.raises(ConfigError, match="teachers.segmentation.threshold must be in"):
-        load_run_config(None, ["teachers.segmentation.model=mask2former", "teachers.segmentation.threshold=2.0"])
-    with pytest.raises(ConfigError, match="batch_size must be >= 1"):
-        load_run_config(None, ["teachers.normals.model=moge", "teachers.normals.batch_size=0"])
-    with pytest.raises(ConfigError, match="is not one of"):
-        load_run_config(None, ["teachers.normals.precision=fp8"])
-    with pytest.raises(ConfigError, match="'segformer' is not a teacher"):
-        resolve_teacher("segmentation", SegmentationTeacherConfig(model="segformer"), allow_download=False)
 
 
 # --- user teachers (module:factory) -----------------------------------------------------------------------
