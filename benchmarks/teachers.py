@@ -80,7 +80,7 @@ def bare_seconds(teacher, images: np.ndarray, batch: int, device: str, tokens: i
         fp16 = device.startswith("cuda")
         batches = [torch.from_numpy(images[k:k + batch]).to(device).permute(0, 3, 1, 2).float() / 255
                    for k in range(0, len(images), batch)]
-        call = lambda x: teacher.model.infer(x, num_tokens=tokens, use_fp16=fp16)  # noqa: E731
+        call = lambda x: teacher.model.infer(x, num_tokens=tokens, use_fp16=fp16)
     else:                             # Mask2Former
         batches = [teacher.processor(images=list(images[k:k + batch]), return_tensors="pt").to(device)
                    for k in range(0, len(images), batch)]

@@ -154,12 +154,16 @@ def fsync_dir(folder) -> None:
 
 def write_json_atomic(path, data) -> None:
     """Write JSON via temp file + fsync + rename; a failed write (a full disk) leaves no temp file behind."""
+    write_bytes_atomic(path, (json.dumps(data, indent=1, sort_keys=False) + "\n").encode())
+
+
+def write_bytes_atomic(path, data) -> None:
+    """Write bytes via temp file + fsync + rename (+ fsync of the folder); a failed write leaves no temp file."""
     path = Path(path)
     tmp = path.with_name(f"{path.name}{TMP_MARK}{uuid.uuid4().hex[:12]}")
     try:
-        with open(tmp, "w") as handle:
-            json.dump(data, handle, indent=1, sort_keys=False)
-            handle.write("\n")
+        with open(tmp, "wb") as handle:
+            handle.write(data)
             handle.flush()
             os.fsync(handle.fileno())
         os.replace(tmp, path)

@@ -8,14 +8,12 @@ from __future__ import annotations
 
 import hashlib
 import io
-import os
-import uuid
 import zipfile
 from pathlib import Path
 
 import numpy as np
 
-from ..shards.writer import TMP_MARK
+from ..shards.writer import write_bytes_atomic
 
 DEFAULT_CACHE_DIR = "teacher_cache"
 CHECKSUM_KEY = "_sha256"
@@ -68,13 +66,4 @@ class TeacherCache:
         path.parent.mkdir(parents=True, exist_ok=True)
         buffer = io.BytesIO()
         np.savez_compressed(buffer, **arrays, **{CHECKSUM_KEY: np.array(arrays_sha256(arrays))})
-        tmp = path.with_name(f"{path.name}{TMP_MARK}{uuid.uuid4().hex[:12]}")
-        try:
-            with open(tmp, "wb") as handle:
-                handle.write(buffer.getbuffer())
-                handle.flush()
-                os.fsync(handle.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            tmp.unlink(missing_ok=True)
-            raise
+        write_bytes_atomic(path, buffer.getbuffer())

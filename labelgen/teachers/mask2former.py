@@ -34,7 +34,9 @@ def load_mask2former(checkpoint: Path, device: str):
     ConfigError naming them. The processor is transformers' PIL one: its default backend needs torchvision."""
     from transformers import Mask2FormerForUniversalSegmentation
     from transformers.models.mask2former.image_processing_pil_mask2former import Mask2FormerImageProcessorPil
+    from transformers.utils import logging as transformers_logging
 
+    transformers_logging.disable_progress_bar()  # a "Loading weights" bar per worker would garble the run's
     try:
         model, info = Mask2FormerForUniversalSegmentation.from_pretrained(
             checkpoint, output_loading_info=True, local_files_only=True)

@@ -7,10 +7,9 @@ camera, docs/labels.md section 2): its normal.png writer flips y and z for displ
 """
 from __future__ import annotations
 
-from pathlib import Path
-
 import pickle
 import warnings
+from pathlib import Path
 
 import numpy as np
 

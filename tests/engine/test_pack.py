@@ -26,7 +26,7 @@ def test_a_shard_is_written_with_its_marker_and_read_back(demo_tree, tmp_path):
     assert marker["resumed"] is False and marker["samples"] == [r["name"] for r in task.records]
     assert marker["failures"] == [] and marker["retry"] is False and marker["semantic_pixels"] > 0
     assert sum(marker["class_pixels"].values()) == 3 * 48 * 64
-    assert set(marker["timings"]) == {"load_s", "label_s", "write_s"}
+    assert set(marker["timings"]) == {"load_s", "teacher_s", "label_s", "write_s"} and marker["teachers"] == {}
     assert json.loads(marker_path(tmp_path, 0).read_text())["sha256"] == marker["sha256"]
     write_index(tmp_path, [marker], [], task.meta)
     sample = labelgen.read_sample(tmp_path, 0)

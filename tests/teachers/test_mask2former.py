@@ -38,7 +38,7 @@ def test_segments_are_deduplicated_by_id_and_label_id_indexes_id2label():
 
 
 def test_the_checkpoint_loads_through_the_registry_and_predicts_segments(mask2former_checkpoint):
-    folder, model = mask2former_checkpoint
+    folder, _model = mask2former_checkpoint
     teacher = resolve_teacher("segmentation", replace(CONFIG, checkpoint=str(folder)), allow_download=False)
     loaded = loaded_teacher(teacher, "cpu")
     assert loaded.id2label == dict(enumerate(CATEGORY_NAMES))

@@ -61,7 +61,7 @@ def test_moge_s_normal_png_and_mask_png_read_back_by_labelgen_agree_with_the_in_
 
 
 def test_missing_and_unexpected_weights_are_errors_naming_them(moge_checkpoint, tmp_path):
-    path, model = moge_checkpoint
+    _path, model = moge_checkpoint
     state = dict(model.state_dict())
     dropped = "normal_head.output_blocks.4.weight"
     del state[dropped]

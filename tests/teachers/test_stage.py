@@ -64,7 +64,7 @@ def first_run(demo_tree, moge_checkpoint, mask2former_checkpoint, tmp_path_facto
 
 
 def test_a_run_computes_the_teachers_into_verified_shards_with_their_provenance(first_run, moge_checkpoint):
-    tmp, path, out = first_run
+    _tmp, _path, out = first_run
     assert verify_dataset(out) == []
     done = report(out)
     assert done["samples_written"] == 6 and done["failures"] == []
@@ -88,7 +88,7 @@ def test_a_run_computes_the_teachers_into_verified_shards_with_their_provenance(
 
 
 def test_a_rerun_resumes_and_computes_no_teacher(first_run, demo_tree):
-    tmp, path, out = first_run
+    _tmp, path, out = first_run
     assert labelgen_run(path, out, demo_tree) == 0
     again = report(out)
     assert again["samples_resumed"] == 6 and again["teachers"] == {}
@@ -97,7 +97,7 @@ def test_a_rerun_resumes_and_computes_no_teacher(first_run, demo_tree):
 def test_another_spec_reuses_the_cached_teacher_outputs_and_labels_as_a_fresh_forward(first_run, demo_tree,
                                                                                        moge_checkpoint,
                                                                                        mask2former_checkpoint):
-    tmp, path, out = first_run
+    tmp, _path, out = first_run
     other = recipe(tmp, moge_checkpoint[0], mask2former_checkpoint[0], eps=0.3)
     second = tmp / "eps03"
     assert labelgen_run(other, second, demo_tree, "--teacher-cache", str(out / "teacher_cache")) == 0
@@ -142,9 +142,8 @@ import numpy as np
 class Planes:
     """Every pixel faces the camera; the image whose top-left pixel is 13 makes the teacher fail."""
     def __init__(self, config, checkpoint, device):
-        self.calls = []
+        pass
     def predict(self, images):
-        self.calls.append(len(images))
         if (images[:, 0, 0, 0] == 13).any():
             raise RuntimeError("this image breaks the teacher")
         return [{"normals": np.tile(np.float32([0, 0, -1]), (*image.shape[:2], 1))} for image in images]
@@ -214,7 +213,7 @@ def test_user_teachers_fill_normals_and_classes_through_the_taxonomy(user_teache
 
 
 def test_a_sample_that_breaks_the_teacher_fails_alone(user_teachers):
-    kept, report, failures = teach(raws((0, 13, 0)), stage(user_teachers, "Planes"))
+    kept, _report, failures = teach(raws((0, 13, 0)), stage(user_teachers, "Planes"))
     assert [raw.name for raw in kept] == ["s0", "s2"] and [name for name, _ in failures] == ["s1"]
     assert "breaks the teacher" in str(failures[0][1])
 
