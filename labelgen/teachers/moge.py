@@ -64,8 +64,9 @@ class MoGeNormals:
         self.cfg, self.device = cfg, device
         self.model = load_moge_model(checkpoint, device)
 
-    def infer(self, images: np.ndarray) -> dict:
-        """MoGe's own infer() outputs for a batch, as numpy arrays (normal (B, H, W, 3), mask (B, H, W), ...)."""
+    def infer(self, images: np.ndarray, keys=("normal", "mask")) -> dict:
+        """MoGe's own infer() outputs `keys` for a batch as numpy arrays: normal (B, H, W, 3), mask (B, H, W)
+        bool; points, depth, intrinsics on request (only what is asked for leaves the device)."""
         import torch
 
         batch = torch.from_numpy(np.ascontiguousarray(images)).to(self.device).permute(0, 3, 1, 2).float() / 255.0
@@ -73,8 +74,8 @@ class MoGeNormals:
         with warnings.catch_warnings():  # infer() asks for an fp32 autocast, which the CPU declines (harmless)
             warnings.filterwarnings("ignore", "In CPU autocast", UserWarning)
             output = self.model.infer(batch, num_tokens=self.cfg.num_tokens, use_fp16=fp16)
-        return {key: value.float().cpu().numpy() if value.is_floating_point() else value.cpu().numpy()
-                for key, value in output.items()}
+        return {key: output[key].float().cpu().numpy() if output[key].is_floating_point() else output[key].cpu().numpy()
+                for key in keys}
 
     def predict(self, images: np.ndarray) -> list[dict]:
         output = self.infer(images)

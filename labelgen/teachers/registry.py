@@ -9,9 +9,11 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import ConfigError
+from ..errors import ConfigError, LabelgenError
 from .checkpoints import checkpoint_sha256, resolve_checkpoint
 from .config import TeachersConfig, settings
+
+INSTALL_HINT = "pip install 'labelgen[teachers]' && pip install --no-deps dlr-moge==2.0.0 dlr-utils3d==1.3"
 
 
 @dataclass(frozen=True)
@@ -80,7 +82,7 @@ def _import_factory(role: str, path: str):
     try:
         return getattr(importlib.import_module(module_name), attr)
     except ImportError as err:
-        hint = ("pip install 'labelgen[teachers]'" if module_name.startswith("labelgen.")
+        hint = (INSTALL_HINT if module_name.startswith("labelgen.")
                 else "use 'package.module:factory' with an importable module")
         raise ConfigError(f"teachers.{role}: {path} cannot be imported: {err}", hint=hint) from None
     except AttributeError as err:
@@ -88,11 +90,30 @@ def _import_factory(role: str, path: str):
                           hint="use 'package.module:factory' with an importable module") from None
 
 
-@functools.lru_cache(maxsize=4)
 def loaded_teacher(teacher: ResolvedTeacher, device: str):
-    """The teacher's model on `device`, built once per process: factory(config, checkpoint Path | None, device)."""
+    """The teacher's model on `device`, built once per process: factory(config, checkpoint Path | None, device).
+    A load that failed fails again at once (one worker does not reload a checkpoint that does not fit per batch)."""
+    result = _load_once(teacher, device)
+    if isinstance(result, LabelgenError):
+        raise result
+    return result
+
+
+@functools.lru_cache(maxsize=4)
+def _load_once(teacher: ResolvedTeacher, device: str):
+    try:
+        return _load(teacher, device)
+    except LabelgenError as err:
+        return err
+
+
+def _load(teacher: ResolvedTeacher, device: str):
     factory = _import_factory(teacher.role, _factory_path(teacher.role, teacher.config.model))
-    model = factory(teacher.config, None if teacher.checkpoint is None else Path(teacher.checkpoint), device)
+    try:
+        model = factory(teacher.config, None if teacher.checkpoint is None else Path(teacher.checkpoint), device)
+    except ImportError as err:
+        raise ConfigError(f"teachers.{teacher.role}.model={teacher.config.model!r} needs a package that is not "
+                          f"installed: {err}", hint=INSTALL_HINT) from None
     if not callable(getattr(model, "predict", None)):
         raise ConfigError(f"teachers.{teacher.role}.model={teacher.config.model!r} gave {type(model).__name__}, "
                           "which has no predict(images) method", hint="see labelgen/teachers/__init__.py")

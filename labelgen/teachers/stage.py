@@ -11,6 +11,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from itertools import groupby
+from pathlib import Path
 
 import numpy as np
 
@@ -18,8 +19,9 @@ from ..errors import ConfigError, LabelgenError
 from ..io.manifest import SampleRecord
 from ..io.moge import unit_normals
 from ..io.sample import RawSample
-from .cache import TeacherCache, image_digest
-from .registry import ResolvedTeacher, loaded_teacher
+from .cache import DEFAULT_CACHE_DIR, TeacherCache, image_digest
+from .config import TeachersConfig
+from .registry import ResolvedTeacher, loaded_teacher, resolve_teachers
 
 
 @dataclass(frozen=True)
@@ -35,7 +37,7 @@ class TeacherStage:
 
     def without_teacher_inputs(self, record: SampleRecord) -> SampleRecord:
         """The record without the file inputs a teacher replaces (they are not read)."""
-        return replace(record, **{t.role: None for t in self.teachers})
+        return replace(record, **{t.role: None for t in self.teachers}) if self.teachers else record
 
     def provenance(self) -> dict:
         return {t.role: t.provenance() for t in self.teachers}
@@ -185,14 +187,9 @@ def _apply(role: Role, raw: RawSample, arrays: dict, context: dict, teacher: Res
     raw.sources[teacher.role] = f"teacher {teacher.config.model} (checkpoint sha256 {teacher.checkpoint_sha256})"
 
 
-def teacher_stage(cfg, out_dir) -> TeacherStage:
-    """The run's TeacherStage from teachers.* (a TeachersConfig): checkpoints found locally and hashed here,
-    in the main process, so a missing one fails the run before any worker starts."""
-    from pathlib import Path
-
-    from .cache import DEFAULT_CACHE_DIR
-    from .registry import resolve_teachers
-
+def teacher_stage(cfg: TeachersConfig, out_dir) -> TeacherStage:
+    """The run's TeacherStage from teachers.*: checkpoints found locally and hashed here, in the main process,
+    so a missing one fails the run before any worker starts."""
     teachers = tuple(resolve_teachers(cfg).values())
     if not teachers:
         return TeacherStage()

@@ -231,3 +231,28 @@ def test_a_factory_that_gives_no_teacher_or_cannot_be_imported_is_a_config_error
     assert "has no predict(images) method" in str(failures[0][1])
     _, _, failures = teach(raws((0,)), stage("no_such_module_xyz", "Planes"))
     assert "cannot be imported" in str(failures[0][1])
+
+
+def test_a_missing_package_is_a_config_error_with_the_install_line_and_is_not_retried(user_teachers, tmp_path,
+                                                                                      monkeypatch):
+    (tmp_path / "needs_absent_mod.py").write_text(
+        "calls = []\ndef Teacher(config, checkpoint, device):\n    calls.append(1)\n    import absent_package_xyz\n")
+    _, _, failures = teach(raws((0, 0, 0)), stage("needs_absent_mod", "Teacher"))
+    assert len(failures) == 3 and all(isinstance(err, ConfigError) for _, err in failures)
+    assert "labelgen[teachers]" in failures[0][1].hint
+    assert sys.modules["needs_absent_mod"].calls == [1]   # loaded once: the error is kept, not retried per batch
+    sys.modules.pop("needs_absent_mod")
+
+
+def test_rerunning_into_the_same_folder_with_another_spec_and_overwrite_keeps_the_cache(first_run, demo_tree,
+                                                                                        moge_checkpoint,
+                                                                                        mask2former_checkpoint,
+                                                                                        tmp_path):
+    import shutil
+
+    out = first_run[2]
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    other = recipe(tmp_path, moge_checkpoint[0], mask2former_checkpoint[0], eps=0.25)
+    assert labelgen_run(other, copy, demo_tree, "--overwrite") == 0
+    assert {role: c["computed"] for role, c in report(copy)["teachers"].items()} == {"normals": 0, "segmentation": 0}
