@@ -17,6 +17,7 @@ from ..errors import LabelgenError, OutputError
 from ..shards.index import SHARDS_DIR, dataset_meta
 from ..shards.schema import SCHEMA_VERSION
 from ..shards.writer import write_json_atomic
+from ..teachers.stage import TeacherStage, teacher_stage
 from .config import RunConfig
 from .interrupts import RunInterrupted
 from .output_folder import exclusive, prepare_output, writing_into
@@ -69,7 +70,8 @@ def _workers(engine, gpu: bool) -> str:
     return f"{engine.workers} worker{'s' * (engine.workers != 1)} ({engine.scheduler})"
 
 
-def _tasks(config: RunConfig, indexed, out_dir: Path, meta: dict, device: str, fingerprint: str, run_id: str):
+def _tasks(config: RunConfig, indexed, out_dir: Path, meta: dict, device: str, fingerprint: str, run_id: str,
+           teachers: TeacherStage):
     records = [r.to_json() for r in indexed.result.records]
     if config.engine.limit:
         records = records[:config.engine.limit]
@@ -81,7 +83,7 @@ def _tasks(config: RunConfig, indexed, out_dir: Path, meta: dict, device: str, f
     size = config.output.shard_size
     return [ShardTask(shard_no=k, records=tuple(records[start:start + size]), root=str(indexed.root),
                       out_dir=str(out_dir.absolute()), meta=shard_meta(meta), fingerprint=fingerprint, labels=labels,
-                      pack=pack, policy=config.input.policy(), run_id=run_id)
+                      pack=pack, policy=config.input.policy(), run_id=run_id, teachers=teachers)
             for k, start in enumerate(range(0, len(records), size))]
 
 
@@ -209,6 +211,9 @@ def run(config: RunConfig, out_dir, *, overwrite: bool = False, progress: bool =
     meta = dataset_meta(config.spec, config.to_dict(), load_taxonomy(config.semantics.tables).hash())
     provenance = {"taxonomy_hash": meta["taxonomy_hash"], "labelgen": __version__,
                   "spec_version": config.spec.version, "shard_schema": SCHEMA_VERSION}
+    teachers = teacher_stage(config.teachers, out_dir)
+    if teachers.teachers:  # another checkpoint or setting refuses resume like another spec
+        meta["teachers"] = provenance["teachers"] = teachers.provenance()
     fingerprint = config.output_fingerprint(provenance)
     run_id, done = new_run_id(), _Progress()
     with exclusive(out_dir), contextlib.ExitStack() as stack:
@@ -218,7 +223,7 @@ def run(config: RunConfig, out_dir, *, overwrite: bool = False, progress: bool =
             stack.callback(_end_of_run, out_dir, run_id)
             claim(out_dir, run_id)
         try:
-            return _run(config, out_dir, meta, fingerprint, run_id, progress, verbose, on_start, done)
+            return _run(config, out_dir, meta, fingerprint, run_id, progress, verbose, on_start, done, teachers)
         except RunInterrupted as stop:
             stop.shards_total = done.total
             stop.shards_done = len(done.complete | _markers_on_disk(out_dir, fingerprint)) if done.total else 0
@@ -323,7 +328,7 @@ def _local_log_file(config: RunConfig, out_dir: Path, verbose: bool) -> str | No
 
 
 def _run(config: RunConfig, out_dir: Path, meta: dict, fingerprint: str, run_id: str, progress: bool,
-         verbose: bool, on_start, done: _Progress) -> RunResult:
+         verbose: bool, on_start, done: _Progress, teachers: TeacherStage) -> RunResult:
     start = time.perf_counter()
     local = not (config.engine.scheduler.startswith("tcp://") or config.engine.cluster.kind)
     device = resolve_device(config.engine.device) if local else config.engine.device  # remote: on the worker
@@ -333,7 +338,7 @@ def _run(config: RunConfig, out_dir: Path, meta: dict, fingerprint: str, run_id:
         index_s = time.perf_counter() - start
         log.info("indexed %d samples, %d pairs, %d problems", len(indexed.result.records),
                  len(indexed.result.pairs), len(indexed.result.problems))
-        tasks = _tasks(config, indexed, out_dir, meta, device, fingerprint, run_id)
+        tasks = _tasks(config, indexed, out_dir, meta, device, fingerprint, run_id, teachers)
         plan_s = time.perf_counter() - start - index_s
         done.total = len(tasks)
         plan = RunStart(samples=sum(len(t.records) for t in tasks), shards=len(tasks),
