@@ -49,9 +49,10 @@ def writing_into(out_dir, doing: str):
 
 
 @contextlib.contextmanager
-def exclusive(out_dir: Path):
-    """Hold OUT/.lock: a second run into the same folder fails at once instead of deleting our temp files.
-    The kernel drops the lock when the process dies, kill -9 included."""
+def exclusive(out_dir: Path, command: str = "labelgen run"):
+    """Hold OUT/.lock: a second `command` (labelgen run, labelgen eval) into the same folder fails at once
+    instead of deleting or overwriting our temp files. The kernel drops the lock when the process dies, kill -9
+    included."""
     with contextlib.ExitStack() as stack:
         with writing_into(out_dir, "creating it and its lock file"):
             out_dir.mkdir(parents=True, exist_ok=True)
@@ -59,7 +60,7 @@ def exclusive(out_dir: Path):
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            raise ConfigError("another labelgen run is writing into this folder", path=out_dir,
+            raise ConfigError(f"another {command} is writing into this folder", path=out_dir,
                               hint="wait for it to finish, or choose another --out") from None
         yield
 

@@ -8,7 +8,6 @@ stored image file.
 from __future__ import annotations
 
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -16,16 +15,8 @@ import numpy as np
 from ..errors import ConfigError, InputError
 from ..train.export import extract_images, load_model, read_rgb, to_tensor
 from .extractor_specs import SPEC_HELP
-
-
-@dataclass(frozen=True)
-class ImageItem:
-    """One image to describe. key: unique name in this evaluation (sample name, "sequence/k"); path: the file;
-    stored_name: its path relative to the data root, the group name `export-features --images ROOT` writes."""
-
-    key: str
-    path: Path
-    stored_name: str
+from .feature_layout import checked_features
+from .images import ImageItem, content_digest
 
 
 def _size_wh(hw) -> np.ndarray:
@@ -89,10 +80,9 @@ class GessExtractor:
         self.nms, self.batch_size = nms, batch_size
 
     def fingerprint(self) -> dict:
-        stat = self.checkpoint.stat()
-        return {"extractor": "gess", "checkpoint": str(self.checkpoint.resolve()), "bytes": stat.st_size,
-                "mtime_ns": stat.st_mtime_ns, "max_keypoints": self.max_keypoints, "nms": self.nms,
-                "resize": self.long_side}
+        """The checkpoint by its content (a retrained last.pt is another extractor) and the settings."""
+        return {"extractor": "gess", "checkpoint_sha256": content_digest(self.checkpoint),
+                "max_keypoints": self.max_keypoints, "nms": self.nms, "resize": self.long_side}
 
     def extract(self, items: Iterable[ImageItem]) -> Iterator[tuple[ImageItem, dict | InputError]]:
         native: dict[str, tuple[int, int]] = {}
@@ -133,27 +123,24 @@ class PrecomputedFeatures:
         return {"extractor": "features", "path": str(self.path.resolve()), **attrs}
 
     def load(self, item: ImageItem) -> dict[str, np.ndarray]:
-        """The stored features of `item`; InputError when the file has no group for it, or a broken one."""
+        """The stored features of `item`; InputError when the file has no group for it, or one not in the
+        feature layout (feature_layout.py)."""
+        import h5py
+
         name = next((n for n in (item.stored_name, item.key) if n in self.h5), None)
         if name is None:
             raise InputError(f"no features for {item.stored_name!r} (nor {item.key!r})", path=self.path,
                              kind="missing_features", hint="export the features of every evaluated image")
         group = self.h5[name]
-        try:
-            keypoints = np.asarray(group["keypoints"][()], np.float32)
-            descriptors = group["descriptors"][()]
-        except KeyError as err:
-            raise InputError(f"group {name!r} lacks {err}", path=self.path, kind="bad_features") from None
-        scores = group["scores"][()] if "scores" in group else np.ones(len(keypoints), np.float32)
-        if keypoints.ndim != 2 or keypoints.shape[1] != 2 or len(descriptors) != len(keypoints):
-            raise InputError(f"group {name!r}: keypoints {keypoints.shape} and descriptors "
-                             f"{descriptors.shape} do not pair up", path=self.path, kind="bad_features")
+        if not isinstance(group, h5py.Group) or "keypoints" not in group or "descriptors" not in group:
+            raise InputError(f"{name!r} is not a group with keypoints and descriptors", path=self.path,
+                             kind="bad_features", hint="write features in export-features' layout")
+        keypoints, descriptors = group["keypoints"][()], group["descriptors"][()]
+        scores = group["scores"][()] if "scores" in group else np.ones(len(np.atleast_1d(keypoints)), np.float32)
         native = _size_wh(native_hw(item.path))
-        size = np.asarray(group["image_size"][()], np.int64) if "image_size" in group else native
-        if descriptors.dtype != np.uint8:
-            descriptors = descriptors.astype(np.float32)
-        return {"keypoints": keypoints, "scores": np.asarray(scores, np.float32), "descriptors": descriptors,
-                "image_size": size, "native_size": native}
+        size = group["image_size"][()] if "image_size" in group else native
+        return checked_features({"keypoints": keypoints, "scores": scores, "descriptors": descriptors,
+                                 "image_size": size, "native_size": native}, path=self.path, what=f"group {name!r}")
 
 
 def native_hw(path: Path) -> tuple[int, int]:

@@ -1,10 +1,11 @@
-"""Features of the evaluated images: extracted once into a per-image cache (so an interrupted evaluation
-resumes), or read from a precomputed file; handed out per image with a small in-memory LRU."""
+"""Features of the evaluated images: extracted once into a cache keyed by the image's content digest under a
+folder fingerprinted by the extractor's settings (so an interrupted evaluation resumes, and another data root or
+a changed image is described again), or read from a precomputed file; every entry checked on read, handed out
+per image with a small in-memory LRU."""
 from __future__ import annotations
 
 import hashlib
 import json
-import os
 import re
 import sys
 import zipfile
@@ -14,9 +15,11 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from .extractors import ImageItem
+from .atomic import write_atomic
+from .feature_layout import FEATURE_KEYS, checked_features, descriptor_kind
+from .images import ImageItem, content_digest
 
-FEATURE_KEYS = ("keypoints", "scores", "descriptors", "image_size", "native_size")
+DIGEST = re.compile(r"[0-9a-f]{64}")
 
 
 def cache_folder(base: Path, name: str, fingerprint: dict) -> Path:
@@ -27,53 +30,55 @@ def cache_folder(base: Path, name: str, fingerprint: dict) -> Path:
 
 
 class FeatureCache:
-    """One npz per image key under `folder` (keys with "/" become subfolders), written atomically, with the
-    extractor's fingerprint in folder/fingerprint.json."""
+    """One npz per image content digest (folder/<2 hex>/<64 hex>.npz), written atomically, with the extractor's
+    fingerprint in folder/fingerprint.json."""
 
     def __init__(self, folder: Path, fingerprint: dict):
         self.folder = folder
         folder.mkdir(parents=True, exist_ok=True)
-        text = json.dumps(fingerprint, indent=1, sort_keys=True, default=str)
-        (folder / "fingerprint.json").write_text(text)
+        text = json.dumps(fingerprint, indent=1, sort_keys=True, default=str) + "\n"
+        write_atomic(folder / "fingerprint.json", lambda handle: handle.write(text.encode()))
 
-    def path(self, key: str) -> Path:
-        parts = [re.sub(r"[^A-Za-z0-9._-]", "_", part) for part in key.split("/") if part]
-        parts = ["_" if part in (".", "..") else part for part in parts] or ["_"]
-        return self.folder.joinpath(*parts).with_name(parts[-1] + ".npz")
+    def path(self, digest: str) -> Path:
+        if not DIGEST.fullmatch(digest):
+            raise ValueError(f"not a SHA-256 hex digest: {digest!r}")
+        return self.folder / digest[:2] / f"{digest}.npz"
 
-    def load(self, key: str) -> dict[str, np.ndarray] | None:
-        """The cached features of `key`, or None when absent. A damaged file is reported and ignored."""
-        path = self.path(key)
+    def load(self, digest: str, key: str) -> dict[str, np.ndarray] | None:
+        """The cached features of the image with this digest (named `key` in messages), or None when absent.
+        A damaged entry or one not in the feature layout is reported and ignored."""
+        path = self.path(digest)
         if not path.is_file():
             return None
         try:
             with np.load(path, allow_pickle=False) as data:
-                return {name: data[name] for name in FEATURE_KEYS}
-        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as err:
+                return checked_features({name: data[name] for name in FEATURE_KEYS}, path=path, what=key)
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, InputError) as err:
             print(f"labelgen eval: ignoring damaged cache file {path} ({err}); extracting again",
                   file=sys.stderr)
             return None
 
-    def save(self, key: str, features: dict[str, np.ndarray]) -> None:
-        path = self.path(key)
+    def save(self, digest: str, features: dict[str, np.ndarray]) -> None:
+        path = self.path(digest)
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp")
-        with open(tmp, "wb") as handle:
-            np.savez(handle, **{name: features[name] for name in FEATURE_KEYS})
-        os.replace(tmp, path)
+        write_atomic(path, lambda handle: np.savez(handle, **{name: features[name] for name in FEATURE_KEYS}))
 
 
 class FeatureSource:
     """get(item) -> features of one image, or raises the InputError that kept it from being described.
 
-    Extractors run up front over the images not yet in the cache (progress bar); precomputed features are read
-    on demand. `extracted` counts the images described in this run (0 when everything came from the cache)."""
+    Extractors run up front over the images whose content is not in the cache yet (progress bar); precomputed
+    features are read on demand. `extracted` counts the images described in this run (0 when everything came
+    from the cache). Every image handed out must have descriptors of the first one's kind and width."""
 
     def __init__(self, extractor, items: list[ImageItem], cache_base: Path, *, progress: bool = True,
                  lru_size: int = 64):
         self.extractor, self.lru_size = extractor, lru_size
         self.failures: dict[str, InputError] = {}
         self.recent: OrderedDict[str, dict] = OrderedDict()
+        self.digests: dict[str, str | None] = {}
+        self.unreadable: dict[str, dict] = {}  # described, but its bytes could not be read for a digest
+        self.layout: tuple[tuple[str, int], str] | None = None
         self.extracted = 0
         self.cache = None
         if not extractor.precomputed:
@@ -82,9 +87,13 @@ class FeatureSource:
             self._fill(items, progress)
 
     def _fill(self, items: list[ImageItem], progress: bool) -> None:
-        """Describe the images that have no cache file yet."""
-        unique = list({item.key: item for item in items}.values())
-        self._describe([item for item in unique if not self.cache.path(item.key).is_file()], progress)
+        """Describe the images whose content has no cache entry yet (each distinct content once)."""
+        todo: dict[str, ImageItem] = {}
+        for item in {item.key: item for item in items}.values():
+            digest = self.digests[item.key] = content_digest(item.path)
+            if digest is None or not self.cache.path(digest).is_file():
+                todo.setdefault(digest or f"key:{item.key}", item)
+        self._describe(list(todo.values()), progress)
 
     def _describe(self, todo: list[ImageItem], progress: bool) -> None:
         from tqdm import tqdm
@@ -95,8 +104,11 @@ class FeatureSource:
                 if isinstance(features, InputError):
                     self.failures[item.key] = features
                     print(f"labelgen eval: {self.extractor.name}: skipped image: {features}", file=sys.stderr)
+                elif self.digests.get(item.key) is None:
+                    self.unreadable[item.key] = features
+                    self.extracted += 1
                 else:
-                    self.cache.save(item.key, features)
+                    self.cache.save(self.digests[item.key], features)
                     self.extracted += 1
                 bar.update()
 
@@ -105,22 +117,40 @@ class FeatureSource:
             raise self.failures[item.key]
         if self.cache is None:
             return self.extractor.load(item)
-        features = self.cache.load(item.key)
-        if features is None:  # damaged (reported by load) or removed meanwhile: describe it again
+        if item.key in self.unreadable:
+            return self.unreadable[item.key]
+        digest = self.digests.get(item.key) or content_digest(item.path)
+        if digest is None:
+            raise InputError("image cannot be read", path=item.path, kind="missing_image")
+        self.digests[item.key] = digest
+        features = self.cache.load(digest, item.key)
+        if features is None:  # damaged (reported by load), removed meanwhile or not seen before: describe it
             self._describe([item], progress=False)
             if item.key in self.failures:
                 raise self.failures[item.key]
-            features = self.cache.load(item.key)
+            features = self.cache.load(digest, item.key)
             if features is None:
-                raise InputError("cached features cannot be read back", path=self.cache.path(item.key),
+                raise InputError("cached features cannot be read back", path=self.cache.path(digest),
                                  kind="bad_cache", hint="check the disk; delete the file to extract it again")
         return features
+
+    def _check_layout(self, item: ImageItem, features: dict) -> None:
+        kind = descriptor_kind(features)
+        if self.layout is None:
+            self.layout = (kind, item.key)
+        elif kind != self.layout[0]:
+            (first_kind, first_width), first = self.layout
+            where = self.extractor.path if self.cache is None else item.path
+            raise InputError(f"{item.key!r} has {kind[1]}-wide {kind[0]} descriptors, {first!r} "
+                             f"{first_width}-wide {first_kind} ones: they cannot be matched", path=where,
+                             kind="bad_features", hint="describe every image with the same method")
 
     def get(self, item: ImageItem) -> dict[str, np.ndarray]:
         if item.key in self.recent:
             self.recent.move_to_end(item.key)
             return self.recent[item.key]
         features = self._read(item)
+        self._check_layout(item, features)
         self.recent[item.key] = features
         if len(self.recent) > self.lru_size:
             self.recent.popitem(last=False)

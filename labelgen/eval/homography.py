@@ -1,9 +1,10 @@
-"""HPatches (hpatches-sequences-release layout): mean matching accuracy of mutual-NN matches at 1..10 px, by
+"""HPatches (hpatches-sequences-release layout): mean matching accuracy of the matches at 1..10 px, by
 reprojecting image 1's keypoints through H_1_k (D2-Net's protocol, its 8 excluded sequences skipped), and
-homography AUC of the mean corner error after cv2.findHomography RANSAC. Illumination (i_) and viewpoint (v_)
-sequences are reported separately and together."""
+homography AUC of the mean corner error after RANSAC (OpenCV's findHomography or PoseLib's LO-RANSAC).
+Illumination (i_) and viewpoint (v_) sequences are reported separately and together."""
 from __future__ import annotations
 
+import argparse
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -11,9 +12,10 @@ import numpy as np
 
 from ..errors import InputError
 from ..ops.resize import scale_K
-from .extractors import ImageItem
-from .matching import mutual_nn
+from .estimators import DEFAULT_HOMOGRAPHY_PX, HOMOGRAPHY, MIN_HOMOGRAPHY_MATCHES
+from .images import ImageItem
 from .metrics import apply_homography, corner_error, error_auc, match_accuracy, mean_accuracy
+from .protocol import Protocol
 
 # high-resolution sequences D2-Net (Dusmanu et al., CVPR 2019) leaves out: 108 remain, 52 i_ + 56 v_
 EXCLUDED_SEQUENCES = ("i_contruction", "i_crownnight", "i_dc", "i_pencils", "i_whitebuilding",
@@ -22,6 +24,7 @@ MMA_THRESHOLDS = tuple(range(1, 11))
 MMA_KEYS = tuple(str(t) for t in MMA_THRESHOLDS)
 SPLITS = {"i": "illumination", "v": "viewpoint"}
 IMAGE_SUFFIX = ".ppm"
+MMA_PNG = "mma.png"
 
 
 @dataclass
@@ -38,6 +41,10 @@ class HomographyPair:
     @property
     def split(self) -> str:
         return self.sequence[0]
+
+    @property
+    def items(self) -> tuple[ImageItem, ImageItem]:
+        return self.item1, self.item_k
 
 
 def list_sequences(root: Path) -> list[str]:
@@ -102,24 +109,14 @@ def accuracy(distances) -> dict[str, float]:
     return {str(t): value for t, value in match_accuracy(distances, MMA_THRESHOLDS).items()}
 
 
-def evaluate_pair(pair: HomographyPair, features1: dict, features_k: dict, ransac_px: float) -> dict:
-    """One pair row: image k, matches, inliers, accuracy {"1".."10": fraction}, corner_error_px (inf without
-    an estimate), failure."""
-    import cv2
-
-    matches = mutual_nn(features1["descriptors"], features_k["descriptors"])
-    points1 = native_keypoints(features1)[matches[:, 0]]
-    points_k = native_keypoints(features_k)[matches[:, 1]]
-    distances = np.linalg.norm(apply_homography(pair.H, points1) - points_k, axis=1)
-    row = {"image": pair.index, "matches": len(matches), "inliers": 0,
-           "accuracy": accuracy(distances), "corner_error_px": float("inf"), "failure": None}
-    if len(matches) < 4:
-        return {**row, "failure": {"kind": "too_few_matches", "message": f"{len(matches)} matches"}}
-    H_est, mask = cv2.findHomography(points1, points_k, cv2.RANSAC, ransac_px)
-    if H_est is None:
-        return {**row, "failure": {"kind": "no_homography_found", "message": f"{len(matches)} matches"}}
-    return {**row, "inliers": int(mask.sum()),
-            "corner_error_px": corner_error(H_est, pair.H, tuple(int(v) for v in features1["native_size"]))}
+def _thresholds(text: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+    if not values or min(values) <= 0:
+        raise argparse.ArgumentTypeError("thresholds must be positive")
+    return values
 
 
 def _summary(rows: list[dict], auc_px) -> dict:
@@ -129,31 +126,89 @@ def _summary(rows: list[dict], auc_px) -> dict:
             **{f"auc@{t:g}": 100.0 * aucs[t] for t in auc_px}}
 
 
-def evaluate_homography(pairs: list[HomographyPair], source, *, ransac_px: float = 3.0, auc_px=(1, 3, 5),
-                        progress: bool = True) -> dict:
-    """{"mma": {"1".."10": percent}, "auc@1", "auc@3", "auc@5" (percent), "sequences" (count), "i" and "v"
-    (the same per split), "per_sequence": [{"name", "split", "mma", "pairs": rows}]}. A pair that cannot be
-    evaluated scores accuracy 0 and an infinite corner error."""
-    from tqdm import tqdm
+class HomographyProtocol(Protocol):
+    """HPatches MMA and homography AUC."""
 
-    by_sequence: dict[str, list[dict]] = {}
-    for pair in tqdm(pairs, desc=f"homography {source.extractor.name}", disable=not progress):
-        failed = {"image": pair.index, "matches": 0, "inliers": 0,
-                  "accuracy": accuracy([]), "corner_error_px": float("inf")}
-        if pair.failure is not None:
-            row = {**failed, "failure": pair.failure}
-        else:
-            try:
-                row = evaluate_pair(pair, source.get(pair.item1), source.get(pair.item_k), ransac_px)
-            except InputError as err:
-                row = {**failed, "failure": err.to_record()}
-        by_sequence.setdefault(pair.sequence, []).append(row)
-    per_sequence = [{"name": name, "split": name[0], **_summary(rows, auc_px), "pairs": rows}
-                    for name, rows in by_sequence.items()]
-    all_rows = [row for sequence in per_sequence for row in sequence["pairs"]]
-    result = {**_summary(all_rows, auc_px), "sequences": len(per_sequence)}
-    for split in SPLITS:
-        rows = [row for sequence in per_sequence if sequence["split"] == split for row in sequence["pairs"]]
-        result[split] = {**_summary(rows, auc_px),
-                         "sequences": sum(sequence["split"] == split for sequence in per_sequence)}
-    return {**result, "per_sequence": per_sequence}
+    name = "homography"
+    summary = "HPatches MMA and homography AUC"
+    description = """\
+HPatches (hpatches-sequences-release: i_*/ and v_*/ with 1.ppm..6.ppm and H_1_2..H_1_6; D2-Net's 8 excluded
+sequences skipped): MMA at 1..10 px of the matches (--matcher), reprojecting image 1's keypoints through H_1_k,
+and homography AUC of the mean error of the image corners (0,0), (W,0), (W,H), (0,H) after RANSAC (--estimator
+opencv: cv2.findHomography, poselib: PoseLib LO-RANSAC); illumination (i), viewpoint (v) and all.
+Writes OUT/results.json and OUT/mma.png; features are cached in OUT/cache/ by image content (reruns resume)."""
+    default_px = DEFAULT_HOMOGRAPHY_PX
+
+    def __init__(self, root: Path, auc_px=(1.0, 3.0, 5.0), **common):
+        super().__init__(**common)
+        self.root, self.auc_px = Path(root), tuple(auc_px)
+        self.columns = (("extractor", "extractor"), ("split", "split"),
+                        *((f"mma@{t}", f"MMA@{t}") for t in (1, 3, 5, 10)),
+                        *((f"auc@{t:g}", f"AUC@{t:g}") for t in self.auc_px), ("sequences", "sequences"))
+
+    @staticmethod
+    def add_arguments(parser) -> None:
+        parser.add_argument("--root", required=True, type=Path, help="the hpatches-sequences-release folder")
+        parser.add_argument("--ransac-px", type=float, help="RANSAC threshold, px (default 3)")
+        parser.add_argument("--auc-px", type=_thresholds, default=(1.0, 3.0, 5.0),
+                            help="corner-error AUC thresholds, px (default 1,3,5; the paper's table: 2,5)")
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> HomographyProtocol:
+        return cls(args.root, args.auc_px, estimator=args.estimator, matcher=args.matcher,
+                   ransac_px=args.ransac_px, progress=not args.no_progress)
+
+    def load_pairs(self) -> list[HomographyPair]:
+        return load_homography_pairs(self.root)
+
+    def failed_row(self, pair: HomographyPair, failure: dict) -> dict:
+        return {"image": pair.index, "matches": 0, "inliers": 0, "accuracy": accuracy([]),
+                "corner_error_px": float("inf"), "failure": failure}
+
+    def evaluate_pair(self, pair: HomographyPair, features1: dict, features_k: dict, matches) -> dict:
+        """Row: image k, matches, inliers, accuracy {"1".."10": fraction}, corner_error_px (inf without an
+        estimate), failure."""
+        points1 = native_keypoints(features1)[matches[:, 0]]
+        points_k = native_keypoints(features_k)[matches[:, 1]]
+        distances = np.linalg.norm(apply_homography(pair.H, points1) - points_k, axis=1)
+        row = {"image": pair.index, "matches": len(matches), "inliers": 0,
+               "accuracy": accuracy(distances), "corner_error_px": float("inf"), "failure": None}
+        estimate = HOMOGRAPHY[self.estimator](points1, points_k, self.ransac_px)
+        if estimate is None:
+            kind = "too_few_matches" if len(matches) < MIN_HOMOGRAPHY_MATCHES else "no_homography_found"
+            return {**row, "failure": {"kind": kind, "message": f"{len(matches)} matches"}}
+        size = tuple(int(v) for v in features1["native_size"])
+        return {**row, "inliers": int(estimate.inliers.sum()),
+                "corner_error_px": corner_error(estimate.H, pair.H, size)}
+
+    def summarise(self, pairs: list[HomographyPair], rows: list[dict]) -> dict:
+        """{"mma": {"1".."10": percent}, "auc@1", "auc@3", "auc@5" (percent), "sequences" (count), "i" and "v"
+        (the same per split), "per_sequence": [{"name", "split", "mma", "pairs": rows}]}. A pair that cannot
+        be evaluated scores accuracy 0 and an infinite corner error."""
+        by_sequence: dict[str, list[dict]] = {}
+        for pair, row in zip(pairs, rows):
+            by_sequence.setdefault(pair.sequence, []).append(row)
+        per_sequence = [{"name": name, "split": name[0], **_summary(rows, self.auc_px), "pairs": rows}
+                        for name, rows in by_sequence.items()]
+        result = {**_summary(rows, self.auc_px), "sequences": len(per_sequence)}
+        for split in SPLITS:
+            split_rows = [row for sequence in per_sequence if sequence["split"] == split
+                          for row in sequence["pairs"]]
+            result[split] = {**_summary(split_rows, self.auc_px),
+                             "sequences": sum(sequence["split"] == split for sequence in per_sequence)}
+        return {**result, "per_sequence": per_sequence}
+
+    def settings(self) -> dict:
+        return {"protocol": "hpatches", "root": str(self.root), "excluded": list(EXCLUDED_SEQUENCES),
+                "mma_thresholds_px": list(MMA_THRESHOLDS), "auc_thresholds_px": list(self.auc_px)}
+
+    def table(self, results: dict[str, dict]) -> list[dict]:
+        from .results import homography_table
+
+        return homography_table(results, self.auc_px)
+
+    def write_outputs(self, out: Path, results: dict[str, dict]) -> list[Path]:
+        from .plots import mma_png
+
+        mma_png(out / MMA_PNG, results)
+        return [out / MMA_PNG]

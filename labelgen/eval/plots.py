@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from .atomic import write_atomic
 from .homography import MMA_THRESHOLDS, SPLITS
 from .pose import AUC_THRESHOLDS
 
@@ -29,7 +30,7 @@ def pose_curve_png(path: Path, errors: dict[str, list[float]], max_deg: float = 
     ax.set_ylabel("pairs with smaller error, %")
     ax.set_title("relative pose: cumulative error")
     ax.legend(loc="lower right", fontsize=8)
-    fig.savefig(path, format="png")
+    write_atomic(path, lambda handle: fig.savefig(handle, format="png"))
 
 
 def mma_png(path: Path, results: dict[str, dict]) -> None:
@@ -50,4 +51,4 @@ def mma_png(path: Path, results: dict[str, dict]) -> None:
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("MMA, %")
     axes[0].legend(loc="lower right", fontsize=8)
-    fig.savefig(path, format="png")
+    write_atomic(path, lambda handle: fig.savefig(handle, format="png"))

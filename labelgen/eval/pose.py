@@ -1,24 +1,25 @@
 """Relative pose on image pairs with known K and world-to-camera poses (the MegaDepth-1500 protocol of LoFTR
-and LightGlue): mutual-NN matches, essential matrix by OpenCV RANSAC with the pixel threshold divided by the
-mean focal length, recoverPose, error = max(rotation error, translation direction error), AUC@5/10/20."""
+and LightGlue): matches, essential matrix by OpenCV RANSAC (threshold over the mean focal length, then
+recoverPose as LoFTR calls it) or PoseLib LO-RANSAC, error = max(rotation error, translation direction error),
+AUC@5/10/20."""
 from __future__ import annotations
 
-import sys
+import argparse
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import ConfigError, InputError
 from ..io.manifest import pairs_path, read_manifest, read_pairs
 from ..ops.resize import scale_K
-from .extractors import ImageItem
-from .matching import mutual_nn
+from .estimators import DEFAULT_POSE_PX, MIN_POSE_MATCHES, RANSAC_CONFIDENCE, RELATIVE_POSE
+from .images import ImageItem
 from .metrics import error_auc, pose_error_deg, relative_pose
+from .protocol import Protocol
 
 AUC_THRESHOLDS = (5, 10, 20)
-RANSAC_CONFIDENCE = 0.99999
-MIN_MATCHES = 5
+PAIRS_CSV, CURVE_PNG = "pairs.csv", "pose_error.png"
 
 
 @dataclass
@@ -33,6 +34,10 @@ class PosePair:
     K1: np.ndarray | None = None
     T_0to1: np.ndarray | None = None
     failure: dict | None = None
+
+    @property
+    def items(self) -> tuple[ImageItem, ImageItem]:
+        return self.item0, self.item1
 
 
 def load_pose_pairs(manifest: Path, root: Path, pairs_file: Path | None = None) -> list[PosePair]:
@@ -79,71 +84,96 @@ def grid_K(K: np.ndarray, features: dict) -> np.ndarray:
     return scale_K(K, (int(h0), int(w0)), (int(h), int(w)))
 
 
-def estimate_relative_pose(points0: np.ndarray, points1: np.ndarray, K0: np.ndarray, K1: np.ndarray,
-                           threshold_px: float, confidence: float = RANSAC_CONFIDENCE):
-    """(R (3,3), t (3,), inlier mask (M,) bool) from matched pixels (M,2) of two cameras, or None when RANSAC
-    finds no essential matrix. The RANSAC threshold is threshold_px over the mean focal length."""
-    import cv2
-
-    if len(points0) < MIN_MATCHES:
-        return None
-    focal = np.mean([K0[0, 0], K0[1, 1], K1[0, 0], K1[1, 1]])
-    normalised0 = (points0 - K0[:2, 2]) / K0[[0, 1], [0, 1]]
-    normalised1 = (points1 - K1[:2, 2]) / K1[[0, 1], [0, 1]]
-    E, mask = cv2.findEssentialMat(normalised0, normalised1, np.eye(3), method=cv2.RANSAC, prob=confidence,
-                                   threshold=threshold_px / focal)
-    if E is None or mask is None:
-        return None
-    best = None
-    for candidate in np.split(E, len(E) // 3):  # up to 10 solutions stacked (3k, 3)
-        count, R, t, _ = cv2.recoverPose(candidate, normalised0, normalised1, np.eye(3), mask=mask.copy())
-        if best is None or count > best[0]:
-            best = (count, R, t.ravel())
-    return best[1], best[2], mask.ravel() > 0
-
-
-def evaluate_pair(pair: PosePair, features0: dict, features1: dict, ransac_px: float) -> dict:
-    """One per_pair row: name0, name1, error_deg, error_R_deg, error_t_deg (inf when no pose is found),
-    matches, inliers, failure (None or a record)."""
-    matches = mutual_nn(features0["descriptors"], features1["descriptors"])
-    row = {"name0": pair.name0, "name1": pair.name1, "matches": len(matches), "inliers": 0}
-    points0 = features0["keypoints"][matches[:, 0]].astype(np.float64)
-    points1 = features1["keypoints"][matches[:, 1]].astype(np.float64)
-    K0, K1 = grid_K(pair.K0, features0), grid_K(pair.K1, features1)
-    estimate = estimate_relative_pose(points0, points1, K0, K1, ransac_px)
-    if estimate is None:
-        kind = "too_few_matches" if len(matches) < MIN_MATCHES else "no_pose_found"
-        return {**row, **failed_errors(), "failure": {"kind": kind, "message": f"{len(matches)} matches"}}
-    R, t, inliers = estimate
-    error, error_R, error_t = pose_error_deg(pair.T_0to1, R, t)
-    return {**row, "error_deg": error, "error_R_deg": error_R, "error_t_deg": error_t,
-            "inliers": int(inliers.sum()), "failure": None}
-
-
 def failed_errors() -> dict:
     return {"error_deg": float("inf"), "error_R_deg": float("inf"), "error_t_deg": float("inf")}
 
 
-def evaluate_pose(pairs: list[PosePair], source, *, ransac_px: float = 0.5, progress: bool = True) -> dict:
-    """{"auc@5", "auc@10", "auc@20" (percent), "pairs" (count), "per_pair": rows} over all pairs; a pair that
-    cannot be evaluated (bad image, unknown sample, no pose found) counts as an infinite error."""
-    from tqdm import tqdm
+class PoseProtocol(Protocol):
+    """Relative pose AUC over the pairs of a manifest with K and poses."""
 
-    rows = []
-    for pair in tqdm(pairs, desc=f"pose {source.extractor.name}", disable=not progress):
-        base = {"name0": pair.name0, "name1": pair.name1, "matches": 0, "inliers": 0, **failed_errors()}
-        if pair.failure is not None:
-            rows.append({**base, "failure": pair.failure})
-            continue
-        try:
-            features0, features1 = source.get(pair.item0), source.get(pair.item1)
-        except InputError as err:
-            rows.append({**base, "failure": err.to_record()})
-            continue
-        rows.append(evaluate_pair(pair, features0, features1, ransac_px))
-    aucs = error_auc([row["error_deg"] for row in rows], AUC_THRESHOLDS)
-    failed = sum(row["failure"] is not None for row in rows)
-    if failed:
-        print(f"labelgen eval pose: {source.extractor.name}: {failed} of {len(rows)} pairs failed",
-              file=sys.stderr)
-    return {**{f"auc@{t}": 100.0 * aucs[t] for t in AUC_THRESHOLDS}, "pairs": len(rows), "per_pair": rows}
+    name = "pose"
+    summary = "relative pose AUC (MegaDepth-1500 protocol)"
+    description = """\
+Relative pose AUC@5/10/20 (percent) over the pairs of a manifest made by `labelgen index megadepth` (K and
+world-to-camera pose per image), as LoFTR and LightGlue evaluate MegaDepth-1500: matches (--matcher), then
+--estimator opencv: cv2.findEssentialMat RANSAC (threshold --ransac-px over the mean focal length, confidence
+0.99999) and recoverPose with LoFTR's distance threshold 1e9, or --estimator poselib: PoseLib LO-RANSAC with
+refinement (Sampson threshold --ransac-px); error = max(rotation, translation direction angle); a pair without
+an estimate counts as an infinite error. Writes OUT/results.json, OUT/pairs.csv, OUT/pose_error.png; features
+are cached in OUT/cache/ by image content (reruns resume)."""
+    columns = (("extractor", "extractor"), ("auc@5", "AUC@5"), ("auc@10", "AUC@10"), ("auc@20", "AUC@20"),
+               ("pairs", "pairs"), ("failed", "failed"), ("mean_matches", "matches"),
+               ("mean_inliers", "inliers"))
+    default_px = DEFAULT_POSE_PX
+
+    def __init__(self, manifest: Path, root: Path, pairs_file: Path | None = None, resize: int | None = None,
+                 **common):
+        super().__init__(**common)
+        if resize is not None and resize < 8:
+            raise ConfigError(f"--resize {resize}: the long side must be >= 8 px")
+        self.manifest, self.root, self.pairs_file, self.resize = Path(manifest), Path(root), pairs_file, resize
+
+    @staticmethod
+    def add_arguments(parser) -> None:
+        parser.add_argument("--manifest", required=True, type=Path,
+                            help="manifest from `labelgen index megadepth`")
+        parser.add_argument("--root", required=True, type=Path,
+                            help="data root the manifest's paths are relative to")
+        parser.add_argument("--pairs", type=Path,
+                            help="pairs JSON lines {i, j, overlap} (default: MANIFEST.pairs.jsonl)")
+        parser.add_argument("--resize", type=int, metavar="LONG_SIDE",
+                            help="scale images (and K) down to this long side (default: stored size)")
+        parser.add_argument("--ransac-px", type=float, help="RANSAC threshold in pixels (default 0.5 for "
+                                                            "opencv, 2 for poselib, glue-factory's)")
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> PoseProtocol:
+        return cls(args.manifest, args.root, args.pairs, args.resize, estimator=args.estimator,
+                   matcher=args.matcher, ransac_px=args.ransac_px, progress=not args.no_progress)
+
+    def load_pairs(self) -> list[PosePair]:
+        return load_pose_pairs(self.manifest, self.root, self.pairs_file)
+
+    def failed_row(self, pair: PosePair, failure: dict) -> dict:
+        return {"name0": pair.name0, "name1": pair.name1, "matches": 0, "inliers": 0, **failed_errors(),
+                "failure": failure}
+
+    def evaluate_pair(self, pair: PosePair, features0: dict, features1: dict, matches) -> dict:
+        """Row: name0, name1, error_deg, error_R_deg, error_t_deg (inf when no pose is found), matches,
+        inliers, failure (None or a record)."""
+        points0 = features0["keypoints"][matches[:, 0]].astype(np.float64)
+        points1 = features1["keypoints"][matches[:, 1]].astype(np.float64)
+        K0, K1 = grid_K(pair.K0, features0), grid_K(pair.K1, features1)
+        estimate = RELATIVE_POSE[self.estimator](points0, points1, K0, K1, self.ransac_px)
+        row = {"name0": pair.name0, "name1": pair.name1, "matches": len(matches), "inliers": 0}
+        if estimate is None:
+            kind = "too_few_matches" if len(matches) < MIN_POSE_MATCHES else "no_pose_found"
+            return {**row, **failed_errors(), "failure": {"kind": kind, "message": f"{len(matches)} matches"}}
+        error, error_R, error_t = pose_error_deg(pair.T_0to1, estimate.R, estimate.t)
+        return {**row, "error_deg": error, "error_R_deg": error_R, "error_t_deg": error_t,
+                "inliers": int(estimate.inliers.sum()), "failure": None}
+
+    def summarise(self, pairs: list[PosePair], rows: list[dict]) -> dict:
+        """{"auc@5", "auc@10", "auc@20" (percent), "pairs" (count), "per_pair": rows}."""
+        aucs = error_auc([row["error_deg"] for row in rows], AUC_THRESHOLDS)
+        return {**{f"auc@{t}": 100.0 * aucs[t] for t in AUC_THRESHOLDS}, "pairs": len(rows), "per_pair": rows}
+
+    def settings(self) -> dict:
+        return {"protocol": "relative_pose", "manifest": str(self.manifest), "root": str(self.root),
+                "pairs_file": str(self.pairs_file or pairs_path(self.manifest)), "resize": self.resize,
+                "ransac_confidence": RANSAC_CONFIDENCE if self.estimator == "opencv" else None,
+                "auc_thresholds_deg": list(AUC_THRESHOLDS)}
+
+    def table(self, results: dict[str, dict]) -> list[dict]:
+        from .results import pose_table
+
+        return pose_table(results)
+
+    def write_outputs(self, out: Path, results: dict[str, dict]) -> list[Path]:
+        from .plots import pose_curve_png
+        from .results import write_pairs_csv
+
+        write_pairs_csv(out / PAIRS_CSV, results)
+        pose_curve_png(out / CURVE_PNG, {name: [row["error_deg"] for row in result["per_pair"]]
+                                         for name, result in results.items()})
+        return [out / PAIRS_CSV, out / CURVE_PNG]

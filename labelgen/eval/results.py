@@ -3,16 +3,15 @@ pairs CSV, and the comparison table across extractors."""
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
-import os
 from pathlib import Path
 
 import numpy as np
 
-POSE_COLUMNS = (("extractor", "extractor"), ("auc@5", "AUC@5"), ("auc@10", "AUC@10"), ("auc@20", "AUC@20"),
-                ("pairs", "pairs"), ("failed", "failed"), ("mean_matches", "matches"),
-                ("mean_inliers", "inliers"))
+from .atomic import write_atomic
+
 PAIR_CSV_COLUMNS = ("extractor", "name0", "name1", "error_deg", "error_R_deg", "error_t_deg", "matches",
                     "inliers", "failure")
 
@@ -33,10 +32,9 @@ def strict(value):
 
 
 def write_json(path: Path, data) -> None:
-    """Write strict JSON through a temporary file and a rename."""
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(strict(data), indent=1, allow_nan=False) + "\n")
-    os.replace(tmp, path)
+    """Write strict JSON atomically."""
+    text = json.dumps(strict(data), indent=1, allow_nan=False) + "\n"
+    write_atomic(path, lambda handle: handle.write(text.encode()))
 
 
 def combined(results: dict[str, dict], table: list[dict]) -> dict:
@@ -70,12 +68,6 @@ def homography_table(results: dict[str, dict], auc_px) -> list[dict]:
     return rows
 
 
-def homography_columns(auc_px) -> tuple:
-    return (("extractor", "extractor"), ("split", "split"),
-            *((f"mma@{t}", f"MMA@{t}") for t in (1, 3, 5, 10)),
-            *((f"auc@{t:g}", f"AUC@{t:g}") for t in auc_px), ("sequences", "sequences"))
-
-
 def format_table(rows: list[dict], columns) -> str:
     """Plain-text table; floats with one decimal."""
     header = [title for _, title in columns]
@@ -93,11 +85,12 @@ def format_table(rows: list[dict], columns) -> str:
 
 def write_pairs_csv(path: Path, results: dict[str, dict]) -> None:
     """One row per pose pair and extractor; infinite errors as "inf", failure as its kind."""
-    with open(path, "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=PAIR_CSV_COLUMNS)
-        writer.writeheader()
-        for name, result in results.items():
-            for row in result["per_pair"]:
-                failure = row["failure"]
-                writer.writerow({"extractor": name, **{key: row[key] for key in PAIR_CSV_COLUMNS[1:-1]},
-                                 "failure": "" if failure is None else failure["kind"]})
+    text = io.StringIO(newline="")
+    writer = csv.DictWriter(text, fieldnames=PAIR_CSV_COLUMNS)
+    writer.writeheader()
+    for name, result in results.items():
+        for row in result["per_pair"]:
+            failure = row["failure"]
+            writer.writerow({"extractor": name, **{key: row[key] for key in PAIR_CSV_COLUMNS[1:-1]},
+                             "failure": "" if failure is None else failure["kind"]})
+    write_atomic(path, lambda handle: handle.write(text.getvalue().encode()))

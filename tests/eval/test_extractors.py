@@ -4,13 +4,13 @@ import pytest
 from labelgen.errors import ConfigError, InputError
 from labelgen.eval.extractors import (
     GessExtractor,
-    ImageItem,
     OpenCVExtractor,
     PrecomputedFeatures,
     build_extractor,
 )
 from labelgen.eval.features import FeatureSource
-from labelgen.eval.homography import evaluate_homography, load_homography_pairs
+from labelgen.eval.homography import HomographyProtocol
+from labelgen.eval.images import ImageItem
 from labelgen.eval.synthetic import texture
 from labelgen.train.export import export_features
 
@@ -61,10 +61,10 @@ def test_gess_checkpoint_runs_batched_and_matches_its_exported_features(tiny_che
     gess = build_extractor(str(tiny_checkpoint), max_keypoints=64, long_side=None, nms=2, device_name="cpu",
                            batch_size=3)
     assert isinstance(gess, GessExtractor) and gess.fingerprint()["extractor"] == "gess"
-    pairs = load_homography_pairs(hpatches)
-    items = [item for pair in pairs for item in (pair.item1, pair.item_k)]
-    direct = evaluate_homography(pairs, FeatureSource(gess, items, tmp_path / "cache", progress=False),
-                                 progress=False)
+    protocol = HomographyProtocol(hpatches, progress=False)
+    pairs = protocol.load_pairs()
+    items = [item for pair in pairs for item in pair.items]
+    direct = protocol.evaluate(pairs, FeatureSource(gess, items, tmp_path / "cache", progress=False))
     assert set(direct) == {"mma", "auc@1", "auc@3", "auc@5", "sequences", "i", "v", "per_sequence"}
     assert direct["sequences"] == 2 and all(0 <= value <= 100 for value in direct["mma"].values())
 
@@ -73,8 +73,7 @@ def test_gess_checkpoint_runs_batched_and_matches_its_exported_features(tiny_che
     stored = PrecomputedFeatures(tmp_path / "f.h5")
     features = stored.load(items[0])
     assert features["descriptors"].shape[1] == 16 and features["native_size"].tolist() == [128, 96]
-    from_file = evaluate_homography(pairs, FeatureSource(stored, items, tmp_path / "unused", progress=False),
-                                    progress=False)
+    from_file = protocol.evaluate(pairs, FeatureSource(stored, items, tmp_path / "unused", progress=False))
     assert from_file["mma"] == direct["mma"] and from_file["auc@3"] == direct["auc@3"]
     assert not (tmp_path / "unused").exists()  # precomputed features are not cached
 
@@ -95,5 +94,5 @@ def test_precomputed_features_lookup_and_binary_descriptors(tmp_path):
     np.testing.assert_array_equal(features["image_size"], [60, 40])  # no image_size stored: native
     with pytest.raises(InputError, match="no features for"):
         stored.load(ImageItem("other", tmp_path / "a.png", "other.png"))
-    with pytest.raises(InputError, match="do not pair up"):
+    with pytest.raises(InputError, match="to pair with the keypoints"):
         stored.load(ImageItem("broken", tmp_path / "a.png", "broken"))

@@ -1,7 +1,13 @@
-import numpy as np
+import hashlib
+import shutil
 
-from labelgen.eval.extractors import ImageItem, OpenCVExtractor
+import numpy as np
+import pytest
+
+from labelgen.errors import InputError
+from labelgen.eval.extractors import OpenCVExtractor
 from labelgen.eval.features import FeatureCache, FeatureSource, cache_folder
+from labelgen.eval.images import ImageItem
 
 
 class CountingSift(OpenCVExtractor):
@@ -14,9 +20,14 @@ class CountingSift(OpenCVExtractor):
         return super().detect(rgb)
 
 
-def _items(hpatches):
-    return [ImageItem(f"v_bird/{k}", hpatches / "v_bird" / f"{k}.ppm", f"v_bird/{k}.ppm")
+def _items(hpatches, sequence="v_bird"):
+    return [ImageItem(f"{sequence}/{k}", hpatches / sequence / f"{k}.ppm", f"{sequence}/{k}.ppm")
             for k in range(1, 4)]
+
+
+def _entry(cache_base, path):
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    return next(cache_base.glob("sift-*")) / digest[:2] / f"{digest}.npz"
 
 
 def test_a_second_run_reuses_the_cache_and_an_interrupted_one_resumes(hpatches, tmp_path):
@@ -31,14 +42,63 @@ def test_a_second_run_reuses_the_cache_and_an_interrupted_one_resumes(hpatches, 
     assert second.described == [] and again.extracted == 0
     np.testing.assert_array_equal(again.get(items[1])["descriptors"], reference["descriptors"])
 
-    cache = next(tmp_path.glob("sift-*"))
-    (cache / "v_bird" / "3.npz").unlink()  # as if the first run had stopped before image 3
-    (cache / "v_bird" / "2.npz").write_bytes(b"damaged")
+    _entry(tmp_path, items[2].path).unlink()  # as if the first run had stopped before image 3
+    _entry(tmp_path, items[1].path).write_bytes(b"damaged")
     third = CountingSift()
     resumed = FeatureSource(third, items, tmp_path, progress=False)
     assert len(third.described) == 1 and resumed.extracted == 1
     np.testing.assert_array_equal(resumed.get(items[1])["keypoints"], reference["keypoints"])  # re-described
     assert len(third.described) == 2
+    assert not list(tmp_path.rglob("*.tmp"))
+
+
+def test_the_same_names_under_another_root_are_described_again(hpatches, tmp_path):
+    """The cache is keyed by content: scene B with scene A's image names must not get A's features."""
+    root_a, root_b = tmp_path / "a", tmp_path / "b"
+    shutil.copytree(hpatches / "v_bird", root_a / "s")
+    shutil.copytree(hpatches / "v_yard", root_b / "s")
+    cache = tmp_path / "cache"
+    first = FeatureSource(CountingSift(), _items(root_a, "s"), cache, progress=False)
+    second = FeatureSource(CountingSift(), _items(root_b, "s"), cache, progress=False)
+    assert first.extracted == second.extracted == 3
+    item_a, item_b = _items(root_a, "s")[0], _items(root_b, "s")[0]
+    assert not np.array_equal(first.get(item_a)["keypoints"], second.get(item_b)["keypoints"])
+
+    (root_b / "s" / "1.ppm").write_bytes((root_a / "s" / "1.ppm").read_bytes())  # changed in place
+    third = FeatureSource(CountingSift(), _items(root_b, "s"), cache, progress=False)
+    assert third.extracted == 0  # its new content is scene A's image, already described
+    np.testing.assert_array_equal(third.get(item_b)["keypoints"], first.get(item_a)["keypoints"])
+
+
+def test_names_that_sanitise_alike_do_not_share_an_entry(hpatches, tmp_path):
+    root = tmp_path / "r"
+    root.mkdir()
+    shutil.copy(hpatches / "v_bird" / "1.ppm", root / "a b.ppm")
+    shutil.copy(hpatches / "v_yard" / "1.ppm", root / "a_b.ppm")
+    items = [ImageItem(name, root / f"{name}.ppm", f"{name}.ppm") for name in ("a b", "a_b")]
+    source = FeatureSource(CountingSift(), items, tmp_path / "cache", progress=False)
+    assert source.extracted == 2
+    assert not np.array_equal(source.get(items[0])["keypoints"], source.get(items[1])["keypoints"])
+
+
+def test_a_cache_entry_outside_the_feature_layout_is_described_again(hpatches, tmp_path, capsys):
+    items = _items(hpatches)[:1]
+    reference = FeatureSource(CountingSift(), items, tmp_path, progress=False).get(items[0])
+    entry = _entry(tmp_path, items[0].path)
+    np.savez(entry, keypoints=np.zeros(3, np.float32), scores=np.zeros(3, np.float32),
+             descriptors=np.zeros((3, 128), np.float32), image_size=[240, 180], native_size=[240, 180])
+    again = CountingSift()
+    features = FeatureSource(again, items, tmp_path, progress=False).get(items[0])
+    assert len(again.described) == 1 and "keypoints must be (N, 2)" in capsys.readouterr().err
+    np.testing.assert_array_equal(features["keypoints"], reference["keypoints"])
+
+
+def test_a_missing_image_is_the_extractors_failure(tmp_path):
+    item = ImageItem("gone", tmp_path / "gone.ppm", "gone.ppm")
+    source = FeatureSource(CountingSift(), [item], tmp_path / "cache", progress=False)
+    with pytest.raises(InputError) as caught:
+        source.get(item)
+    assert caught.value.kind == "missing_image" and caught.value.path.endswith("gone.ppm")
 
 
 def test_a_different_setting_gets_its_own_cache_folder(tmp_path):
@@ -48,8 +108,10 @@ def test_a_different_setting_gets_its_own_cache_folder(tmp_path):
     assert cache_folder(tmp_path, "runs/x/last.pt", {}).name.startswith("last.pt-")
 
 
-def test_cache_paths_stay_inside_the_folder(tmp_path):
+def test_cache_entries_are_named_by_digest_only(tmp_path):
     cache = FeatureCache(tmp_path / "c", {"x": 1})
-    assert cache.path("../../etc/passwd").is_relative_to(tmp_path / "c")
-    assert cache.path("0015/a b").name == "a_b.npz"
+    digest = "ab" + "0" * 62
+    assert cache.path(digest) == tmp_path / "c" / "ab" / f"{digest}.npz"
+    with pytest.raises(ValueError, match="not a SHA-256"):
+        cache.path("../../etc/passwd")
     assert (tmp_path / "c" / "fingerprint.json").is_file()

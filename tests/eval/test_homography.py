@@ -6,7 +6,7 @@ from labelgen.eval.extractors import OpenCVExtractor
 from labelgen.eval.features import FeatureSource
 from labelgen.eval.homography import (
     EXCLUDED_SEQUENCES,
-    evaluate_homography,
+    HomographyProtocol,
     list_sequences,
     load_homography_pairs,
     native_keypoints,
@@ -15,12 +15,13 @@ from labelgen.eval.homography import (
 from labelgen.ops.resize import scale_K
 
 
-def _evaluate(tmp_path, root, kind="sift"):
-    pairs = load_homography_pairs(root)
-    items = [item for pair in pairs for item in (pair.item1, pair.item_k)]
+def _evaluate(tmp_path, root, kind="sift", **settings):
+    protocol = HomographyProtocol(root, progress=False, **settings)
+    pairs = protocol.load_pairs()
+    items = [item for pair in pairs for item in pair.items]
     extractor = OpenCVExtractor(kind, max_keypoints=1024, long_side=None)
     source = FeatureSource(extractor, items, tmp_path / "cache", progress=False)
-    return evaluate_homography(pairs, source, progress=False)
+    return protocol.evaluate(pairs, source)
 
 
 def test_excluded_sequences_are_skipped_by_name(hpatches):

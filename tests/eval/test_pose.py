@@ -1,3 +1,4 @@
+import hashlib
 import json
 
 import numpy as np
@@ -6,7 +7,8 @@ import pytest
 from labelgen.errors import InputError
 from labelgen.eval.extractors import OpenCVExtractor
 from labelgen.eval.features import FeatureSource
-from labelgen.eval.pose import estimate_relative_pose, evaluate_pose, grid_K, load_pose_pairs
+from labelgen.eval.estimators import opencv_relative_pose
+from labelgen.eval.pose import PoseProtocol, grid_K, load_pose_pairs
 from labelgen.io.manifest import read_manifest, write_manifest, write_pairs
 
 
@@ -14,10 +16,10 @@ def _sift(long_side=None):
     return OpenCVExtractor("sift", max_keypoints=1024, long_side=long_side)
 
 
-def _evaluate(tmp_path, pairs, extractor):
-    items = [item for pair in pairs if pair.failure is None for item in (pair.item0, pair.item1)]
+def _evaluate(tmp_path, pairs, extractor, **settings):
+    items = [item for pair in pairs if pair.failure is None for item in pair.items]
     source = FeatureSource(extractor, items, tmp_path / "cache", progress=False)
-    return evaluate_pose(pairs, source, progress=False)
+    return PoseProtocol(tmp_path, tmp_path, progress=False, **settings).evaluate(pairs, source)
 
 
 def test_sift_recovers_the_known_relative_poses(pose_manifest, pose_scene, tmp_path):
@@ -49,7 +51,8 @@ def test_resized_images_carry_K_along(pose_manifest, pose_scene, tmp_path):
     result = _evaluate(tmp_path, load_pose_pairs(pose_manifest, pose_scene.root), _sift(long_side=200))
     errors = np.array([row["error_deg"] for row in result["per_pair"]])
     assert np.median(errors) < 3.0
-    cached = next((tmp_path / "cache").glob("sift-*/0015/view000.npz"))
+    digest = hashlib.sha256((pose_scene.root / pose_scene.images[0]).read_bytes()).hexdigest()
+    cached = next((tmp_path / "cache").glob(f"sift-*/{digest[:2]}/{digest}.npz"))
     with np.load(cached) as features:
         np.testing.assert_array_equal(features["image_size"], [200, 150])
         np.testing.assert_array_equal(features["native_size"], [320, 240])
@@ -80,7 +83,7 @@ def test_bad_pairs_and_images_are_recorded_as_failures(pose_manifest, pose_scene
 
 def test_too_few_matches_is_no_estimate():
     K = np.array([[100.0, 0, 50], [0, 100, 40], [0, 0, 1]])
-    assert estimate_relative_pose(np.zeros((4, 2)), np.zeros((4, 2)), K, K, 0.5) is None
+    assert opencv_relative_pose(np.zeros((4, 2)), np.zeros((4, 2)), K, K, 0.5) is None
 
 
 def test_missing_inputs_are_typed_errors(pose_manifest, pose_scene, tmp_path):

@@ -1,0 +1,132 @@
+"""What every evaluation protocol shares, in the manner of glue-factory's EvalPipeline: load the pairs,
+describe their images through the feature cache, match, estimate, summarise, then write results.json, the
+table and the figures, all under the output folder's lock. A protocol is a subclass that says how its pairs
+load, what one pair's row holds, how rows sum up and what it draws (pose.py, homography.py); a new one is one
+such file plus its entry in cli.PROTOCOLS."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from ..errors import ConfigError, InputError
+from .estimators import check_estimator
+from .matching import Matcher
+from .results import combined, format_table, write_json
+
+CACHE_DIR = "cache"
+RESULTS_FILE = "results.json"
+
+
+class Protocol:
+    """One protocol's settings and parts. Subclasses set the class attributes and implement the methods that
+    raise NotImplementedError; pairs carry `items` (the two ImageItems) and `failure` (None or a record)."""
+
+    name = ""             # labelgen eval NAME
+    summary = ""          # its one-line help
+    description = ""      # its --help text
+    columns: tuple = ()   # (key, title) of the printed table
+    default_px: dict = {}  # estimator -> default RANSAC threshold, px
+    resize: int | None = None  # long side the images are scaled down to (None: as stored)
+
+    def __init__(self, *, estimator: str = "opencv", matcher: str = "mnn", ransac_px: float | None = None,
+                 progress: bool = True):
+        self.estimator = check_estimator(estimator)
+        self.matcher = Matcher(matcher)
+        self.ransac_px = self.default_px[estimator] if ransac_px is None else float(ransac_px)
+        if not self.ransac_px > 0:
+            raise ConfigError(f"--ransac-px {ransac_px}: the RANSAC threshold must be positive")
+        self.progress = progress
+
+    @staticmethod
+    def add_arguments(parser) -> None:
+        """The protocol's own command-line options."""
+        raise NotImplementedError
+
+    @classmethod
+    def from_args(cls, args) -> Protocol:
+        raise NotImplementedError
+
+    def load_pairs(self) -> list:
+        raise NotImplementedError
+
+    def evaluate_pair(self, pair, features0: dict, features1: dict, matches) -> dict:
+        """One pair's row from the two images' features and their matches (K,2); failure None."""
+        raise NotImplementedError
+
+    def failed_row(self, pair, failure: dict) -> dict:
+        """The row of a pair that could not be evaluated (worst scores), with its failure record."""
+        raise NotImplementedError
+
+    def summarise(self, pairs: list, rows: list[dict]) -> dict:
+        """One extractor's results (without config) from every pair's row."""
+        raise NotImplementedError
+
+    def settings(self) -> dict:
+        """The protocol's entries of results.json's config ("protocol" first)."""
+        raise NotImplementedError
+
+    def table(self, results: dict[str, dict]) -> list[dict]:
+        """Printed table rows (keys of `columns`) of every extractor's results."""
+        raise NotImplementedError
+
+    def write_outputs(self, out: Path, results: dict[str, dict]) -> list[Path]:
+        """Figures and files besides results.json; returns their paths."""
+        raise NotImplementedError
+
+    def row(self, pair, source) -> dict:
+        if pair.failure is not None:
+            return self.failed_row(pair, pair.failure)
+        try:
+            features0, features1 = (source.get(item) for item in pair.items)
+        except InputError as err:
+            return self.failed_row(pair, err.to_record())
+        matches = self.matcher(features0["descriptors"], features1["descriptors"])
+        return self.evaluate_pair(pair, features0, features1, matches)
+
+    def rows(self, pairs: list, source) -> list[dict]:
+        """Every pair's row (progress bar); how many failed goes to stderr."""
+        from tqdm import tqdm
+
+        name = source.extractor.name
+        rows = [self.row(pair, source) for pair in tqdm(pairs, desc=f"{self.name} {name}",
+                                                        disable=not self.progress)]
+        failed = sum(row["failure"] is not None for row in rows)
+        if failed:
+            print(f"labelgen eval {self.name}: {name}: {failed} of {len(rows)} pairs failed", file=sys.stderr)
+        return rows
+
+    def evaluate(self, pairs: list, source) -> dict:
+        """One extractor's results over `pairs`, its features from `source` (a FeatureSource)."""
+        return self.summarise(pairs, self.rows(pairs, source))
+
+    def config(self, extractor, extra: dict) -> dict:
+        from .. import __version__
+
+        return {**self.settings(), "extractor": extractor.name,
+                "features": extractor.fingerprint(), **extra, "matcher": self.matcher.name,
+                "estimator": self.estimator, "ransac_px": self.ransac_px, "labelgen": __version__}
+
+    def run(self, extractors: list, out: Path, extra_config: dict) -> int:
+        """Evaluate every extractor into `out` (holding its lock), print the table and what was written; 1
+        when not a single pair could be evaluated."""
+        from ..engine.output_folder import exclusive
+        from .features import FeatureSource
+
+        with exclusive(out, command="labelgen eval"):
+            pairs = self.load_pairs()
+            items = [item for pair in pairs if pair.failure is None for item in pair.items]
+            results, evaluated = {}, False
+            for extractor in extractors:
+                source = FeatureSource(extractor, items, out / CACHE_DIR, progress=self.progress)
+                rows = self.rows(pairs, source)
+                evaluated = evaluated or any(row["failure"] is None for row in rows)
+                results[extractor.name] = {**self.summarise(pairs, rows), "config": {
+                    **self.config(extractor, extra_config), "images_extracted": source.extracted}}
+            table = self.table(results)
+            write_json(out / RESULTS_FILE, combined(results, table))
+            written = [out / RESULTS_FILE, *self.write_outputs(out, results)]
+        print(format_table(table, self.columns))
+        print("wrote " + ", ".join(str(path) for path in written))
+        if not evaluated:
+            print("no pair could be evaluated; see the failures in results.json")
+        return 0 if evaluated else 1
