@@ -17,7 +17,9 @@ RANSAC_CONFIDENCE = 0.99999
 MIN_POSE_MATCHES = 5
 MIN_HOMOGRAPHY_MATCHES = 4
 # recoverPose's cheirality test drops points farther than this many baselines; its 4-argument overload uses 50,
-# which loses distant buildings seen from a short baseline (LoFTR and glue-factory pass 1e9)
+# which loses distant buildings seen from a short baseline. LoFTR and glue-factory mean 1e9 but pass it
+# positionally, where OpenCV's Python binding takes it for the R output of that 4-argument overload (50 stays):
+# only the keyword reaches distanceThresh
 CHEIRALITY_DISTANCE = 1e9
 
 
@@ -56,9 +58,10 @@ def _pinhole(K: np.ndarray) -> dict:
 
 
 def opencv_relative_pose(points0: np.ndarray, points1: np.ndarray, K0: np.ndarray, K1: np.ndarray,
-                         threshold_px: float) -> PoseEstimate | None:
+                         threshold_px: float, distance: float = CHEIRALITY_DISTANCE) -> PoseEstimate | None:
     """findEssentialMat RANSAC on points (M,2) normalised by K0, K1 (3,3), threshold_px over the mean focal
-    length, then recoverPose of each candidate; the candidate with most cheirality inliers wins."""
+    length, then recoverPose of each candidate (points up to `distance` baselines away count); the candidate
+    with most cheirality inliers wins, none when no candidate has one."""
     import cv2
 
     if len(points0) < MIN_POSE_MATCHES:
@@ -76,8 +79,8 @@ def opencv_relative_pose(points0: np.ndarray, points1: np.ndarray, K0: np.ndarra
     best_count, best = 0, None
     for candidate in np.split(E, len(E) // 3):  # up to 10 solutions stacked (3k, 3)
         try:
-            count, R, t, _ = cv2.recoverPose(candidate, normalised0, normalised1, np.eye(3),
-                                             CHEIRALITY_DISTANCE, mask=mask.copy())
+            count, R, t, _, _ = cv2.recoverPose(candidate, normalised0, normalised1, np.eye(3),
+                                                distanceThresh=distance, mask=mask.copy())
         except cv2.error:
             continue
         if count > best_count:
@@ -127,5 +130,4 @@ def poselib_homography(points0: np.ndarray, points1: np.ndarray, threshold_px: f
     return HomographyEstimate(np.asarray(H), np.asarray(info["inliers"], bool))
 
 
-RELATIVE_POSE = {"opencv": opencv_relative_pose, "poselib": poselib_relative_pose}
 HOMOGRAPHY = {"opencv": opencv_homography, "poselib": poselib_homography}

@@ -81,9 +81,10 @@ def apply_homography(H: np.ndarray, points: np.ndarray) -> np.ndarray:
 
 
 def corner_error(H_est: np.ndarray, H_gt: np.ndarray, size_wh: tuple[int, int]) -> float:
-    """Mean distance in px between the four image corners (0,0), (W-1,0), (0,H-1), (W-1,H-1) of the first
-    image mapped by the estimated and by the true homography."""
+    """Mean distance in px between the four image corners (0,0), (W,0), (0,H), (W,H) of the first image mapped
+    by the estimated and by the true homography (glue-factory's homography_corner_error, whose AUC LightGlue
+    reports; docs/formats.md says why not SuperPoint's (W-1, H-1))."""
     w, h = size_wh
-    corners = np.array([[0, 0], [w - 1, 0], [0, h - 1], [w - 1, h - 1]], np.float64)
+    corners = np.array([[0, 0], [w, 0], [0, h], [w, h]], np.float64)
     difference = apply_homography(H_est, corners) - apply_homography(H_gt, corners)
     return float(np.mean(np.linalg.norm(difference, axis=1)))

@@ -13,7 +13,14 @@ import numpy as np
 from ..errors import ConfigError, InputError
 from ..io.manifest import pairs_path, read_manifest, read_pairs
 from ..ops.resize import scale_K
-from .estimators import DEFAULT_POSE_PX, MIN_POSE_MATCHES, RANSAC_CONFIDENCE, RELATIVE_POSE
+from .estimators import (
+    CHEIRALITY_DISTANCE,
+    DEFAULT_POSE_PX,
+    MIN_POSE_MATCHES,
+    RANSAC_CONFIDENCE,
+    opencv_relative_pose,
+    poselib_relative_pose,
+)
 from .images import ImageItem
 from .metrics import error_auc, pose_error_deg, relative_pose
 from .protocol import Protocol
@@ -97,7 +104,7 @@ class PoseProtocol(Protocol):
 Relative pose AUC@5/10/20 (percent) over the pairs of a manifest made by `labelgen index megadepth` (K and
 world-to-camera pose per image), as LoFTR and LightGlue evaluate MegaDepth-1500: matches (--matcher), then
 --estimator opencv: cv2.findEssentialMat RANSAC (threshold --ransac-px over the mean focal length, confidence
-0.99999) and recoverPose with LoFTR's distance threshold 1e9, or --estimator poselib: PoseLib LO-RANSAC with
+0.99999) and recoverPose counting points up to --cheirality-distance baselines away, or --estimator poselib: PoseLib LO-RANSAC with
 refinement (Sampson threshold --ransac-px); error = max(rotation, translation direction angle); a pair without
 an estimate counts as an infinite error. Writes OUT/results.json, OUT/pairs.csv, OUT/pose_error.png; features
 are cached in OUT/cache/ by image content (reruns resume)."""
@@ -107,11 +114,14 @@ are cached in OUT/cache/ by image content (reruns resume)."""
     default_px = DEFAULT_POSE_PX
 
     def __init__(self, manifest: Path, root: Path, pairs_file: Path | None = None, resize: int | None = None,
-                 **common):
+                 cheirality_distance: float = CHEIRALITY_DISTANCE, **common):
         super().__init__(**common)
         if resize is not None and resize < 8:
             raise ConfigError(f"--resize {resize}: the long side must be >= 8 px")
+        if not cheirality_distance > 0:
+            raise ConfigError(f"--cheirality-distance {cheirality_distance}: must be positive")
         self.manifest, self.root, self.pairs_file, self.resize = Path(manifest), Path(root), pairs_file, resize
+        self.cheirality_distance = float(cheirality_distance)
 
     @staticmethod
     def add_arguments(parser) -> None:
@@ -125,10 +135,14 @@ are cached in OUT/cache/ by image content (reruns resume)."""
                             help="scale images (and K) down to this long side (default: stored size)")
         parser.add_argument("--ransac-px", type=float, help="RANSAC threshold in pixels (default 0.5 for "
                                                             "opencv, 2 for poselib, glue-factory's)")
+        parser.add_argument("--cheirality-distance", type=float, default=CHEIRALITY_DISTANCE, metavar="BASELINES",
+                            help="opencv: recoverPose counts points up to this far (default 1e9, what LoFTR "
+                                 "means; 50 is what its positional call gets from OpenCV)")
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> PoseProtocol:
-        return cls(args.manifest, args.root, args.pairs, args.resize, estimator=args.estimator,
+        return cls(args.manifest, args.root, args.pairs, args.resize, args.cheirality_distance,
+                   estimator=args.estimator,
                    matcher=args.matcher, ransac_px=args.ransac_px, progress=not args.no_progress)
 
     def load_pairs(self) -> list[PosePair]:
@@ -144,7 +158,10 @@ are cached in OUT/cache/ by image content (reruns resume)."""
         points0 = features0["keypoints"][matches[:, 0]].astype(np.float64)
         points1 = features1["keypoints"][matches[:, 1]].astype(np.float64)
         K0, K1 = grid_K(pair.K0, features0), grid_K(pair.K1, features1)
-        estimate = RELATIVE_POSE[self.estimator](points0, points1, K0, K1, self.ransac_px)
+        if self.estimator == "opencv":
+            estimate = opencv_relative_pose(points0, points1, K0, K1, self.ransac_px, self.cheirality_distance)
+        else:
+            estimate = poselib_relative_pose(points0, points1, K0, K1, self.ransac_px)
         row = {"name0": pair.name0, "name1": pair.name1, "matches": len(matches), "inliers": 0}
         if estimate is None:
             kind = "too_few_matches" if len(matches) < MIN_POSE_MATCHES else "no_pose_found"
@@ -162,6 +179,7 @@ are cached in OUT/cache/ by image content (reruns resume)."""
         return {"protocol": "relative_pose", "manifest": str(self.manifest), "root": str(self.root),
                 "pairs_file": str(self.pairs_file or pairs_path(self.manifest)), "resize": self.resize,
                 "ransac_confidence": RANSAC_CONFIDENCE if self.estimator == "opencv" else None,
+                "cheirality_distance": self.cheirality_distance if self.estimator == "opencv" else None,
                 "auc_thresholds_deg": list(AUC_THRESHOLDS)}
 
     def table(self, results: dict[str, dict]) -> list[dict]:

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
+from typing import ClassVar
 
 from ..errors import ConfigError, InputError
 from .estimators import check_estimator
@@ -25,7 +26,7 @@ class Protocol:
     summary = ""          # its one-line help
     description = ""      # its --help text
     columns: tuple = ()   # (key, title) of the printed table
-    default_px: dict = {}  # estimator -> default RANSAC threshold, px
+    default_px: ClassVar[dict[str, float]] = {}  # estimator -> default RANSAC threshold, px
     resize: int | None = None  # long side the images are scaled down to (None: as stored)
 
     def __init__(self, *, estimator: str = "opencv", matcher: str = "mnn", ransac_px: float | None = None,

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from labelgen.errors import InputError
+from labelgen.eval.estimators import opencv_relative_pose
 from labelgen.eval.extractors import OpenCVExtractor
 from labelgen.eval.features import FeatureSource
-from labelgen.eval.estimators import opencv_relative_pose
 from labelgen.eval.pose import PoseProtocol, grid_K, load_pose_pairs
 from labelgen.io.manifest import read_manifest, write_manifest, write_pairs
 
