@@ -28,11 +28,11 @@ def _layout(features: dict) -> dict[str, np.ndarray]:
     n = len(keypoints)
     if scores.dtype.kind not in "iuf" or scores.shape != (n,) or not np.isfinite(scores).all():
         raise ValueError(f"scores must be ({n},) finite numbers, got shape {scores.shape} {scores.dtype}")
+    if descriptors.dtype != np.uint8 and descriptors.dtype.kind not in "iuf":
+        raise ValueError(f"descriptors must be float or uint8 (packed bits), got {descriptors.dtype}")
     if descriptors.ndim != 2 or len(descriptors) != n or descriptors.shape[1] < 1:
         raise ValueError(f"descriptors must be ({n}, D) to pair with the keypoints, got {descriptors.shape}")
     if descriptors.dtype != np.uint8:
-        if descriptors.dtype.kind not in "iuf":
-            raise ValueError(f"descriptors must be float or uint8 (packed bits), got {descriptors.dtype}")
         descriptors = descriptors.astype(np.float32)
         if not np.isfinite(descriptors).all():
             raise ValueError("descriptors hold NaN or infinite values")

@@ -90,3 +90,81 @@ def test_nothing_evaluable_exits_1(hpatches, tmp_path, capsys):
     results = json.loads((tmp_path / "o" / "results.json").read_text())
     kinds = {row["failure"]["kind"] for row in results["per_sequence"][0]["pairs"]}
     assert kinds == {"missing_homography"} and results["auc@5"] == 0.0
+
+
+def test_scene_b_into_scene_a_s_folder_is_evaluated_as_into_a_fresh_one(pose_manifest, pose_scene, tmp_path):
+    """Same sample names, another root: the cache is keyed by content, so B's images are described."""
+    from labelgen.eval.synthetic import make_pose_scene
+    from labelgen.io.megadepth import index_megadepth
+
+    scene_b = make_pose_scene(tmp_path / "b", seed=1)
+    manifest_b = tmp_path / "b.jsonl"
+    index_megadepth(scene_b.root, scene_info=scene_b.scene_info, trust_pickle=True,
+                    require_depth=False).write(manifest_b)
+
+    def evaluate(manifest, root, out):
+        assert main(["eval", "pose", "--manifest", str(manifest), "--root", str(root), "--extractor", "sift",
+                     "--out", str(out), "--no-progress"]) == 0
+        return json.loads((out / "results.json").read_text())
+
+    evaluate(pose_manifest, pose_scene.root, tmp_path / "E")
+    shared = evaluate(manifest_b, scene_b.root, tmp_path / "E")
+    fresh = evaluate(manifest_b, scene_b.root, tmp_path / "fresh")
+    assert shared["config"]["images_extracted"] == 4 and shared["per_pair"] == fresh["per_pair"]
+    assert shared["config"]["root"] == str(scene_b.root)
+
+
+def test_a_second_eval_into_a_locked_folder_fails_at_once(hpatches, tmp_path, capsys):
+    from labelgen.engine.output_folder import exclusive
+
+    with exclusive(tmp_path / "out", command="labelgen eval"):
+        assert main(["eval", "homography", "--root", str(hpatches), "--extractor", "sift",
+                     "--out", str(tmp_path / "out"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("labelgen eval: error: ") and "another labelgen eval is writing" in err
+    assert err.count("\n") == 1 and not (tmp_path / "out" / "results.json").exists()
+
+
+def test_estimator_and_matcher_choices(hpatches, tmp_path, capsys):
+    out = tmp_path / "o"
+    assert main(["eval", "homography", "--root", str(hpatches), "--extractor", "sift", "--estimator", "poselib",
+                 "--matcher", "ratio:0.9", "--out", str(out), "--no-progress"]) == 0
+    results = json.loads((out / "results.json").read_text())
+    assert results["config"]["estimator"] == "poselib" and results["config"]["matcher"] == "ratio:0.9"
+    assert results["config"]["ransac_px"] == 3.0 and results["auc@5"] > 80
+    assert main(["eval", "homography", "--root", str(hpatches), "--extractor", "sift", "--matcher", "ratio:2",
+                 "--out", str(out)]) == 2
+    assert "ratio must be a number in (0, 1]" in capsys.readouterr().err
+
+
+def test_broken_precomputed_features_are_per_image_failures_naming_the_file(hpatches, tmp_path):
+    import h5py
+    import numpy as np
+
+    root = tmp_path / "hp"
+    (root / "v_bird").mkdir(parents=True)
+    for path in (hpatches / "v_bird").iterdir():
+        (root / "v_bird" / path.name).write_bytes(path.read_bytes())
+    rng = np.random.default_rng(0)
+    features = tmp_path / "f.h5"
+    with h5py.File(features, "w") as h5:
+        for k in range(1, 7):
+            group = h5.create_group(f"v_bird/{k}.ppm")
+            group["keypoints"] = rng.uniform(0, 150, (50, 2)).astype(np.float32)
+            group["descriptors"] = rng.normal(size=(50, 8)).astype(np.float32)
+        h5["v_bird/2.ppm/image_size"] = [320, 240, 3]
+        h5["v_bird/3.ppm/image_size"] = [0, 0]
+        del h5["v_bird/4.ppm/keypoints"]
+        h5["v_bird/4.ppm/keypoints"] = np.full((50, 2), np.nan, np.float32)
+        del h5["v_bird/5.ppm/descriptors"]
+        h5["v_bird/5.ppm/descriptors"] = np.array([b"x"] * 50)
+        del h5["v_bird/6.ppm/descriptors"]
+        h5["v_bird/6.ppm/descriptors"] = rng.normal(size=(50, 16)).astype(np.float32)
+    assert main(["eval", "homography", "--root", str(root), "--extractor", f"features:{features}",
+                 "--out", str(tmp_path / "o"), "--no-progress"]) == 1
+    rows = json.loads((tmp_path / "o" / "results.json").read_text())["per_sequence"][0]["pairs"]
+    failures = [row["failure"] for row in rows]
+    assert all(failure["kind"] == "bad_features" and failure["path"] == str(features) for failure in failures)
+    messages = [failure["message"] for failure in failures]
+    assert "image_size must be [W, H]" in messages[0] and "two positive integers" in messages[1]
+    assert "NaN" in messages[2] and "float or uint8" in messages[3] and "cannot be matched" in messages[4]

@@ -37,3 +37,19 @@ def test_mismatched_descriptors_are_shape_errors():
         distance_matrix(np.zeros((2, 4)), np.zeros((2, 5)))
     with pytest.raises(ShapeError, match="binary against float"):
         distance_matrix(np.zeros((2, 4), np.uint8), np.zeros((2, 4), np.float32))
+
+
+def test_the_ratio_matcher_drops_ambiguous_mutual_pairs():
+    from labelgen.errors import ConfigError
+    from labelgen.eval.matching import Matcher
+
+    desc0 = np.array([[0.0, 0], [5, 5]], np.float32)
+    desc1 = np.array([[0.1, 0], [5, 5.1], [5, 5.3]], np.float32)
+    # row 1: nearest 0.1, second 0.3 -> ratio 0.33; row 0: nearest 0.1, second ~7.0
+    np.testing.assert_array_equal(Matcher("mnn")(desc0, desc1), [[0, 0], [1, 1]])
+    np.testing.assert_array_equal(Matcher("ratio:0.3")(desc0, desc1), [[0, 0]])
+    np.testing.assert_array_equal(Matcher("ratio:0.5")(desc0, desc1), [[0, 0], [1, 1]])
+    assert Matcher("ratio:0.8")(desc0, desc1[:1]).tolist() == [[0, 0]]  # one candidate: no second to compare
+    for bad in ("ratio:0", "ratio:1.5", "ratio:x", "knn"):
+        with pytest.raises(ConfigError):
+            Matcher(bad)

@@ -93,3 +93,27 @@ def test_missing_inputs_are_typed_errors(pose_manifest, pose_scene, tmp_path):
         load_pose_pairs(pose_manifest, pose_scene.root, tmp_path / "none.jsonl")
     with pytest.raises(InputError, match="file not found"):
         load_pose_pairs(tmp_path / "missing.jsonl", pose_scene.root)
+
+
+def test_opencv_and_poselib_agree_on_the_synthetic_scene(pose_manifest, pose_scene, tmp_path):
+    pairs = load_pose_pairs(pose_manifest, pose_scene.root)
+    opencv = _evaluate(tmp_path, pairs, _sift())
+    poselib = _evaluate(tmp_path, pairs, _sift(), estimator="poselib")
+    for a, b in zip(opencv["per_pair"], poselib["per_pair"]):
+        assert a["error_deg"] < 5 and b["error_deg"] < 5 and b["inliers"] > 100
+    assert abs(opencv["auc@10"] - poselib["auc@10"]) < 15 and abs(opencv["auc@20"] - poselib["auc@20"]) < 8
+
+
+def test_a_degenerate_pair_is_no_pose_not_an_error(pose_manifest, pose_scene, tmp_path):
+    """240 matches on the x = 0 edge in three columns (an untrained model's output) make findEssentialMat's
+    five-point polynomial degenerate; the pair is no_pose_found and the loop goes on."""
+    pair = load_pose_pairs(pose_manifest, pose_scene.root)[0]
+    rng = np.random.default_rng(0)
+    points0 = np.c_[np.zeros(240), rng.integers(0, 240, 240)]
+    points0[:20] = rng.uniform(0, 320, (20, 2))
+    points1 = np.c_[rng.choice([0.0, 1.0, 2.0], 240), points0[:, 1] + rng.integers(-2, 3, 240)]
+    features = [{"keypoints": p.astype(np.float32), "image_size": np.array([320, 240]),
+                 "native_size": np.array([320, 240])} for p in (points0, points1)]
+    matches = np.stack([np.arange(240)] * 2, axis=1)
+    row = PoseProtocol(tmp_path, tmp_path).evaluate_pair(pair, *features, matches)
+    assert row["failure"]["kind"] == "no_pose_found" and row["error_deg"] == np.inf and row["matches"] == 240
