@@ -26,6 +26,10 @@ COCO_CATEGORIES = {"person": (1, 1), "road": (149, 0), "tree-merged": (184, 0), 
                    "pavement-merged": (191, 0), "building-other-merged": (197, 0)}
 BASE_COLOURS = {"pavement-merged": (150, 140, 125), "road": (90, 90, 95), "building-other-merged": (190, 120, 90),
                 "tree-merged": (60, 130, 50), "person": (200, 60, 70)}
+# smooth noise on top of the hashed cells, (lattice spacing in cells, weight): structure from about 2 to 20 px at
+# the demo's distances, so that detectors find repeatable corners and blobs on every surface
+NOISE_OCTAVES = ((2.0, 1.0), (0.7, 1.0), (0.25, 0.8))
+CONTRAST = 2.5
 CELL_SIZES = {"pavement-merged": 0.5, "road": 0.4, "building-other-merged": 0.3, "tree-merged": 0.15,
               "person": 0.1}
 
@@ -101,19 +105,46 @@ def _cameras(rng, n_images: int, size: tuple[int, int]):
     return K, poses
 
 
+def _mix(h: np.ndarray) -> np.ndarray:
+    """splitmix64's finaliser: every input bit flips about half the output bits (uint64 arrays)."""
+    h = (h ^ (h >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    h = (h ^ (h >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return h ^ (h >> np.uint64(31))
+
+
 def _hash_unit(*ints: np.ndarray) -> np.ndarray:
-    """Deterministic pseudo-random values in [0, 1) from integer arrays (vectorised integer hash)."""
+    """Deterministic pseudo-random values in [0, 1) from integer arrays (vectorised integer hash). Neighbouring
+    inputs give unrelated values (a weaker mix left a checkerboard, which no matcher can tell apart)."""
     h = np.zeros(np.broadcast(*ints).shape, np.uint64)
     with np.errstate(over="ignore"):  # wrap-around multiplication is the point of the hash
         for k, value in enumerate(ints):
-            key = np.asarray(value).astype(np.int64).astype(np.uint64) + np.uint64(0x9E3779B9 + k)
-            h ^= key * np.uint64(0x85EBCA77C2B2AE63)
-            h ^= h >> np.uint64(29)
+            key = np.asarray(value).astype(np.int64).astype(np.uint64)
+            h = _mix(h ^ (key + np.uint64(0x9E3779B97F4A7C15) * np.uint64(k + 1)))
     return (h >> np.uint64(40)).astype(np.float64) / float(1 << 24)
 
 
-def render(boxes: list[Box], K: np.ndarray, pose: np.ndarray, size: tuple[int, int], seed: int) -> dict:
-    """Ray-box render on the pixel grid (pixel centres at integer u, v).
+def _value_noise(coords: np.ndarray, in_face: np.ndarray, box_index: np.ndarray, face_axis: np.ndarray,
+                 key: int) -> np.ndarray:
+    """Smooth noise in [0, 1) (H, W) on each face: lattice values hashed with `key` at the integer points of `coords`
+    (H, W, 3), blended with smoothstep weights over the face's two axes (`in_face` (H, W, 3) 0/1)."""
+    base = np.floor(coords)
+    frac = (coords - base) * in_face
+    weight = frac * frac * (3.0 - 2.0 * frac)
+    base = base.astype(np.int64) * in_face.astype(np.int64)
+    total = np.zeros(coords.shape[:2])
+    for corner in np.ndindex(2, 2, 2):
+        offset = np.array(corner)
+        lattice = base + offset * in_face.astype(np.int64)
+        value = _hash_unit(lattice[..., 0], lattice[..., 1], lattice[..., 2], box_index, face_axis,
+                           np.int64(key) + 1)
+        total += value * np.prod(np.where(offset == 1, weight, 1.0 - weight), axis=-1)
+    return total
+
+
+def render(boxes: list[Box], K: np.ndarray, pose: np.ndarray, size: tuple[int, int], seed: int,
+           texture_seed: int = 0) -> dict:
+    """Ray-box render on the pixel grid (pixel centres at integer u, v). The surfaces' texture follows
+    `texture_seed` (one per scene: every view sees the same texture), the image noise `seed` (one per view).
 
     Returns depth float32 (H, W) (z-depth, 0 = sky), normals float32 (H, W, 3) camera frame towards the
     camera, box index int (H, W) (-1 = sky) and image uint8 (H, W, 3) RGB.
@@ -153,12 +184,18 @@ def render(boxes: list[Box], K: np.ndarray, pose: np.ndarray, size: tuple[int, i
 
     points = centre + rays * depth[..., None]
     in_face = 1 - axis_onehot  # the two axes spanning the hit face
-    cells = np.floor(points / np.array([CELL_SIZES.get(b.category, 0.3) for b in boxes] + [1.0])[box_index][
-        ..., None]).astype(np.int64) * in_face.astype(np.int64)
-    shade = _hash_unit(cells[..., 0], cells[..., 1], cells[..., 2], box_index, face_axis, np.int64(seed))
+    cell = np.array([CELL_SIZES.get(b.category, 0.3) for b in boxes] + [1.0])[box_index][..., None]
+    cells = np.floor(points / cell).astype(np.int64) * in_face.astype(np.int64)
+    blocks = _hash_unit(cells[..., 0], cells[..., 1], cells[..., 2], box_index, face_axis,
+                        np.int64(texture_seed))
+    grain = sum(weight * _value_noise(points / (cell * scale), in_face, box_index, face_axis,
+                                      1000 * texture_seed + octave)
+                for octave, (scale, weight) in enumerate(NOISE_OCTAVES))
+    mixed = 0.4 * blocks + 0.6 * grain / sum(weight for _, weight in NOISE_OCTAVES)
+    shade = np.clip(0.5 + CONTRAST * (mixed - 0.5), 0.0, 1.0)  # averaging octaves narrows the spread
     base = np.array([BASE_COLOURS[b.category] for b in boxes] + [(0, 0, 0)], np.float64)[box_index]
     light = 0.6 + 0.4 * np.abs(normals_world @ np.array([0.3, 0.8, -0.5]))
-    colour = base * (0.35 + 0.65 * shade)[..., None] * light[..., None]
+    colour = base * (0.2 + 1.0 * shade)[..., None] * light[..., None]
     sky = np.array([120.0, 170.0, 230.0]) + 30.0 * (v / H)[..., None]
     image = np.where(hit[..., None], colour, sky)
     image += np.random.default_rng(seed).normal(0.0, 2.0, image.shape)
@@ -245,6 +282,7 @@ def make_demo_dataset(root, *, n_scenes: int = 2, n_images: int = 4, size: tuple
         rng = np.random.default_rng([seed, scene_number])
         boxes = _scene_boxes(rng)
         K, poses = _cameras(rng, n_images, size)
+        texture_seed = int(rng.integers(1 << 20))
         dense = Path(MEGADEPTH_DIR) / scene / "dense0"
         seg_dir = Path("segmentation") / scene
         for sub in (dense / "imgs", dense / "depths", seg_dir):
@@ -252,7 +290,7 @@ def make_demo_dataset(root, *, n_scenes: int = 2, n_images: int = 4, size: tuple
         views, annotations, scene_images = [], [], []
         for k, pose in enumerate(poses):
             stem = f"view{k:03d}"
-            view = render(boxes, K, pose, size, seed=int(rng.integers(1 << 31)))
+            view = render(boxes, K, pose, size, seed=int(rng.integers(1 << 31)), texture_seed=texture_seed)
             views.append(view)
             item = DemoImage(name=f"{scene}/{stem}", scene=scene, stem=stem,
                              image=str(dense / "imgs" / f"{stem}.jpg"), depth=str(dense / "depths" / f"{stem}.h5"),
