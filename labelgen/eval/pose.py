@@ -104,9 +104,9 @@ class PoseProtocol(Protocol):
 Relative pose AUC@5/10/20 (percent) over the pairs of a manifest made by `labelgen index megadepth` (K and
 world-to-camera pose per image), as LoFTR and LightGlue evaluate MegaDepth-1500: matches (--matcher), then
 --estimator opencv: cv2.findEssentialMat RANSAC (threshold --ransac-px over the mean focal length, confidence
-0.99999) and recoverPose counting points up to --cheirality-distance baselines away, or --estimator poselib: PoseLib LO-RANSAC with
-refinement (Sampson threshold --ransac-px); error = max(rotation, translation direction angle); a pair without
-an estimate counts as an infinite error. Writes OUT/results.json, OUT/pairs.csv, OUT/pose_error.png; features
+0.99999) and recoverPose counting points up to --cheirality-distance baselines away, or --estimator poselib:
+PoseLib LO-RANSAC with refinement (Sampson threshold --ransac-px); error = max(rotation, translation direction
+angle); a pair without an estimate counts as an infinite error. Writes OUT/results.json, OUT/pairs.csv, OUT/pose_error.png; features
 are cached in OUT/cache/ by image content (reruns resume)."""
     columns = (("extractor", "extractor"), ("auc@5", "AUC@5"), ("auc@10", "AUC@10"), ("auc@20", "AUC@20"),
                ("pairs", "pairs"), ("failed", "failed"), ("mean_matches", "matches"),

@@ -90,3 +90,13 @@ def test_keypoints_from_a_smaller_grid_return_to_native_pixels():
     np.testing.assert_allclose(native_keypoints(features), native[:, :2] / native[:, 2:], atol=1e-4)
     same = {**features, "image_size": features["native_size"]}
     np.testing.assert_array_equal(native_keypoints(same), features["keypoints"])
+
+
+def test_opencv_and_poselib_agree_on_the_synthetic_sequences(hpatches, tmp_path):
+    opencv = _evaluate(tmp_path, hpatches)
+    poselib = _evaluate(tmp_path, hpatches, estimator="poselib")
+    assert poselib["mma"] == opencv["mma"]  # the same matches
+    errors = [[row["corner_error_px"] for s in result["per_sequence"] for row in s["pairs"]]
+              for result in (opencv, poselib)]
+    np.testing.assert_allclose(errors[0], errors[1], atol=1.5)
+    assert abs(opencv["auc@5"] - poselib["auc@5"]) < 5
