@@ -92,12 +92,13 @@ MESSAGES_REACH = {
     "labelgen/io/": ("run", "index"),
     "labelgen/io/scene_info.py": ("run", "index megadepth"),
     "labelgen/io/index_cli.py": ("index",),
+    "labelgen/teachers/": ("run",),
     "labelgen/train/cli.py:run_train": ("train",),
     "labelgen/train/cli.py:run_export": ("export-features",),
 }
 FLAG = r"(?<![\w-])--[a-z][a-z0-9-]*"
 # a program named in a message: its flags are checked against it (other programs' flags are not labelgen's)
-PROGRAM = r"\b(?:labelgen [a-z-]+(?: [a-z]+)?|moge infer|dask worker|dask scheduler|colmap [a-z_]+)"
+PROGRAM = r"\b(?:labelgen [a-z-]+(?: [a-z]+)?|moge infer|dask worker|dask scheduler|colmap [a-z_]+|pip install)"
 
 
 def _message_strings(path):

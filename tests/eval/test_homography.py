@@ -6,7 +6,7 @@ from labelgen.eval.extractors import OpenCVExtractor
 from labelgen.eval.features import FeatureSource
 from labelgen.eval.homography import (
     EXCLUDED_SEQUENCES,
-    evaluate_homography,
+    HomographyProtocol,
     list_sequences,
     load_homography_pairs,
     native_keypoints,
@@ -15,12 +15,13 @@ from labelgen.eval.homography import (
 from labelgen.ops.resize import scale_K
 
 
-def _evaluate(tmp_path, root, kind="sift"):
-    pairs = load_homography_pairs(root)
-    items = [item for pair in pairs for item in (pair.item1, pair.item_k)]
+def _evaluate(tmp_path, root, kind="sift", **settings):
+    protocol = HomographyProtocol(root, progress=False, **settings)
+    pairs = protocol.load_pairs()
+    items = [item for pair in pairs for item in pair.items]
     extractor = OpenCVExtractor(kind, max_keypoints=1024, long_side=None)
     source = FeatureSource(extractor, items, tmp_path / "cache", progress=False)
-    return evaluate_homography(pairs, source, progress=False)
+    return protocol.evaluate(pairs, source)
 
 
 def test_excluded_sequences_are_skipped_by_name(hpatches):
@@ -89,3 +90,13 @@ def test_keypoints_from_a_smaller_grid_return_to_native_pixels():
     np.testing.assert_allclose(native_keypoints(features), native[:, :2] / native[:, 2:], atol=1e-4)
     same = {**features, "image_size": features["native_size"]}
     np.testing.assert_array_equal(native_keypoints(same), features["keypoints"])
+
+
+def test_opencv_and_poselib_agree_on_the_synthetic_sequences(hpatches, tmp_path):
+    opencv = _evaluate(tmp_path, hpatches)
+    poselib = _evaluate(tmp_path, hpatches, estimator="poselib")
+    assert poselib["mma"] == opencv["mma"]  # the same matches
+    errors = [[row["corner_error_px"] for s in result["per_sequence"] for row in s["pairs"]]
+              for result in (opencv, poselib)]
+    np.testing.assert_allclose(errors[0], errors[1], atol=1.5)
+    assert abs(opencv["auc@5"] - poselib["auc@5"]) < 5

@@ -1,12 +1,14 @@
+import hashlib
 import json
 
 import numpy as np
 import pytest
 
 from labelgen.errors import InputError
+from labelgen.eval.estimators import opencv_relative_pose
 from labelgen.eval.extractors import OpenCVExtractor
 from labelgen.eval.features import FeatureSource
-from labelgen.eval.pose import estimate_relative_pose, evaluate_pose, grid_K, load_pose_pairs
+from labelgen.eval.pose import PoseProtocol, grid_K, load_pose_pairs
 from labelgen.io.manifest import read_manifest, write_manifest, write_pairs
 
 
@@ -14,10 +16,10 @@ def _sift(long_side=None):
     return OpenCVExtractor("sift", max_keypoints=1024, long_side=long_side)
 
 
-def _evaluate(tmp_path, pairs, extractor):
-    items = [item for pair in pairs if pair.failure is None for item in (pair.item0, pair.item1)]
+def _evaluate(tmp_path, pairs, extractor, **settings):
+    items = [item for pair in pairs if pair.failure is None for item in pair.items]
     source = FeatureSource(extractor, items, tmp_path / "cache", progress=False)
-    return evaluate_pose(pairs, source, progress=False)
+    return PoseProtocol(tmp_path, tmp_path, progress=False, **settings).evaluate(pairs, source)
 
 
 def test_sift_recovers_the_known_relative_poses(pose_manifest, pose_scene, tmp_path):
@@ -49,7 +51,8 @@ def test_resized_images_carry_K_along(pose_manifest, pose_scene, tmp_path):
     result = _evaluate(tmp_path, load_pose_pairs(pose_manifest, pose_scene.root), _sift(long_side=200))
     errors = np.array([row["error_deg"] for row in result["per_pair"]])
     assert np.median(errors) < 3.0
-    cached = next((tmp_path / "cache").glob("sift-*/0015/view000.npz"))
+    digest = hashlib.sha256((pose_scene.root / pose_scene.images[0]).read_bytes()).hexdigest()
+    cached = next((tmp_path / "cache").glob(f"sift-*/{digest[:2]}/{digest}.npz"))
     with np.load(cached) as features:
         np.testing.assert_array_equal(features["image_size"], [200, 150])
         np.testing.assert_array_equal(features["native_size"], [320, 240])
@@ -80,7 +83,7 @@ def test_bad_pairs_and_images_are_recorded_as_failures(pose_manifest, pose_scene
 
 def test_too_few_matches_is_no_estimate():
     K = np.array([[100.0, 0, 50], [0, 100, 40], [0, 0, 1]])
-    assert estimate_relative_pose(np.zeros((4, 2)), np.zeros((4, 2)), K, K, 0.5) is None
+    assert opencv_relative_pose(np.zeros((4, 2)), np.zeros((4, 2)), K, K, 0.5) is None
 
 
 def test_missing_inputs_are_typed_errors(pose_manifest, pose_scene, tmp_path):
@@ -90,3 +93,27 @@ def test_missing_inputs_are_typed_errors(pose_manifest, pose_scene, tmp_path):
         load_pose_pairs(pose_manifest, pose_scene.root, tmp_path / "none.jsonl")
     with pytest.raises(InputError, match="manifest not found"):
         load_pose_pairs(tmp_path / "missing.jsonl", pose_scene.root)
+
+
+def test_opencv_and_poselib_agree_on_the_synthetic_scene(pose_manifest, pose_scene, tmp_path):
+    pairs = load_pose_pairs(pose_manifest, pose_scene.root)
+    opencv = _evaluate(tmp_path, pairs, _sift())
+    poselib = _evaluate(tmp_path, pairs, _sift(), estimator="poselib")
+    for a, b in zip(opencv["per_pair"], poselib["per_pair"]):
+        assert a["error_deg"] < 5 and b["error_deg"] < 5 and b["inliers"] > 100
+    assert abs(opencv["auc@10"] - poselib["auc@10"]) < 15 and abs(opencv["auc@20"] - poselib["auc@20"]) < 8
+
+
+def test_a_degenerate_pair_is_no_pose_not_an_error(pose_manifest, pose_scene, tmp_path):
+    """240 matches on the x = 0 edge in three columns (an untrained model's output) make findEssentialMat's
+    five-point polynomial degenerate; the pair is no_pose_found and the loop goes on."""
+    pair = load_pose_pairs(pose_manifest, pose_scene.root)[0]
+    rng = np.random.default_rng(0)
+    points0 = np.c_[np.zeros(240), rng.integers(0, 240, 240)]
+    points0[:20] = rng.uniform(0, 320, (20, 2))
+    points1 = np.c_[rng.choice([0.0, 1.0, 2.0], 240), points0[:, 1] + rng.integers(-2, 3, 240)]
+    features = [{"keypoints": p.astype(np.float32), "image_size": np.array([320, 240]),
+                 "native_size": np.array([320, 240])} for p in (points0, points1)]
+    matches = np.stack([np.arange(240)] * 2, axis=1)
+    row = PoseProtocol(tmp_path, tmp_path).evaluate_pair(pair, *features, matches)
+    assert row["failure"]["kind"] == "no_pose_found" and row["error_deg"] == np.inf and row["matches"] == 240
