@@ -35,6 +35,7 @@ from .stages.finalize import REPORT_FILE, build_report, finalize, misplaced_shar
 from .stages.index import index_inputs
 from .stages.labels import LabelStageConfig
 from .stages.pack import PackConfig, ShardTask, merge_parts, pack_part, pack_shard, part_records
+from .startup import loading_for_good
 
 log = logging.getLogger("labelgen.engine")
 
@@ -166,7 +167,7 @@ def _schedule(client, tasks: list[ShardTask], config: RunConfig, gpu: bool, prog
         start = time.perf_counter()
         futures = _submit(client, tasks, config, gpu)
         for future in as_completed(futures):
-            task, kind, covered = futures[future]
+            task, kind, covered = futures.pop(future)  # released: a worker holding no result can retire
             try:
                 result = future.result()
             except Exception as err:  # noqa: BLE001 - a shard that failed all its retries is reported
@@ -338,7 +339,9 @@ def _run(config: RunConfig, out_dir: Path, meta: dict, fingerprint: str, run_id:
         index_s = time.perf_counter() - start
         log.info("indexed %d samples, %d pairs, %d problems", len(indexed.result.records),
                  len(indexed.result.pairs), len(indexed.result.problems))
-        tasks = _tasks(config, indexed, out_dir, meta, device, fingerprint, run_id, teachers)
+        # the records live to the end of the run: collections walking them again and again made the plan superlinear
+        with loading_for_good():
+            tasks = _tasks(config, indexed, out_dir, meta, device, fingerprint, run_id, teachers)
         plan_s = time.perf_counter() - start - index_s
         done.total = len(tasks)
         plan = RunStart(samples=sum(len(t.records) for t in tasks), shards=len(tasks),

@@ -39,17 +39,22 @@ def restore_dask_logs(saved: list) -> None:
 @contextlib.contextmanager
 def logging_into(out_dir: Path, verbose: bool = False):
     """labelgen's log (INFO and up) and dask's (with verbose: also on the console) into OUT/run.log."""
+    import distributed  # noqa: F401 - its import sets its loggers' handlers: it must come before ours
+
     handler = _file_handler(Path(out_dir) / LOG_FILE)
     labelgen = logging.getLogger("labelgen")
     labelgen.addHandler(handler)
     labelgen.setLevel(logging.INFO)
-    saved = route_dask_logs(handler, keep_console=verbose)
+    # a handler of its own (the same file, appended to): dask sets the level of its loggers' handlers
+    dask_handler = _file_handler(Path(out_dir) / LOG_FILE)
+    saved = route_dask_logs(dask_handler, keep_console=verbose)
     try:
         yield
     finally:
         restore_dask_logs(saved)
         labelgen.removeHandler(handler)
         handler.close()
+        dask_handler.close()
 
 
 def worker_logs_into(path: str) -> None:

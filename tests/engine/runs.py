@@ -1,17 +1,41 @@
-"""Helpers for tests that run `labelgen run` as a user would: its own process, on 12 small demo views."""
+"""Helpers for tests that run `labelgen run` as a user would: its own process, on 12 small demo views (the
+`tree` fixture of tests/engine/conftest.py)."""
 import json
 import subprocess
 import sys
+from dataclasses import dataclass
 
-FAST = ["keypoints.num_homographies=2", "output.shard_size=4"]
 RECIPE = "input: {kind: manifest, normals: given}\nengine: {scheduler: processes, workers: 2}\n"
-SLOW = ["keypoints.num_homographies=24", "output.shard_size=1"]   # 12 shards of ~1 s each: time to interfere
+MANY = 120   # rows of the tree's many.jsonl: its 12 views, 10 times over under other names
 
 
-def command(tree, out, settings, *extra) -> list[str]:
+@dataclass(frozen=True)
+class Run:
+    """--set values and the manifest (of the tree) of a test run."""
+
+    settings: tuple[str, ...]
+    manifest: str = "manifest.jsonl"
+
+    def plus(self, *settings: str) -> "Run":
+        return Run((*self.settings, *settings), self.manifest)
+
+
+FAST = Run(("keypoints.num_homographies=2", "output.shard_size=4"))
+# 120 one-sample shards: a run long enough to interfere with in the middle, on any machine
+SLOW = Run(("keypoints.num_homographies=24", "output.shard_size=1"), "many.jsonl")
+
+
+def write_many(tree) -> None:
+    lines = (tree / "manifest.jsonl").read_text().splitlines()
+    with open(tree / "many.jsonl", "w") as handle:
+        handle.writelines(json.dumps({**json.loads(lines[k % len(lines)]), "name": f"copy{k // len(lines)}/"
+                                     f"{json.loads(lines[k % len(lines)])['name']}"}) + "\n" for k in range(MANY))
+
+
+def command(tree, out, run: Run, *extra) -> list[str]:
     args = [sys.executable, "-m", "labelgen.cli", "run", str(tree / "recipe.yaml"), "--manifest",
-            str(tree / "manifest.jsonl"), "--root", str(tree), "--out", str(out), "--no-progress"]
-    for setting in settings:
+            str(tree / run.manifest), "--root", str(tree), "--out", str(out), "--no-progress"]
+    for setting in run.settings:
         args += ["--set", setting]
     return args + list(extra)
 

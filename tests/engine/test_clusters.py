@@ -77,8 +77,9 @@ def test_a_worker_job_cancelled_mid_run_costs_nothing(slurm_clean, tree, local, 
 def test_worker_jobs_past_their_lifetime_retire_and_the_run_completes_on_new_ones(slurm_clean, tree, local,
                                                                                    tmp_path):
     out = tmp_path / "out"
-    proc = start(command(tree, out, SLOW, *slurm_args(tmp_path, "engine.cluster.lifetime=5s",
-                                                       "engine.cluster.lifetime_stagger=null")), tmp_path)
+    proc = start(command(tree, out, SLOW, *slurm_args(tmp_path, "engine.cluster.lifetime=3s",
+                                                         "engine.cluster.lifetime_stagger=null",
+                                                         "engine.cluster.maximum_jobs=1")), tmp_path)
     seen: set = set()
 
     def watch():
@@ -87,8 +88,12 @@ def test_worker_jobs_past_their_lifetime_retire_and_the_run_completes_on_new_one
     wait_until(watch, 240, "the run to end", poll=0.5)
     code, _, err = finish(proc)
     assert code == 0, err
-    assert len(seen) > 2, f"jobs seen: {sorted(seen)}"   # the first two retired; later ones finished the run
-    assert_clean_complete(out, local["slow"])
+    # one job at a time: each retires at its lifetime and the next one goes on with the run
+    assert len(seen) >= 2, f"jobs seen: {sorted(seen)}"
+    logs = "".join(path.read_text() for path in (tmp_path / "slurm-logs").iterdir())
+    assert "Reason: worker-lifetime-reached" in logs
+    assert verify_dataset(out) == [] and temps(out) == []
+    assert len(digests(out)) == 120
     wait_until(lambda: not slurm_clean.jobs(), 30, "squeue to empty")
 
 
@@ -131,7 +136,7 @@ def test_an_external_cluster_run_stopped_then_rerun_at_once(tree, local, tmp_pat
     """The stopped run's tasks still running on the workers write nothing into OUT: after SIGTERM the run
     released the folder; after kill -9 of the client the rerun owns it (its temps carry its own run id)."""
     out = tmp_path / "out"
-    settings = [*SLOW, "output.shard_size=6"]   # 2 shards on 2 worker threads: labelled in parts
+    settings = SLOW.plus("output.shard_size=60")   # 2 shards on 2 worker threads: labelled in parts
     with dask_cluster(tmp_path / "dask-logs", n_workers=2) as cluster:
         proc = start(command(tree, out, settings, "--scheduler", cluster.address), tmp_path)
         wait_until(lambda: list((out / "shards").glob("*.part*.tmp-*")) if (out / "shards").is_dir() else [],

@@ -43,7 +43,7 @@ def test_a_signal_to_the_process_group_ends_in_one_line_and_the_rerun_resumes(tr
     returned, _, err = finish(proc)
     assert returned == code
     line = one_line(err)
-    assert line.startswith("labelgen run: interrupted: ") and "/12 shards complete; rerun the same command" in line
+    assert line.startswith("labelgen run: interrupted: ") and "/120 shards complete; rerun the same command" in line
     assert int(line.split("interrupted: ")[1].split("/")[0]) >= 2
     assert temps(out) == [] and not (out / OWNER_FILE).exists()
     assert run_processes   # all gone soon after (multiprocessing's resource tracker waits for its pipe to close)
@@ -61,16 +61,18 @@ def _shard_workers(proc: subprocess.Popen) -> list:
     return [child for server in servers for child in server.children()]
 
 
-def test_workers_killed_while_a_shard_temp_exists_cost_a_retry_and_leave_no_temp(tree, baseline, tmp_path):
+def test_workers_killed_while_a_shard_temp_exists_cost_a_retry_and_leave_no_temp(tree, tmp_path):
+    """In parts mode (2 shards on 2 workers) the parts' temp files stay until their shard's merge."""
     out = tmp_path / "out"
-    proc = start(command(tree, out, SLOW, "--set", "engine.workers=2"), tmp_path)
-    wait_until(lambda: [p for p in (out / "shards").glob("*.tmp-*")] if (out / "shards").is_dir() else [], 120,
-               "a shard temp file")
+    settings = SLOW.plus("output.shard_size=60")
+    proc = start(command(tree, out, settings, "--set", "engine.workers=2"), tmp_path)
+    wait_until(lambda: list((out / "shards").glob("*.tmp-*")) if (out / "shards").is_dir() else [], 120,
+               "a temp file in shards/")
     for worker in _shard_workers(proc):
         worker.kill()
     code, _, err = finish(proc)
     assert code == 0, err
-    assert verify_dataset(out) == [] and digests(out) == baseline
+    assert verify_dataset(out) == [] and len(digests(out)) == 2
     assert temps(out) == []
 
 
@@ -107,7 +109,7 @@ def tiny_disk(tmp_path):
 
 def test_a_full_output_disk_stops_the_run_at_once_in_one_line_and_a_rerun_resumes(tree, tmp_path, tiny_disk):
     out = tiny_disk / "out"
-    args = command(tree, out, [*FAST, "output.shard_size=1"])
+    args = command(tree, out, FAST.plus("output.shard_size=1"))
     code, _, err = finish(start(args, tmp_path))
     assert code == 2
     line = one_line(err)   # no dask "Compute Failed" block, no retries' tracebacks
@@ -116,7 +118,7 @@ def test_a_full_output_disk_stops_the_run_at_once_in_one_line_and_a_rerun_resume
     kept = markers(out)
     moved = tmp_path / "moved"   # "free space": move the folder to a disk with room, rerun there
     shutil.copytree(out, moved)
-    code, _, err = finish(start(command(tree, moved, [*FAST, "output.shard_size=1"]), tmp_path))
+    code, _, err = finish(start(command(tree, moved, FAST.plus("output.shard_size=1")), tmp_path))
     assert code == 0, err
     assert verify_dataset(moved) == [] and markers(moved) == 12 and kept < 12
 
@@ -137,7 +139,7 @@ def test_a_worker_that_cannot_see_the_output_folder_stops_the_run_naming_the_cau
                                  stderr=subprocess.STDOUT, start_new_session=True)
         try:
             wait_until(lambda: cluster.connected_workers() >= 2, 60, "the blind worker")
-            code, _, err = finish(start(command(tree, out, [*FAST, f"output.shard_size={shard_size}"],
+            code, _, err = finish(start(command(tree, out, FAST.plus(f"output.shard_size={shard_size}"),
                                                 "--scheduler", cluster.address), tmp_path))
         finally:
             os.killpg(blind.pid, signal.SIGKILL)
