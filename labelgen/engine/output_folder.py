@@ -49,9 +49,10 @@ def writing_into(out_dir, doing: str):
 
 
 @contextlib.contextmanager
-def exclusive(out_dir: Path):
+def exclusive(out_dir: Path, who: str = "labelgen run", option: str = "--out"):
     """Hold OUT/.lock: a second run into the same folder fails at once instead of deleting our temp files.
-    The kernel drops the lock when the process dies, kill -9 included."""
+    The kernel drops the lock when the process dies, kill -9 included. who, option: the command and its
+    folder option, for the message."""
     with contextlib.ExitStack() as stack:
         with writing_into(out_dir, "creating it and its lock file"):
             out_dir.mkdir(parents=True, exist_ok=True)
@@ -59,8 +60,8 @@ def exclusive(out_dir: Path):
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            raise ConfigError("another labelgen run is writing into this folder", path=out_dir,
-                              hint="wait for it to finish, or choose another --out") from None
+            raise ConfigError(f"another {who} is writing into this folder", path=out_dir,
+                              hint=f"wait for it to finish, or choose another {option}") from None
         yield
 
 

@@ -5,8 +5,6 @@ import json
 import sys
 from pathlib import Path
 
-import yaml
-
 from ..errors import ConfigError
 
 
@@ -21,7 +19,7 @@ def _device(name: str):
 def register(subparsers) -> None:
     train = subparsers.add_parser("train", help="train GESS on labelgen shards",
                                   description="Train GESS (MLSNet, UTCF, SDAK, five losses) from labelgen output.")
-    train.add_argument("--data", required=True, type=Path, help="labelgen output directory (shards + pairs)")
+    train.add_argument("--data", type=Path, help="labelgen output directory (shards + pairs); required to train")
     train.add_argument("--config", type=Path, help="training YAML (default: built-in = pipelines/train_gess.yaml)")
     train.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                        help="override a config value, e.g. --set data.crop=256 (repeatable)")
@@ -29,10 +27,16 @@ def register(subparsers) -> None:
     length = train.add_mutually_exclusive_group()
     length.add_argument("--steps", type=int, help="total optimiser steps")
     length.add_argument("--epochs", type=int, help="total epochs over the pairs")
-    train.add_argument("--run-dir", required=True, type=Path, help="checkpoints, loss log and plot go here")
+    train.add_argument("--run-dir", type=Path, help="checkpoints, logs, plot and TensorBoard files go here; "
+                                                    "required to train")
     train.add_argument("--resume", action="store_true", help="continue from RUN_DIR/checkpoints/last.pt")
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
     train.set_defaults(func=run_train)
+    actions = train.add_subparsers(dest="train_action", metavar="plot RUN_DIR")
+    plot = actions.add_parser("plot", help="redraw RUN_DIR/losses.png from its loss log (also while it trains)",
+                              description="Plot a run's loss terms (and validation total) to RUN_DIR/losses.png.")
+    plot.add_argument("plot_run", type=Path, metavar="RUN_DIR")
+    plot.set_defaults(func=run_plot)
 
     export = subparsers.add_parser("export-features", help="keypoints + descriptors of images to HDF5",
                                    description="Run a trained GESS checkpoint on images; write features to HDF5.")
@@ -62,31 +66,73 @@ def _config(args):
     return load_config(base, overrides)
 
 
-def run_train(args) -> int:
+def _describe_start(config, total_steps, device) -> str:
+    b, crop = config.train.batch_size, config.data.crop
+    length = f"{total_steps} steps" if total_steps else f"{config.train.epochs} epoch(s)"
+    small = " (CPU-sized: --set data.crop=256 --set train.batch_size=2)" if device.type == "cpu" else ""
+    return f"labelgen train: {length} of {b} pairs ({2 * b} crops of {crop} x {crop} px) on {device}{small}"
+
+
+def _validator(config, device):
     from .data import PairDataset
-    from .loop import checkpoint_path, epoch_batches, seed_everything, train
+    from .data.loader import make_loader
+    from .validation import Validator
+
+    val = config.train.val
+    if val.data is None and val.manifest is None:
+        return None
+    loader = None
+    if val.data is not None:
+        held_out = PairDataset.from_config(Path(val.data), config.data, seed=config.train.seed)
+        loader = make_loader(held_out, min(config.train.batch_size, len(held_out)), 0, config.train.seed,
+                             shuffle=False)
+    return Validator(config, device, loader)
+
+
+def run_train(args) -> int:
+    from ..errors import InputError
+    from .data import PairDataset
+    from .files import locked_run_dir
+    from .loop import checkpoint_path, epoch_batches, run_files, seed_everything, train
     from .model import GESS
 
+    if args.data is None or args.run_dir is None:
+        raise ConfigError("--data and --run-dir are required to train", hint="see labelgen train --help")
     config = _config(args)
     seed_everything(config.train.seed)  # before the model is built: its initial weights come from the seed
-    if not args.resume and checkpoint_path(args.run_dir).exists():
-        raise ConfigError("the run directory already holds a checkpoint", path=args.run_dir,
-                          hint="pass --resume to continue it, or choose a new --run-dir")
     device = _device(args.device)
-    dataset = PairDataset.from_config(args.data, config.data, seed=config.train.seed)
-    if dataset.has_semantic_labels is False:
-        print(f"labelgen train: warning: no sample of {dataset.describe()} has semantic labels (no segmentation "
-              "input): L_seg has nothing to learn from; normals, stability and the rest are still supervised",
-              file=sys.stderr)
-    source, per_epoch = epoch_batches(dataset, config.train.batch_size, num_workers=config.train.num_workers,
-                                      seed=config.train.seed)
-    args.run_dir.mkdir(parents=True, exist_ok=True)
-    (args.run_dir / "config.yaml").write_text(yaml.safe_dump(config.to_dict(), sort_keys=False))
-    log = train(GESS(config.model), source, config, args.run_dir, device=device, steps_per_epoch=per_epoch,
-                resume=args.resume, progress=not args.no_progress)
-    last = log.rows[-1] if log.rows else {}
-    print(json.dumps({"run_dir": str(args.run_dir), "steps": last.get("step", 0), "device": str(device),
-                      "final": {k: v for k, v in last.items() if k not in ("step", "epoch")}}))
+    with locked_run_dir(args.run_dir):
+        if not args.resume and checkpoint_path(args.run_dir).exists():
+            raise ConfigError("the run directory already holds a checkpoint", path=args.run_dir,
+                              hint="pass --resume to continue it, or choose a new --run-dir")
+        dataset = PairDataset.from_config(args.data, config.data, seed=config.train.seed)
+        if len(dataset) < config.train.batch_size:
+            raise InputError(f"{len(dataset)} pair(s) < batch size {config.train.batch_size}: no full batch",
+                             path=args.data, kind="empty_dataset",
+                             hint=f"--set train.batch_size={max(len(dataset), 1)} or fewer, or add pairs")
+        if dataset.has_semantic_labels is False:
+            print(f"labelgen train: warning: no sample of {dataset.describe()} has semantic labels (no "
+                  "segmentation input): L_seg has nothing to learn from; normals, stability and the rest are "
+                  "still supervised", file=sys.stderr)
+        source, per_epoch = epoch_batches(dataset, config.train.batch_size, num_workers=config.train.num_workers,
+                                          seed=config.train.seed, pin_memory=device.type == "cuda")
+        print(_describe_start(config, config.train.steps, device), file=sys.stderr)
+        log = train(GESS(config.model), source, config, args.run_dir, device=device, steps_per_epoch=per_epoch,
+                    resume=args.resume, progress=not args.no_progress, validator=_validator(config, device))
+    last = log.last or {}
+    losses = ", ".join(f"{k} {v:.4g}" for k, v in last.items() if k not in ("step", "epoch", "lr", "grad_norm"))
+    print(f"labelgen train: {last.get('step', 0)} steps on {device}; last step: {losses}")
+    for what, path in run_files(args.run_dir).items():
+        print(f"  {what + ':':18} {path}")
+    if (args.run_dir / "tb").is_dir():
+        print(f"  watch it with: tensorboard --logdir {args.run_dir / 'tb'}")
+    return 0
+
+
+def run_plot(args) -> int:
+    from .log import plot_run
+
+    print(f"wrote {plot_run(args.plot_run)}")
     return 0
 
 

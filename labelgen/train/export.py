@@ -10,8 +10,7 @@ import torch
 import torch.nn.functional as F
 
 from ..errors import InputError
-from .checkpoint import load_checkpoint
-from .config import ModelConfig
+from .checkpoint import load_checkpoint, load_weights, model_config_of
 from .losses import sample_at
 from .model import GESS
 
@@ -21,9 +20,10 @@ FORMAT = "labelgen-features-1"
 
 def load_model(checkpoint: str | Path, device: str | torch.device = "cpu") -> GESS:
     """The GESS model of a training checkpoint, in eval mode on `device`."""
-    state = load_checkpoint(Path(checkpoint), map_location=device)
-    model = GESS(ModelConfig(**state["config"]["model"]))
-    model.load_state_dict(state["model"])
+    checkpoint = Path(checkpoint)
+    state = load_checkpoint(checkpoint, map_location=device)
+    model = GESS(model_config_of(state, checkpoint))
+    load_weights(model, state["model"], checkpoint)
     return model.to(device).eval()
 
 

@@ -1,60 +1,116 @@
-"""Loss log of a run: rows of floats per step, written as CSV and JSON, plotted as PNG."""
+"""Logs of a run: rows of floats per step appended to JSON lines and CSV (constant cost per row however long
+the run), plotted as PNG at the end or on demand (`labelgen train plot RUN`)."""
 from __future__ import annotations
 
 import csv
+import io
 import json
 from pathlib import Path
 
 from ..errors import InputError
-from ..io.jsonfile import read_json
+from .files import append_or_nothing, replace_atomically
 
 
-class LossLog:
-    """Rows {"step", "epoch", "lr", <loss terms>..., "total"}; `load(step)` restores a resumed run's rows."""
+class RowLog:
+    """Rows {"step": int, ...floats} of one kind (`name`: "losses" or "val") in RUN/name.jsonl and
+    RUN/name.csv. `start(up_to_step)` keeps a resumed run's rows up to its checkpoint's step."""
 
-    CSV, JSON, PNG = "losses.csv", "losses.json", "losses.png"
-
-    def __init__(self, run_dir: Path):
+    def __init__(self, run_dir: Path, name: str = "losses"):
         self.run_dir = Path(run_dir)
-        self.rows: list[dict] = []
+        self.jsonl, self.csv = self.run_dir / f"{name}.jsonl", self.run_dir / f"{name}.csv"
+        self.columns: list[str] | None = None
+        self.last: dict | None = None
 
-    def append(self, row: dict) -> None:
-        self.rows.append(row)
+    def read(self) -> list[dict]:
+        """Every row on disk; a last line cut short (a crash mid-append) is left out."""
+        if not self.jsonl.is_file():
+            return []
+        lines = self.jsonl.read_text(encoding="utf-8").splitlines()
+        rows = []
+        for number, line in enumerate(lines, start=1):
+            try:
+                row = json.loads(line)
+            except ValueError:
+                if number == len(lines):
+                    break
+                raise InputError(f"line {number} is not a JSON row", path=self.jsonl, kind="bad_loss_log",
+                                 hint="delete the file to start the log afresh from the checkpoint's step") from None
+            if not (isinstance(row, dict) and isinstance(row.get("step"), int)):
+                raise InputError(f"line {number} is not a row with a step", path=self.jsonl, kind="bad_loss_log",
+                                 hint="delete the file to start the log afresh from the checkpoint's step")
+            rows.append(row)
+        return rows
 
-    def load(self, up_to_step: int) -> None:
-        """Reload the rows a resumed run already logged, keeping those with step <= up_to_step."""
-        path = self.run_dir / self.JSON
-        rows = read_json(path, what=self.JSON, kind="bad_loss_log", missing_kind="bad_loss_log") if path.is_file() else []
-        if not (isinstance(rows, list) and all(isinstance(r, dict) and isinstance(r.get("step"), int) for r in rows)):
-            raise InputError("not a list of loss rows with a step each", path=path, kind="bad_loss_log",
-                             hint="delete it to start the log afresh from the checkpoint's step")
-        self.rows = [r for r in rows if r["step"] <= up_to_step]
+    def start(self, up_to_step: int = 0) -> None:
+        """Rewrite both files (atomically) with the rows of steps <= up_to_step: none for a new run, the
+        checkpoint's history for a resumed one (rows logged after its checkpoint are dropped)."""
+        rows = [row for row in self.read() if row["step"] <= up_to_step] if up_to_step else []
+        self.columns = list(dict.fromkeys(k for row in rows for k in row)) or None
+        self.last = rows[-1] if rows else None
+        text = "".join(json.dumps(row) + "\n" for row in rows)
+        replace_atomically(self.jsonl, lambda f: f.write(text.encode()), f"writing {self.jsonl.name}")
+        replace_atomically(self.csv, lambda f: f.write(self._csv_text(rows, header=True).encode()),
+                           f"writing {self.csv.name}")
 
-    def write(self) -> None:
-        if not self.rows:
-            return
-        self.run_dir.mkdir(parents=True, exist_ok=True)
-        (self.run_dir / self.JSON).write_text(json.dumps(self.rows, indent=0))
-        columns = list(dict.fromkeys(k for row in self.rows for k in row))
-        with open(self.run_dir / self.CSV, "w", newline="") as handle:
-            writer = csv.DictWriter(handle, fieldnames=columns)
+    def _csv_text(self, rows: list[dict], header: bool) -> str:
+        if not rows:
+            return ""
+        if self.columns is None:
+            self.columns = list(rows[0])
+        buffer = io.StringIO()
+        writer = csv.DictWriter(buffer, fieldnames=self.columns, extrasaction="ignore")
+        if header:
             writer.writeheader()
-            writer.writerows(self.rows)
-        plot_losses(self.rows, self.run_dir / self.PNG)
+        writer.writerows(rows)
+        return buffer.getvalue()
+
+    def append(self, rows: list[dict]) -> None:
+        """Append rows to both files; a failed write (a full disk) leaves neither with a partial row."""
+        if not rows:
+            return
+        header = self.columns is None
+        csv_text = self._csv_text(rows, header)
+        append_or_nothing(self.jsonl, "".join(json.dumps(row) + "\n" for row in rows).encode(),
+                          f"appending to {self.jsonl.name}")
+        append_or_nothing(self.csv, csv_text.encode(), f"appending to {self.csv.name}")
+        self.last = rows[-1]
 
 
-def plot_losses(rows: list[dict], path: Path) -> None:
-    """One curve per loss term against the step, log-scale y, saved as PNG (matplotlib Agg)."""
+PNG = "losses.png"
+
+
+def plot_run(run_dir: Path) -> Path:
+    """RUN/losses.png from RUN/losses.jsonl (and the validation total of RUN/val.jsonl when there is one)."""
+    run_dir = Path(run_dir)
+    rows = RowLog(run_dir).read()
+    if not rows:
+        raise InputError("no loss rows to plot", path=run_dir / "losses.jsonl", kind="missing_loss_log",
+                         hint="point at a training run directory (labelgen train --run-dir)")
+    plot_losses(rows, run_dir / PNG, RowLog(run_dir, "val").read())
+    return run_dir / PNG
+
+
+NOT_PLOTTED = ("step", "epoch", "lr", "grad_norm", "samples_per_s")
+
+
+def plot_losses(rows: list[dict], path: Path, val_rows: list[dict] = ()) -> None:
+    """One curve per loss term against the step (integer ticks), log-scale y, and the validation total as
+    points when given; saved as PNG (matplotlib Agg)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     steps = [r["step"] for r in rows]
     fig, ax = plt.subplots(figsize=(7, 4), dpi=100)
     for key in rows[0]:
-        if key not in ("step", "epoch", "lr"):
+        if key not in NOT_PLOTTED:
             ax.plot(steps, [max(r.get(key, float("nan")), 1e-8) for r in rows], label=key)
+    val = [r for r in val_rows if "loss/total" in r]
+    if val:
+        ax.plot([r["step"] for r in val], [max(r["loss/total"], 1e-8) for r in val], "ko--", label="val total")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel("step")
     ax.set_ylabel("loss")
     ax.set_yscale("log")

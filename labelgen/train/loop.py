@@ -1,54 +1,58 @@
-"""The training loop: Adam with linear LR decay over any source of pair batches, resumable from checkpoints."""
+"""The training loop: Adam with a warmup + decay schedule (labelgen.train.schedule), AMP on CUDA, gradient
+clipping, validation and TensorBoard, over any source of pair batches; resumable from checkpoints (bit-exact
+on CPU in fp32)."""
 from __future__ import annotations
 
+import contextlib
 import itertools
+import math
+import resource
+import sys
+import time
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import torch
+import yaml
 from torch import nn
 from tqdm import tqdm
 
 from ..errors import ConfigError, InputError, LabelgenError
-from .checkpoint import load_checkpoint, save_checkpoint
+from .board import TB_DIR, open_board, write_scalars
+from .checkpoint import load_checkpoint, load_weights, model_config_of, model_differences, save_checkpoint
 from .config import Config
-from .log import LossLog
+from .files import replace_atomically
+from .log import PNG, RowLog, plot_run
 from .losses import GESSLoss
+from .schedule import lr_factor
 
 # batches of one epoch, from batch `start` on: (epoch, start) -> iterable of pair batches
 EpochSource = Callable[[int, int], Iterable[dict]]
+CHECKPOINTS = "checkpoints"
 
 
 def checkpoint_path(run_dir: Path) -> Path:
-    return Path(run_dir) / "checkpoints" / "last.pt"
+    return Path(run_dir) / CHECKPOINTS / "last.pt"
 
 
-def linear_decay(total_steps: int, final_factor: float) -> Callable[[int], float]:
-    """LR multiplier falling linearly from 1 at step 0 to `final_factor` at `total_steps`."""
-    return lambda step: 1.0 - (1.0 - final_factor) * min(step, total_steps) / total_steps
+def best_path(run_dir: Path) -> Path:
+    return Path(run_dir) / CHECKPOINTS / "best.pt"
 
 
-def epoch_batches(dataset, batch_size: int, *, num_workers: int = 0, seed: int = 0) -> tuple[EpochSource, int]:
-    """An EpochSource over a map-style dataset: a seeded permutation per epoch, full batches only,
-    resumable at any batch without loading the skipped ones; calls dataset.set_epoch(epoch) when it has
-    one (PairDataset draws new crops per epoch). Returns (source, batches per epoch)."""
-    from torch.utils.data import DataLoader, Subset
+def epoch_batches(dataset, batch_size: int, *, num_workers: int = 0, seed: int = 0,
+                  pin_memory: bool = False) -> tuple[EpochSource, int]:
+    """An EpochSource over a map-style dataset through make_loader (persistent workers across epochs): a seeded
+    permutation per epoch, full batches only, resumable at any batch without loading the skipped ones.
+    Returns (source, batches per epoch)."""
+    from .data.loader import make_loader
 
-    from .data.loader import collate, seed_worker
-
-    per_epoch = len(dataset) // batch_size
+    loader = make_loader(dataset, batch_size, num_workers, seed, pin_memory=pin_memory)
 
     def source(epoch: int, start: int) -> Iterable[dict]:
-        if hasattr(dataset, "set_epoch"):
-            dataset.set_epoch(epoch)
-        order = torch.randperm(len(dataset), generator=torch.Generator().manual_seed(seed + epoch))
-        indices = order[start * batch_size: per_epoch * batch_size].tolist()
-        return DataLoader(Subset(dataset, indices), batch_size=batch_size, shuffle=False, drop_last=True,
-                          num_workers=num_workers, collate_fn=collate, worker_init_fn=seed_worker,
-                          generator=torch.Generator().manual_seed(seed + epoch),
-                          pin_memory=torch.cuda.is_available())
+        loader.batch_sampler.set_position(epoch, start)
+        return loader
 
-    return source, per_epoch
+    return source, loader.batch_sampler.batches_per_epoch()
 
 
 def _named_data_errors(batches: Iterable[dict]):
@@ -81,9 +85,9 @@ def seed_everything(seed: int) -> None:
     random.seed(seed)
 
 
-def _to_device(batch, device):
+def to_device(batch, device):
     if isinstance(batch, dict):
-        return {k: _to_device(v, device) for k, v in batch.items()}
+        return {k: to_device(v, device) for k, v in batch.items()}
     return batch.to(device, non_blocking=True) if isinstance(batch, torch.Tensor) else batch
 
 
@@ -100,15 +104,207 @@ def _set_rng_state(state: dict) -> None:
         torch.cuda.set_rng_state_all(state["cuda"])
 
 
+def autocast_for(precision: str, device: torch.device) -> Callable[[], contextlib.AbstractContextManager]:
+    """A factory of the forward pass's autocast context: none for fp32, CUDA autocast for bf16 / fp16."""
+    if precision == "fp32":
+        return contextlib.nullcontext
+    if device.type != "cuda":
+        raise ConfigError(f"train.precision={precision} needs a CUDA device, not {device.type}",
+                          hint="train with train.precision=fp32 on the CPU", kind="bad_value")
+    dtype = torch.bfloat16 if precision == "bf16" else torch.float16
+    return lambda: torch.autocast("cuda", dtype=dtype)
+
+
+def peak_memory_bytes(device: torch.device) -> int:
+    """The most memory this process has held: CUDA allocations on a GPU, else the peak resident set."""
+    if device.type == "cuda":
+        return torch.cuda.max_memory_allocated(device)
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024  # Linux reports KiB
+
+
+def _duration(seconds: float) -> str:
+    return f"{seconds:.1f} s" if seconds < 120 else f"{seconds / 60:.0f} min" if seconds < 7200 \
+        else f"{seconds / 3600:.1f} h"
+
+
+class _Trainer:
+    """The state of one training run; run() trains to the last step."""
+
+    def __init__(self, model: nn.Module, config: Config, run_dir: Path, device: torch.device, total: int,
+                 validator, progress: bool):
+        self.model, self.config, self.run_dir, self.device = model.to(device), config, run_dir, device
+        self.total, self.validator, self.progress = total, validator, progress
+        self.optimizer = torch.optim.Adam(model.parameters(), lr=config.optim.lr,
+                                          weight_decay=config.optim.weight_decay)
+        self.lr_at = lr_factor(config.optim, total)
+        self.autocast = autocast_for(config.train.precision, device)
+        self.scaler = torch.amp.GradScaler(device.type, enabled=config.train.precision == "fp16")
+        self.loss_fn = GESSLoss(config.loss)
+        self.log, self.val_log = RowLog(run_dir), RowLog(run_dir, "val")
+        self.step = self.epoch = self.position = 0
+        self.best: float | None = None
+        self.pending: list[tuple[int, int, float, torch.Tensor]] = []  # rows not yet synced from the device
+        self.terms: list[str] = []
+        self.board = None
+        self.flushed_at = time.perf_counter()
+
+    def resume(self) -> None:
+        path = checkpoint_path(self.run_dir)
+        state = load_checkpoint(path)  # on CPU: RNG states must stay CPU tensors
+        differences = model_differences(model_config_of(state, path), self.config.model)
+        if differences:
+            raise ConfigError(f"--resume with another model than the checkpoint's ({'; '.join(differences)})",
+                              path=path, kind="checkpoint_mismatch",
+                              hint="resume without --set model.*, or train the new model into a new --run-dir")
+        load_weights(self.model, state["model"], path)
+        self.optimizer.load_state_dict(state["optimizer"])
+        if "scaler" in state:
+            self.scaler.load_state_dict(state["scaler"])
+        self.step, self.epoch, self.position = state["step"], state["epoch"], state["position"]
+        self.best = state.get("best")
+        _set_rng_state(state["rng"])
+
+    def _state(self) -> dict:
+        state = {"model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(), "step": self.step,
+                 "epoch": self.epoch, "position": self.position, "rng": _rng_state(),
+                 "config": self.config.to_dict(), "best": self.best}
+        if self.scaler.is_enabled():
+            state["scaler"] = self.scaler.state_dict()
+        return state
+
+    def train_step(self, batch: dict) -> None:
+        batch = to_device(batch, self.device)
+        lr = self.config.optim.lr * self.lr_at(self.step)
+        for group in self.optimizer.param_groups:
+            group["lr"] = lr
+        images = torch.cat([batch["view0"]["image"], batch["view1"]["image"]], dim=0)
+        with self.autocast():
+            outputs = self.model(images)
+        terms = self.loss_fn({key: value.float() for key, value in outputs.items()}, batch)
+        self.optimizer.zero_grad(set_to_none=True)
+        self.scaler.scale(terms["total"]).backward()
+        self.scaler.unscale_(self.optimizer)
+        parameters = [p for p in self.model.parameters() if p.grad is not None]
+        clip = self.config.optim.grad_clip
+        norm = (torch.nn.utils.clip_grad_norm_(parameters, clip) if clip > 0
+                else torch.nn.utils.get_total_norm([p.grad for p in parameters]))
+        self.scaler.step(self.optimizer)
+        self.scaler.update()
+        self.step += 1
+        self.position += 1
+        self.terms = list(terms)
+        # kept on the device: one sync per flush, not one per term and step
+        self.pending.append((self.step, self.epoch, lr, torch.stack([*terms.values(), norm]).detach()))
+
+    def flush(self, bar) -> None:
+        """Sync the pending rows from the device, check them, append them to the log and TensorBoard."""
+        if not self.pending:
+            return
+        values = torch.stack([values for *_, values in self.pending]).cpu().tolist()
+        rows = [{"step": step, "epoch": epoch, "lr": lr, "grad_norm": row[-1], **dict(zip(self.terms, row))}
+                for (step, epoch, lr, _), row in zip(self.pending, values)]
+        now = time.perf_counter()
+        samples_per_s = len(rows) * self.config.train.batch_size / max(now - self.flushed_at, 1e-9)
+        self.pending, self.flushed_at = [], now
+        bad = next((row for row in rows if not math.isfinite(row["total"])), None)
+        if bad is not None:
+            raise LabelgenError(f"non-finite loss at step {bad['step']}: "
+                                f"{ {k: v for k, v in bad.items() if k in self.terms} }",
+                                hint="lower optim.lr, set optim.grad_clip, or check the labels", kind="non_finite_loss")
+        self.log.append(rows)
+        last = rows[-1]
+        bar.set_postfix({k: f"{last[k]:.3g}" for k in self.terms})
+        if self.board is not None:
+            for row in rows:
+                write_scalars(self.board, row["step"], {f"train/loss/{k}": row[k] for k in self.terms} |
+                              {"train/lr": row["lr"], "train/grad_norm": row["grad_norm"]})
+            write_scalars(self.board, last["step"], {"train/samples_per_s": samples_per_s})
+
+    def save(self) -> None:
+        save_checkpoint(checkpoint_path(self.run_dir), self._state())
+        keep = self.config.train.keep_last
+        if keep and self.step % self.config.train.checkpoint_every == 0:
+            folder = checkpoint_path(self.run_dir).parent
+            save_checkpoint(folder / f"step-{self.step:07d}.pt", self._state())
+            for old in sorted(folder.glob("step-*.pt"))[:-keep]:
+                old.unlink()
+
+    def validate(self) -> None:
+        metrics, panel = self.validator(self.model, self.autocast)
+        self.val_log.append([{"step": self.step, **metrics}])
+        if self.board is not None:
+            write_scalars(self.board, self.step, {f"val/{k}": v for k, v in metrics.items()})
+            if panel is not None:
+                self.board.add_image("val/maps", panel, self.step)
+        best = self.config.train.val.best
+        key = "loss/total" if best == "loss" else f"pose/{best}"
+        if key not in metrics:
+            return
+        value = metrics[key] if best == "loss" else -metrics[key]  # lower is better
+        if self.best is None or value < self.best:
+            self.best = value
+            save_checkpoint(best_path(self.run_dir), self._state())
+
+    def run(self, source: EpochSource, resumed: bool) -> None:
+        self.log.start(self.step if resumed else 0)
+        if self.validator is not None:
+            self.val_log.start(self.step if resumed else 0)
+        self.board = open_board(self.run_dir, self.config.train.tensorboard)
+        self.model.train()
+        first, started = self.step + 1, time.perf_counter()
+        bar = tqdm(total=self.total, initial=self.step, disable=not self.progress, desc="train", dynamic_ncols=True)
+        try:
+            while self.step < self.total:
+                yielded = False
+                for batch in _named_data_errors(source(self.epoch, self.position)):
+                    yielded = True
+                    self.train_step(batch)
+                    bar.update(1)
+                    self._after_step(bar, first, started)
+                    if self.step >= self.total:
+                        break
+                else:
+                    if not yielded and self.position == 0:
+                        raise InputError(f"epoch {self.epoch} produced no batches", kind="empty_dataset",
+                                         hint="check the dataset and train.batch_size")
+                    self.epoch, self.position = self.epoch + 1, 0
+        finally:
+            bar.close()
+            if self.board is not None:
+                self.board.close()
+        plot_run(self.run_dir)
+
+    def _after_step(self, bar, first: int, started: float) -> None:
+        t = self.config.train
+        at_end = self.step == self.total
+        if self.step % t.log_every == 0 or self.step == first or at_end:
+            self.flush(bar)
+        if self.step == first:
+            seconds = time.perf_counter() - started
+            left = f"; about {_duration(seconds * (self.total - self.step))} for the {self.total - self.step} " \
+                   "steps left" if self.step < self.total else ""
+            tqdm.write(f"labelgen train: step {self.step} took {seconds:.1f} s (its data loading included) and "
+                       f"{peak_memory_bytes(self.device) / 2**30:.1f} GiB peak memory on {self.device}{left}",
+                       file=sys.stderr)
+        if self.validator is not None and (self.step % t.val_every == 0 or at_end):
+            self.flush(bar)
+            self.validate()
+        if self.step % t.checkpoint_every == 0 or at_end:
+            self.flush(bar)
+            self.save()
+
+
 def train(model: nn.Module, batches: Iterable[dict] | EpochSource, config: Config, run_dir: str | Path, *,
           device: str | torch.device = "cpu", steps_per_epoch: int | None = None, resume: bool = False,
-          progress: bool = True) -> LossLog:
+          progress: bool = True, validator=None) -> RowLog:
     """Train `model` on pair batches (the PairDataset contract, collated) for config.train.steps steps, or
     config.train.epochs epochs of `steps_per_epoch` (default len(batches)). `batches` is a re-iterable
-    (one pass = one epoch) or an EpochSource. Writes run_dir/checkpoints/last.pt every
-    train.checkpoint_every steps and at the end, and the loss log (CSV, JSON, PNG). Returns the log.
+    (one pass = one epoch) or an EpochSource. Writes RUN/config.yaml, RUN/checkpoints/last.pt every
+    train.checkpoint_every steps and at the end, the loss log (RUN/losses.jsonl, .csv, .png at the end) and
+    RUN/tb. validator (labelgen.train.validation.Validator): run every train.val_every steps and at the end
+    into RUN/val.jsonl, keeping RUN/checkpoints/best.pt. Returns the loss log.
     """
-    run_dir = Path(run_dir)
+    run_dir, device = Path(run_dir), torch.device(device)
     source = batches if callable(batches) else (lambda epoch, start: itertools.islice(batches, start, None))
     if config.train.steps is None and steps_per_epoch is None:
         if callable(batches):
@@ -120,61 +316,21 @@ def train(model: nn.Module, batches: Iterable[dict] | EpochSource, config: Confi
         raise InputError("no training batches: the dataset is smaller than one batch",
                          hint=f"add pairs or lower train.batch_size (now {config.train.batch_size})",
                          kind="empty_dataset")
-    model.to(device)
-    optimizer = torch.optim.Adam(model.parameters(), lr=config.optim.lr, weight_decay=config.optim.weight_decay)
-    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, linear_decay(total, config.optim.final_lr_factor))
-    loss_fn = GESSLoss(config.loss)
-    log = LossLog(run_dir)
-    step = epoch = position = 0
+    trainer = _Trainer(model, config, run_dir, device, total, validator, progress)
     if resume:
-        state = load_checkpoint(checkpoint_path(run_dir))  # on CPU: RNG states must stay CPU tensors
-        model.load_state_dict(state["model"])
-        optimizer.load_state_dict(state["optimizer"])
-        scheduler.load_state_dict(state["scheduler"])
-        step, epoch, position = state["step"], state["epoch"], state["position"]
-        _set_rng_state(state["rng"])
-        log.load(step)
+        trainer.resume()
     else:
         seed_everything(config.train.seed)
+    text = yaml.safe_dump(config.to_dict(), sort_keys=False).encode()
+    replace_atomically(run_dir / "config.yaml", lambda handle: handle.write(text), "writing config.yaml")
+    trainer.run(source, resume)
+    return trainer.log
 
-    def save() -> None:
-        save_checkpoint(checkpoint_path(run_dir), {
-            "model": model.state_dict(), "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(),
-            "step": step, "epoch": epoch, "position": position, "rng": _rng_state(), "config": config.to_dict()})
-        log.write()
 
-    model.train()
-    bar = tqdm(total=total, initial=step, disable=not progress, desc="train", dynamic_ncols=True)
-    while step < total:
-        yielded = False
-        for batch in _named_data_errors(source(epoch, position)):
-            yielded = True
-            batch = _to_device(batch, device)
-            images = torch.cat([batch["view0"]["image"], batch["view1"]["image"]], dim=0)
-            terms = loss_fn(model(images), batch)
-            if not torch.isfinite(terms["total"]):
-                raise LabelgenError(f"non-finite loss at step {step + 1}: "
-                                    f"{ {k: v.item() for k, v in terms.items()} }",
-                                    hint="lower optim.lr or check the labels", kind="non_finite_loss")
-            lr = optimizer.param_groups[0]["lr"]
-            optimizer.zero_grad(set_to_none=True)
-            terms["total"].backward()
-            optimizer.step()
-            scheduler.step()
-            step += 1
-            position += 1
-            row = {"step": step, "epoch": epoch, "lr": lr, **{k: v.item() for k, v in terms.items()}}
-            log.append(row)
-            bar.update(1)
-            bar.set_postfix({k: f"{v:.3g}" for k, v in row.items() if k not in ("step", "epoch", "lr")})
-            if step % config.train.checkpoint_every == 0 or step == total:
-                save()
-            if step >= total:
-                break
-        else:
-            if not yielded and position == 0:
-                raise InputError(f"epoch {epoch} produced no batches", kind="empty_dataset",
-                                 hint="check the dataset and train.batch_size")
-            epoch, position = epoch + 1, 0
-    bar.close()
-    return log
+def run_files(run_dir: Path) -> dict[str, Path]:
+    """What a run left where, for its last lines: {what: path} of those that exist."""
+    run_dir = Path(run_dir)
+    files = {"last checkpoint": checkpoint_path(run_dir), "best checkpoint": best_path(run_dir),
+             "loss curves": run_dir / PNG, "loss log": run_dir / "losses.csv", "validation log": run_dir / "val.csv",
+             "TensorBoard logs": run_dir / TB_DIR}
+    return {what: path for what, path in files.items() if path.exists()}

@@ -8,6 +8,7 @@ import pytest
 import labelgen
 from labelgen.cli import main
 from labelgen.train.data.source import InMemoryDataset
+from labelgen.train.log import RowLog
 
 H, W = 24, 32
 TINY = ["--set", "model.widths=[8, 16, 16, 32]", "--set", "model.depths=[1, 1, 1]", "--set", "model.fused=16",
@@ -47,15 +48,22 @@ def data_dir(tmp_path, monkeypatch):
 def test_train_resume_and_export(data_dir, tmp_path, capsys):
     run = tmp_path / "run"
     assert main(["train", "--data", str(data_dir), "--run-dir", str(run), "--steps", "2", *TINY]) == 0
-    report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert report["steps"] == 2 and set(report["final"]) >= {"det", "des", "normal", "seg", "sta", "total"}
+    captured = capsys.readouterr()
+    assert "2 steps of 2 pairs (4 crops of 16 x 16 px) on cpu" in captured.err.splitlines()[0]
+    assert "step 1 took" in captured.err and "GiB peak memory" in captured.err
+    out = captured.out.splitlines()
+    assert out[0].startswith("labelgen train: 2 steps on cpu; last step: det ")
+    assert all(term in out[0] for term in ("des", "normal", "seg", "sta", "total"))
+    assert f"last checkpoint:   {run / 'checkpoints' / 'last.pt'}" in captured.out
+    assert f"loss curves:       {run / 'losses.png'}" in captured.out
+    assert f"tensorboard --logdir {run / 'tb'}" in captured.out
     assert (run / "config.yaml").is_file() and (run / "losses.png").is_file()
     # a second start without --resume refuses to overwrite; --resume continues (config from the run)
     assert main(["train", "--data", str(data_dir), "--run-dir", str(run), "--steps", "3", *TINY]) == 2
     assert "--resume" in capsys.readouterr().err
     assert main(["train", "--data", str(data_dir), "--run-dir", str(run), "--steps", "3", "--resume",
                  "--device", "cpu", "--no-progress"]) == 0
-    assert [r["step"] for r in json.loads((run / "losses.json").read_text())] == [1, 2, 3]
+    assert [json.loads(line)["step"] for line in (run / "losses.jsonl").read_text().splitlines()] == [1, 2, 3]
 
     images = tmp_path / "imgs"
     images.mkdir()
@@ -122,7 +130,8 @@ def test_a_corrupt_shard_stops_training_naming_it(tmp_path, capsys):
         assert main(args) == 2
         err = capsys.readouterr().err.strip()
         assert "shard-00001.h5" in err and "s/2" in err and "corrupt" in err
-        assert len(err.splitlines()) == 1, err
+        errors = [line for line in err.splitlines() if "error" in line]
+        assert errors == err.splitlines()[-1:] and "Traceback" not in err, err
 
 
 def test_the_same_seed_gives_the_same_losses(data_dir, tmp_path):
@@ -133,8 +142,8 @@ def test_the_same_seed_gives_the_same_losses(data_dir, tmp_path):
         torch.manual_seed(100 + k)  # whatever state the process is in, train --seed decides the model
         assert main(["train", "--data", str(data_dir), "--run-dir", str(tmp_path / f"r{k}"), "--steps", "2",
                      *TINY, "--set", "train.num_workers=1"]) == 0
-        runs.append(json.loads((tmp_path / f"r{k}" / "losses.json").read_text()))
+        runs.append(RowLog(tmp_path / f"r{k}").read())
     assert runs[0] == runs[1]
     assert main(["train", "--data", str(data_dir), "--run-dir", str(tmp_path / "r2"), "--steps", "2", *TINY,
                  "--set", "train.seed=1"]) == 0
-    assert json.loads((tmp_path / "r2" / "losses.json").read_text())[0]["total"] != runs[0][0]["total"]
+    assert RowLog(tmp_path / "r2").read()[0]["total"] != runs[0][0]["total"]

@@ -6,7 +6,7 @@ import torch
 
 from labelgen.errors import InputError
 from labelgen.train.config import Config, ModelConfig
-from labelgen.train.loop import checkpoint_path, epoch_batches, linear_decay, train
+from labelgen.train.loop import checkpoint_path, epoch_batches, train
 from labelgen.train.model import GESS
 from labelgen.train.synthetic import synthetic_batches, synthetic_pair
 
@@ -31,27 +31,23 @@ def one_thread():
     torch.set_num_threads(before)
 
 
-def test_linear_decay():
-    decay = linear_decay(10, 0.1)
-    assert [decay(s) for s in (0, 5, 10, 20)] == pytest.approx([1.0, 0.55, 0.1, 0.1])
-
-
 def test_tiny_model_overfits_four_pairs(tmp_path, one_thread):
     torch.manual_seed(0)
     config = tiny_config(40)
     config.optim.lr = 3e-3
     config.optim.final_lr_factor = 1.0
     batches = synthetic_batches(1, 4, hw=(32, 32))
-    log = train(GESS(config.model), batches, config, tmp_path, progress=False)
-    first, last = log.rows[:3], log.rows[-3:]
+    rows = train(GESS(config.model), batches, config, tmp_path, progress=False).read()
+    first, last = rows[:3], rows[-3:]
     for term in TERMS + ("total",):
         start = sum(r[term] for r in first) / 3
         end = sum(r[term] for r in last) / 3
         assert end < 0.7 * start, (term, start, end)
-    assert math.degrees(log.rows[-1]["normal"]) < 10.0
-    assert {p.name for p in tmp_path.iterdir()} >= {"losses.csv", "losses.json", "losses.png", "checkpoints"}
+    assert math.degrees(rows[-1]["normal"]) < 10.0
+    assert {p.name for p in tmp_path.iterdir()} >= {"losses.csv", "losses.jsonl", "losses.png", "checkpoints"}
     header = (tmp_path / "losses.csv").read_text().splitlines()[0].split(",")
-    assert header == ["step", "epoch", "lr", *TERMS, "total"]
+    assert header == ["step", "epoch", "lr", "grad_norm", *TERMS, "total"]
+    assert len((tmp_path / "losses.csv").read_text().splitlines()) == 41
 
 
 class Crash(Exception):
@@ -75,7 +71,7 @@ def test_resume_continues_with_the_same_next_loss(tmp_path, one_thread):
     batches = synthetic_batches(2, 2, hw=(16, 16), n_points=8)
     config = tiny_config(6, checkpoint_every=3)
     torch.manual_seed(0)
-    straight = train(GESS(config.model), batches, config, tmp_path / "a", progress=False)
+    straight = train(GESS(config.model), batches, config, tmp_path / "a", progress=False).read()
 
     torch.manual_seed(0)
     with pytest.raises(Crash):
@@ -83,9 +79,9 @@ def test_resume_continues_with_the_same_next_loss(tmp_path, one_thread):
               progress=False)
     assert torch.load(checkpoint_path(tmp_path / "b"), weights_only=True)["step"] == 3
     torch.manual_seed(123)  # a fresh process: the checkpoint, not the seed, decides
-    resumed = train(GESS(config.model), batches, config, tmp_path / "b", resume=True, progress=False)
-    assert [r["step"] for r in resumed.rows] == [1, 2, 3, 4, 5, 6]
-    for a, b in zip(straight.rows, resumed.rows):
+    resumed = train(GESS(config.model), batches, config, tmp_path / "b", resume=True, progress=False).read()
+    assert [r["step"] for r in resumed] == [1, 2, 3, 4, 5, 6]
+    for a, b in zip(straight, resumed):
         assert a["lr"] == pytest.approx(b["lr"])
         assert a["total"] == pytest.approx(b["total"], rel=1e-5), (a, b)
 

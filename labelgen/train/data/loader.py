@@ -1,4 +1,5 @@
-"""DataLoader helpers: per-worker seeding and memory settings, a collate with a clear error, and make_loader."""
+"""DataLoader helpers: per-worker seeding and memory settings, a collate with a clear error, and make_loader,
+the one DataLoader factory of training (resumable passes, persistent workers)."""
 from __future__ import annotations
 
 import ctypes
@@ -46,14 +47,63 @@ def collate(items: list[dict]) -> dict:
                          hint="give the dataset a fixed crop=(H, W), or use batch_size=1") from err
 
 
+class EpochItems(torch.utils.data.Dataset):
+    """dataset[(epoch, index)] = dataset[index] at that epoch: the epoch travels with the index, so a persistent
+    worker's own copy of a dataset with set_epoch (PairDataset) draws the epoch the main process asked for."""
+
+    def __init__(self, dataset):
+        self.dataset = dataset
+
+    def __len__(self) -> int:
+        return len(self.dataset)
+
+    def __getitem__(self, key):
+        epoch, index = key
+        if epoch is not None and getattr(self.dataset, "epoch", None) != epoch:
+            self.dataset.set_epoch(epoch)
+        return self.dataset[index]
+
+
+class EpochBatchSampler(torch.utils.data.Sampler):
+    """Batches of (epoch, index) keys for EpochItems over one pass: a permutation seeded by seed + epoch (or
+    in order), full batches only when drop_last, starting at batch `start` (a resumed run loads none of the
+    skipped items). set_position(epoch, start) picks the pass; it also calls the dataset's set_epoch."""
+
+    def __init__(self, dataset, batch_size: int, seed: int, *, shuffle: bool, drop_last: bool):
+        super().__init__()
+        self.dataset, self.batch_size, self.seed = dataset, batch_size, seed
+        self.shuffle, self.drop_last = shuffle, drop_last
+        self.epoch = self.start = 0
+
+    def set_position(self, epoch: int, start: int = 0) -> None:
+        self.epoch, self.start = epoch, start
+        if hasattr(self.dataset, "set_epoch"):
+            self.dataset.set_epoch(epoch)
+
+    def batches_per_epoch(self) -> int:
+        n, b = len(self.dataset), self.batch_size
+        return n // b if self.drop_last else -(-n // b)
+
+    def __len__(self) -> int:
+        return max(self.batches_per_epoch() - self.start, 0)
+
+    def __iter__(self):
+        n = len(self.dataset)
+        order = (torch.randperm(n, generator=torch.Generator().manual_seed(self.seed + self.epoch))
+                 if self.shuffle else torch.arange(n)).tolist()
+        item_epoch = getattr(self.dataset, "epoch", None)  # the dataset's own (set_epoch), else none to pass on
+        for k in range(self.start, self.batches_per_epoch()):
+            yield [(item_epoch, index) for index in order[k * self.batch_size:(k + 1) * self.batch_size]]
+
+
 def make_loader(dataset, batch_size: int = 8, num_workers: int = 0, seed: int = 0, *, shuffle: bool = True,
                 drop_last: bool = True, pin_memory: bool = False, **kwargs) -> DataLoader:
-    """A DataLoader over ShardDataset / PairDataset: seeded shuffling, seed_worker, collate, and
-    persistent workers (each keeps its own open HDF5 files), except for a dataset with set_epoch: persistent
-    workers hold their own copy of it, so a set_epoch in the main process would never reach them.
+    """The DataLoader over ShardDataset / PairDataset (and any map-style dataset): a permutation per epoch
+    seeded by seed + epoch, seed_worker, collate, and persistent workers across epochs (each keeps its own
+    open HDF5 files; the epoch reaches their copy of the dataset with every index, see EpochItems).
+    `loader.batch_sampler.set_position(epoch, start)` chooses the pass the next iteration gives.
     Extra kwargs go to DataLoader."""
-    generator = torch.Generator().manual_seed(int(seed))
-    persistent = num_workers > 0 and not hasattr(dataset, "set_epoch")
-    return DataLoader(dataset, batch_size=batch_size, shuffle=shuffle, num_workers=num_workers,
-                      collate_fn=collate, worker_init_fn=seed_worker, generator=generator,
-                      drop_last=drop_last, pin_memory=pin_memory, persistent_workers=persistent, **kwargs)
+    sampler = EpochBatchSampler(dataset, batch_size, int(seed), shuffle=shuffle, drop_last=drop_last)
+    return DataLoader(EpochItems(dataset), batch_sampler=sampler, num_workers=num_workers, collate_fn=collate,
+                      worker_init_fn=seed_worker, generator=torch.Generator().manual_seed(int(seed)),
+                      pin_memory=pin_memory, persistent_workers=num_workers > 0, **kwargs)

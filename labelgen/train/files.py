@@ -1,0 +1,50 @@
+"""Files of a training run directory: its lock, atomic replacement with unique temp names, and OSErrors (a
+full disk) as one OutputError naming the file instead of a traceback."""
+from __future__ import annotations
+
+import contextlib
+import os
+import uuid
+from collections.abc import Callable
+from pathlib import Path
+
+from ..engine.output_folder import exclusive, writing_into
+from ..shards.writer import TMP_MARK
+
+
+def locked_run_dir(run_dir: Path):
+    """Hold RUN_DIR/.lock for the whole training: a second `labelgen train` into it fails at once."""
+    return exclusive(Path(run_dir), who="labelgen train", option="--run-dir")
+
+
+def replace_atomically(path: Path, write: Callable[[object], None], doing: str) -> None:
+    """Call write(binary file) on a temp file unique to this call beside `path`, then rename it over `path`.
+    On any failure (a full disk: OutputError kind disk_full naming the file) the temp file is removed and
+    `path` keeps its previous content."""
+    path = Path(path)
+    tmp = path.with_name(f"{path.name}{TMP_MARK}{uuid.uuid4().hex[:12]}")
+    try:
+        with writing_into(path.parent, doing):
+            path.parent.mkdir(parents=True, exist_ok=True)
+            with open(tmp, "wb") as handle:
+                write(handle)
+                handle.flush()
+                os.fsync(handle.fileno())
+            os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
+        raise
+
+
+def append_or_nothing(path: Path, data: bytes, doing: str) -> None:
+    """Append `data` to `path`; a failed write (a full disk) cuts the file back to its previous length, so
+    it never ends in a partial line."""
+    with writing_into(path.parent, doing), open(path, "ab") as handle:
+        start = handle.tell()
+        try:
+            handle.write(data)
+            handle.flush()
+        except OSError:
+            handle.truncate(start)
+            raise
