@@ -90,8 +90,11 @@ def estimate_relative_pose(points0: np.ndarray, points1: np.ndarray, K0: np.ndar
     focal = np.mean([K0[0, 0], K0[1, 1], K1[0, 0], K1[1, 1]])
     normalised0 = (points0 - K0[:2, 2]) / K0[[0, 1], [0, 1]]
     normalised1 = (points1 - K1[:2, 2]) / K1[[0, 1], [0, 1]]
-    E, mask = cv2.findEssentialMat(normalised0, normalised1, np.eye(3), method=cv2.RANSAC, prob=confidence,
-                                   threshold=threshold_px / focal)
+    try:
+        E, mask = cv2.findEssentialMat(normalised0, normalised1, np.eye(3), method=cv2.RANSAC, prob=confidence,
+                                       threshold=threshold_px / focal)
+    except cv2.error:  # degenerate matches (a weak model's) can fail an assertion inside the 5-point solver
+        return None
     if E is None or mask is None:
         return None
     best = None

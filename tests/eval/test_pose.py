@@ -90,3 +90,14 @@ def test_missing_inputs_are_typed_errors(pose_manifest, pose_scene, tmp_path):
         load_pose_pairs(pose_manifest, pose_scene.root, tmp_path / "none.jsonl")
     with pytest.raises(InputError, match="file not found"):
         load_pose_pairs(tmp_path / "missing.jsonl", pose_scene.root)
+
+
+# matches of an untrained GESS on a synthetic pair (x 10 px): cv2.findEssentialMat asserts inside its solver
+DEGENERATE0 = [[515, -75], [615, 85], [535, 75], [-295, 455], [365, 165], [615, 165], [565, -305], [355, -145], [135, 325], [-65, -255], [435, 455], [-615, -445], [-75, -15], [-485, 365], [55, -145], [285, 455], [-165, -15], [435, -215], [475, -315], [-545, 215], [-155, -245], [615, -115], [285, -305], [25, 265], [-35, 95], [-515, -145], [275, 105], [-85, -455], [-395, 185], [-85, 85], [-145, 455], [255, -5], [-615, 405], [255, -455], [-615, -35], [-275, -265], [-565, 45]]
+DEGENERATE1 = [[395, 5], [615, 185], [475, 185], [-135, 455], [275, 345], [615, 315], [555, 65], [205, -45], [445, -295], [-275, -115], [-315, 455], [-615, -455], [-345, -155], [545, -225], [-295, 175], [375, 455], [-405, 185], [285, -145], [295, -255], [-555, 155], [-385, -85], [615, -215], [-5, 305], [115, -205], [-205, 285], [-445, -315], [145, 285], [-225, -455], [55, -295], [-295, 285], [-215, 455], [105, 145], [-615, 405], [-455, -455], [-615, 215], [-75, 125], [-565, 95]]
+
+
+def test_matches_that_fail_inside_opencv_are_no_estimate():
+    K = np.array([[115.2, 0, 0], [0, 115.2, 0], [0, 0, 1]])
+    points0, points1 = np.array(DEGENERATE0) / 10.0, np.array(DEGENERATE1) / 10.0
+    assert estimate_relative_pose(points0, points1, K, K, 0.5) is None

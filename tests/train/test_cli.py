@@ -147,3 +147,24 @@ def test_the_same_seed_gives_the_same_losses(data_dir, tmp_path):
     assert main(["train", "--data", str(data_dir), "--run-dir", str(tmp_path / "r2"), "--steps", "2", *TINY,
                  "--set", "train.seed=1"]) == 0
     assert RowLog(tmp_path / "r2").read()[0]["total"] != runs[0][0]["total"]
+
+
+def test_resume_with_another_model_names_the_setting(data_dir, tmp_path, capsys):
+    run = tmp_path / "run"
+    assert main(["train", "--data", str(data_dir), "--run-dir", str(run), "--steps", "1", *TINY]) == 0
+    before = (run / "config.yaml").read_text()
+    capsys.readouterr()
+    assert main(["train", "--data", str(data_dir), "--run-dir", str(run), "--steps", "2", "--resume", *TINY,
+                 "--set", "model.descriptor_dim=64"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "model.descriptor_dim: 16 -> 64" in err and err.splitlines()[-1].startswith("labelgen train: error:")
+    assert (run / "config.yaml").read_text() == before
+
+
+def test_fewer_pairs_than_a_batch_says_so(data_dir, tmp_path, capsys):
+    args = ["train", "--data", str(data_dir), "--run-dir", str(tmp_path / "r"), "--steps", "1", *TINY]
+    assert main([*args, "--set", "train.batch_size=8"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "4 pair(s) < batch size 8" in err and "train.batch_size=4" in err and len(err.splitlines()) == 1
+    assert main(["train", "--run-dir", str(tmp_path / "r")]) == 2
+    assert "--data and --run-dir are required" in capsys.readouterr().err

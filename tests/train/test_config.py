@@ -1,3 +1,5 @@
+import re
+
 import pytest
 
 from labelgen.errors import ConfigError
@@ -49,3 +51,24 @@ def test_unknown_key_in_the_file_fails_with_its_path(tmp_path):
     with pytest.raises(ConfigError) as err:
         load_config(path)
     assert str(path) in str(err.value) and "det_pos_weight" in str(err.value)
+
+
+@pytest.mark.parametrize("override, named", [
+    ("optim.lr=-1", "optim.lr must be > 0"), ("optim.weight_decay=-1", "optim.weight_decay must be >= 0"),
+    ("optim.final_lr_factor=-5", "optim.final_lr_factor must be in [0, 1]"),
+    ("optim.grad_clip=-1", "optim.grad_clip"), ("optim.step_gamma=0", "optim.step_gamma"),
+    ("optim.schedule=exp", "optim.schedule='exp' is not one of"), ("train.precision=fp8", "train.precision"),
+    ("train.num_workers=-1", "train.num_workers"), ("train.log_every=0", "train.log_every must be >= 1"),
+    ("train.val.resize=4", "train.val.resize"), ("train.val.extra=1", "valid keys of train.val"),
+])
+def test_values_outside_their_domain_are_named(override, named):
+    with pytest.raises(ConfigError, match=re.escape(named)):
+        load_config(None, [override])
+
+
+def test_validation_settings_that_cannot_work_are_refused():
+    with pytest.raises(ConfigError, match="needs a pose manifest"):
+        load_config(None, ["train.val.data=out/val"])
+    assert load_config(None, ["train.val.data=out/val", "train.val.best=loss"]).train.val.best == "loss"
+    with pytest.raises(ConfigError, match="needs train.val.root"):
+        load_config(None, ["train.val.manifest=md.jsonl"])

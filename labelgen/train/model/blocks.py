@@ -35,7 +35,9 @@ class LSConv(nn.Module):
 
     A large-kernel perception branch (1x1 reduce, 7x7 depthwise, 1x1) predicts for every pixel and
     channel group a k x k kernel; the small-kernel aggregation applies it to the pixel's k x k
-    neighbourhood (unfold + weighted sum). (B,C,H,W) -> (B,C,H,W).
+    neighbourhood: a weighted sum of k x k shifted views of the padded input. (B,C,H,W) -> (B,C,H,W).
+    The shifted views share the padded input's memory, so backward keeps one copy of x, not the k^2 copies
+    an unfold would (the largest activation of a training step).
     """
 
     def __init__(self, channels: int, groups: int = 8, kernel: int = 3, large_kernel: int = 7):
@@ -53,10 +55,15 @@ class LSConv(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         b, c, h, w = x.shape
-        k2 = self.kernel * self.kernel
-        weights = self.perceive(x).view(b, self.groups, 1, k2, h, w)
-        patches = F.unfold(x, self.kernel, padding=self.kernel // 2).view(b, self.groups, c // self.groups, k2, h, w)
-        return self.norm((patches * weights).sum(dim=3).view(b, c, h, w))
+        k, pad = self.kernel, self.kernel // 2
+        weights = self.perceive(x).view(b, self.groups, 1, k * k, h, w)
+        padded = F.pad(x, (pad, pad, pad, pad)).view(b, self.groups, c // self.groups, h + 2 * pad, w + 2 * pad)
+        out = None
+        for i in range(k * k):  # kernel tap i = (dy, dx) = divmod(i, k), unfold's order
+            dy, dx = divmod(i, k)
+            term = padded[..., dy:dy + h, dx:dx + w] * weights[:, :, :, i]
+            out = term if out is None else out + term
+        return self.norm(out.reshape(b, c, h, w))
 
 
 class LSBlock(nn.Module):

@@ -1,0 +1,69 @@
+import errno
+
+import pytest
+import torch
+
+from labelgen.engine.output_folder import exclusive
+from labelgen.errors import ConfigError, InputError, OutputError
+from labelgen.train.checkpoint import load_checkpoint, save_checkpoint
+from labelgen.train.export import load_model
+from labelgen.train.files import locked_run_dir
+
+
+def test_a_full_disk_mid_checkpoint_keeps_the_old_one_and_leaves_no_temp(tmp_path, monkeypatch):
+    path = tmp_path / "checkpoints" / "last.pt"
+    save_checkpoint(path, {"step": 1})
+    real_save = torch.save
+
+    def fill_the_disk(state, handle):
+        handle.write(b"x" * 1000)
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(torch, "save", fill_the_disk)
+    with pytest.raises(OutputError) as caught:
+        save_checkpoint(path, {"step": 2})
+    assert caught.value.kind == "disk_full" and "last.pt" in str(caught.value)
+    monkeypatch.setattr(torch, "save", real_save)
+    assert [p.name for p in path.parent.iterdir()] == ["last.pt"]
+    assert torch.load(path, weights_only=True) == {"step": 1}
+
+
+def test_the_run_dir_lock_refuses_a_second_trainer(tmp_path):
+    second = pytest.raises(ConfigError, match="another labelgen train.*--run-dir")
+    with locked_run_dir(tmp_path), second, locked_run_dir(tmp_path):
+        pass
+    with exclusive(tmp_path / "out"), pytest.raises(ConfigError, match="another labelgen run.*--out"), \
+            exclusive(tmp_path / "out"):
+        pass
+
+
+def _altered(tiny_checkpoint, tmp_path, change) -> str:
+    state = torch.load(tiny_checkpoint, weights_only=True)
+    change(state)
+    path = tmp_path / "altered.pt"
+    torch.save(state, path)
+    return path
+
+
+def _half_the_weights(state):
+    keys = list(state["model"])
+    for key in keys[::2]:
+        del state["model"][key]
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda s: s["config"]["model"].update(descriptor_dim=64), r"of another shape.*descriptor.net.1.weight \(16, 16, 1, 1\) vs \(64, 16"),
+    (_half_the_weights, r"the checkpoint's weights do not fit the model \(\d+ missing: "),
+    (lambda s: s["config"]["model"].update(heads=3), r"model config does not fit this labelgen.*'model.heads'"),
+    (lambda s: s["config"].pop("model"), "no model section"),
+    (lambda s: s.pop("position"), "not a labelgen training checkpoint .missing position"),
+])
+def test_a_foreign_checkpoint_names_what_differs(tiny_checkpoint, tmp_path, change, message):
+    with pytest.raises(InputError, match=message) as caught:
+        load_model(_altered(tiny_checkpoint, tmp_path, change))
+    assert "altered.pt" in str(caught.value)
+
+
+def test_an_older_checkpoint_with_a_scheduler_entry_still_loads(tiny_checkpoint, tmp_path):
+    path = _altered(tiny_checkpoint, tmp_path, lambda s: s.update(scheduler={"last_epoch": 1}))
+    assert load_checkpoint(path)["step"] == 1 and load_model(path).config.descriptor_dim == 16
