@@ -4,8 +4,9 @@ import math
 import pytest
 import torch
 
-from labelgen.errors import InputError
+from labelgen.errors import ConfigError, InputError, LabelgenError
 from labelgen.train.config import Config, ModelConfig
+from labelgen.train.log import RowLog
 from labelgen.train.loop import checkpoint_path, epoch_batches, train
 from labelgen.train.model import GESS
 from labelgen.train.synthetic import synthetic_batches, synthetic_pair
@@ -109,3 +110,47 @@ def test_empty_source_is_a_clear_error(tmp_path):
     config = tiny_config(2)
     with pytest.raises(InputError, match="no batches"):
         train(GESS(config.model), [], config, tmp_path, steps_per_epoch=1, progress=False)
+
+
+def test_grad_clip_bounds_the_gradient_and_the_log_keeps_the_norm_before(tmp_path, one_thread):
+    config = tiny_config(1)
+    config.optim.grad_clip = 1e-3
+    model = GESS(config.model)
+    row = train(model, synthetic_batches(1, 2, hw=(16, 16)), config, tmp_path, progress=False).read()[0]
+    after = torch.nn.utils.get_total_norm([p.grad for p in model.parameters() if p.grad is not None])
+    assert row["grad_norm"] > 1e-2 and float(after) == pytest.approx(1e-3, rel=1e-3)
+
+
+def test_keep_last_keeps_the_newest_step_checkpoints(tmp_path, one_thread):
+    config = tiny_config(4, checkpoint_every=1, keep_last=2)
+    train(GESS(config.model), synthetic_batches(1, 1, hw=(16, 16)), config, tmp_path, progress=False)
+    names = sorted(p.name for p in (tmp_path / "checkpoints").iterdir())
+    assert names == ["last.pt", "step-0000003.pt", "step-0000004.pt"]
+    assert torch.load(tmp_path / "checkpoints" / "step-0000003.pt", weights_only=True)["step"] == 3
+
+
+def test_half_precision_needs_cuda(tmp_path):
+    config = tiny_config(1, precision="bf16")
+    with pytest.raises(ConfigError, match="train.precision=bf16 needs a CUDA device"):
+        train(GESS(config.model), synthetic_batches(1, 1, hw=(16, 16)), config, tmp_path, progress=False)
+
+
+def test_a_non_finite_loss_names_its_step(tmp_path, one_thread):
+    batches = synthetic_batches(3, 1, hw=(16, 16))
+    batches[2]["view0"]["image"][:] = float("nan")
+    config = tiny_config(3, log_every=10)
+    with pytest.raises(LabelgenError, match="non-finite loss at step 3") as caught:
+        train(GESS(config.model), batches, config, tmp_path, progress=False)
+    assert caught.value.kind == "non_finite_loss"
+    assert [row["step"] for row in RowLog(tmp_path).read()] == [1]  # step 1 was flushed, 2-3 were pending
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+@pytest.mark.parametrize("precision", ["bf16", "fp16"])
+def test_mixed_precision_trains_on_cuda(tmp_path, precision):
+    config = tiny_config(3, precision=precision)
+    rows = train(GESS(config.model), synthetic_batches(1, 2, hw=(32, 32)), config, tmp_path, device="cuda",
+                 progress=False).read()
+    assert len(rows) == 3 and all(math.isfinite(row["total"]) for row in rows)
+    state = torch.load(checkpoint_path(tmp_path), weights_only=True)
+    assert ("scaler" in state) == (precision == "fp16")
