@@ -94,8 +94,17 @@ NOT_PLOTTED = ("step", "epoch", "lr", "grad_norm", "samples_per_s")
 
 
 def plot_losses(rows: list[dict], path: Path, val_rows: list[dict] = ()) -> None:
+    """loss_figure saved as PNG."""
+    import matplotlib.pyplot as plt
+
+    fig = loss_figure(rows, val_rows)
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def loss_figure(rows: list[dict], val_rows: list[dict] = ()):
     """One curve per loss term against the step (integer ticks), log-scale y, and the validation total as
-    points when given; saved as PNG (matplotlib Agg)."""
+    points when given (matplotlib Agg figure)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -116,5 +125,4 @@ def plot_losses(rows: list[dict], path: Path, val_rows: list[dict] = ()) -> None
     ax.set_yscale("log")
     ax.legend(loc="upper right", fontsize=8)
     fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    return fig

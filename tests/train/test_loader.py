@@ -1,9 +1,13 @@
 """Loader helpers: a worker's malloc keeps freed memory (no page faults per item)."""
+import os
 import platform
 import subprocess
 import sys
 
 import pytest
+import torch
+
+from labelgen.train.data.loader import make_loader
 
 CHURN = """
 import resource
@@ -31,3 +35,32 @@ def test_keep_freed_memory_stops_page_faults_on_allocation_churn():
     default, kept, applied = out.split()
     assert applied == "True" and int(default) > 1000 and int(kept) < int(default) / 100
 
+
+
+class EpochProbe(torch.utils.data.Dataset):
+    """Items (index, epoch, worker pid): what a loader worker's copy of the dataset saw."""
+
+    def __init__(self):
+        self.epoch = 0
+
+    def set_epoch(self, epoch):
+        self.epoch = epoch
+
+    def __len__(self):
+        return 4
+
+    def __getitem__(self, index):
+        return torch.tensor([index, self.epoch, os.getpid()])
+
+
+def test_workers_persist_across_epochs_and_see_each_epoch():
+    loader = make_loader(EpochProbe(), batch_size=2, num_workers=1, seed=0)
+    seen = []
+    for epoch in range(3):
+        loader.batch_sampler.set_position(epoch, start=1 if epoch == 2 else 0)
+        seen.append(torch.cat(list(loader)))
+    assert [len(items) for items in seen] == [4, 4, 2]  # epoch 2 resumed at its second batch
+    assert [set(items[:, 1].tolist()) for items in seen] == [{0}, {1}, {2}]
+    pids = {pid for items in seen for pid in items[:, 2].tolist()}
+    assert len(pids) == 1 and os.getpid() not in pids  # one worker process served every epoch
+    assert sorted(seen[0][:, 0].tolist()) == [0, 1, 2, 3] and seen[0][:, 0].tolist() != seen[1][:, 0].tolist()

@@ -4,7 +4,7 @@ import pytest
 
 from labelgen.cli import main
 from labelgen.errors import InputError, OutputError
-from labelgen.train.log import RowLog
+from labelgen.train.log import RowLog, loss_figure
 
 ROWS = [{"step": s, "epoch": 0, "lr": 0.1, "total": 1.0 / s} for s in range(1, 5)]
 
@@ -81,3 +81,14 @@ def test_train_plot_draws_a_run_and_names_a_missing_log(tmp_path, capsys):
     assert main(["train", "plot", str(tmp_path / "nothing")]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("labelgen train: error:") and "no loss rows" in err and len(err.splitlines()) == 1
+
+
+def test_the_plot_has_integer_step_ticks_and_the_validation_total():
+    import matplotlib.pyplot as plt
+
+    fig = loss_figure(ROWS[:2], [{"step": 2, "loss/total": 0.4}])
+    ax = fig.axes[0]
+    ticks = [t for t in ax.get_xticks() if 1 <= t <= 2]
+    assert ticks and all(float(t).is_integer() for t in ticks)
+    assert [line.get_label() for line in ax.get_lines()] == ["total", "val total"]
+    plt.close(fig)
