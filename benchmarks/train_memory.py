@@ -35,8 +35,12 @@ def saved_by_module(model, loss_fn, batch, images) -> dict[str, int]:
     """{module name (or "loss"): bytes autograd saves for backward} of one forward pass and loss."""
     names = {module: name or type(module).__name__ for name, module in model.named_modules()}
     stack, seen, saved = [], set(), collections.Counter()
+
+    def leave(module, inputs, output) -> None:  # a forward hook that returned the name would replace the output
+        stack.pop()
+
     hooks = [m.register_forward_pre_hook(lambda m, _: stack.append(names[m])) for m in model.modules()]
-    hooks += [m.register_forward_hook(lambda m, _, __: stack.pop()) for m in model.modules()]
+    hooks += [m.register_forward_hook(leave) for m in model.modules()]
 
     def pack(tensor):
         storage = tensor.untyped_storage()

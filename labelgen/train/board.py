@@ -8,8 +8,9 @@ from pathlib import Path
 TB_DIR = "tb"
 
 
-def open_board(run_dir: Path, enabled: bool):
-    """A SummaryWriter on RUN/tb (appending to a resumed run's files), or None when disabled or not installed."""
+def open_board(run_dir: Path, enabled: bool, resumed_at: int | None = None):
+    """A SummaryWriter on RUN/tb, or None when disabled or not installed. resumed_at: the checkpoint's step of
+    a resumed run; events the interrupted run logged after it are purged (they are logged again)."""
     if not enabled:
         return None
     try:
@@ -18,7 +19,8 @@ def open_board(run_dir: Path, enabled: bool):
         print("labelgen train: warning: tensorboard is not installed, so RUN/tb gets no logs "
               "(pip install 'labelgen[train]', or set train.tensorboard=false)", file=sys.stderr)
         return None
-    return SummaryWriter(log_dir=str(Path(run_dir) / TB_DIR))
+    purge = None if resumed_at is None else resumed_at + 1
+    return SummaryWriter(log_dir=str(Path(run_dir) / TB_DIR), purge_step=purge)
 
 
 def write_scalars(board, step: int, scalars: dict[str, float]) -> None:

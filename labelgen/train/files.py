@@ -12,9 +12,16 @@ from ..engine.output_folder import exclusive, writing_into
 from ..shards.writer import TMP_MARK
 
 
+@contextlib.contextmanager
 def locked_run_dir(run_dir: Path):
-    """Hold RUN_DIR/.lock for the whole training: a second `labelgen train` into it fails at once."""
-    return exclusive(Path(run_dir), who="labelgen train", option="--run-dir")
+    """Hold RUN_DIR/.lock for the whole training: a second `labelgen train` into it fails at once. Temp files
+    a killed run left (only a lock holder writes them) are removed first."""
+    run_dir = Path(run_dir)
+    with exclusive(run_dir, who="labelgen train", option="--run-dir"):
+        with writing_into(run_dir, "removing a killed run's temp files"):
+            for stale in [*run_dir.glob(f"*{TMP_MARK}*"), *run_dir.glob(f"*/*{TMP_MARK}*")]:
+                stale.unlink()
+        yield
 
 
 def replace_atomically(path: Path, write: Callable[[object], None], doing: str) -> None:

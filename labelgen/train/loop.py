@@ -249,7 +249,7 @@ class _Trainer:
         self.log.start(self.step if resumed else 0)
         if self.validator is not None:
             self.val_log.start(self.step if resumed else 0)
-        self.board = open_board(self.run_dir, self.config.train.tensorboard)
+        self.board = open_board(self.run_dir, self.config.train.tensorboard, self.step if resumed else None)
         self.model.train()
         first, started = self.step + 1, time.perf_counter()
         bar = tqdm(total=self.total, initial=self.step, disable=not self.progress, desc="train", dynamic_ncols=True)

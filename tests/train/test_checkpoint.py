@@ -67,3 +67,14 @@ def test_a_foreign_checkpoint_names_what_differs(tiny_checkpoint, tmp_path, chan
 def test_an_older_checkpoint_with_a_scheduler_entry_still_loads(tiny_checkpoint, tmp_path):
     path = _altered(tiny_checkpoint, tmp_path, lambda s: s.update(scheduler={"last_epoch": 1}))
     assert load_checkpoint(path)["step"] == 1 and load_model(path).config.descriptor_dim == 16
+
+
+def test_taking_the_lock_removes_a_killed_runs_temp_files(tmp_path):
+    (tmp_path / "checkpoints").mkdir()
+    stale = [tmp_path / "checkpoints" / "last.pt.tmp-0123456789ab", tmp_path / "losses.jsonl.tmp-ba9876543210"]
+    for path in stale:
+        path.write_bytes(b"x" * 100)
+    (tmp_path / "checkpoints" / "last.pt").write_bytes(b"kept")
+    with locked_run_dir(tmp_path):
+        assert not any(path.exists() for path in stale)
+    assert (tmp_path / "checkpoints" / "last.pt").read_bytes() == b"kept"
