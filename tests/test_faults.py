@@ -25,6 +25,8 @@ import h5py
 import numpy as np
 import pytest
 
+from labelgen.train.log import RowLog
+
 from .faultdata import bomb_png, deep_json, exr_header_only, fifo, npy_header_only
 
 REPO = Path(__file__).resolve().parents[1]
@@ -539,7 +541,7 @@ def train_reproducible(data):
     for k in range(2):
         result = cli("train", "--data", data.out, "--run-dir", data.base / f"train{k}", *TRAIN_TINY)
         assert result.code == 0, result.stderr
-        losses.append(json.loads((data.base / f"train{k}" / "losses.json").read_text()))
+        losses.append(RowLog(data.base / f"train{k}").read())
     assert losses[0] == losses[1]
     return f"identical losses (first total {losses[0][0]['total']:.4f})"
 
