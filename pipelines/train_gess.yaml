@@ -22,14 +22,34 @@ loss:                     # total = sum of weight x term (paper eq. 15)
 optim:
   lr: 0.001               # Adam
   weight_decay: 0.0001
-  final_lr_factor: 0.0    # linear decay to lr x this at the last step
+  schedule: linear        # linear | cosine (to lr x final_lr_factor at the last step) | step
+  final_lr_factor: 0.0    # linear, cosine: lr x this at the last step
+  warmup_steps: 0         # linear warmup from 0 first
+  step_every: 1000        # step: lr x step_gamma every step_every steps
+  step_gamma: 0.1
+  grad_clip: 0.0          # global gradient norm limit; 0 = off (the norm is logged either way)
 train:
   batch_size: 8
   steps: null             # total steps; null = epochs x (pairs // batch_size)
   epochs: 1
   num_workers: 2
   seed: 0
-  checkpoint_every: 500
+  checkpoint_every: 500   # RUN/checkpoints/last.pt every N steps and at the end
+  keep_last: 0            # also keep the last N of those as step-NNNNNNN.pt
+  precision: fp32         # fp32 | bf16 | fp16 (autocast on CUDA; fp16 with a GradScaler)
+  log_every: 10           # loss rows reach losses.jsonl/csv and TensorBoard every N steps
+  tensorboard: true       # RUN/tb (pip install -e ".[train]")
+  val_every: 500          # validation every N steps and at the end, when val names data or a manifest
+  val:
+    data: null            # held-out labelgen output: mean loss terms of `batches` fixed batches
+    batches: 4
+    manifest: null        # pose manifest (labelgen index): AUC@5/10/20 as `labelgen eval pose`
+    root: null            # the folder the manifest's image paths are relative to
+    pairs: null           # default MANIFEST.pairs.jsonl
+    resize: 640           # long side of the pose images (null: stored size)
+    max_keypoints: 2048
+    ransac_px: 0.5
+    best: auc@10          # checkpoints/best.pt by auc@5 | auc@10 | auc@20 (highest) or loss (lowest)
 data:                     # PairDataset
   crop: 400               # square crop side (multiple of 8)
   grid: 20                # grid x grid correspondences per pair
