@@ -51,10 +51,10 @@ def writing_into(out_dir, doing: str):
 
 
 @contextlib.contextmanager
-def exclusive(out_dir: Path, command: str = "labelgen run"):
-    """Hold OUT/.lock: a second `command` (labelgen run, labelgen eval) into the same folder fails at once
+def exclusive(out_dir: Path, command: str = "labelgen run", option: str = "--out"):
+    """Hold OUT/.lock: a second `command` (labelgen run, eval, train) into the same folder fails at once
     instead of deleting or overwriting our temp files. The kernel drops the lock when the process dies, kill -9
-    included."""
+    included. option: the command's folder option, for the message."""
     with contextlib.ExitStack() as stack:
         with writing_into(out_dir, "creating it and its lock file"):
             out_dir.mkdir(parents=True, exist_ok=True)
@@ -63,7 +63,7 @@ def exclusive(out_dir: Path, command: str = "labelgen run"):
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             raise ConfigError(f"another {command} is writing into this folder", path=out_dir,
-                              hint="wait for it to finish, or choose another --out") from None
+                              hint=f"wait for it to finish, or choose another {option}") from None
         yield
 
 

@@ -4,9 +4,10 @@ import math
 import pytest
 import torch
 
-from labelgen.errors import InputError
+from labelgen.errors import ConfigError, InputError, LabelgenError
 from labelgen.train.config import Config, ModelConfig
-from labelgen.train.loop import checkpoint_path, epoch_batches, linear_decay, train
+from labelgen.train.log import RowLog
+from labelgen.train.loop import checkpoint_path, epoch_batches, train
 from labelgen.train.model import GESS
 from labelgen.train.synthetic import synthetic_batches, synthetic_pair
 
@@ -31,27 +32,23 @@ def one_thread():
     torch.set_num_threads(before)
 
 
-def test_linear_decay():
-    decay = linear_decay(10, 0.1)
-    assert [decay(s) for s in (0, 5, 10, 20)] == pytest.approx([1.0, 0.55, 0.1, 0.1])
-
-
 def test_tiny_model_overfits_four_pairs(tmp_path, one_thread):
     torch.manual_seed(0)
     config = tiny_config(40)
     config.optim.lr = 3e-3
     config.optim.final_lr_factor = 1.0
     batches = synthetic_batches(1, 4, hw=(32, 32))
-    log = train(GESS(config.model), batches, config, tmp_path, progress=False)
-    first, last = log.rows[:3], log.rows[-3:]
+    rows = train(GESS(config.model), batches, config, tmp_path, progress=False).read()
+    first, last = rows[:3], rows[-3:]
     for term in TERMS + ("total",):
         start = sum(r[term] for r in first) / 3
         end = sum(r[term] for r in last) / 3
         assert end < 0.7 * start, (term, start, end)
-    assert math.degrees(log.rows[-1]["normal"]) < 10.0
-    assert {p.name for p in tmp_path.iterdir()} >= {"losses.csv", "losses.json", "losses.png", "checkpoints"}
+    assert math.degrees(rows[-1]["normal"]) < 10.0
+    assert {p.name for p in tmp_path.iterdir()} >= {"losses.csv", "losses.jsonl", "losses.png", "checkpoints"}
     header = (tmp_path / "losses.csv").read_text().splitlines()[0].split(",")
-    assert header == ["step", "epoch", "lr", *TERMS, "total"]
+    assert header == ["step", "epoch", "lr", "grad_norm", *TERMS, "total"]
+    assert len((tmp_path / "losses.csv").read_text().splitlines()) == 41
 
 
 class Crash(Exception):
@@ -75,7 +72,7 @@ def test_resume_continues_with_the_same_next_loss(tmp_path, one_thread):
     batches = synthetic_batches(2, 2, hw=(16, 16), n_points=8)
     config = tiny_config(6, checkpoint_every=3)
     torch.manual_seed(0)
-    straight = train(GESS(config.model), batches, config, tmp_path / "a", progress=False)
+    straight = train(GESS(config.model), batches, config, tmp_path / "a", progress=False).read()
 
     torch.manual_seed(0)
     with pytest.raises(Crash):
@@ -83,9 +80,9 @@ def test_resume_continues_with_the_same_next_loss(tmp_path, one_thread):
               progress=False)
     assert torch.load(checkpoint_path(tmp_path / "b"), weights_only=True)["step"] == 3
     torch.manual_seed(123)  # a fresh process: the checkpoint, not the seed, decides
-    resumed = train(GESS(config.model), batches, config, tmp_path / "b", resume=True, progress=False)
-    assert [r["step"] for r in resumed.rows] == [1, 2, 3, 4, 5, 6]
-    for a, b in zip(straight.rows, resumed.rows):
+    resumed = train(GESS(config.model), batches, config, tmp_path / "b", resume=True, progress=False).read()
+    assert [r["step"] for r in resumed] == [1, 2, 3, 4, 5, 6]
+    for a, b in zip(straight, resumed):
         assert a["lr"] == pytest.approx(b["lr"])
         assert a["total"] == pytest.approx(b["total"], rel=1e-5), (a, b)
 
@@ -113,3 +110,47 @@ def test_empty_source_is_a_clear_error(tmp_path):
     config = tiny_config(2)
     with pytest.raises(InputError, match="no batches"):
         train(GESS(config.model), [], config, tmp_path, steps_per_epoch=1, progress=False)
+
+
+def test_grad_clip_bounds_the_gradient_and_the_log_keeps_the_norm_before(tmp_path, one_thread):
+    config = tiny_config(1)
+    config.optim.grad_clip = 1e-3
+    model = GESS(config.model)
+    row = train(model, synthetic_batches(1, 2, hw=(16, 16)), config, tmp_path, progress=False).read()[0]
+    after = torch.nn.utils.get_total_norm([p.grad for p in model.parameters() if p.grad is not None])
+    assert row["grad_norm"] > 1e-2 and float(after) == pytest.approx(1e-3, rel=1e-3)
+
+
+def test_keep_last_keeps_the_newest_step_checkpoints(tmp_path, one_thread):
+    config = tiny_config(4, checkpoint_every=1, keep_last=2)
+    train(GESS(config.model), synthetic_batches(1, 1, hw=(16, 16)), config, tmp_path, progress=False)
+    names = sorted(p.name for p in (tmp_path / "checkpoints").iterdir())
+    assert names == ["last.pt", "step-0000003.pt", "step-0000004.pt"]
+    assert torch.load(tmp_path / "checkpoints" / "step-0000003.pt", weights_only=True)["step"] == 3
+
+
+def test_half_precision_needs_cuda(tmp_path):
+    config = tiny_config(1, precision="bf16")
+    with pytest.raises(ConfigError, match="train.precision=bf16 needs a CUDA device"):
+        train(GESS(config.model), synthetic_batches(1, 1, hw=(16, 16)), config, tmp_path, progress=False)
+
+
+def test_a_non_finite_loss_names_its_step(tmp_path, one_thread):
+    batches = synthetic_batches(3, 1, hw=(16, 16))
+    batches[2]["view0"]["image"][:] = float("nan")
+    config = tiny_config(3, log_every=10)
+    with pytest.raises(LabelgenError, match="non-finite loss at step 3") as caught:
+        train(GESS(config.model), batches, config, tmp_path, progress=False)
+    assert caught.value.kind == "non_finite_loss"
+    assert [row["step"] for row in RowLog(tmp_path).read()] == [1]  # step 1 was flushed, 2-3 were pending
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+@pytest.mark.parametrize("precision", ["bf16", "fp16"])
+def test_mixed_precision_trains_on_cuda(tmp_path, precision):
+    config = tiny_config(3, precision=precision)
+    rows = train(GESS(config.model), synthetic_batches(1, 2, hw=(32, 32)), config, tmp_path, device="cuda",
+                 progress=False).read()
+    assert len(rows) == 3 and all(math.isfinite(row["total"]) for row in rows)
+    state = torch.load(checkpoint_path(tmp_path), weights_only=True)
+    assert ("scaler" in state) == (precision == "fp16")
