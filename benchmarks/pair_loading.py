@@ -42,7 +42,7 @@ class OnTheFlySource(InMemoryDataset):
 
     def _sample(self, key):
         from labelgen.io.sample import load_sample
-        from labelgen.ops.labels import compute_labels
+        from labelgen.labels import compute_labels
 
         record = self.records[key if isinstance(key, str) else self.names[key]]
         raw = load_sample(record, self.root, taxonomy=self.taxonomy)

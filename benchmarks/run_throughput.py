@@ -142,7 +142,7 @@ def floor_ms(pool, root: Path, items: list[dict]) -> float:
 
 def check_floor(root: Path, item: dict) -> str:
     """How far the floor's labels are from labelgen's on one image (the floor must do the same work)."""
-    from labelgen.ops.labels import compute_labels
+    from labelgen.labels import compute_labels
 
     _, depth = read_inputs(root, item)
     ours, theirs = floor_labels(depth, item["K"], LabelSpec()), compute_labels(depth, item["K"])

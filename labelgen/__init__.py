@@ -7,7 +7,7 @@ from .spec import LabelSpec
 
 # imported on first use: the label ops pull in numba (and torch for tensors), which the CLI and the run's
 # scheduling process do not need (PEP 562)
-_LAZY = {"LABEL_KEYS": ".ops.labels", "compute_labels": ".ops.labels", "compute_labels_batch": ".ops.labels",
+_LAZY = {"LABEL_KEYS": ".labels", "compute_labels": ".labels", "compute_labels_batch": ".labels",
          "open_dataset": ".shards.reader", "read_sample": ".shards.reader"}
 
 __all__ = [

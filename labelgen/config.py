@@ -23,11 +23,7 @@ def _coerce(value, annotation, where: str):
         inner = [a for a in typing.get_args(annotation) if a is not type(None)]
         return _coerce(value, inner[0], where)
     if dataclasses.is_dataclass(annotation):
-        if not isinstance(value, dict):
-            raise ConfigError(f"{where} must be a mapping of keys, got {value!r}")
-        # a section whose keys depend on one of its values (input.kind) names its class by that value
-        variant = getattr(annotation, "config_variant", None)
-        return build(variant(value, where) if variant else annotation, value, where)
+        return _section(value, lambda data, where: annotation, where)
     if origin in (list, tuple):
         if not isinstance(value, (list, tuple)):
             raise ConfigError(f"{where} must be a list, got {value!r}")
@@ -63,8 +59,17 @@ def _coerce(value, annotation, where: str):
     return float(value) if annotation is float else value
 
 
+def _section(value, variant, where: str):
+    """A section whose keys depend on one of its values (input.kind): field metadata "variant", a function
+    (mapping, where) -> dataclass, names the class to build."""
+    if not isinstance(value, dict):
+        raise ConfigError(f"{where} must be a mapping of keys, got {value!r}")
+    return build(variant(value, where), value, where)
+
+
 def build(cls, data: dict, where: str = ""):
-    """Instantiate dataclass `cls` from a mapping, recursively; unknown keys raise ConfigError."""
+    """Instantiate dataclass `cls` from a mapping, recursively; unknown keys raise ConfigError. A field with
+    metadata {"variant": fn} is built as the class fn(mapping, where) returns."""
     hints = typing.get_type_hints(cls)
     names = [f.name for f in dataclasses.fields(cls) if f.init]
     unknown = sorted(set(data) - set(names))
@@ -74,7 +79,9 @@ def build(cls, data: dict, where: str = ""):
         raise ConfigError(f"unknown config key(s) {[prefix + k for k in unknown]}",
                           hint=f"valid keys of {section}: {', '.join(names)}" if where
                           else f"valid sections: {', '.join(names)}", kind="unknown_key")
-    kwargs = {k: _coerce(v, hints[k], f"{where}.{k}" if where else k) for k, v in data.items()}
+    variants = {f.name: f.metadata["variant"] for f in dataclasses.fields(cls) if "variant" in f.metadata}
+    kwargs = {k: _section(v, variants[k], f"{where}.{k}" if where else k) if k in variants
+              else _coerce(v, hints[k], f"{where}.{k}" if where else k) for k, v in data.items()}
     try:
         return cls(**kwargs)
     except (TypeError, ValueError) as err:

@@ -1,6 +1,6 @@
 """One table of everything a sample holds (the read contract, docs/labels.md section 7), each field declared once.
 
-The label ops (labelgen.ops.labels.compute_labels), the shard writer and reader (labelgen.shards), the trainer's
+The label ops (labelgen.labels.compute_labels), the shard writer and reader (labelgen.shards), the trainer's
 views and transforms (labelgen.train.data), the synthetic trainer data and the preview all iterate FIELDS.
 Adding a label: write its op (a function of earlier fields and inputs, numpy or torch), give it a LabelOp and a
 Field entry here (or `register_field` at run time), and a test. docs/architecture.md walks through it.

@@ -8,7 +8,7 @@ import labelgen
 from labelgen.engine.config import load_run_config
 from labelgen.engine.run import run
 from labelgen.fields import FIELDS, Field, LabelOp, contract, register_field, unregister_field
-from labelgen.ops.labels import label_keys
+from labelgen.labels import label_keys
 from labelgen.report.preview import columns_for, downsample
 from labelgen.shards.verify import verify_dataset
 from labelgen.train import PairDataset

@@ -7,9 +7,8 @@ from dataclasses import dataclass, field
 
 from ..config import load_structured, to_plain
 from ..errors import ConfigError
+from ..input_kinds import default_input, input_config_class, input_kind
 from ..io.input_config import InputConfig
-from ..io.input_kinds import input_kind
-from ..io.megadepth import MegaDepthInput
 from ..ops.keypoints import KeypointConfig
 from ..shards.schema import Compression
 from ..spec import LabelSpec
@@ -31,7 +30,7 @@ class SemanticsConfig:
 
 @dataclass(frozen=True)
 class RunConfig:
-    input: InputConfig = field(default_factory=MegaDepthInput)   # the class of input.kind
+    input: InputConfig = field(default_factory=default_input, metadata={"variant": input_config_class})
     output: OutputConfig = field(default_factory=OutputConfig)
     spec: LabelSpec = field(default_factory=LabelSpec)
     semantics: SemanticsConfig = field(default_factory=SemanticsConfig)
@@ -76,8 +75,8 @@ def validate(config: RunConfig) -> RunConfig:
     kind = input_kind(config.input.kind)
     if kind.needs_root and not (config.input.root or config.input.manifest):
         raise ConfigError(f"input.kind={kind.name} needs a data root", hint="pass --root DIR")
-    if kind.name == "manifest" and not config.input.manifest:
-        raise ConfigError("input.kind=manifest needs input.manifest", hint="pass --manifest FILE.jsonl")
+    if kind.reads_manifest and not config.input.manifest:
+        raise ConfigError(f"input.kind={kind.name} needs input.manifest", hint="pass --manifest FILE.jsonl")
     return config
 
 

@@ -1,16 +1,13 @@
-"""The input.* keys every input kind reads, and the registry entry type of an input kind.
+"""The input.* keys every input kind reads.
 
-Each kind (labelgen/io/input_kinds.py) subclasses InputConfig with the keys it reads, so a key the chosen
+Each kind (labelgen/input_kinds.py) subclasses InputConfig with the keys it reads, so a key the chosen
 kind does not read is a config error naming the valid ones. Paths are relative to `root` unless absolute.
 """
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Literal
 
-from .indexing import IndexResult
 from .policy import DEFAULT_MAX_PIXELS, InputPolicy
 
 
@@ -30,21 +27,3 @@ class InputConfig:
     def policy(self) -> InputPolicy:
         """Which input files the run reads (labelgen.io.policy)."""
         return InputPolicy(allow_outside_root=self.allow_outside_root, max_pixels=self.max_pixels)
-
-    @classmethod
-    def config_variant(cls, data: dict, where: str) -> type:
-        """The config class of the kind named in `data` (the loader builds that one)."""
-        from .input_kinds import input_kind
-
-        return input_kind(data.get("kind", cls.kind), where).config
-
-
-@dataclass(frozen=True)
-class InputKind:
-    """One input kind: its typed config and its indexer, (config, out_dir) -> (data root, IndexResult).
-    needs_root: the kind indexes a data root (--root), unless a manifest is given."""
-
-    name: str
-    config: type
-    index: Callable[[InputConfig, Path], tuple[Path, IndexResult]]
-    needs_root: bool = True

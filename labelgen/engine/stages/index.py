@@ -6,7 +6,7 @@ from pathlib import Path
 
 from ...io.indexing import IndexResult
 from ...io.input_config import InputConfig
-from ...io.input_kinds import input_kind, read_manifest_input
+from ...input_kinds import input_kind, read_manifest_input
 from ..output_folder import writing_into
 
 MANIFEST_FILE = "manifest.jsonl"

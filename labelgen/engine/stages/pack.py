@@ -118,7 +118,7 @@ def warm_up(keypoints: bool = False) -> None:
     shard is not charged them (the first numba call of a process costs ~0.5 s); run once per worker.
     keypoints: also those of the keypoint stage (compiling them takes ~10 s once per machine, loading ~1 s)."""
     from ...fields import stored_label_names
-    from ...ops.labels import compute_labels_batch
+    from ...labels import compute_labels_batch
     from ...shards.encoding import pack_flags, quantise_normal, quantise_stability
 
     if keypoints:

@@ -3,10 +3,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import ShapeError
-from ..fields import label_fields
-from ..spec import IGNORE_CLASS, LabelSpec
-from .tensors import is_tensor
+from .errors import ShapeError
+from .fields import label_fields
+from .ops.tensors import is_tensor
+from .spec import IGNORE_CLASS, LabelSpec
 
 _INTEGER_DTYPES = (np.uint8, np.int8, np.uint16, np.int16, np.uint32, np.int32, np.int64, np.uint64)
 
