@@ -12,10 +12,10 @@ import shutil
 from pathlib import Path
 
 from ..errors import ConfigError, OutputError
+from ..io.atomic import write_json_atomic
 from ..report.run_report import REPORT_HTML_FILE
 from ..shards.index import PAIRS_FILE, SHARDS_DIR
 from ..shards.reader import INDEX_FILE
-from ..shards.writer import write_json_atomic
 from ..spec import SPEC_VERSION
 from .config import RunConfig, fingerprinted
 from .ownership import RUN_FILE, remove_temp_files

@@ -13,7 +13,7 @@ import uuid
 from pathlib import Path
 
 from ..errors import OutputError
-from ..shards.writer import TMP_MARK
+from ..io.atomic import TMP_MARK, atomic_write
 
 RUN_FILE = "run.json"
 OWNER_FILE = ".run-id"
@@ -25,9 +25,7 @@ def new_run_id() -> str:
 
 def claim(out_dir: Path, run_id: str) -> None:
     """Make run_id the folder's owner (call under the folder's lock)."""
-    tmp = out_dir / f"{OWNER_FILE}{TMP_MARK}{run_id}"
-    tmp.write_text(run_id)
-    tmp.replace(out_dir / OWNER_FILE)
+    atomic_write(out_dir / OWNER_FILE, run_id, tag=run_id)
 
 
 def release(out_dir: Path, run_id: str) -> None:

@@ -14,9 +14,9 @@ from tqdm import tqdm
 from .._version import __version__
 from ..device import resolve_device
 from ..errors import LabelgenError, OutputError
+from ..io.atomic import write_json_atomic
 from ..shards.index import SHARDS_DIR, dataset_meta
 from ..shards.schema import SCHEMA_VERSION
-from ..shards.writer import write_json_atomic
 from .config import RunConfig
 from .interrupts import RunInterrupted
 from .output_folder import exclusive, prepare_output, writing_into

@@ -8,14 +8,13 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import InputError
+from .atomic import atomic_open
 from .depth import DEPTH_FORMATS
 from .grid import validate_K, validate_pose
 from .jsonfile import parse_json
@@ -157,17 +156,11 @@ def read_pairs(path) -> list[tuple[str, str, float]]:
 
 
 def _write_lines(path: Path, rows) -> None:
-    """Write JSON lines to a temporary file beside `path`, then rename it into place."""
+    """Write JSON lines to `path` atomically (labelgen.io.atomic)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    handle, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(handle, "w", encoding="utf-8") as out:
-            for row in rows:
-                out.write(json.dumps(row) + "\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_open(path, "w") as out:
+        for row in rows:
+            out.write(json.dumps(row) + "\n")
 
 
 def write_manifest(path, records) -> None:

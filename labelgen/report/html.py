@@ -8,12 +8,11 @@ from __future__ import annotations
 import datetime
 import html
 import json
-import os
-import uuid
 from collections.abc import Callable
 from pathlib import Path
 
 from ..errors import InputError, LabelgenError
+from ..io.atomic import atomic_write
 from ..shards.reader import INDEX_FILE, open_dataset
 from .plots import CLASS_ORDER, class_fraction_svg, stability_histogram_svg
 from .preview import choose_indices
@@ -232,7 +231,5 @@ def write_report(out_dir, *, preview_rows: int = PREVIEW_ROWS, row_reader: RowRe
         if dataset is not None:
             dataset.close()
     path = out_dir / REPORT_HTML_FILE
-    tmp = path.with_name(f"{path.name}.tmp-{uuid.uuid4().hex[:12]}")
-    tmp.write_text(page, encoding="utf-8")
-    os.replace(tmp, path)
+    atomic_write(path, page)
     return path

@@ -1,18 +1,17 @@
 """index.json: the dataset's table of contents (shards, names, checksums, spec, config), and pairs.npz."""
 from __future__ import annotations
 
-import os
-import uuid
 from pathlib import Path
 
 import numpy as np
 
 from .._version import __version__
 from ..config import to_plain
+from ..io.atomic import atomic_open, write_json_atomic
 from ..spec import LabelSpec
 from .reader import INDEX_FILE
 from .schema import SCHEMA_VERSION
-from .writer import TMP_MARK, ShardWriter, file_sha256, fsync_dir, write_json_atomic
+from .writer import ShardWriter, file_sha256
 
 SHARDS_DIR = "shards"
 PAIRS_FILE = "pairs.npz"
@@ -34,14 +33,9 @@ def write_pairs(path: Path, pairs, position: dict[str, int]) -> int:
     Pairs naming an absent sample are dropped; returns the number kept."""
     kept = [(position[i], position[j], o) for i, j, o in pairs if i in position and j in position]
     table = np.asarray(kept, np.float64).reshape(-1, 3)
-    tmp = path.with_name(f"{path.name}{TMP_MARK}{uuid.uuid4().hex[:12]}")
-    with open(tmp, "wb") as handle:
+    with atomic_open(path, "wb") as handle:
         np.savez(handle, i=table[:, 0].astype(np.int32), j=table[:, 1].astype(np.int32),
                  overlap=table[:, 2])
-        handle.flush()
-        os.fsync(handle.fileno())
-    os.replace(tmp, path)
-    fsync_dir(path.parent)
     return len(kept)
 
 

@@ -4,8 +4,6 @@ from __future__ import annotations
 import errno
 import hashlib
 import json
-import os
-import uuid
 from collections.abc import Callable
 from pathlib import Path
 
@@ -14,12 +12,11 @@ import numpy as np
 
 from ..errors import LabelgenError
 from ..fields import FIELDS, contract
+from ..io.atomic import atomic_write, temp_name
 from ..spec import IGNORE_CLASS
 from .codecs import map_chunks, stored_groups
 from .integrity import attrs_crc32
 from .schema import SAMPLES_GROUP, SCHEMA_VERSION, filter_kwargs
-
-TMP_MARK = ".tmp-"
 
 
 def file_sha256(path) -> str:
@@ -42,8 +39,8 @@ class ShardWriter:
 
     def __init__(self, path, meta: dict, *, compression: str = "zstd", jpeg_quality: int = 95, run_id: str = ""):
         self.path = Path(path)
-        self.tmp_path = self.path.with_name(f"{self.path.name}{TMP_MARK}{run_id}{'-' * bool(run_id)}"
-                                            f"{uuid.uuid4().hex[:12]}")
+        self.run_id = run_id
+        self.tmp_path = temp_name(self.path, run_id)  # the in-memory file's name, and a detached part's
         self.compression = compression
         self.jpeg_quality = jpeg_quality
         self.count = 0
@@ -119,19 +116,8 @@ class ShardWriter:
         image = self._file.id.get_file_image()
         self._file.close()
         try:
-            with open(self.tmp_path, "wb") as handle:
-                handle.write(image)
-                handle.flush()
-                os.fsync(handle.fileno())
-            if before_rename is not None:
-                before_rename()
-            os.replace(self.tmp_path, self.path)
-            fsync_dir(self.path.parent)
-        except LabelgenError:
-            self.tmp_path.unlink(missing_ok=True)
-            raise
+            atomic_write(self.path, image, tag=self.run_id, before_rename=before_rename)
         except OSError as err:
-            self.tmp_path.unlink(missing_ok=True)
             raise LabelgenError(f"cannot write a {len(image) / 1e6:.1f} MB shard: {err.strerror or err}",
                                 path=self.path.parent, kind="disk_full" if err.errno == errno.ENOSPC else "write_failed",
                                 hint="free space in the output folder and rerun the same command: it resumes") from None
@@ -159,27 +145,3 @@ def _placed(dataset) -> None:
     dataset.id.flush()
 
 
-def fsync_dir(folder) -> None:
-    """Make a rename in `folder` durable."""
-    fd = os.open(folder, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def write_json_atomic(path, data) -> None:
-    """Write JSON via temp file + fsync + rename; a failed write (a full disk) leaves no temp file behind."""
-    path = Path(path)
-    tmp = path.with_name(f"{path.name}{TMP_MARK}{uuid.uuid4().hex[:12]}")
-    try:
-        with open(tmp, "w") as handle:
-            json.dump(data, handle, indent=1, sort_keys=False)
-            handle.write("\n")
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    fsync_dir(path.parent)

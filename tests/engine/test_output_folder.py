@@ -14,7 +14,7 @@ from labelgen.engine.output_folder import (
     writing_into,
 )
 from labelgen.errors import ConfigError, OutputError
-from labelgen.shards.writer import write_json_atomic
+from labelgen.io.atomic import write_json_atomic
 
 PROVENANCE = {"taxonomy_hash": "t", "labelgen": "1", "spec_version": 2}
 

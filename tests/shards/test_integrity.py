@@ -42,7 +42,7 @@ def test_deep_verify_names_the_sample_of_a_bad_chunk(tmp_path, samples):
     shard = tmp_path / "shards/shard-00000.h5"
     _flip_byte_in_chunk(shard, "samples/00000/depth")
     index["shards"][0]["sha256"] = labelgen.shards.writer.file_sha256(shard)   # checksum updated: only chunks tell
-    from labelgen.shards.writer import write_json_atomic
+    from labelgen.io.atomic import write_json_atomic
 
     write_json_atomic(tmp_path / "index.json", index)
     problems = verify_dataset(tmp_path, deep=True)

@@ -5,8 +5,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ...io.atomic import write_json_atomic
 from ...shards.index import write_index
-from ...shards.writer import write_json_atomic
 from ...spec import CLASS_KEYS
 from ..stats import STABILITY_BINS
 

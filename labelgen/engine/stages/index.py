@@ -4,9 +4,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from ...input_kinds import input_kind, read_manifest_input
 from ...io.indexing import IndexResult
 from ...io.input_config import InputConfig
-from ...input_kinds import input_kind, read_manifest_input
 from ..output_folder import writing_into
 
 MANIFEST_FILE = "manifest.jsonl"

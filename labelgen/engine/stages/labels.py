@@ -6,8 +6,8 @@ from itertools import groupby
 
 from ...fields import stored_label_names
 from ...io.sample import RawSample
-from ...ops.keypoints import KeypointConfig, detect_keypoints, get_teacher
 from ...labels import compute_labels_batch
+from ...ops.keypoints import KeypointConfig, detect_keypoints, get_teacher
 from ...ops.resize import resize_sample_arrays, stored_size
 from ...ops.stacking import stack_maps
 from ...spec import LabelSpec

@@ -18,11 +18,12 @@ from pathlib import Path
 import numpy as np
 
 from ...errors import LabelgenError
+from ...io.atomic import write_json_atomic
 from ...io.manifest import SampleRecord
 from ...io.policy import InputPolicy
 from ...io.sample import load_sample
 from ...shards.index import shard_filename
-from ...shards.writer import ShardWriter, file_sha256, write_json_atomic
+from ...shards.writer import ShardWriter, file_sha256
 from ..ownership import Superseded, check_owner
 from ..stats import ShardStats
 from .labels import LabelStageConfig, label_samples
