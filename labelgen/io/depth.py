@@ -1,9 +1,12 @@
 """Depth maps: MegaDepth h5, npy/npz arrays, EXR, 16-bit PNG in millimetres, MoGe-2 folders, COLMAP MVS maps.
 
-Every reader returns float32 (H, W) in the file's units with 0 = invalid.
+Every reader returns float32 (H, W) in the file's units with 0 = invalid. Each format is one DepthFormat entry
+in DEPTH_FORMATS (its reader, its header-only size and the suffix a folder input finds it by).
 """
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -21,7 +24,6 @@ try:  # registers the extra HDF5 compression filters (blosc, lz4, zstd ...) some
 except ImportError:  # gzip-compressed MegaDepth files need no plugin
     pass
 
-DEPTH_FORMATS = ("h5", "npy", "npz", "exr", "png16", "moge", "colmap")
 H5_DATASET = "depth"
 DEPTH_ARRAY_NAMES = ("depth",)
 MISSING_HINT = "some MegaDepth images have no depth map; drop the sample or supply one"
@@ -134,25 +136,6 @@ def read_colmap_depth(path) -> np.ndarray:
     return data.reshape(H, W).astype(np.float32, copy=False)
 
 
-def read_depth(path, depth_format: str) -> np.ndarray:
-    """Raw depth float32 (H, W) from `path` in `depth_format` (one of DEPTH_FORMATS); see sanitize_depth."""
-    path = Path(path)
-    if depth_format == "h5":
-        return read_h5_depth(path)
-    if depth_format in ("npy", "npz"):
-        return _as_2d(read_array(path, names=DEPTH_ARRAY_NAMES, what="depth"), path)
-    if depth_format == "exr":
-        return _as_2d(exr.read_exr(path), path)
-    if depth_format == "png16":
-        return read_png16_depth(path)
-    if depth_format == "moge":
-        return moge.read_moge_depth(path)
-    if depth_format == "colmap":
-        return read_colmap_depth(path)
-    raise InputError(f"unknown depth format {depth_format!r}; use one of {list(DEPTH_FORMATS)}", path=path,
-                     kind="bad_manifest")
-
-
 def sanitize_depth(depth: np.ndarray, *, path) -> np.ndarray:
     """Set non-finite and non-positive depth to 0 (invalid); InputError kind "no_valid_depth" if none is left."""
     depth = np.where(np.isfinite(depth) & (depth > 0), depth, 0).astype(np.float32, copy=False)
@@ -162,30 +145,80 @@ def sanitize_depth(depth: np.ndarray, *, path) -> np.ndarray:
     return depth
 
 
-def depth_size(path, depth_format: str) -> tuple[int, int] | None:
-    """(H, W) of a depth file from metadata only (h5 dataset shape, npy/png/EXR headers); None if unknown.
+def _h5_size(path: Path) -> tuple[int, int]:
+    with _open_h5(path) as handle:
+        node = _h5_dataset(handle, path)
+        return depth_grid(node.shape, node.dtype, path)
+
+
+def _read_array_depth(path: Path) -> np.ndarray:
+    return _as_2d(read_array(path, names=DEPTH_ARRAY_NAMES, what="depth"), path)
+
+
+def _array_size(path: Path) -> tuple[int, int]:
+    _, shape, dtype = array_header(path, names=DEPTH_ARRAY_NAMES, what="depth")
+    return depth_grid(shape, dtype, path)
+
+
+def _read_exr_depth(path: Path) -> np.ndarray:
+    return _as_2d(exr.read_exr(path), path)
+
+
+def _png16_size(path: Path) -> tuple[int, int]:
+    try:
+        return image_size(path)
+    except InputError as err:
+        raise InputError(err.message, path=path, kind="unreadable_depth") from None
+
+
+def _moge_size(folder: Path) -> tuple[int, int]:
+    return depth_size(folder / moge.DEPTH_FILE, "exr")
+
+
+@dataclass(frozen=True)
+class DepthFormat:
+    """One depth format. read: path -> raw float32 (H, W); size: path -> (H, W) from metadata only, raising the
+    reader's InputError kinds; suffix: how a folder input finds it (ROOT/depth/<stem><suffix>), None when it
+    does not; folder: the path is a folder (MoGe), not a file."""
+
+    read: Callable[[Path], np.ndarray]
+    size: Callable[[Path], tuple[int, int]]
+    suffix: str | None = None
+    folder: bool = False
+
+
+# a folder input tries the suffixes in this order
+DEPTH_FORMATS = {
+    "h5": DepthFormat(read_h5_depth, _h5_size, ".h5"),
+    "npy": DepthFormat(_read_array_depth, _array_size, ".npy"),
+    "npz": DepthFormat(_read_array_depth, _array_size, ".npz"),
+    "exr": DepthFormat(_read_exr_depth, exr.exr_size, ".exr"),
+    "png16": DepthFormat(read_png16_depth, _png16_size, ".png"),
+    "moge": DepthFormat(moge.read_moge_depth, _moge_size, folder=True),
+    "colmap": DepthFormat(read_colmap_depth, lambda path: colmap_depth_header(path)[:2]),
+}
+
+
+def _depth_format(path: Path, depth_format: str) -> DepthFormat:
+    try:
+        return DEPTH_FORMATS[depth_format]
+    except (KeyError, TypeError):
+        raise InputError(f"unknown depth format {depth_format!r}; use one of {list(DEPTH_FORMATS)}", path=path,
+                         kind="bad_manifest") from None
+
+
+def read_depth(path, depth_format: str) -> np.ndarray:
+    """Raw depth float32 (H, W) from `path` in `depth_format` (a DEPTH_FORMATS key); see sanitize_depth."""
+    path = Path(path)
+    return _depth_format(path, depth_format).read(path)
+
+
+def depth_size(path, depth_format: str) -> tuple[int, int]:
+    """(H, W) of a depth file from metadata only (h5 dataset shape, npy/png/EXR headers).
 
     Raises the same InputError kinds as read_depth for missing, truncated or malformed files.
     """
     path = Path(path)
-    if depth_format == "moge":
-        _depth_file(path, folder=True)
-        return depth_size(path / moge.DEPTH_FILE, "exr")
-    _depth_file(path)
-    if depth_format == "h5":
-        with _open_h5(path) as handle:
-            node = _h5_dataset(handle, path)
-            return depth_grid(node.shape, node.dtype, path)
-    if depth_format in ("npy", "npz"):
-        _, shape, dtype = array_header(path, names=DEPTH_ARRAY_NAMES, what="depth")
-        return depth_grid(shape, dtype, path)
-    if depth_format == "png16":
-        try:
-            return image_size(path)
-        except InputError as err:
-            raise InputError(err.message, path=path, kind="unreadable_depth") from None
-    if depth_format == "exr":
-        return exr.exr_size(path)
-    if depth_format == "colmap":
-        return colmap_depth_header(path)[:2]
-    return None
+    fmt = _depth_format(path, depth_format)
+    _depth_file(path, folder=fmt.folder)
+    return fmt.size(path)

@@ -20,11 +20,13 @@ from typing import Literal
 
 from ..errors import ConfigError, InputError
 from . import moge
+from .depth import DEPTH_FORMATS
 from .images import image_size
 from .indexing import IMAGE_SUFFIXES, IndexResult, add_checked
 from .input_config import InputConfig
 from .jsonfile import read_json
 from .manifest import SampleRecord
+from .normals import NORMAL_FORMATS
 from .policy import InputPolicy, applied, input_file
 from .segmentation import SegmentationFolder
 
@@ -33,8 +35,10 @@ CAMERAS_HINT = 'expected {stem: {"K": [[3x3]], "pose": [[4x4]] (optional)}}'
 PAIRS_FILE = "pairs.txt"
 PAIR_FIELD = re.compile(r'"([^"]*)"(?=\s|$)|(\S+)')
 
-DEPTH_SUFFIXES = {".h5": "h5", ".npy": "npy", ".npz": "npz", ".exr": "exr", ".png": "png16"}
-NORMAL_SUFFIXES = {".npy": "npy", ".npz": "npz", ".png": "png"}
+
+def _suffixes(formats: dict) -> dict[str, str]:
+    """suffix -> format name of the formats a folder finds by suffix (DEPTH_FORMATS, NORMAL_FORMATS), in order."""
+    return {fmt.suffix: name for name, fmt in formats.items() if fmt.suffix}
 
 
 def _first_existing(folder: Path, stem: str, suffixes: dict) -> tuple[Path, str] | None:
@@ -100,10 +104,10 @@ def _record(root: Path, image: Path, cameras: dict, segmentation: SegmentationFo
     def rel(path: Path) -> str:
         return path.relative_to(root).as_posix()
 
-    depth = _first_existing(root / "depth", stem, DEPTH_SUFFIXES)
+    depth = _first_existing(root / "depth", stem, _suffixes(DEPTH_FORMATS))
     if depth is None and (moge_dir / moge.DEPTH_FILE).is_file():
         depth = moge_dir, "moge"
-    normals = _first_existing(root / "normals", stem, NORMAL_SUFFIXES)
+    normals = _first_existing(root / "normals", stem, _suffixes(NORMAL_FORMATS))
     if normals is None and (moge_dir / moge.NORMAL_FILE).is_file():
         normals = moge_dir, "moge"
     camera = _camera(cameras, stem, root)

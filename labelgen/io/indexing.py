@@ -14,6 +14,7 @@ from .depth import depth_size
 from .grid import check_aspect, validate_K, validate_pose
 from .images import image_size
 from .manifest import SampleRecord, pairs_path, problems_path, valid_overlap, write_manifest, write_pairs
+from .normals import NORMAL_FORMATS
 from .policy import check_pixels, input_file
 
 log = logging.getLogger("labelgen.io")
@@ -77,15 +78,14 @@ def check_record(root: Path, record: SampleRecord, *,
     if record.depth is not None:
         depth_path = root / record.depth
         depth_hw = depth_size(depth_path, record.depth_format)
-        if depth_hw is not None:
-            check_pixels(depth_hw, path=depth_path, what="depth")
-            check_aspect(depth_hw, image_hw, path=depth_path, what="depth")
+        check_pixels(depth_hw, path=depth_path, what="depth")
+        check_aspect(depth_hw, image_hw, path=depth_path, what="depth")
     aux = [(record.normals, "normal map", "missing_normals"),
            (record.segmentation, "segmentation", "missing_segmentation")]
     for entry, what, missing_kind in aux:
         if entry is None:
             continue
-        folder = entry.get("format") == "moge"
+        folder = entry is record.normals and NORMAL_FORMATS[entry["format"]].folder
         path = input_file(root / entry["path"], what=what, missing_kind=missing_kind, folder=folder)
         for key in ("json", "vocabulary"):
             if key in entry:

@@ -73,12 +73,10 @@ class SampleRecord:
         depth, depth_format = data.get("depth"), data.get("depth_format")
         if depth is not None and (not isinstance(depth, str) or depth_format not in DEPTH_FORMATS):
             fail(f"'depth' must be a path string with 'depth_format' one of {list(DEPTH_FORMATS)}")
-        _check_entry(data.get("normals"), "normals", {fmt: ("path",) for fmt in NORMAL_FORMATS}, fail)
+        _check_entry(data.get("normals"), "normals", {name: (("path",), {}) for name in NORMAL_FORMATS}, fail)
         _check_entry(data.get("segmentation"), "segmentation",
-                     {name: fmt.keys for name, fmt in SEGMENTATION_FORMATS.items()}, fail)
+                     {name: (fmt.keys, fmt.settings) for name, fmt in SEGMENTATION_FORMATS.items()}, fail)
         segmentation = data.get("segmentation")
-        if segmentation and segmentation["format"] == "semantic" and segmentation["index_base"] not in (0, 1):
-            fail("segmentation 'index_base' must be 0 or 1 (ADE20K SceneParsing PNGs: 1, 0 = void)")
         source = data.get("source") or {}
         if not isinstance(source, dict):
             fail("'source' must be an object")
@@ -92,17 +90,22 @@ class SampleRecord:
                    normals=data.get("normals"), segmentation=segmentation, source=source)
 
 
-def _check_entry(entry, key: str, required: dict, fail) -> None:
+def _check_entry(entry, key: str, formats: dict, fail) -> None:
+    """formats: format name -> (its path keys, its settings: name -> (is_valid(value), what a valid value is))."""
     if entry is None:
         return
-    if not isinstance(entry, dict) or entry.get("format") not in required:
-        fail(f"{key!r} must be null or an object with 'format' one of {list(required)}")
-    missing = [name for name in required[entry["format"]] if name not in entry]
+    if not isinstance(entry, dict) or entry.get("format") not in formats:
+        fail(f"{key!r} must be null or an object with 'format' one of {list(formats)}")
+    paths, settings = formats[entry["format"]]
+    missing = [name for name in (*paths, *settings) if name not in entry]
     if missing:
         fail(f"{key} format {entry['format']!r} needs keys {missing}")
-    for name in required[entry["format"]]:
-        if name != "index_base" and not isinstance(entry[name], str):
+    for name in paths:
+        if not isinstance(entry[name], str):
             fail(f"{key} {name!r} must be a path string")
+    for name, (is_valid, valid) in settings.items():
+        if not is_valid(entry[name]):
+            fail(f"{key} {name!r} must be {valid}")
 
 
 def _read_lines(path: Path):

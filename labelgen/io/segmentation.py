@@ -21,7 +21,7 @@ import json
 import zipfile
 from collections import defaultdict
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
@@ -363,17 +363,21 @@ def _detect_semantic(folder: SegmentationFolder, stem: str) -> dict | None:
 
 @dataclass(frozen=True)
 class SegmentationFormat:
-    """One segmentation format. keys: what its manifest entry holds besides "format"; detect: its entry for
-    an image stem in a SegmentationFolder, or None; read: (entry, root, trust_pickle=) -> decoded labels."""
+    """One segmentation format. keys: the paths its manifest entry holds besides "format"; detect: its entry
+    for an image stem in a SegmentationFolder, or None; read: (entry, root, trust_pickle=) -> decoded labels;
+    settings: its entry's other keys, name -> (is_valid(value), what a valid value is)."""
 
     keys: tuple[str, ...]
     detect: Callable[[SegmentationFolder, str], dict | None]
     read: Callable[..., _Labels]
+    settings: dict[str, tuple[Callable[[object], bool], str]] = field(default_factory=dict)
 
 
 # detection order matters: a folder with one JSON is panoptic even when it also holds a vocabulary
 SEGMENTATION_FORMATS = {
     "coco_panoptic": SegmentationFormat(("path", "json"), _detect_coco_panoptic, _read_coco_panoptic),
     "detectron2": SegmentationFormat(("path", "vocabulary"), _detect_detectron2, _read_detectron2),
-    "semantic": SegmentationFormat(("path", "vocabulary", "index_base"), _detect_semantic, _read_semantic),
+    "semantic": SegmentationFormat(("path", "vocabulary"), _detect_semantic, _read_semantic,
+                                   {"index_base": (lambda base: base in (0, 1),
+                                                   "0 or 1 (ADE20K SceneParsing PNGs: 1, 0 = void)")}),
 }

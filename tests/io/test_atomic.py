@@ -30,9 +30,8 @@ def test_handle_and_path_forms_for_writers_that_need_them(tmp_path):
         assert TMP_MARK in tmp.name and tmp.parent == tmp_path and not (tmp_path / "q.bin").exists()
         tmp.write_bytes(b"q")
     assert (tmp_path / "q.bin").read_bytes() == b"q" and sorted(os.listdir(tmp_path)) == ["p.npz", "q.bin"]
-    with pytest.raises(ValueError, match="mode"):
-        with atomic_open(tmp_path / "r", "ab"):
-            pass
+    with pytest.raises(ValueError, match="mode"), atomic_open(tmp_path / "r", "ab"):
+        pass
 
 
 def test_temp_names_are_unique_and_carry_the_tag(tmp_path):
@@ -48,10 +47,9 @@ def test_temp_names_are_unique_and_carry_the_tag(tmp_path):
 def test_a_failed_write_leaves_the_old_file_and_no_temp(tmp_path):
     path = tmp_path / "f"
     atomic_write(path, b"old")
-    with pytest.raises(RuntimeError):
-        with atomic_open(path, "w") as handle:
-            handle.write("half")
-            raise RuntimeError("writer failed")
+    with pytest.raises(RuntimeError), atomic_open(path, "w") as handle:
+        handle.write("half")
+        raise RuntimeError("writer failed")
 
     def refuse():
         raise RuntimeError("not ours any more")

@@ -144,3 +144,39 @@ def test_colmap_map_nan_and_negative_depth_are_invalid(tmp_path):
     with pytest.raises(InputError) as err:
         sanitize_depth(read_depth(tmp_path / "bad.bin", "colmap"), path=tmp_path / "bad.bin")
     assert err.value.kind == "no_valid_depth"
+
+
+def _read_text_depth(path):
+    return np.loadtxt(path, dtype=np.float32, ndmin=2)
+
+
+def test_a_new_depth_format_is_one_registry_entry(tmp_path, monkeypatch):
+    """One DepthFormat entry reaches the manifest check, the folder's detection, the index's size check and
+    the reader."""
+    import json
+
+    from labelgen.io.depth import DEPTH_FORMATS, DepthFormat
+    from labelgen.io.folder import index_folder
+    from labelgen.io.manifest import SampleRecord
+
+    from .conftest import K_for, write_jpg
+
+    monkeypatch.setitem(DEPTH_FORMATS, "txt", DepthFormat(_read_text_depth, lambda p: _read_text_depth(p).shape,
+                                                          ".txt"))
+    write_jpg(tmp_path / "images" / "a.jpg", DEPTH.shape)
+    (tmp_path / "depth").mkdir()
+    np.savetxt(tmp_path / "depth" / "a.txt", DEPTH)
+    (tmp_path / "cameras.json").write_text(json.dumps({"a": {"K": K_for(DEPTH.shape).tolist()}}))
+    result = index_folder(tmp_path)
+    (record,) = result.records
+    assert (record.depth, record.depth_format) == ("depth/a.txt", "txt")
+    assert SampleRecord.from_json(record.to_json()) == record
+    assert np.allclose(read_depth(tmp_path / record.depth, "txt"), DEPTH)
+
+
+def test_an_unknown_depth_format_is_a_manifest_error(tmp_path):
+    write_h5(tmp_path / "d.h5", DEPTH)
+    for call in (read_depth, depth_size):
+        with pytest.raises(InputError, match="unknown depth format 'tiff'") as err:
+            call(tmp_path / "d.h5", "tiff")
+        assert err.value.kind == "bad_manifest" and "colmap" in err.value.message
