@@ -36,8 +36,9 @@ class Field:
 
     dtype, shape: what the reader returns (shape in words; a trailing "x C" is the channel count).
     kind: map (H x W [x C] on the stored grid) | attr (small per-sample value) | points (N x ...).
-    storage: the shard encoding that stores it (labelgen/shards/codecs.py), or "derived": recomputed on read
-        by `op` from stored fields, exactly as compute_labels computes it.
+    storage: the shard encoding that stores it, with its parameters in brackets ("flags[3]": bit 3 of the flags
+        byte; labelgen/shards/codecs.py), or "derived": recomputed on read by `op` from stored fields, exactly
+        as compute_labels computes it.
     op: the LabelOp that computes it, for labels; None for inputs (image, depth, K, pose) and keypoints.
     fill: maps: the value where a crop or warp leaves the image (invalid / ignore / zero).
     flips_x: a vector map whose x component negates under a horizontal flip.
@@ -99,15 +100,15 @@ FIELDS: dict[str, Field] = {f.name: f for f in (
     Field("depth", "float32", "H x W", storage="depth", fill=0.0, doc="lossless, 0 = invalid"),
     Field("K", "float64", "3 x 3", kind=ATTR, storage="attr", doc="intrinsics on the stored grid"),
     Field("pose", "float64", "4 x 4", kind=ATTR, storage="attr", optional=True, doc="world-to-camera"),
-    Field("semantic", "uint8", "H x W", storage="flags", op=SEMANTIC, fill=255, warp="nearest", tensor="index",
+    Field("semantic", "uint8", "H x W", storage="flags[0:3]", op=SEMANTIC, fill=255, warp="nearest", tensor="index",
           preview=("reliability", "classes"), doc="{0,1,2,3} or 255 = ignore"),
     Field("normal", "float32", "H x W x 3", storage="normal", op=NORMALS, fill=0.0, flips_x=True,
           valid="normal_valid", preview=("normals", "normals"),
           doc="unit, towards the camera; int8 on disk, or recomputed from depth when computed from it"),
-    Field("normal_valid", "bool", "H x W", storage="flags", op=NORMAL_VALID, fill=False, tensor="mask"),
+    Field("normal_valid", "bool", "H x W", storage="flags[3]", op=NORMAL_VALID, fill=False, tensor="mask"),
     Field("stability", "float32", "H x W", storage="unit_uint8", op=STABILITY, fill=0.0, valid="stability_valid",
           preview=("stability s*", "unit"), doc="s* in [eps, 1]; round(255 s*) on disk"),
-    Field("stability_valid", "bool", "H x W", storage="flags", op=STABILITY, fill=False, tensor="mask"),
+    Field("stability_valid", "bool", "H x W", storage="flags[4]", op=STABILITY, fill=False, tensor="mask"),
     Field("semantic_weight", "float32", "H x W", op=SEMANTIC_VECTOR, fill=0.0, warp="nearest",
           doc="class_weights[semantic], 0 for 255"),
     Field("sn_vector", "float32", "H x W x 3", op=SEMANTIC_VECTOR, fill=0.0, flips_x=True, valid="sn_valid",

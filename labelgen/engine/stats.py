@@ -18,10 +18,12 @@ class ShardStats:
         self.stability = np.zeros(STABILITY_BINS, np.int64)
 
     def add(self, sample: dict) -> None:
+        from ..fields import FIELDS  # the label ops it imports are loaded where samples are made, not here
+
         counts = np.zeros(256, np.int64)
         _count(np.ascontiguousarray(sample["semantic"]).reshape(-1),
                np.ascontiguousarray(sample["stability"]).reshape(-1),
-               np.ascontiguousarray(sample["stability_valid"]).reshape(-1), counts, self.stability)
+               np.ascontiguousarray(sample[FIELDS["stability"].valid]).reshape(-1), counts, self.stability)
         for value, key in CLASS_KEYS.items():
             self.class_pixels[key] += int(counts[value])
         for name, pixels in sample["unmapped"].items():

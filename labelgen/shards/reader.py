@@ -19,7 +19,7 @@ from ..fields import FIELDS, derived_ops
 from ..io.jsonfile import read_json
 from ..spec import LabelSpec
 from .coarse import coarse_grid, coarse_K
-from .codecs import stored_groups
+from .codecs import SampleRead, stored_groups
 from .integrity import attrs_crc32
 from .schema import COARSE_STRIDE, SAMPLES_GROUP, SCHEMA_VERSION
 
@@ -183,10 +183,7 @@ class Dataset:
         meta = self._attrs(i, g)
         if window is not None:
             window = check_window(window, meta["hw"])
-        decoded = {"attrs": meta}
-        for codec, names in stored_groups(FIELDS.values()):
-            decoded.update(codec.read(g, names, window, decoded))
-        del decoded["attrs"]
+        decoded = SampleRead(g, window, meta, stored_groups(FIELDS.values())).all()
         context = {**decoded, "spec": self.spec}
         for op in derived_ops(FIELDS.values()):
             batch = op.fn(*(context[n][None] if isinstance(context[n], np.ndarray) else context[n]

@@ -20,7 +20,7 @@ MAP_CHUNK = 128
 IMAGE_TILE = 128    # JPEG tile side (a multiple of 16, the 4:2:0 MCU)
 COARSE_STRIDE = 8
 NORMAL_SCALE = 127.0
-STABILITY_SCALE = 255.0
+UNIT_SCALE = 255.0       # the unit_uint8 codec: round(255 x)
 
 Compression = Literal["zstd", "lz4", "gzip"]
 

@@ -61,7 +61,7 @@ def _check_shard(handle: h5py.File, shard: dict, path: Path, deep: bool) -> list
     problems = []
     for key in sorted(groups):
         group = groups[key]
-        required = [name for codec, names in stored_groups(FIELDS.values()) for name in codec.required(group, names)]
+        required = [name for codec, fields in stored_groups(FIELDS.values()) for name in codec.required(group, fields)]
         missing = [m for m in required if m not in group]
         if missing:
             problems.append(f"{path}: sample {group.attrs['name']} lacks {missing}")

@@ -73,8 +73,8 @@ class ShardWriter:
         group = self._samples.create_group(f"{self.count:05d}")
         group.attrs["native_hw"] = np.asarray(sample.get("native_hw", sample["depth"].shape[:2]), np.int64)
         group.attrs["sources"] = json.dumps(sample.get("sources", {}))
-        for codec, names in stored_groups(FIELDS.values()):
-            codec.write(self, group, sample, names)
+        for codec, fields in stored_groups(FIELDS.values()):
+            codec.write(self, group, sample, fields)
         group.attrs["attrs_crc32"] = attrs_crc32(group.attrs)
         self.names.append(str(sample["name"]))
         self.semantic_pixels += int(np.count_nonzero(np.asarray(sample["semantic"]) != IGNORE_CLASS))

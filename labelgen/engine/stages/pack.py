@@ -118,9 +118,10 @@ def warm_up(keypoints: bool = False) -> None:
     """Load (or compile, the first time on a machine) the numba kernels a shard uses, so a worker's first
     shard is not charged them (the first numba call of a process costs ~0.5 s); run once per worker.
     keypoints: also those of the keypoint stage (compiling them takes ~10 s once per machine, loading ~1 s)."""
+    import tempfile
+
     from ...fields import stored_label_names
     from ...labels import compute_labels_batch
-    from ...shards.encoding import pack_flags, quantise_normal, quantise_stability
 
     if keypoints:
         from ...ops.keypoints import KeypointConfig, detect_keypoints
@@ -128,13 +129,13 @@ def warm_up(keypoints: bool = False) -> None:
         board = np.repeat(np.kron(np.indices((4, 4)).sum(axis=0) % 2 * 200, np.ones((6, 6))), 3).reshape(24, 24, 3)
         detect_keypoints(board.astype(np.uint8), KeypointConfig(num_homographies=2))
 
-    depth = np.full((1, 8, 8), 2.0, np.float32)
+    depth, K = np.full((1, 8, 8), 2.0, np.float32), np.array([[[8.0, 0, 4], [0, 8.0, 4], [0, 0, 1]]])
     labels = {key: value[0] for key, value in compute_labels_batch(
-        depth, np.array([[[8.0, 0, 4], [0, 8.0, 4], [0, 0, 1]]]), classes=np.zeros((1, 8, 8), np.uint8),
-        keys=stored_label_names()).items()}
-    pack_flags(labels["semantic"], labels["normal_valid"], labels["stability_valid"])
-    quantise_normal(labels["normal"])
-    quantise_stability(labels["stability"])
+        depth, K, classes=np.zeros((1, 8, 8), np.uint8), keys=stored_label_names()).items()}
+    sample = {"name": "warm-up", "image": np.zeros((8, 8, 3), np.uint8), "depth": depth[0], "K": K[0], **labels}
+    with ShardWriter(Path(tempfile.gettempdir()) / "labelgen-warm-up.h5", {}) as writer:  # in memory only
+        writer.add(sample)  # every codec's encoder
+        writer.abort()
     ShardStats().add({**labels, "unmapped": {}})
 
 
