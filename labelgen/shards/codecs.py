@@ -19,8 +19,8 @@ Codecs, by storage name:
   normal      int8 (H, W, 3) round(127 n), renormalised on read where the field's `valid` mask is set; absent
               when the normals were computed from depth (attr normal_source = "depth"): then recomputed bit
               for bit from the stored depth and K
-  flags[B]    bit B of the uint8 (H, W) dataset "flags": a bool mask
-  flags[A:B]  bits A..B-1 (three) of "flags": a class map {0,1,2,3} (code 4 = 255); one byte holds them all
+  flags[B]    bit B (3..7) of the uint8 (H, W) dataset "flags": a bool mask
+  flags[0:3]  bits 0-2 of "flags": the class map {0,1,2,3} (code 4 = 255); one byte holds them all
   unit_uint8  uint8 (H, W) round(255 x) of a map in [0, 1], decoded x / 255 (abs error <= 0.5 / 255)
   float32     float32 (H, W[, C]) lossless, for new labels
   mask        uint8 (H, W) 0/1, decoded bool, for new labels
@@ -33,7 +33,7 @@ import numpy as np
 
 from ..ops.normals import normals_from_depth
 from .coarse import coarse_grid
-from .encoding import CLASS_BITS, pack_flags, quantise_normal, quantise_unit, unpack_flags
+from .encoding import pack_flags, quantise_normal, quantise_unit, unpack_classes, unpack_mask
 from .jpeg_tiles import decode_window, encode_tiles, single_tile
 from .schema import COARSE_STRIDE, IMAGE_TILE, MAP_CHUNK, UNIT_SCALE
 
@@ -268,25 +268,26 @@ def _normals_from_stored_depth(grown: np.ndarray, origin: tuple[int, int], hw: t
     return normal[0, y0 - ya:y0 - ya + hw[0], x0 - xa:x0 - xa + hw[1]]  # a view: no copy
 
 
-def flag_bits(fields) -> tuple[list[int], list[bool]]:
-    """(shift, is a class map) of each flags field, from its storage name: flags[B] one bit, flags[A:B] a class
-    map in CLASS_BITS bits; ValueError when bits overlap or leave the byte."""
-    shifts, is_class, used = [], [], set()
+CLASS_BITS = "0:3"   # flags[0:3]: the one class map of a flags byte
+
+
+def flag_bits(fields) -> list[int | None]:
+    """Each flags field's place, from its storage name: None for the class map (flags[0:3]), the bit B of a
+    mask (flags[B], 3 <= B <= 7); ValueError otherwise or when two fields claim the same place."""
+    places: list[int | None] = []
     for field in fields:
         _, bits = storage_parts(field.storage)
-        first, colon, end = (bits or "").partition(":")
-        if not first.isdigit() or (colon and not end.isdigit()):
-            raise ValueError(f"field {field.name!r}: storage {field.storage!r} needs its bits, flags[B] or flags[A:B]")
-        width = int(end) - int(first) if colon else 1
-        if colon and width != CLASS_BITS:
-            raise ValueError(f"field {field.name!r}: a class map takes {CLASS_BITS} bits, not {width}")
-        span = set(range(int(first), int(first) + width))
-        if span & used or max(span) > 7:
-            raise ValueError(f"field {field.name!r}: bits {sorted(span)} overlap another field's or leave the byte")
-        used |= span
-        shifts.append(int(first))
-        is_class.append(bool(colon))
-    return shifts, is_class
+        if bits == CLASS_BITS:
+            place = None
+        elif bits is not None and bits.isdigit() and 3 <= int(bits) <= 7:
+            place = int(bits)
+        else:
+            raise ValueError(f"field {field.name!r}: storage {field.storage!r} is not flags[0:3] (the class map) "
+                             f"or flags[B] (a mask at bit B, 3 <= B <= 7)")
+        if place in places:
+            raise ValueError(f"field {field.name!r}: its place in the flags byte, {field.storage!r}, is taken")
+        places.append(place)
+    return places
 
 
 class FlagsCodec(Codec):
@@ -294,12 +295,16 @@ class FlagsCodec(Codec):
     compression pass."""
 
     def write(self, out, group, sample, fields):
-        shifts, is_class = flag_bits(fields)
-        out.map(group, FLAGS_DATASET, pack_flags([sample[field.name] for field in fields], shifts, is_class))
+        places = flag_bits(fields)
+        classes = next((sample[f.name] for f, place in zip(fields, places) if place is None), None)
+        masks = {place: sample[f.name] for f, place in zip(fields, places) if place is not None}
+        shape = np.shape(sample[fields[0].name])
+        out.map(group, FLAGS_DATASET, pack_flags(classes, masks, shape))
 
     def read(self, sample_read, fields):
-        planes = unpack_flags(crop(sample_read.group[FLAGS_DATASET], sample_read.window), *flag_bits(fields))
-        return {field.name: plane for field, plane in zip(fields, planes)}
+        flags = crop(sample_read.group[FLAGS_DATASET], sample_read.window)
+        return {f.name: unpack_classes(flags) if place is None else unpack_mask(flags, place)
+                for f, place in zip(fields, flag_bits(fields))}
 
     def required(self, group, fields):
         return (FLAGS_DATASET,)

@@ -1,7 +1,7 @@
 """Map encodings of the shard schema: one pass each way (numba), exact where the contract says exact.
 
-flags (uint8 H x W): fields packed at the bits their storage names give (labelgen/shards/codecs.py): a mask
-takes one bit, a class map three (code 0..3 = class, 4 = ignore/255). normal: int8 round(127 n).
+flags (uint8 H x W): fields packed at the bits their storage names give (labelgen/shards/codecs.py): a class
+map in bits 0-2 (code 0..3 = class, 4 = ignore/255), each mask one bit of 3-7. normal: int8 round(127 n).
 unit: uint8 round(255 x) of a map in [0, 1], saturated.
 """
 from __future__ import annotations
@@ -13,32 +13,33 @@ from ..spec import IGNORE_CLASS
 from .schema import NORMAL_SCALE, UNIT_SCALE
 
 _JIT = {"cache": True, "nogil": True}
-CLASS_BITS = 3
 _IGNORE_CODE = 4
 
 
 @numba.njit(**_JIT)
-def _pack(planes, shifts, is_class, out):
+def _pack_classes(classes, out):
     for i in range(out.size):
-        byte = 0
-        for k in range(len(planes)):
-            value = planes[k][i]
-            if is_class[k] and value >= _IGNORE_CODE:
-                value = _IGNORE_CODE
-            byte |= value << shifts[k]
-        out[i] = byte
+        value = classes[i]
+        out[i] |= value if value < _IGNORE_CODE else np.uint8(_IGNORE_CODE)
 
 
 @numba.njit(**_JIT)
-def _unpack(flags, shifts, is_class, planes):
+def _pack_mask(mask, bit_value, out):
+    for i in range(out.size):
+        out[i] |= bit_value if mask[i] else np.uint8(0)
+
+
+@numba.njit(**_JIT)
+def _unpack_classes(flags, out):
     for i in range(flags.size):
-        byte = flags[i]
-        for k in range(len(planes)):
-            if is_class[k]:
-                code = (byte >> shifts[k]) & 7
-                planes[k][i] = code if code < _IGNORE_CODE else IGNORE_CLASS
-            else:
-                planes[k][i] = (byte >> shifts[k]) & 1
+        code = flags[i] & 7
+        out[i] = code if code < _IGNORE_CODE else IGNORE_CLASS
+
+
+@numba.njit(**_JIT)
+def _unpack_mask(flags, bit_value, out):
+    for i in range(flags.size):
+        out[i] = (flags[i] & bit_value) != 0
 
 
 @numba.njit(**_JIT)
@@ -47,24 +48,31 @@ def _quantise(values, scale, lo, hi, out):
         out[i] = min(max(np.rint(values[i] * scale), lo), hi)
 
 
-def pack_flags(planes, shifts, is_class) -> np.ndarray:
-    """(H, W) maps -> (H, W) uint8 flags: planes[k] at bit shifts[k]; a class plane (is_class[k]: uint8 in
-    {0,1,2,3,255}) takes CLASS_BITS bits, a mask plane (bool) one."""
-    shape = np.shape(planes[0])
-    out = np.empty(shape, np.uint8)
-    flat = tuple(np.ascontiguousarray(plane, np.uint8 if cls else bool).reshape(-1).view(np.uint8)
-                 for plane, cls in zip(planes, is_class))
-    _pack(flat, np.asarray(shifts, np.int64), np.asarray(is_class, np.bool_), out.reshape(-1))
+def pack_flags(classes: np.ndarray | None, masks: dict[int, np.ndarray], shape) -> np.ndarray:
+    """(H, W) uint8 flags of `shape`: the class map (uint8 in {0,1,2,3,255}, or None) in bits 0-2 and each
+    bool mask (H, W) at its bit (masks: bit -> mask, bits 3-7)."""
+    out = np.zeros(shape, np.uint8)
+    if classes is not None:
+        _pack_classes(np.ascontiguousarray(classes, np.uint8).reshape(-1), out.reshape(-1))
+    for bit, mask in masks.items():
+        _pack_mask(np.ascontiguousarray(mask, bool).reshape(-1), np.uint8(1 << bit), out.reshape(-1))
     return out
 
 
-def unpack_flags(flags: np.ndarray, shifts, is_class) -> list[np.ndarray]:
-    """(H, W) uint8 flags -> one (H, W) map per plane: uint8 classes for a class plane, bool for a mask."""
+def unpack_classes(flags: np.ndarray) -> np.ndarray:
+    """(H, W) uint8 flags -> the class map in bits 0-2, (H, W) uint8 in {0,1,2,3,255}."""
     flags = np.ascontiguousarray(flags)
-    planes = tuple(np.empty(flags.shape, np.uint8) for _ in shifts)
-    _unpack(flags.reshape(-1), np.asarray(shifts, np.int64), np.asarray(is_class, np.bool_),
-            tuple(plane.reshape(-1) for plane in planes))
-    return [plane if cls else plane.view(bool) for plane, cls in zip(planes, is_class)]
+    out = np.empty(flags.shape, np.uint8)
+    _unpack_classes(flags.reshape(-1), out.reshape(-1))
+    return out
+
+
+def unpack_mask(flags: np.ndarray, bit: int) -> np.ndarray:
+    """(H, W) uint8 flags -> the bool mask (H, W) at `bit`."""
+    flags = np.ascontiguousarray(flags)
+    out = np.empty(flags.shape, bool)
+    _unpack_mask(flags.reshape(-1), np.uint8(1 << bit), out.reshape(-1))
+    return out
 
 
 def quantise_normal(normal: np.ndarray) -> np.ndarray:

@@ -37,14 +37,13 @@ def toy_fields():
 def test_storage_names_carry_their_parameters():
     assert storage_parts("flags[3]") == ("flags", "3") and storage_parts("float32") == ("float32", None)
     flags = [FIELDS[name] for name in ("semantic", "normal_valid", "stability_valid")]
-    assert flag_bits(flags) == ([0, 3, 4], [True, False, False])
+    assert flag_bits(flags) == [None, 3, 4]
     with pytest.raises(ValueError, match="NAME"):
         storage_parts("flags[3")
 
 
-@pytest.mark.parametrize("storage, problem", [("flags", "needs its bits"), ("flags[x]", "needs its bits"),
-                                              ("flags[3]", "overlap"), ("flags[8]", "leave the byte"),
-                                              ("flags[5:7]", "3 bits")])
+@pytest.mark.parametrize("storage, problem", [("flags", "is not"), ("flags[x]", "is not"), ("flags[3]", "taken"),
+                                              ("flags[8]", "is not"), ("flags[2]", "is not"), ("flags[5:8]", "is not")])
 def test_bad_flag_bits_are_refused(storage, problem):
     with pytest.raises(ValueError, match=problem):
         flag_bits([FIELDS["normal_valid"], Field("toy", "bool", "H x W", storage=storage)])
