@@ -1,4 +1,5 @@
-"""Shard codec choice: size and write/read time of depth (float32) and normals (int8) per HDF5 filter.
+"""Shard codec choice: size and write/read time of depth (float32) and normals (int8) per HDF5 filter, and the
+flags byte's pack / unpack (semantic + normal_valid + stability_valid) in memory.
 
 Run: python benchmarks/shard_codecs.py
 A noisy 1600x1200 MegaDepth-like depth (30 % holes, MVS noise) and smooth int8 normals, 128 x 128 chunks.
@@ -8,11 +9,13 @@ from __future__ import annotations
 import os
 import tempfile
 import time
+import timeit
 from typing import get_args
 
 import h5py
 import numpy as np
 
+from labelgen.shards.encoding import pack_flags, unpack_classes, unpack_mask
 from labelgen.shards.schema import Compression, filter_kwargs
 
 
@@ -44,6 +47,19 @@ def main():
             read = time.perf_counter() - start
             print(f"{codec:6} {key:7} {os.path.getsize(path) / 1e6:6.2f} {written * 1e3:9.0f} {read * 1e3:8.0f}")
             os.remove(path)
+    flags_times(arrays["depth"] > 0)
+
+
+def flags_times(valid: np.ndarray, repeats: int = 5) -> None:
+    """Best-of-`repeats` ms of packing a class map and two masks into the flags byte, and of unpacking them."""
+    classes = np.random.default_rng(1).choice(np.array([0, 1, 2, 3, 255], np.uint8), valid.shape)
+    masks = {3: valid, 4: ~valid}
+    flags = pack_flags(classes, masks, valid.shape)  # also compiles / loads the kernels
+    unpack = lambda: (unpack_classes(flags), unpack_mask(flags, 3), unpack_mask(flags, 4))
+    unpack()
+    best = {name: min(timeit.repeat(fn, number=5, repeat=repeats)) / 5 * 1e3
+            for name, fn in (("pack", lambda: pack_flags(classes, masks, valid.shape)), ("unpack", unpack))}
+    print(f"flags byte {valid.shape[1]}x{valid.shape[0]}: pack {best['pack']:.2f} ms, unpack {best['unpack']:.2f} ms")
 
 
 if __name__ == "__main__":

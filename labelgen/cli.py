@@ -11,7 +11,8 @@ from .errors import LabelgenError
 
 # module of each subcommand group -> the command words it registers: each module defines register(subparsers)
 # that adds those parsers and sets `func` (args -> exit code) as their default. `labelgen WORD ...` imports
-# only WORD's module: the others pull in numpy, OpenCV and h5py (~0.3 s), and `labelgen run` starts its worker
+# only WORD's module: the others pull in numpy, OpenCV and h5py, which a command that does not use them should
+# not wait for, and `labelgen run` starts its worker
 # processes' imports as early as it can (engine/cli.py).
 COMMAND_MODULES = {
     "labelgen.engine.cli": ("run", "verify", "inspect"),
@@ -38,7 +39,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
 
 def _skip_the_last_collection() -> None:
     """At exit, leave what is still loaded (dask, numpy, OpenCV: some 10^5 objects) out of the interpreter's
-    last garbage collection, ~0.1 s after a command's last line. Registered before the libraries' own exit
+    last garbage collection, which would walk them all after a command's last line. Registered before the libraries' own exit
     handlers, so it runs after them; once per process however often main() runs (tests)."""
     atexit.unregister(gc.freeze)
     atexit.register(gc.freeze)

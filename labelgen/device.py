@@ -13,7 +13,7 @@ _GPU_DRIVER_FILES = ("/proc/driver/nvidia/version", "/dev/nvidiactl", "/dev/kfd"
 
 def _cuda_available() -> bool:
     """torch.cuda.is_available(); on a Linux machine without any GPU driver, False without importing torch
-    (its import costs each process about 1.5 s, which a CPU run does not otherwise pay)."""
+    (its import is a large start-up cost, which a CPU run does not otherwise pay)."""
     if (sys.platform == "linux" and "torch" not in sys.modules
             and not any(Path(name).exists() for name in _GPU_DRIVER_FILES)):
         return False

@@ -50,9 +50,9 @@ def _run_command(args) -> int:
         raise ConfigError("no such recipe file", path=recipe, hint="see pipelines/*.yaml")
     extra = _run_overrides(args)
     engine = peek_engine(recipe, args.set, extra)
-    if engine is not None:  # first: the workers' ~1 s of imports overlaps everything up to the cluster's start
+    if engine is not None:  # first: the workers' imports overlap everything up to the cluster's start
         prestart_workers(engine)
-    with loading_for_good():  # the recipe's classes import the label stages (~0.5 s): ~40 ms less
+    with loading_for_good():  # the recipe's classes import the label stages: no collections inside
         from .config import load_run_config
 
         config = load_run_config(recipe, args.set, extra=extra)

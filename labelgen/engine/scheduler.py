@@ -153,7 +153,7 @@ def _forks_workers(engine: EngineConfig) -> bool:
 
 def prestart_workers(engine: EngineConfig) -> None:
     """Start the fork server that local worker processes are forked from, with the shard task's modules and
-    kernels preloaded (engine/worker_preload.py): its ~1.5 s of imports then overlap the caller's own work,
+    kernels preloaded (engine/worker_preload.py): its imports then overlap the caller's own work,
     and are paid once rather than once per worker. Only for the embedded cluster of worker processes; a
     worker that dies is restarted the dask default way (spawned). Safe to call again."""
     if not _forks_workers(engine):

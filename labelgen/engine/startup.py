@@ -8,8 +8,8 @@ import gc
 @contextlib.contextmanager
 def loading_for_good():
     """For a block of imports whose modules stay for the process's life: no cyclic garbage collection inside
-    it (imports make some 10^5-10^6 long-lived objects and no garbage, so the collections they would trigger,
-    ~10 % of their time, find nothing), then everything alive is frozen (gc.freeze): no later collection
+    it (imports make many long-lived objects and no garbage, so the collections they would trigger find
+    nothing), then everything alive is frozen (gc.freeze): no later collection
     walks it again, the interpreter's last one at exit included. Collection is as it was after the block;
     nothing is frozen when it raises."""
     enabled = gc.isenabled()

@@ -45,7 +45,7 @@ class ShardStats:
 
 @numba.njit(cache=True, nogil=True)
 def _count(semantic, stability, valid, class_counts, stability_hist):
-    """One pass: class pixel counts and the histogram of valid s* over [0, 1] (np.histogram took 40 ms)."""
+    """One pass: class pixel counts and the histogram of valid s* over [0, 1] (np.histogram would make several passes and temporaries)."""
     bins = stability_hist.size
     for i in range(semantic.size):
         class_counts[semantic[i]] += 1

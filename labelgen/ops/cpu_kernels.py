@@ -1,7 +1,7 @@
 """Fused single-pass CPU kernels (numba) for the label math; one image (H, W) at a time.
 
-Each kernel replaces a chain of 5-20 numpy passes over 2 M pixels (memory-bound: ~1.5-4 ms each at
-1600x1200) with one pass. They run with the GIL released, so dask threads scale. Compiled on first use and
+Each kernel replaces a chain of numpy passes over the image, each memory-bound and each making a temporary
+map, with one pass. They run with the GIL released, so dask threads scale. Compiled on first use and
 cached on disk (numba cache=True). Semantics are the spec's; tests/ops prove them equal to the torch kernels.
 """
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """Telling tensors from arrays without importing torch: a CPU run of the label ops never loads it (torch's
-import costs each process about 1.5 s of start-up), and no tensor can exist before torch is imported."""
+import is the largest part of a process's start-up), and no tensor can exist before torch is imported."""
 from __future__ import annotations
 
 import sys

@@ -61,7 +61,7 @@ def sheet_row(sample: dict, max_side: int = MAX_SIDE) -> SheetRow:
 
 def read_sheet_row(out_dir, index: int) -> SheetRow:
     """sheet_row of sample `index` of the dataset at out_dir (`labelgen run` calls it on its workers, where
-    the reader's numba kernels are loaded already: a fresh process spends ~0.5 s loading them)."""
+    the reader's numba kernels are loaded already: a fresh process would load them first)."""
     from ..shards.reader import open_dataset
 
     dataset = open_dataset(out_dir)

@@ -1,4 +1,4 @@
-"""Map encodings of the shard schema: one pass each way (numba), exact where the contract says exact.
+"""Map encodings of the shard schema (numba passes), exact where the contract says exact.
 
 flags (uint8 H x W): fields packed at the bits their storage names give (labelgen/shards/codecs.py): a class
 map in bits 0-2 (code 0..3 = class, 4 = ignore/255), each mask one bit of 3-7. normal: int8 round(127 n).

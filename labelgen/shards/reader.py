@@ -138,8 +138,8 @@ class Dataset:
         return self._file(shard_no)[SAMPLES_GROUP][f"{k:05d}"]
 
     def _attrs(self, i: int, g: h5py.Group) -> dict:
-        """A sample's small attributes, read and checked once per process (h5py attribute access costs ~0.1 ms
-        each): their CRC-32 and the name the index gives the sample."""
+        """A sample's small attributes, read and checked once per process (each h5py attribute access is a
+        lookup in the file): their CRC-32 and the name the index gives the sample."""
         meta = self._meta.get(i)
         if meta is None:
             attrs = g.attrs

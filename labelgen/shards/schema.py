@@ -28,9 +28,8 @@ Compression = Literal["zstd", "lz4", "gzip"]
 def filter_kwargs(compression: str, dtype_kind: str) -> dict:
     """h5py create_dataset keywords for a codec. Byte-shuffle for floats, bit-shuffle for bytes and masks.
 
-    Measured on a noisy 1600x1200 depth (benchmarks/shard_codecs.py): blosc-zstd-1 3.65 MB, write 39 ms,
-    read 26 ms; blosc-lz4 4.96 MB, 23 / 13 ms; gzip-4 3.59 MB, 345 / 73 ms. zstd-1 is the default: gzip's size
-    at a ninth of its write time. Readers need hdf5plugin (imported by labelgen.shards).
+    zstd-1 is the default: about gzip's size at a fraction of its write time (benchmarks/shard_codecs.py, its
+    numbers in benchmarks/NOTES.md). Readers need hdf5plugin (imported by labelgen.shards).
     """
     if compression == "gzip":
         return {"compression": "gzip", "compression_opts": 4, "shuffle": dtype_kind == "f"}

@@ -116,8 +116,8 @@ def _one_thread_per_task(device: str) -> None:
 
 def warm_up(keypoints: bool = False) -> None:
     """Load (or compile, the first time on a machine) the numba kernels a shard uses, so a worker's first
-    shard is not charged them (the first numba call of a process costs ~0.5 s); run once per worker.
-    keypoints: also those of the keypoint stage (compiling them takes ~10 s once per machine, loading ~1 s)."""
+    shard is not charged them (the first numba call of a process loads them); run once per worker.
+    keypoints: also those of the keypoint stage (compiled once per machine, loaded once per process)."""
     import tempfile
 
     from ...fields import stored_label_names
