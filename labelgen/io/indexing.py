@@ -1,7 +1,6 @@
 """What both indexers share: the result type, cheap per-sample checks, segmentation folder detection."""
 from __future__ import annotations
 
-import json
 import logging
 from collections import Counter
 from dataclasses import dataclass, field
@@ -10,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from .atomic import write_json_atomic
 from .depth import depth_size
 from .grid import check_aspect, validate_K, validate_pose
 from .images import image_size
@@ -59,7 +59,7 @@ class IndexResult:
         manifest_path = Path(manifest_path)
         write_manifest(manifest_path, self.records)
         write_pairs(pairs_path(manifest_path), self.pairs, self.directed_overlaps)
-        problems_path(manifest_path).write_text(json.dumps(self.problems, indent=1) + "\n")
+        write_json_atomic(problems_path(manifest_path), self.problems)
         return [manifest_path, pairs_path(manifest_path), problems_path(manifest_path)]
 
 
