@@ -18,10 +18,12 @@ class ShardStats:
         self.stability = np.zeros(STABILITY_BINS, np.int64)
 
     def add(self, sample: dict) -> None:
+        from ..fields import FIELDS  # the label ops it imports are loaded where samples are made, not here
+
         counts = np.zeros(256, np.int64)
         _count(np.ascontiguousarray(sample["semantic"]).reshape(-1),
                np.ascontiguousarray(sample["stability"]).reshape(-1),
-               np.ascontiguousarray(sample["stability_valid"]).reshape(-1), counts, self.stability)
+               np.ascontiguousarray(sample[FIELDS["stability"].valid]).reshape(-1), counts, self.stability)
         for value, key in CLASS_KEYS.items():
             self.class_pixels[key] += int(counts[value])
         for name, pixels in sample["unmapped"].items():
@@ -43,7 +45,7 @@ class ShardStats:
 
 @numba.njit(cache=True, nogil=True)
 def _count(semantic, stability, valid, class_counts, stability_hist):
-    """One pass: class pixel counts and the histogram of valid s* over [0, 1] (np.histogram took 40 ms)."""
+    """One pass: class pixel counts and the histogram of valid s* over [0, 1] (np.histogram would make several passes and temporaries)."""
     bins = stability_hist.size
     for i in range(semantic.size):
         class_counts[semantic[i]] += 1

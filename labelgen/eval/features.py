@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from .atomic import write_atomic
+from ..io.atomic import atomic_open, atomic_write
 from .feature_layout import FEATURE_KEYS, checked_features, descriptor_kind
 from .images import ImageItem, content_digest
 
@@ -37,7 +37,7 @@ class FeatureCache:
         self.folder = folder
         folder.mkdir(parents=True, exist_ok=True)
         text = json.dumps(fingerprint, indent=1, sort_keys=True, default=str) + "\n"
-        write_atomic(folder / "fingerprint.json", lambda handle: handle.write(text.encode()))
+        atomic_write(folder / "fingerprint.json", text)
 
     def path(self, digest: str) -> Path:
         if not DIGEST.fullmatch(digest):
@@ -61,7 +61,8 @@ class FeatureCache:
     def save(self, digest: str, features: dict[str, np.ndarray]) -> None:
         path = self.path(digest)
         path.parent.mkdir(parents=True, exist_ok=True)
-        write_atomic(path, lambda handle: np.savez(handle, **{name: features[name] for name in FEATURE_KEYS}))
+        with atomic_open(path) as handle:
+            np.savez(handle, **{name: features[name] for name in FEATURE_KEYS})
 
 
 class FeatureSource:

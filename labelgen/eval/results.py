@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import write_atomic
+from ..io.atomic import atomic_write
 
 PAIR_CSV_COLUMNS = ("extractor", "name0", "name1", "error_deg", "error_R_deg", "error_t_deg", "matches",
                     "inliers", "failure")
@@ -34,7 +34,7 @@ def strict(value):
 def write_json(path: Path, data) -> None:
     """Write strict JSON atomically."""
     text = json.dumps(strict(data), indent=1, allow_nan=False) + "\n"
-    write_atomic(path, lambda handle: handle.write(text.encode()))
+    atomic_write(path, text)
 
 
 def combined(results: dict[str, dict], table: list[dict]) -> dict:
@@ -93,4 +93,4 @@ def write_pairs_csv(path: Path, results: dict[str, dict]) -> None:
             failure = row["failure"]
             writer.writerow({"extractor": name, **{key: row[key] for key in PAIR_CSV_COLUMNS[1:-1]},
                              "failure": "" if failure is None else failure["kind"]})
-    write_atomic(path, lambda handle: handle.write(text.getvalue().encode()))
+    atomic_write(path, text.getvalue())

@@ -1,7 +1,6 @@
 """What both indexers share: the result type, cheap per-sample checks, segmentation folder detection."""
 from __future__ import annotations
 
-import json
 import logging
 from collections import Counter
 from dataclasses import dataclass, field
@@ -10,10 +9,12 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from .atomic import write_json_atomic
 from .depth import depth_size
 from .grid import check_aspect, intrinsics_file, validate_K, validate_pose
 from .images import image_size
 from .manifest import SampleRecord, pairs_path, problems_path, valid_overlap, write_manifest, write_pairs
+from .normals import NORMAL_FORMATS
 from .policy import check_pixels, input_file
 
 log = logging.getLogger("labelgen.io")
@@ -58,7 +59,7 @@ class IndexResult:
         manifest_path = Path(manifest_path)
         write_manifest(manifest_path, self.records)
         write_pairs(pairs_path(manifest_path), self.pairs, self.directed_overlaps)
-        problems_path(manifest_path).write_text(json.dumps(self.problems, indent=1) + "\n")
+        write_json_atomic(problems_path(manifest_path), self.problems)
         return [manifest_path, pairs_path(manifest_path), problems_path(manifest_path)]
 
 
@@ -77,15 +78,14 @@ def check_record(root: Path, record: SampleRecord, *,
     if record.depth is not None:
         depth_path = root / record.depth
         depth_hw = depth_size(depth_path, record.depth_format)
-        if depth_hw is not None:
-            check_pixels(depth_hw, path=depth_path, what="depth")
-            check_aspect(depth_hw, image_hw, path=depth_path, what="depth")
+        check_pixels(depth_hw, path=depth_path, what="depth")
+        check_aspect(depth_hw, image_hw, path=depth_path, what="depth")
     aux = [(record.normals, "normal map", "missing_normals"),
            (record.segmentation, "segmentation", "missing_segmentation")]
     for entry, what, missing_kind in aux:
         if entry is None:
             continue
-        folder = entry.get("format") == "moge"
+        folder = entry is record.normals and NORMAL_FORMATS[entry["format"]].folder
         path = input_file(root / entry["path"], what=what, missing_kind=missing_kind, folder=folder)
         for key in ("json", "vocabulary"):
             if key in entry:

@@ -8,14 +8,13 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import InputError
+from .atomic import atomic_open
 from .depth import DEPTH_FORMATS
 from .grid import validate_K, validate_pose
 from .jsonfile import parse_json
@@ -75,12 +74,10 @@ class SampleRecord:
         depth, depth_format = data.get("depth"), data.get("depth_format")
         if depth is not None and (not isinstance(depth, str) or depth_format not in DEPTH_FORMATS):
             fail(f"'depth' must be a path string with 'depth_format' one of {list(DEPTH_FORMATS)}")
-        _check_entry(data.get("normals"), "normals", {fmt: ("path",) for fmt in NORMAL_FORMATS}, fail)
+        _check_entry(data.get("normals"), "normals", {name: (("path",), {}) for name in NORMAL_FORMATS}, fail)
         _check_entry(data.get("segmentation"), "segmentation",
-                     {name: fmt.keys for name, fmt in SEGMENTATION_FORMATS.items()}, fail)
+                     {name: (fmt.keys, fmt.settings) for name, fmt in SEGMENTATION_FORMATS.items()}, fail)
         segmentation = data.get("segmentation")
-        if segmentation and segmentation["format"] == "semantic" and segmentation["index_base"] not in (0, 1):
-            fail("segmentation 'index_base' must be 0 or 1 (ADE20K SceneParsing PNGs: 1, 0 = void)")
         source = data.get("source") or {}
         if not isinstance(source, dict):
             fail("'source' must be an object")
@@ -94,17 +91,22 @@ class SampleRecord:
                    normals=data.get("normals"), segmentation=segmentation, source=source)
 
 
-def _check_entry(entry, key: str, required: dict, fail) -> None:
+def _check_entry(entry, key: str, formats: dict, fail) -> None:
+    """formats: format name -> (its path keys, its settings: name -> (is_valid(value), what a valid value is))."""
     if entry is None:
         return
-    if not isinstance(entry, dict) or entry.get("format") not in required:
-        fail(f"{key!r} must be null or an object with 'format' one of {list(required)}")
-    missing = [name for name in required[entry["format"]] if name not in entry]
+    if not isinstance(entry, dict) or entry.get("format") not in formats:
+        fail(f"{key!r} must be null or an object with 'format' one of {list(formats)}")
+    paths, settings = formats[entry["format"]]
+    missing = [name for name in (*paths, *settings) if name not in entry]
     if missing:
         fail(f"{key} format {entry['format']!r} needs keys {missing}")
-    for name in required[entry["format"]]:
-        if name != "index_base" and not isinstance(entry[name], str):
+    for name in paths:
+        if not isinstance(entry[name], str):
             fail(f"{key} {name!r} must be a path string")
+    for name, (is_valid, valid) in settings.items():
+        if not is_valid(entry[name]):
+            fail(f"{key} {name!r} must be {valid}")
 
 
 def _read_lines(path: Path, what: str):
@@ -166,17 +168,11 @@ def read_pairs(path) -> list[tuple[str, str, float]]:
 
 
 def _write_lines(path: Path, rows) -> None:
-    """Write JSON lines to a temporary file beside `path`, then rename it into place."""
+    """Write JSON lines to `path` atomically (labelgen.io.atomic)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    handle, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(handle, "w", encoding="utf-8") as out:
-            for row in rows:
-                out.write(json.dumps(row) + "\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_open(path, "w") as out:
+        for row in rows:
+            out.write(json.dumps(row) + "\n")
 
 
 def write_manifest(path, records) -> None:

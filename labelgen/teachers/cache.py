@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..shards.writer import write_bytes_atomic
+from ..io.atomic import atomic_write
 
 DEFAULT_CACHE_DIR = "teacher_cache"
 CHECKSUM_KEY = "_sha256"
@@ -66,4 +66,4 @@ class TeacherCache:
         path.parent.mkdir(parents=True, exist_ok=True)
         buffer = io.BytesIO()
         np.savez_compressed(buffer, **arrays, **{CHECKSUM_KEY: np.array(arrays_sha256(arrays))})
-        write_bytes_atomic(path, buffer.getbuffer())
+        atomic_write(path, buffer.getvalue())

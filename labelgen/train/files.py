@@ -3,13 +3,11 @@ full disk) as one OutputError naming the file instead of a traceback."""
 from __future__ import annotations
 
 import contextlib
-import os
-import uuid
 from collections.abc import Callable
 from pathlib import Path
 
 from ..engine.output_folder import exclusive, writing_into
-from ..shards.writer import TMP_MARK
+from ..io.atomic import TMP_MARK, atomic_open
 
 
 @contextlib.contextmanager
@@ -25,23 +23,14 @@ def locked_run_dir(run_dir: Path):
 
 
 def replace_atomically(path: Path, write: Callable[[object], None], doing: str) -> None:
-    """Call write(binary file) on a temp file unique to this call beside `path`, then rename it over `path`.
+    """Call write(binary file) on a temp file beside `path`, then rename it over `path` (io.atomic).
     On any failure (a full disk: OutputError kind disk_full naming the file) the temp file is removed and
     `path` keeps its previous content."""
     path = Path(path)
-    tmp = path.with_name(f"{path.name}{TMP_MARK}{uuid.uuid4().hex[:12]}")
-    try:
-        with writing_into(path.parent, doing):
-            path.parent.mkdir(parents=True, exist_ok=True)
-            with open(tmp, "wb") as handle:
-                write(handle)
-                handle.flush()
-                os.fsync(handle.fileno())
-            os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            tmp.unlink(missing_ok=True)
-        raise
+    with writing_into(path.parent, doing):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_open(path) as handle:
+            write(handle)
 
 
 def append_or_nothing(path: Path, data: bytes, doing: str) -> None:

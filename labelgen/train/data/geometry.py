@@ -69,7 +69,7 @@ def not_search_mask(xy1: np.ndarray, valid: np.ndarray, radius: float) -> np.nda
     x, y = xy1[:, 0], xy1[:, 1]
     dx = x[:, None] - x[None, :]
     dy = y[:, None] - y[None, :]
-    near = dx * dx + dy * dy <= radius * radius  # per coordinate: 4x faster than an (N, N, 2) einsum
+    near = dx * dx + dy * dy <= radius * radius  # per coordinate: no (N, N, 2) intermediate
     return near & valid[:, None] & valid[None, :]
 
 

@@ -18,10 +18,10 @@ TRIM_THRESHOLD = 512 << 20
 
 def keep_freed_memory() -> bool:
     """Let glibc's malloc reuse freed blocks instead of handing them back to the kernel. A loader item allocates
-    and frees some 20 MB of maps per pair; with glibc's defaults much of it is returned (trimmed or unmapped)
-    and faulted in again, zeroed, on the next item: about 6000 page faults and a third of the CPU time per
-    400 x 400 pair (benchmarks/pair_loading.py). Blocks up to 32 MB now come from the heap, which keeps up to
-    512 MB free. Returns False where the C library has no mallopt (not glibc): nothing to tune there."""
+    and frees maps of tens of MB per pair; with glibc's defaults much of it is returned (trimmed or unmapped)
+    and faulted in again, zeroed, on the next item (benchmarks/pair_loading.py; benchmarks/NOTES.md). Blocks up to
+    MMAP_THRESHOLD now come from the heap, which keeps up to TRIM_THRESHOLD free. Returns False where the C
+    library has no mallopt (not glibc): nothing to tune there."""
     mallopt = getattr(ctypes.CDLL(None), "mallopt", None)
     if mallopt is None:
         return False
