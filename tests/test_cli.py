@@ -93,12 +93,13 @@ MESSAGES_REACH = {
     "labelgen/io/scene_info.py": ("run", "index megadepth"),
     "labelgen/io/index_cli.py": ("index",),
     "labelgen/teachers/": ("run",),
+    "labelgen/train/": ("train",),
     "labelgen/train/cli.py:run_train": ("train",),
     "labelgen/train/cli.py:run_export": ("export-features",),
 }
 FLAG = r"(?<![\w-])--[a-z][a-z0-9-]*"
 # a program named in a message: its flags are checked against it (other programs' flags are not labelgen's)
-PROGRAM = r"\b(?:labelgen [a-z-]+(?: [a-z]+)?|moge infer|dask worker|dask scheduler|colmap [a-z_]+|pip install)"
+PROGRAM = r"\b(?:labelgen [a-z-]+(?: [a-z]+)?|moge infer|dask worker|dask scheduler|colmap [a-z_]+|pip install|tensorboard)"
 
 
 def _message_strings(path):
@@ -136,15 +137,25 @@ def _message_strings(path):
 
 def _parsers():
     """'run', 'index megadepth', ... -> the option strings of that (sub)command's parser."""
+    return {name: options for name, options, _ in _walk_parsers()}
+
+
+def _needs_a_subcommand() -> set[str]:
+    """Commands that do nothing alone (`labelgen index`): a message naming one speaks of its subcommands."""
+    return {name for name, _, required in _walk_parsers() if required}
+
+
+def _walk_parsers():
     import argparse
 
     def walk(parser, prefix):
         for action in parser._actions:
             if isinstance(action, argparse._SubParsersAction):
                 for word, sub in action.choices.items():
-                    yield f"{prefix}{word}", {o for a in sub._actions for o in a.option_strings}
+                    required = any(isinstance(a, argparse._SubParsersAction) and a.required for a in sub._actions)
+                    yield f"{prefix}{word}", {o for a in sub._actions for o in a.option_strings}, required
                     yield from walk(sub, f"{prefix}{word} ")
-    return dict(walk(cli.build_parser(), ""))
+    return list(walk(cli.build_parser(), ""))
 
 
 def _reached_by(module: str, function: str | None, parsers: dict):
@@ -182,7 +193,7 @@ def _flags_and_commands(text: str, parsers: dict):
 def test_every_flag_a_message_names_exists_for_the_command_that_prints_it():
     from pathlib import Path
 
-    parsers = _parsers()
+    parsers, grouping = _parsers(), _needs_a_subcommand()
     package = Path(cli.__file__).parent
     wrong = []
     for path in sorted(package.rglob("*.py")):
@@ -194,7 +205,8 @@ def test_every_flag_a_message_names_exists_for_the_command_that_prints_it():
                     wrong.append(f"{module}: {flag} in {text!r}: add the module to MESSAGES_REACH")
                     continue
                 for command in [c for c in commands if c != "other"]:
-                    subcommands = [c for c in parsers if c.startswith(f"{command} ")] or [command]
+                    subcommands = ([c for c in parsers if c.startswith(f"{command} ")] if command in grouping
+                                   else [command])
                     wrong += [f"{module}: {flag} in {text!r}: `labelgen {c}` has no such flag"
                               for c in subcommands if flag not in parsers[c]]
     assert wrong == []
