@@ -220,11 +220,12 @@ def run(config: RunConfig, out_dir, *, overwrite: bool = False, progress: bool =
     with exclusive(out_dir), contextlib.ExitStack() as stack:
         prepare_output(out_dir, config, fingerprint, provenance, overwrite)
         with writing_into(out_dir, f"opening {LOG_FILE}"):
-            stack.enter_context(logging_into(out_dir, verbose))
+            route_dask_logs = stack.enter_context(logging_into(out_dir, verbose))
             stack.callback(_end_of_run, out_dir, run_id)
             claim(out_dir, run_id)
         try:
-            return _run(config, out_dir, meta, fingerprint, run_id, progress, verbose, on_start, done, teachers)
+            return _run(config, out_dir, meta, fingerprint, run_id, progress, verbose, on_start, done, teachers,
+                        route_dask_logs)
         except RunInterrupted as stop:
             stop.shards_total = done.total
             stop.shards_done = len(done.complete | _markers_on_disk(out_dir, fingerprint)) if done.total else 0
@@ -263,13 +264,14 @@ class _Workers:
     imports) while the caller indexes, and shut down while it writes the report. Both ends run in the same
     thread because dask keeps the current client in a context variable of the thread that entered it."""
 
-    def __init__(self, config: RunConfig, gpu: bool, start: float, log_file: str | None):
+    def __init__(self, config: RunConfig, gpu: bool, start: float, log_file: str | None, route_dask_logs):
         self._thread = ThreadPoolExecutor(1, thread_name_prefix="labelgen-workers")
         self._stack = contextlib.ExitStack()
-        self._starting = self._thread.submit(self._start, config, gpu, start, log_file)
+        self._starting = self._thread.submit(self._start, config, gpu, start, log_file, route_dask_logs)
         self._closing = None
 
-    def _start(self, config: RunConfig, gpu: bool, start: float, log_file: str | None):
+    def _start(self, config: RunConfig, gpu: bool, start: float, log_file: str | None, route_dask_logs):
+        route_dask_logs()  # imports distributed here, alongside the indexing
         from .worker_setup import WorkerSetup
 
         client = self._open(config, gpu)
@@ -329,12 +331,12 @@ def _local_log_file(config: RunConfig, out_dir: Path, verbose: bool) -> str | No
 
 
 def _run(config: RunConfig, out_dir: Path, meta: dict, fingerprint: str, run_id: str, progress: bool,
-         verbose: bool, on_start, done: _Progress, teachers: TeacherStage) -> RunResult:
+         verbose: bool, on_start, done: _Progress, teachers: TeacherStage, route_dask_logs) -> RunResult:
     start = time.perf_counter()
     local = not (config.engine.scheduler.startswith("tcp://") or config.engine.cluster.kind)
     device = resolve_device(config.engine.device) if local else config.engine.device  # remote: on the worker
     gpu = wants_gpu(config.engine, device)
-    with _Workers(config, gpu, start, _local_log_file(config, out_dir, verbose)) as workers:
+    with _Workers(config, gpu, start, _local_log_file(config, out_dir, verbose), route_dask_logs) as workers:
         indexed = index_inputs(config.input, out_dir)
         index_s = time.perf_counter() - start
         log.info("indexed %d samples, %d pairs, %d problems", len(indexed.result.records),

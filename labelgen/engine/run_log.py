@@ -38,18 +38,25 @@ def restore_dask_logs(saved: list) -> None:
 
 @contextlib.contextmanager
 def logging_into(out_dir: Path, verbose: bool = False):
-    """labelgen's log (INFO and up) and dask's (with verbose: also on the console) into OUT/run.log."""
-    import distributed  # noqa: F401 - its import sets its loggers' handlers: it must come before ours
-
+    """labelgen's log (INFO and up) into OUT/run.log; yields route_dask(), which sends dask's there too (with
+    verbose: also to the console). Call it before starting dask (from any thread): it imports distributed, whose
+    import sets its loggers' handlers, so the routing must come after it; the run calls it in the thread that
+    starts the workers, where that import overlaps the indexing."""
     handler = _file_handler(Path(out_dir) / LOG_FILE)
     labelgen = logging.getLogger("labelgen")
     labelgen.addHandler(handler)
     labelgen.setLevel(logging.INFO)
     # a handler of its own (the same file, appended to): dask sets the level of its loggers' handlers
     dask_handler = _file_handler(Path(out_dir) / LOG_FILE)
-    saved = route_dask_logs(dask_handler, keep_console=verbose)
+    saved: list = []
+
+    def route_dask() -> None:
+        import distributed  # noqa: F401
+
+        if not saved:
+            saved.extend(route_dask_logs(dask_handler, keep_console=verbose))
     try:
-        yield
+        yield route_dask
     finally:
         restore_dask_logs(saved)
         labelgen.removeHandler(handler)
