@@ -276,6 +276,7 @@ class _Workers:
 
         client = self._open(config, gpu)
         client.wait_for_workers(1)  # a SLURM run: its first job's worker, which may take a while to be scheduled
+        log.info("first worker ready: %s", next(iter(client.scheduler_info()["workers"].values()))["name"])
         client.register_plugin(WorkerSetup(config.keypoints.enabled, log_file))
         return client, time.perf_counter() - start
 

@@ -52,8 +52,8 @@ def test_a_slurm_run_gives_the_local_run_bit_for_bit_and_leaves_no_job(slurm_cle
     assert code == 0, err
     assert "on slurm jobs (1 to 2; each 1 core, 2GB, 0 GPUs, 1 worker process" in stdout
     assert "Traceback" not in err
-    # "workers ready" is the first job's worker up (python and labelgen started in a job), not the scheduler's
-    assert json.loads((out / "report.json").read_text())["timings"]["start_up_s"] >= 1.0
+    # "workers ready" is when the first job's worker is up, not when the scheduler is
+    assert "labelgen.engine: first worker ready: SLURMCluster-" in (out / "run.log").read_text()
     assert_clean_complete(out, local["fast"])
     assert slurm_clean.jobs() == []
 
