@@ -55,7 +55,7 @@ def test_a_slurm_run_gives_the_local_run_bit_for_bit_and_leaves_no_job(slurm_cle
     # "workers ready" is when the first job's worker is up, not when the scheduler is
     assert "labelgen.engine: first worker ready: SLURMCluster-" in (out / "run.log").read_text()
     assert_clean_complete(out, local["fast"])
-    assert slurm_clean.jobs() == []
+    wait_until(lambda: not slurm_clean.jobs(), 30, "squeue to empty (a cancelled job is COMPLETING briefly)")
 
 
 def test_a_worker_job_cancelled_mid_run_costs_nothing(slurm_clean, tree, local, tmp_path):
@@ -106,7 +106,7 @@ def test_no_job_is_left_after_a_failed_run_or_sigint(slurm_clean, tree, tmp_path
     failed = command(broken, tmp_path / "failed", FAST, *slurm_args(tmp_path))
     code, _, err = finish(start(failed, tmp_path))
     assert code == 1 and "Traceback" not in err, err
-    assert slurm_clean.jobs() == []
+    wait_until(lambda: not slurm_clean.jobs(), 30, "squeue to empty (a cancelled job is COMPLETING briefly)")
 
     out = tmp_path / "interrupted"
     proc = start(command(tree, out, SLOW, *slurm_args(tmp_path)), tmp_path)
