@@ -23,7 +23,7 @@ from labelgen.shards.schema import IMAGE_TILE
 
 def demo_view(hw: tuple[int, int]) -> np.ndarray:
     """One view of the synthetic demo scenes (flat textured boxes: easy for JPEG)."""
-    from labelgen.demo.synthetic import make_demo_dataset
+    from labelgen.demo.dataset import make_demo_dataset
 
     with tempfile.TemporaryDirectory() as tmp:
         make_demo_dataset(tmp, n_scenes=1, n_images=2, size=hw)

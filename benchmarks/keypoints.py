@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 import torch
 
-from labelgen.demo.synthetic import make_demo_dataset
+from labelgen.demo.dataset import make_demo_dataset
 from labelgen.ops import keypoints
 from labelgen.ops.keypoints import KeypointConfig, detect_keypoints
 from labelgen.ops.keypoints_torch import detect_keypoints_batch

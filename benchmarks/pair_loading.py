@@ -57,13 +57,14 @@ class OnTheFlySource(InMemoryDataset):
 
     def read_geometry(self, key, stride=1):
         from labelgen.io.depth import read_depth, sanitize_depth
-        from labelgen.shards.coarse import coarse_grid, coarse_K
+        from labelgen.ops.camera import Camera
+        from labelgen.shards.coarse import coarse_grid
 
         record = self.records[key if isinstance(key, str) else self.names[key]]
         path = self.root / record.depth
         depth = sanitize_depth(read_depth(path, record.depth_format), path=path)
-        return {"name": record.name, "depth": coarse_grid(depth, stride), "K": coarse_K(np.asarray(record.K), stride),
-                "pose": None if record.pose is None else np.asarray(record.pose)}
+        return {"name": record.name, "depth": coarse_grid(depth, stride),
+                "K": Camera(record.K, depth.shape[:2]).subsampled(stride).K, "pose": None if record.pose is None else np.asarray(record.pose)}
 
 
 def index_raw(root, scene_info: str, trust_pickle: bool):
@@ -75,8 +76,8 @@ def index_raw(root, scene_info: str, trust_pickle: bool):
 
 def write_shards(out, raw_root, scene_info: str):
     """Shards as `labelgen run` makes them (default stored grid: long side 1024)."""
-    from labelgen.engine.config import load_run_config
     from labelgen.engine.run import run
+    from labelgen.engine.run_recipe import load_run_config
 
     run(load_run_config(None, ["input.kind=megadepth", f"input.root={raw_root}", f"input.scene_info={scene_info}",
                                "input.trust_pickle=true", "keypoints.num_homographies=4", "engine.scheduler=threads",
@@ -117,7 +118,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         if args.demo:
             tmp = args.keep or tmp
-            from labelgen.demo.synthetic import make_demo_dataset
+            from labelgen.demo.dataset import make_demo_dataset
 
             args.raw, args.data = Path(tmp) / "raw", Path(tmp) / "out"
             make_demo_dataset(args.raw, n_scenes=1, n_images=6, size=tuple(args.size))

@@ -11,7 +11,7 @@ import numpy as np
 
 from labelgen.eval.estimators import opencv_relative_pose
 from labelgen.eval.metrics import pose_error_deg
-from labelgen.eval.synthetic import look_at
+from labelgen.testing.eval_scenes import look_at
 
 K = np.array([[288.0, 0, 159.5], [0, 288, 119.5], [0, 0, 1]])
 

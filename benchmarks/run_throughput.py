@@ -34,7 +34,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).parent))
 from label_ops import naive_labels
 
-from labelgen.demo.synthetic import SCENE_INFO_DIR, make_demo_dataset
+from labelgen.demo.dataset import SCENE_INFO_DIR, make_demo_dataset
 from labelgen.io.megadepth import index_megadepth
 from labelgen.spec import LabelSpec
 

@@ -22,7 +22,7 @@ RECIPE = "input: {kind: manifest, normals: given}\noutput: {long_side: null, sha
 
 def make_tree(root: Path) -> list[dict]:
     """A 1-scene x 4-view demo tree of 48 x 64 images; its manifest lines."""
-    from labelgen.demo.synthetic import SCENE_INFO_DIR, make_demo_dataset
+    from labelgen.demo.dataset import SCENE_INFO_DIR, make_demo_dataset
     from labelgen.io.megadepth import index_megadepth
 
     make_demo_dataset(root, n_scenes=1, n_images=4, size=(48, 64))

@@ -25,13 +25,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from labelgen.demo.synthetic import SCENE_INFO_DIR, make_demo_dataset
-from labelgen.engine.config import load_run_config
+from labelgen.demo.dataset import SCENE_INFO_DIR, make_demo_dataset
 from labelgen.engine.run import run
+from labelgen.engine.run_recipe import load_run_config
 from labelgen.io.images import read_image_file
 from labelgen.io.megadepth import index_megadepth
-from labelgen.teachers.config import NormalsTeacherConfig, SegmentationTeacherConfig
 from labelgen.teachers.registry import loaded_teacher, resolve_teacher
+from labelgen.teachers.teacher_section import NormalsTeacherConfig, SegmentationTeacherConfig
 
 # DINOv2 backbones from MoGe's own table; neck and heads follow MoGe-2's layout (5 levels, conv-transpose
 # upsampling), the backbone holding almost all of the FLOPs

@@ -18,10 +18,10 @@ import time
 
 import torch
 
-from labelgen.train.config import Config
 from labelgen.train.data import PairDataset, collate
 from labelgen.train.losses import GESSLoss
 from labelgen.train.model import GESS
+from labelgen.train.train_recipe import Config
 
 
 def pair_batch(data: str, crop: int, batch: int) -> dict:

@@ -4,7 +4,7 @@
     python benchmarks/train_step.py --device cuda        # adds train 400x400 batch 8 on the GPU
     python benchmarks/train_step.py --steps 5 --threads 4
 
-Batches are synthetic pairs in the PairDataset contract (labelgen.train.synthetic), so no data is
+Batches are synthetic pairs in the PairDataset contract (labelgen.testing.train_batches), so no data is
 needed; a batch of B pairs runs 2B images through the model. The paper reports 56 FPS inference
 (RTX 4090, 480x640); compare only numbers measured on the same device in the same run.
 """
@@ -16,10 +16,10 @@ import time
 
 import torch
 
-from labelgen.train.config import Config, ModelConfig
+from labelgen.testing.train_batches import synthetic_batches
 from labelgen.train.losses import GESSLoss
 from labelgen.train.model import GESS
-from labelgen.train.synthetic import synthetic_batches
+from labelgen.train.train_recipe import Config, ModelConfig
 
 VARIANTS = {"baseline": {"backbone": "plain", "utcf": False, "sdak": False}, "gess": {}}
 

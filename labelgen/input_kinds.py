@@ -14,7 +14,7 @@ from .errors import ConfigError
 from .io.colmap import ColmapInput, index_colmap_input
 from .io.folder import FolderInput, index_folder_input
 from .io.indexing import IndexResult
-from .io.input_config import InputConfig
+from .io.input_section import InputConfig
 from .io.manifest import pairs_path, read_manifest, read_pairs
 from .io.megadepth import MegaDepthInput, index_megadepth_input
 

@@ -3,7 +3,7 @@ import shutil
 import pytest
 import torch
 
-from labelgen.demo.synthetic import SCENE_INFO_DIR, make_demo_dataset
+from labelgen.demo.dataset import SCENE_INFO_DIR, make_demo_dataset
 from labelgen.io.megadepth import index_megadepth
 
 from .services import slurm, slurm_clean  # noqa: F401 - the real services' fixtures, for every test
@@ -45,10 +45,10 @@ def demo_copy(demo_tree, tmp_path):
 @pytest.fixture(scope="session")
 def tiny_checkpoint(tmp_path_factory):
     """A GESS training checkpoint of a tiny model (16-d descriptors) after one step on synthetic pairs."""
-    from labelgen.train.config import Config, ModelConfig
+    from labelgen.testing.train_batches import synthetic_batches
     from labelgen.train.loop import checkpoint_path, train
     from labelgen.train.model import GESS
-    from labelgen.train.synthetic import synthetic_batches
+    from labelgen.train.train_recipe import Config, ModelConfig
 
     run = tmp_path_factory.mktemp("tiny_run")
     config = Config()

@@ -84,7 +84,7 @@ def test_at_exit_what_is_still_loaded_is_left_out_of_the_last_collection(tmp_pat
 # that names no command itself; besides these, labelgen/io/KIND.py reaches `labelgen run` and `labelgen index
 # KIND`, and labelgen/io/index_cli.py:KIND_HELP `labelgen index KIND` (see _reached_by)
 MESSAGES_REACH = {
-    "labelgen/config.py": ("run", "train"),
+    "labelgen/structured.py": ("run", "train"),
     "labelgen/device.py": ("run", "train", "export-features", "eval pose", "eval homography"),
     "labelgen/engine/": ("run",),
     "labelgen/eval/": ("eval pose", "eval homography"),

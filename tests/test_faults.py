@@ -517,10 +517,10 @@ def export_list(data):
 
 
 def _tiny_checkpoint(run_dir: Path) -> Path:
-    from labelgen.train.config import Config, ModelConfig
+    from labelgen.testing.train_batches import synthetic_batches
     from labelgen.train.loop import checkpoint_path, train
     from labelgen.train.model import GESS
-    from labelgen.train.synthetic import synthetic_batches
+    from labelgen.train.train_recipe import Config, ModelConfig
 
     config = Config()
     config.model = ModelConfig(widths=[8, 16, 16, 32], depths=[1, 1, 1], fused=16, descriptor_dim=16)

@@ -5,15 +5,15 @@ import pytest
 import torch
 
 import labelgen
-from labelgen.engine.config import load_run_config
 from labelgen.engine.run import run
+from labelgen.engine.run_recipe import load_run_config
 from labelgen.fields import FIELDS, Field, LabelOp, contract, register_field, unregister_field
 from labelgen.labels import label_keys
 from labelgen.report.preview import columns_for, downsample
 from labelgen.shards.verify import verify_dataset
+from labelgen.testing.train_batches import synthetic_pair
 from labelgen.train import PairDataset
 from labelgen.train.data.views import view_keys
-from labelgen.train.synthetic import synthetic_pair
 
 from .engine.conftest import FAST
 

@@ -4,11 +4,11 @@ import sys
 
 import pytest
 
-from labelgen.config import build
-from labelgen.engine.config import RunConfig, load_run_config
+from labelgen.engine.run_recipe import RunConfig, load_run_config
 from labelgen.errors import ConfigError
 from labelgen.input_kinds import INPUT_KINDS, default_input, input_config_class, input_kind
-from labelgen.io.input_config import InputConfig
+from labelgen.io.input_section import InputConfig
+from labelgen.structured import build
 
 
 def _loaded_after(imports: str, prefixes: tuple[str, ...]) -> list[str]:

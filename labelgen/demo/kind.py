@@ -5,14 +5,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..io.indexing import IndexResult
-from ..io.input_config import InputConfig
+from ..io.input_section import InputConfig
 
 DEMO_DATA_DIR = "demo_data"
 
 
 @dataclass(frozen=True)
 class DemoConfig:
-    """The embedded synthetic scene set (labelgen.demo.synthetic)."""
+    """The embedded synthetic scene set (labelgen.demo.dataset)."""
 
     n_scenes: int = 2
     n_images: int = 4
@@ -29,7 +29,7 @@ class DemoInput(InputConfig):
 
 def index_demo_input(cfg: DemoInput, out_dir: Path) -> tuple[Path, IndexResult]:
     from ..io.megadepth import index_megadepth
-    from .synthetic import SCENE_INFO_DIR, make_demo_dataset
+    from .dataset import SCENE_INFO_DIR, make_demo_dataset
 
     root = out_dir / DEMO_DATA_DIR
     demo = cfg.demo

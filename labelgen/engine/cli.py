@@ -72,7 +72,7 @@ def _cmd_run(args) -> int:
 
 
 def _run_command(args) -> int:
-    from .engine_config import peek_engine
+    from .engine_section import peek_engine
     from .scheduler import prestart_workers
     from .startup import loading_for_good
 
@@ -84,7 +84,7 @@ def _run_command(args) -> int:
     if engine is not None:  # first: the workers' imports overlap everything up to the cluster's start
         prestart_workers(engine)
     with loading_for_good():  # the recipe's classes import the label stages: no collections inside
-        from .config import load_run_config
+        from .run_recipe import load_run_config
 
         config = load_run_config(recipe, args.set, extra=extra)
         from .run import run

@@ -18,8 +18,8 @@ from ..report.run_report import REPORT_HTML_FILE
 from ..shards.index import PAIRS_FILE, SHARDS_DIR
 from ..shards.reader import INDEX_FILE
 from ..spec import SPEC_VERSION
-from .config import RunConfig, fingerprinted
 from .ownership import RUN_FILE, remove_temp_files
+from .run_recipe import RunConfig, fingerprinted
 from .stages.finalize import REPORT_FILE
 
 LOCK_FILE = ".lock"
@@ -92,7 +92,7 @@ def _flatten(tree, prefix: str = "") -> dict:
 
 
 def config_differences(previous: dict, current: dict) -> list[str]:
-    """'key: old -> new' for every fingerprinted key (labelgen.engine.config.fingerprinted) that differs between
+    """'key: old -> new' for every fingerprinted key (labelgen.engine.run_recipe.fingerprinted) that differs between
     a previous run.json and the current one (both as written by prepare_output). A changed input.kind comes
     first and stands for the input keys only one of the two kinds has."""
     old = _flatten(fingerprinted(previous.get("config") or {}, previous.get("provenance") or {}))

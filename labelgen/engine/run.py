@@ -18,11 +18,11 @@ from ..io.atomic import write_json_atomic
 from ..shards.index import SHARDS_DIR, dataset_meta
 from ..shards.schema import SCHEMA_VERSION
 from ..teachers.stage import TeacherStage, teacher_stage
-from .config import RunConfig
 from .interrupts import RunInterrupted
 from .output_folder import exclusive, prepare_output, writing_into
 from .ownership import claim, new_run_id, release, remove_temp_files
 from .run_log import LOG_FILE, logging_into
+from .run_recipe import RunConfig
 from .scheduler import (
     GPU_RESOURCE,
     describe_slurm_jobs,

@@ -7,10 +7,10 @@ import multiprocessing
 import os
 import re
 
-from ..config import read_yaml
 from ..device import resolve_device
 from ..errors import ConfigError
-from .engine_config import ClusterConfig, EngineConfig
+from ..structured import read_yaml
+from .engine_section import ClusterConfig, EngineConfig
 
 log = logging.getLogger("labelgen.engine")
 GPU_RESOURCE = "GPU"

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InputError
+from ..ops.camera import Camera
 
 FEATURE_KEYS = ("keypoints", "scores", "descriptors", "image_size", "native_size")
 
@@ -39,6 +40,18 @@ def _layout(features: dict) -> dict[str, np.ndarray]:
     return {"keypoints": keypoints.astype(np.float32), "scores": scores.astype(np.float32),
             "descriptors": descriptors, "image_size": _size(features["image_size"], "image_size"),
             "native_size": _size(features["native_size"], "native_size")}
+
+
+def grids(features: dict) -> tuple[tuple[int, int], tuple[int, int]]:
+    """((H0, W0), (H, W)): the stored image's grid and the grid the features were detected on."""
+    (w0, h0), (w, h) = features["native_size"], features["image_size"]
+    return (int(h0), int(w0)), (int(h), int(w))
+
+
+def detection_camera(K: np.ndarray, features: dict) -> Camera:
+    """The stored image's camera K (3, 3) carried onto the grid the features were detected on."""
+    native_hw, grid_hw = grids(features)
+    return Camera(K, native_hw).resized(grid_hw)
 
 
 def checked_features(features: dict, *, path, what: str) -> dict[str, np.ndarray]:

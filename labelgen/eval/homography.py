@@ -11,8 +11,9 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..ops.resize import scale_K
+from ..ops.camera import grid_points
 from .estimators import DEFAULT_HOMOGRAPHY_PX, HOMOGRAPHY, MIN_HOMOGRAPHY_MATCHES
+from .feature_layout import grids
 from .images import ImageItem
 from .metrics import apply_homography, corner_error, error_auc, match_accuracy, mean_accuracy
 from .protocol import Protocol
@@ -97,11 +98,10 @@ def load_homography_pairs(root: Path) -> list[HomographyPair]:
 
 def native_keypoints(features: dict) -> np.ndarray:
     """Keypoints (N,2) carried from the grid they were detected on back to the stored image's pixels."""
-    (w0, h0), (w, h) = features["native_size"], features["image_size"]
-    if (w0, h0) == (w, h):
+    native_hw, grid_hw = grids(features)
+    if native_hw == grid_hw:
         return features["keypoints"].astype(np.float64)
-    to_grid = scale_K(np.eye(3), (int(h0), int(w0)), (int(h), int(w)))  # the pixel map native -> grid
-    return apply_homography(np.linalg.inv(to_grid), features["keypoints"])
+    return grid_points(features["keypoints"], grid_hw, native_hw)
 
 
 def accuracy(distances) -> dict[str, float]:

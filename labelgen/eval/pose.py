@@ -12,7 +12,6 @@ import numpy as np
 
 from ..errors import ConfigError, InputError
 from ..io.manifest import pairs_path, read_manifest, read_pairs
-from ..ops.resize import scale_K
 from .estimators import (
     CHEIRALITY_DISTANCE,
     DEFAULT_POSE_PX,
@@ -21,6 +20,7 @@ from .estimators import (
     opencv_relative_pose,
     poselib_relative_pose,
 )
+from .feature_layout import detection_camera
 from .images import ImageItem
 from .metrics import error_auc, pose_error_deg, relative_pose
 from .protocol import Protocol
@@ -83,12 +83,6 @@ def load_pose_pairs(manifest: Path, root: Path, pairs_file: Path | None = None) 
     if not pairs:
         raise InputError("the pairs file lists no pairs", path=pairs_file, kind="missing_pairs")
     return pairs
-
-
-def grid_K(K: np.ndarray, features: dict) -> np.ndarray:
-    """K (3,3) of the native image carried onto the grid the features were detected on."""
-    (w0, h0), (w, h) = features["native_size"], features["image_size"]
-    return scale_K(K, (int(h0), int(w0)), (int(h), int(w)))
 
 
 def failed_errors() -> dict:
@@ -157,7 +151,7 @@ are cached in OUT/cache/ by image content (reruns resume)."""
         inliers, failure (None or a record)."""
         points0 = features0["keypoints"][matches[:, 0]].astype(np.float64)
         points1 = features1["keypoints"][matches[:, 1]].astype(np.float64)
-        K0, K1 = grid_K(pair.K0, features0), grid_K(pair.K1, features1)
+        K0, K1 = detection_camera(pair.K0, features0).K, detection_camera(pair.K1, features1).K
         if self.estimator == "opencv":
             estimate = opencv_relative_pose(points0, points1, K0, K1, self.ransac_px, self.cheirality_distance)
         else:

@@ -19,7 +19,7 @@ from scipy import sparse
 from ..errors import ConfigError, InputError
 from .images import image_size
 from .indexing import IndexResult, add_checked
-from .input_config import InputConfig
+from .input_section import InputConfig
 from .manifest import SampleRecord
 from .policy import InputPolicy, applied, folder_in_root, input_file
 

@@ -23,7 +23,7 @@ from . import moge
 from .depth import DEPTH_FORMATS
 from .images import image_size
 from .indexing import IMAGE_SUFFIXES, IndexResult, add_checked
-from .input_config import InputConfig
+from .input_section import InputConfig
 from .jsonfile import read_json
 from .manifest import SampleRecord
 from .normals import NORMAL_FORMATS

@@ -8,7 +8,7 @@ from typing import Literal
 
 from ..errors import ConfigError, InputError
 from .indexing import IMAGE_SUFFIXES, IndexResult, add_checked
-from .input_config import InputConfig
+from .input_section import InputConfig
 from .manifest import SampleRecord
 from .policy import InputPolicy, applied, folder_in_root
 from .scene_info import SceneInfo, load_scene_info, scene_of

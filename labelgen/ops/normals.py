@@ -82,7 +82,7 @@ def _normals_batch_torch(depth: torch.Tensor, K):
 
 
 # (depth (B, H, W), K (B, 3, 3)) -> (normal (B, H, W, 3), normal_valid (B, H, W))
-NORMALS = KernelTwin("normals", _normals_batch_cpu, _normals_batch_torch)
+NORMALS_KERNELS = KernelTwin("normals", _normals_batch_cpu, _normals_batch_torch)
 
 
 def normals_from_depth(depth, K):
@@ -91,7 +91,7 @@ def normals_from_depth(depth, K):
     depth: (B, H, W) float numpy (OpenCV kernel) or torch (torch kernel); K: (B, 3, 3) zero-skew
     intrinsics on depth's grid. Returns (normal (B, H, W, 3), 0 where invalid; normal_valid (B, H, W) bool).
     """
-    return NORMALS(depth, K)
+    return NORMALS_KERNELS(depth, K)
 
 
 _CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
@@ -110,15 +110,15 @@ def _normal_valid_torch(depth: torch.Tensor) -> torch.Tensor:
     return neighbour_valid(valid_depth(depth))
 
 
-# depth (B, H, W) -> normal_valid (B, H, W): the mask of NORMALS without computing the normals
-NORMAL_VALID = KernelTwin("normal_valid", _normal_valid_cpu, _normal_valid_torch)
+# depth (B, H, W) -> normal_valid (B, H, W): the mask of the normals kernels without computing the normals
+NORMAL_VALID_KERNELS = KernelTwin("normal_valid", _normal_valid_cpu, _normal_valid_torch)
 
 
 def normal_valid_from_depth(depth):
     """normal_valid of normals_from_depth without the normals' work: pixel and its 4 neighbours valid, never
     on the image border (a run that does not store depth normals needs only this). depth: (B, H, W) numpy
     or torch -> bool (B, H, W) of the same kind."""
-    return NORMAL_VALID(depth)
+    return NORMAL_VALID_KERNELS(depth)
 
 
 def _array_module(x):

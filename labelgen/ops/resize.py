@@ -4,6 +4,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from .camera import Camera
+
 
 def stored_size(native_hw: tuple[int, int], long_side: int | None) -> tuple[int, int]:
     """(H, W) of the stored grid: long side scaled to `long_side` (never upscaled); None keeps native."""
@@ -12,17 +14,6 @@ def stored_size(native_hw: tuple[int, int], long_side: int | None) -> tuple[int,
         return h, w
     scale = long_side / max(h, w)
     return max(1, round(h * scale)), max(1, round(w * scale))
-
-
-def scale_K(K: np.ndarray, native_hw: tuple[int, int], stored_hw: tuple[int, int]) -> np.ndarray:
-    """Intrinsics on the resized grid, OpenCV's pixel-centre form (docs/labels.md section 1): fx' = sx fx,
-    cx' = (cx + 0.5) sx - 0.5 (likewise y), sx = W / W0, sy = H / H0. K: (3, 3) -> (3, 3) float64."""
-    sx = stored_hw[1] / native_hw[1]
-    sy = stored_hw[0] / native_hw[0]
-    K = np.diag([sx, sy, 1.0]) @ np.asarray(K, dtype=np.float64)
-    K[0, 2] += 0.5 * sx - 0.5
-    K[1, 2] += 0.5 * sy - 0.5
-    return K
 
 
 def resize_nearest(array: np.ndarray, hw: tuple[int, int]) -> np.ndarray:
@@ -52,7 +43,7 @@ def resize_sample_arrays(image, depth, K, *, hw, normals=None, classes=None):
     return {
         "image": resize_image(image, hw),
         "depth": resize_nearest(depth, hw),
-        "K": scale_K(K, native, hw),
+        "K": Camera(K, native).resized(hw).K,
         "normals": None if normals is None else resize_nearest(normals, hw),
         "classes": None if classes is None else resize_nearest(classes, hw),
     }

@@ -40,11 +40,11 @@ def _semantic_torch(classes, normal, normal_valid, spec: LabelSpec):
 
 
 # (classes, normal, normal_valid, spec) -> (semantic_weight, sn_vector, sn_valid)
-SEMANTIC_VECTOR = KernelTwin("semantic_vector", _semantic_batch_cpu, _semantic_torch)
+SEMANTIC_VECTOR_KERNELS = KernelTwin("semantic_vector", _semantic_batch_cpu, _semantic_torch)
 
 
 def semantic_labels(classes, normal, normal_valid, spec: LabelSpec | None = None):
     """semantic_weight = w[class] (0 for 255), V* = w n with sn_valid = normal_valid & (class != 255), V* = 0
     elsewhere. classes: (B, H, W) uint8; normal: (B, H, W, 3); normal_valid: (B, H, W) bool.
     Returns (semantic_weight (B, H, W) f32, sn_vector (B, H, W, 3) f32, sn_valid (B, H, W) bool)."""
-    return SEMANTIC_VECTOR(classes, normal, normal_valid, spec or LabelSpec())
+    return SEMANTIC_VECTOR_KERNELS(classes, normal, normal_valid, spec or LabelSpec())

@@ -43,7 +43,7 @@ def _stability_cpu(depth: np.ndarray, spec: LabelSpec):
     """s*, stability_valid of one (H, W) float32 map."""
     mode, offset, scale = _MODES.get(spec.normalize, 0), 0.0, 1.0
     if mode == 0:
-        bounds = _minmax(PERCENTILES(depth, (spec.percentile_low, spec.percentile_high)), spec)
+        bounds = _minmax(PERCENTILES_KERNELS(depth, (spec.percentile_low, spec.percentile_high)), spec)
         mode, (offset, scale) = (3, (0.0, 1.0)) if bounds is None else (0, bounds)
     d_n, weight, valid = np.empty_like(depth), np.empty_like(depth), np.empty(depth.shape, bool)
     cpu_kernels.normalise(depth, mode, offset, scale, d_n, weight, valid)
@@ -72,7 +72,7 @@ def _stability_torch(depth: torch.Tensor, spec: LabelSpec):
     if spec.normalize == "minmax":
         d_n = torch.zeros_like(depth)
         for b in range(depth.shape[0]):
-            bounds = _minmax(PERCENTILES(depth[b], (spec.percentile_low, spec.percentile_high)), spec)
+            bounds = _minmax(PERCENTILES_KERNELS(depth[b], (spec.percentile_low, spec.percentile_high)), spec)
             if bounds is not None:
                 d_n[b] = torch.where(valid[b], ((depth[b] - bounds[0]) * bounds[1]).clip(0.0, 1.0), 0.0)
     else:
@@ -104,9 +104,9 @@ def _percentiles_torch(depth: torch.Tensor, qs) -> list[float] | None:
 
 
 # percentiles (numpy's 'linear') of the valid values of one (H, W) map: (depth, qs) -> list | None
-PERCENTILES = KernelTwin("percentiles", cpu_kernels.valid_percentiles, _percentiles_torch)
+PERCENTILES_KERNELS = KernelTwin("percentiles", cpu_kernels.valid_percentiles, _percentiles_torch)
 # (depth (B, H, W), spec) -> (stability, stability_valid)
-STABILITY = KernelTwin("stability", _stability_batch_cpu, _stability_torch)
+STABILITY_KERNELS = KernelTwin("stability", _stability_batch_cpu, _stability_torch)
 
 
 def depth_stability(depth, spec: LabelSpec | None = None):
@@ -115,4 +115,4 @@ def depth_stability(depth, spec: LabelSpec | None = None):
     depth: (B, H, W) float numpy array (CPU kernel) or torch tensor (torch kernel), invalid where <= 0
     or not finite. Returns (stability (B, H, W) in [eps, 1], stability_valid (B, H, W) bool), same kind.
     """
-    return STABILITY(depth, spec or LabelSpec())
+    return STABILITY_KERNELS(depth, spec or LabelSpec())

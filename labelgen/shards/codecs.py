@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..ops.camera import Camera
 from ..ops.normals import normals_from_depth
 from .coarse import coarse_grid
 from .encoding import pack_flags, quantise_normal, quantise_unit, unpack_classes, unpack_mask
@@ -47,14 +48,6 @@ def crop(array, window):
         return array[...]
     y0, x0, h, w = window
     return array[y0:y0 + h, x0:x0 + w]
-
-
-def shift_K(K: np.ndarray, y0: int, x0: int) -> np.ndarray:
-    """Intrinsics of a crop whose top-left corner is (y0, x0)."""
-    K = K.copy()
-    K[0, 2] -= x0
-    K[1, 2] -= y0
-    return K
 
 
 def _window_origin(window) -> np.ndarray:
@@ -163,7 +156,7 @@ class AttrCodec(Codec):
             out[field.name] = value.copy() if isinstance(value, np.ndarray) else value
         window = sample_read.window
         if "K" in out and window is not None:
-            out["K"] = shift_K(out["K"], window[0], window[1])
+            out["K"] = Camera(out["K"], sample_read.attrs["hw"]).cropped(window[1], window[0], window[2:]).K
         return out
 
     def required(self, group, fields):
@@ -241,8 +234,9 @@ class NormalCodec(Codec):
 
     def read(self, sample_read, fields):
         if sample_read.attrs.get("normal_source") == "depth":
+            camera = Camera(sample_read.attrs["K"], sample_read.attrs["hw"])
             normal = _normals_from_stored_depth(*sample_read.grown(DEPTH_SOURCE, NORMAL_REACH), sample_read.hw(),
-                                                sample_read.attrs["K"], sample_read.window)
+                                                camera, sample_read.window)
             return {field.name: normal for field in fields}
         out = {}
         for field in fields:
@@ -257,14 +251,14 @@ class NormalCodec(Codec):
         return () if group.attrs.get("normal_source") == "depth" else super().required(group, fields)
 
 
-def _normals_from_stored_depth(grown: np.ndarray, origin: tuple[int, int], hw: tuple[int, int], K: np.ndarray,
+def _normals_from_stored_depth(grown: np.ndarray, origin: tuple[int, int], hw: tuple[int, int], camera: Camera,
                                window) -> np.ndarray:
     """Normals computed from depth at write time are recomputed, bit for bit, from the stored depth of the
     window grown by the kernel's 1-pixel reach (clipped to the image, whose border pixels are invalid).
     grown: that depth, whose top-left pixel is `origin` (ya, xa); hw: the window's (h, w)."""
     ya, xa = origin
     y0, x0 = (window[0], window[1]) if window is not None else (0, 0)
-    normal, _ = normals_from_depth(grown[None], shift_K(K, ya, xa)[None])
+    normal, _ = normals_from_depth(grown[None], camera.cropped(xa, ya, grown.shape).K[None])
     return normal[0, y0 - ya:y0 - ya + hw[0], x0 - xa:x0 - xa + hw[1]]  # a view: no copy
 
 

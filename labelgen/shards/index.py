@@ -6,9 +6,9 @@ from pathlib import Path
 import numpy as np
 
 from .._version import __version__
-from ..config import to_plain
 from ..io.atomic import atomic_open, write_json_atomic
 from ..spec import LabelSpec
+from ..structured import to_plain
 from .reader import INDEX_FILE
 from .schema import SCHEMA_VERSION
 from .writer import ShardWriter, file_sha256

@@ -13,12 +13,13 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from ..config import build
 from ..errors import SchemaError
 from ..fields import FIELDS, derived_ops
 from ..io.jsonfile import read_json
+from ..ops.camera import Camera
 from ..spec import LabelSpec
-from .coarse import coarse_grid, coarse_K
+from ..structured import build
+from .coarse import coarse_grid
 from .codecs import SampleRead, stored_groups
 from .integrity import attrs_crc32
 from .schema import COARSE_STRIDE, SAMPLES_GROUP, SCHEMA_VERSION
@@ -199,14 +200,14 @@ class Dataset:
 
     def read_geometry(self, key, stride: int = 1) -> dict:
         """name, depth, K and pose of a sample on the coarse grid of every stride-th pixel (coarse_grid,
-        coarse_K): what pair sampling needs, without the image or labels. stride 8 reads the stored
+        Camera.subsampled): what pair sampling needs, without the image or labels. stride 8 reads the stored
         coarse depth (a few kB) instead of decompressing the full map."""
         i = self._position(key)
         with self._corruption_named(i):
             g = self.group(i)
             meta = self._attrs(i, g)
             depth = g["depth_coarse"][...] if stride == COARSE_STRIDE else coarse_grid(g["depth"][...], stride)
-        return {"name": meta["name"], "depth": depth, "K": coarse_K(meta["K"], stride),
+        return {"name": meta["name"], "depth": depth, "K": Camera(meta["K"], meta["hw"]).subsampled(stride).K,
                 "pose": None if meta["pose"] is None else meta["pose"].copy()}
 
     def __getitem__(self, key) -> dict:

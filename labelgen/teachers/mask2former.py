@@ -13,7 +13,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from .checkpoints import key_mismatch
-from .config import SegmentationTeacherConfig
+from .teacher_section import SegmentationTeacherConfig
 
 AUTOCAST_DTYPES = {"fp16": "float16", "bf16": "bfloat16"}
 

@@ -16,7 +16,7 @@ import numpy as np
 from ..errors import ConfigError
 from ..io.moge import unit_normals
 from .checkpoints import key_mismatch
-from .config import NormalsTeacherConfig
+from .teacher_section import NormalsTeacherConfig
 
 CHECKPOINT_FILE = "model.pt"
 

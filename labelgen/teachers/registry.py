@@ -11,7 +11,7 @@ from pathlib import Path
 
 from ..errors import ConfigError, LabelgenError
 from .checkpoints import checkpoint_sha256, resolve_checkpoint
-from .config import TeachersConfig, settings
+from .teacher_section import TeachersConfig, settings
 
 INSTALL_HINT = "pip install 'labelgen[teachers]' && pip install --no-deps dlr-moge==2.0.0 dlr-utils3d==1.3"
 

@@ -8,10 +8,10 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from ..config import build
 from ..errors import ConfigError, InputError
-from .config import ModelConfig
+from ..structured import build
 from .files import replace_atomically
+from .train_recipe import ModelConfig
 
 REQUIRED = ("model", "optimizer", "step", "epoch", "position", "rng", "config")
 MAX_NAMED = 4

@@ -54,7 +54,7 @@ def register(subparsers) -> None:
 
 
 def _config(args):
-    from .config import load_config
+    from .train_recipe import load_config
 
     saved = args.run_dir / "config.yaml"
     base = args.config or (saved if args.resume and saved.is_file() else None)

@@ -20,11 +20,11 @@ from tqdm import tqdm
 from ..errors import ConfigError, InputError, LabelgenError
 from .board import TB_DIR, open_board, write_scalars
 from .checkpoint import load_checkpoint, load_weights, model_config_of, model_differences, save_checkpoint
-from .config import Config
 from .files import replace_atomically
 from .log import PNG, RowLog, plot_run
 from .losses import GESSLoss
 from .schedule import lr_factor
+from .train_recipe import Config
 
 # batches of one epoch, from batch `start` on: (epoch, start) -> iterable of pair batches
 EpochSource = Callable[[int, int], Iterable[dict]]

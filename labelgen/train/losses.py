@@ -5,8 +5,8 @@ import torch
 import torch.nn.functional as F
 
 from ..spec import IGNORE_CLASS
-from .config import LossConfig
 from .model.heads import split_vector_field
+from .train_recipe import LossConfig
 
 _FAR = 1e4  # distance given to excluded negatives (finite, so min/relu stay NaN-free)
 

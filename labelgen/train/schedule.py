@@ -4,7 +4,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
-from .config import OptimConfig
+from .train_recipe import OptimConfig
 
 
 def lr_factor(optim: OptimConfig, total_steps: int) -> Callable[[int], float]:

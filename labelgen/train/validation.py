@@ -9,10 +9,10 @@ from types import SimpleNamespace
 import numpy as np
 import torch
 
-from .config import Config, ValConfig
 from .export import extract_images, read_rgb, to_tensor
 from .losses import GESSLoss
 from .model.heads import split_vector_field
+from .train_recipe import Config, ValConfig
 
 
 class _ModelFeatures:

@@ -1,6 +1,6 @@
 import pytest
 
-from labelgen.demo.synthetic import SCENE_INFO_DIR, make_demo_dataset
+from labelgen.demo.dataset import SCENE_INFO_DIR, make_demo_dataset
 from labelgen.io.megadepth import index_megadepth
 
 from .runs import RECIPE, write_many

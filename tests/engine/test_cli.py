@@ -4,7 +4,7 @@ from pathlib import Path
 import pytest
 
 from labelgen.cli import main
-from labelgen.engine import config as engine_config
+from labelgen.engine import run_recipe
 from labelgen.errors import ConfigError
 
 RECIPE = Path(__file__).resolve().parents[2] / "pipelines" / "demo.yaml"  # engine.scheduler: processes
@@ -19,7 +19,7 @@ def started(monkeypatch):
     def load(*args, **kwargs):
         events.append("recipe")
         raise ConfigError("stop here")
-    monkeypatch.setattr(engine_config, "load_run_config", load)
+    monkeypatch.setattr(run_recipe, "load_run_config", load)
     return events
 
 

@@ -4,7 +4,6 @@ import os
 
 import pytest
 
-from labelgen.engine.config import load_run_config
 from labelgen.engine.output_folder import (
     RUN_FILE,
     config_differences,
@@ -13,6 +12,7 @@ from labelgen.engine.output_folder import (
     prepare_output,
     writing_into,
 )
+from labelgen.engine.run_recipe import load_run_config
 from labelgen.errors import ConfigError, OutputError
 from labelgen.io.atomic import write_json_atomic
 

@@ -13,8 +13,8 @@ import pytest
 import labelgen
 from labelgen.cli import main
 from labelgen.engine import run as run_module
-from labelgen.engine.config import load_run_config
 from labelgen.engine.run import parts_per_shard, run
+from labelgen.engine.run_recipe import load_run_config
 from labelgen.engine.stages.pack import part_records
 from labelgen.errors import ConfigError
 from labelgen.shards.verify import verify_dataset
@@ -160,7 +160,7 @@ def test_killed_workers_cost_only_a_retry(tmp_path):
 
     import psutil
 
-    from labelgen.demo.synthetic import SCENE_INFO_DIR, make_demo_dataset
+    from labelgen.demo.dataset import SCENE_INFO_DIR, make_demo_dataset
     from labelgen.io.megadepth import index_megadepth
 
     root = tmp_path / "data"

@@ -1,6 +1,6 @@
 import pytest
 
-from labelgen.engine.engine_config import ClusterConfig
+from labelgen.engine.engine_section import ClusterConfig
 from labelgen.engine.scheduler import slurm_cluster
 
 pytest.importorskip("dask_jobqueue")

@@ -1,7 +1,7 @@
 import pytest
 
-from labelgen.eval.synthetic import make_hpatches, make_pose_scene
 from labelgen.io.megadepth import index_megadepth
+from labelgen.testing.eval_scenes import make_hpatches, make_pose_scene
 
 HPATCHES_NAMES = ("i_lamp", "i_wall", "v_bird", "v_yard", "v_talent", "i_dc")  # the last two are excluded
 

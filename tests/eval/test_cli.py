@@ -104,8 +104,8 @@ def test_eval_pose_with_a_wrong_root_prints_the_first_failure(pose_manifest, tmp
 
 def test_scene_b_into_scene_a_s_folder_is_evaluated_as_into_a_fresh_one(pose_manifest, pose_scene, tmp_path):
     """Same sample names, another root: the cache is keyed by content, so B's images are described."""
-    from labelgen.eval.synthetic import make_pose_scene
     from labelgen.io.megadepth import index_megadepth
+    from labelgen.testing.eval_scenes import make_pose_scene
 
     scene_b = make_pose_scene(tmp_path / "b", seed=1)
     manifest_b = tmp_path / "b.jsonl"

@@ -11,7 +11,7 @@ from labelgen.eval.estimators import (
     poselib_relative_pose,
 )
 from labelgen.eval.metrics import apply_homography, corner_error, pose_error_deg
-from labelgen.eval.synthetic import look_at, random_homography
+from labelgen.testing.eval_scenes import look_at, random_homography
 
 K = np.array([[288.0, 0, 159.5], [0, 288, 119.5], [0, 0, 1]])
 

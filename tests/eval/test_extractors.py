@@ -11,7 +11,7 @@ from labelgen.eval.extractors import (
 from labelgen.eval.features import FeatureSource
 from labelgen.eval.homography import HomographyProtocol
 from labelgen.eval.images import ImageItem
-from labelgen.eval.synthetic import texture
+from labelgen.testing.eval_scenes import texture
 from labelgen.train.export import export_features
 
 

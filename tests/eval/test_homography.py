@@ -12,7 +12,7 @@ from labelgen.eval.homography import (
     native_keypoints,
     read_homography,
 )
-from labelgen.ops.resize import scale_K
+from labelgen.ops.camera import Camera
 
 
 def _evaluate(tmp_path, root, kind="sift", **settings):
@@ -79,11 +79,11 @@ def test_bad_roots_are_typed_errors(tmp_path):
 
 
 def test_keypoints_from_a_smaller_grid_return_to_native_pixels():
-    # a 3D point seen with K on the native 200 x 100 image and with scale_K's K on the 100 x 50 grid: carrying
-    # its grid pixel back must give its native pixel, whatever pixel convention scale_K follows
+    # a 3D point seen with K on the native 200 x 100 image and with the resized camera's K on the 100 x 50 grid:
+    # carrying its grid pixel back must give its native pixel, whatever pixel convention Camera follows
     K = np.array([[150.0, 0, 99.5], [0, 150, 49.5], [0, 0, 1]])
     points = np.array([[0.3, -0.2, 2.0], [-0.5, 0.1, 3.0]])
-    grid = (scale_K(K, (100, 200), (50, 100)) @ points.T).T
+    grid = (Camera(K, (100, 200)).resized((50, 100)).K @ points.T).T
     native = (K @ points.T).T
     features = {"keypoints": (grid[:, :2] / grid[:, 2:]).astype(np.float32),
                 "image_size": np.array([100, 50]), "native_size": np.array([200, 100])}

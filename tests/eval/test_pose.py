@@ -7,8 +7,9 @@ import pytest
 from labelgen.errors import InputError
 from labelgen.eval.estimators import opencv_relative_pose
 from labelgen.eval.extractors import OpenCVExtractor
+from labelgen.eval.feature_layout import detection_camera
 from labelgen.eval.features import FeatureSource
-from labelgen.eval.pose import PoseProtocol, grid_K, load_pose_pairs
+from labelgen.eval.pose import PoseProtocol, load_pose_pairs
 from labelgen.io.manifest import read_manifest, write_manifest, write_pairs
 
 
@@ -56,7 +57,7 @@ def test_resized_images_carry_K_along(pose_manifest, pose_scene, tmp_path):
     with np.load(cached) as features:
         np.testing.assert_array_equal(features["image_size"], [200, 150])
         np.testing.assert_array_equal(features["native_size"], [320, 240])
-        K = grid_K(pose_scene.K, dict(features))
+        K = detection_camera(pose_scene.K, dict(features)).K
     assert K[0, 0] == pytest.approx(pose_scene.K[0, 0] * 200 / 320)
 
 

@@ -8,8 +8,8 @@ import pytest
 
 from labelgen import open_dataset
 from labelgen.cli import main
-from labelgen.engine.config import load_run_config
 from labelgen.engine.run import run
+from labelgen.engine.run_recipe import load_run_config
 from labelgen.errors import ConfigError, InputError
 from labelgen.io.colmap import Covisibility, index_colmap
 from labelgen.io.manifest import read_pairs

@@ -81,7 +81,7 @@ def test_walk_without_scene_info_reports_missing_intrinsics(megadepth_root):
 
 
 def test_allow_missing_depth_keeps_images_of_an_evaluation_download(tmp_path):
-    from labelgen.eval.synthetic import make_pose_scene
+    from labelgen.testing.eval_scenes import make_pose_scene
 
     scene = make_pose_scene(tmp_path, n_views=3, hw=(60, 80))  # LoFTR test layout: images, no depth maps
     strict = index_megadepth(tmp_path, scene_info=scene.scene_info, trust_pickle=True)

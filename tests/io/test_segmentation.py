@@ -252,7 +252,7 @@ def test_unknown_format(tmp_path):
 
 
 def test_reads_the_demo_datasets_panoptic_output(tmp_path, taxonomy):
-    from labelgen.demo.synthetic import make_demo_dataset
+    from labelgen.demo.dataset import make_demo_dataset
 
     demo = make_demo_dataset(tmp_path, n_scenes=1, n_images=1, size=(24, 32))
     image = demo.images[0]

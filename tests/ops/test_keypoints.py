@@ -2,11 +2,11 @@ import cv2
 import numpy as np
 import pytest
 
-from labelgen.config import build
-from labelgen.demo.synthetic import make_demo_dataset
+from labelgen.demo.dataset import make_demo_dataset
 from labelgen.errors import ConfigError, ShapeError
 from labelgen.ops import keypoints as kp
 from labelgen.ops.keypoints import KeypointConfig, detect_keypoints, nms_top_k, register_teacher
+from labelgen.structured import build
 
 SQUARE = 8
 

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 import torch
 
-from labelgen.demo.synthetic import make_demo_dataset
+from labelgen.demo.dataset import make_demo_dataset
 from labelgen.errors import ConfigError
 from labelgen.ops import keypoints as kp
 from labelgen.ops.keypoints import KeypointConfig, detect_keypoints

@@ -8,9 +8,9 @@ import pytest
 from labelgen.errors import ConfigError
 from labelgen.io.segmentation import classify_label_map, read_segmentation
 from labelgen.taxonomy import default_taxonomy
-from labelgen.teachers.config import SegmentationTeacherConfig
 from labelgen.teachers.mask2former import Mask2FormerSegmentation, load_mask2former, segments_from_panoptic
 from labelgen.teachers.registry import loaded_teacher, resolve_teacher
+from labelgen.teachers.teacher_section import SegmentationTeacherConfig
 
 from .tiny import CATEGORY_NAMES
 

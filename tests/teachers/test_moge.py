@@ -5,9 +5,9 @@ import torch
 
 from labelgen.errors import ConfigError
 from labelgen.io.moge import read_moge_mask, read_moge_normals
-from labelgen.teachers.config import NormalsTeacherConfig
 from labelgen.teachers.moge import MoGeNormals, labelgen_normals, load_moge_model
 from labelgen.teachers.registry import loaded_teacher, resolve_teacher
+from labelgen.teachers.teacher_section import NormalsTeacherConfig
 
 from .tiny import tiny_moge_config
 

@@ -15,9 +15,9 @@ from labelgen.errors import ConfigError
 from labelgen.io.sample import RawSample
 from labelgen.shards.verify import verify_dataset
 from labelgen.taxonomy import default_taxonomy
-from labelgen.teachers.config import NormalsTeacherConfig, SegmentationTeacherConfig
 from labelgen.teachers.registry import resolve_teacher
 from labelgen.teachers.stage import TeacherStage, run_teachers
+from labelgen.teachers.teacher_section import NormalsTeacherConfig, SegmentationTeacherConfig
 
 from .tiny import save_tiny_moge
 

@@ -5,11 +5,11 @@ import pytest
 import torch
 
 from labelgen.errors import ConfigError, InputError, LabelgenError
-from labelgen.train.config import Config, ModelConfig
+from labelgen.testing.train_batches import synthetic_batches, synthetic_pair
 from labelgen.train.log import RowLog
 from labelgen.train.loop import checkpoint_path, epoch_batches, train
 from labelgen.train.model import GESS
-from labelgen.train.synthetic import synthetic_batches, synthetic_pair
+from labelgen.train.train_recipe import Config, ModelConfig
 
 TERMS = ("det", "des", "normal", "seg", "sta")
 

@@ -3,7 +3,7 @@ import math
 import pytest
 import torch
 
-from labelgen.train.config import LossConfig
+from labelgen.testing.train_batches import synthetic_batches
 from labelgen.train.losses import (
     GESSLoss,
     descriptor_loss,
@@ -14,7 +14,7 @@ from labelgen.train.losses import (
     stability_loss,
 )
 from labelgen.train.model.heads import MagnitudeClassifier, split_vector_field
-from labelgen.train.synthetic import synthetic_batches
+from labelgen.train.train_recipe import LossConfig
 
 
 def test_detection_loss_hand_value():
@@ -133,8 +133,8 @@ def test_eq2_gradient_splits_into_orthogonal_radial_and_tangential_parts():
 
 
 def test_gess_loss_combines_the_five_terms():
-    from labelgen.train.config import ModelConfig
     from labelgen.train.model import GESS
+    from labelgen.train.train_recipe import ModelConfig
 
     batch = synthetic_batches(1, 2, hw=(32, 32))[0]
     model = GESS(ModelConfig(widths=[8, 16, 16, 32], depths=[1, 1, 1], fused=16, descriptor_dim=16))
@@ -150,8 +150,8 @@ def test_gess_loss_combines_the_five_terms():
 def test_normal_term_is_averaged_over_normal_valid_not_sn_valid():
     """Spec v2: data without segmentation (sn_valid False everywhere) still supervises normals; the term
     depends on normal_valid alone."""
-    from labelgen.train.config import ModelConfig
     from labelgen.train.model import GESS
+    from labelgen.train.train_recipe import ModelConfig
 
     batch = synthetic_batches(1, 2, hw=(32, 32))[0]
     model = GESS(ModelConfig(widths=[8, 16, 16, 32], depths=[1, 1, 1], fused=16, descriptor_dim=16))

@@ -1,7 +1,6 @@
 import pytest
 import torch
 
-from labelgen.train.config import ModelConfig
 from labelgen.train.model import GESS
 from labelgen.train.model.backbone import MLSNet, PlainBackbone, ScaleFusion
 from labelgen.train.model.blocks import LSBlock, LSConv, RepVGGDW
@@ -14,6 +13,7 @@ from labelgen.train.model.heads import (
 )
 from labelgen.train.model.sdak import SDAK
 from labelgen.train.model.utcf import UTCF, ChannelAttention
+from labelgen.train.train_recipe import ModelConfig
 
 WIDTHS = [8, 16, 16, 32]
 

@@ -1,11 +1,11 @@
 import pytest
 import torch
 
-from labelgen.train.config import OptimConfig
+from labelgen.testing.train_batches import synthetic_batches
 from labelgen.train.loop import train
 from labelgen.train.model import GESS
 from labelgen.train.schedule import lr_factor
-from labelgen.train.synthetic import synthetic_batches
+from labelgen.train.train_recipe import OptimConfig
 
 from .test_loop import tiny_config
 

@@ -6,8 +6,8 @@ import pytest
 
 import labelgen
 from labelgen.cli import main
-from labelgen.eval.synthetic import make_pose_scene
 from labelgen.io.megadepth import index_megadepth
+from labelgen.testing.eval_scenes import make_pose_scene
 from labelgen.train.log import RowLog
 
 from .test_cli import TINY, FakeOutput

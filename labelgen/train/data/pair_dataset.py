@@ -88,7 +88,7 @@ class PairDataset(torch.utils.data.Dataset):
 
     @classmethod
     def from_config(cls, source, data, seed: int = 0) -> PairDataset:
-        """The dataset a trainer config's `data` section (labelgen.train.config.DataConfig) describes."""
+        """The dataset a trainer config's `data` section (labelgen.train.train_recipe.DataConfig) describes."""
         return cls(source, crop=(data.crop, data.crop), grid=(data.grid, data.grid), overlap=tuple(data.overlap),
                    scale_range=tuple(data.scale_range), flip_prob=data.flip_prob,
                    homography_prob=data.homography_prob, depth_rel_tol=data.depth_rel_tol,

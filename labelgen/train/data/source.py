@@ -80,25 +80,28 @@ class InMemoryDataset:
         return tuple(self._sample(key)["depth"].shape[:2])
 
     def read_geometry(self, key, stride: int = 1) -> dict:
-        from ...shards.coarse import coarse_grid, coarse_K
+        from ...ops.camera import Camera
+        from ...shards.coarse import coarse_grid
 
         sample = self._sample(key)
         return {"name": sample.get("name"), "depth": coarse_grid(np.asarray(sample["depth"]), stride),
-                "K": coarse_K(sample["K"], stride), "pose": sample.get("pose")}
+                "K": Camera(sample["K"], self.shape_of(key)).subsampled(stride).K, "pose": sample.get("pose")}
 
     def read(self, key, window=None) -> dict:
         """The sample, or its window (y0, x0, h, w) with K shifted and keypoints moved, like the shard reader."""
         from ...fields import map_fields
-        from ...shards.codecs import shift_K, window_keypoints
+        from ...ops.camera import Camera
+        from ...shards.codecs import window_keypoints
         from ...shards.reader import check_window
 
         sample = self._sample(key)
         if window is None:
             return sample
-        y0, x0, h, w = check_window(window, self.shape_of(key))
+        full_hw = self.shape_of(key)
+        y0, x0, h, w = check_window(window, full_hw)
         maps = {f.name for f in map_fields()}
         out = {k: v[y0:y0 + h, x0:x0 + w] if k in maps else v for k, v in sample.items()}
-        out["K"] = shift_K(np.asarray(sample["K"], np.float64), y0, x0)
+        out["K"] = Camera(sample["K"], full_hw).cropped(x0, y0, (h, w)).K
         if sample.get("keypoints") is not None:
             out["keypoints"], out["keypoint_scores"] = window_keypoints(
                 np.asarray(sample["keypoints"], np.float32), np.asarray(sample["keypoint_scores"], np.float32),

@@ -1,8 +1,6 @@
 """Geometric transforms of a working view (see views.py) that keep K, pose and keypoints exact.
 
-Pixel convention: centres at integer xy (OpenCV). A resize by s maps x to (x + 0.5) s - 0.5, so
-K' has fx' = s fx and cx' = (cx + 0.5) s - 0.5 — the mapping cv2.resize and INTER_NEAREST_EXACT
-actually apply (docs/labels.md section 1; version 1's K' = diag(sx, sy, 1) K was off by (s - 1) / 2 px).
+K follows the views through labelgen.ops.camera.Camera (OpenCV's pixel centres, docs/labels.md section 1).
 """
 from __future__ import annotations
 
@@ -10,6 +8,7 @@ import cv2
 import numpy as np
 
 from ...fields import map_fields
+from ...ops.camera import Camera, grid_points
 
 INSIDE_FILL = False   # the view's "inside" mask: True on real image pixels
 
@@ -45,19 +44,14 @@ def _resize(area: bool, array: np.ndarray, hw: tuple[int, int]) -> np.ndarray:
 def crop_resize(view: dict, x0: int, y0: int, w_src: int, h_src: int, out_hw: tuple[int, int]) -> dict:
     """The window (x0, y0, w_src, h_src) of a view, resized to out_hw; padded where it leaves the image."""
     out = dict(view)
-    sx, sy = out_hw[1] / w_src, out_hw[0] / h_src
     area = {f.name for f in map_fields() if f.resample == "area"}
     for key, fill in _fills().items():
         array = _window(view[key], x0, y0, w_src, h_src, fill)
         out[key] = array if (h_src, w_src) == tuple(out_hw) else _resize(key in area, array, out_hw)
-    K = view["K"].copy()
-    K[0] = K[0] * sx
-    K[1] = K[1] * sy
-    K[0, 2] = (view["K"][0, 2] - x0 + 0.5) * sx - 0.5
-    K[1, 2] = (view["K"][1, 2] - y0 + 0.5) * sy - 0.5
-    out["K"] = K
+    window = Camera(view["K"], view["depth"].shape[:2]).cropped(x0, y0, (h_src, w_src))
+    out["K"] = window.resized(out_hw).K
     if view["keypoints"] is not None:
-        out["keypoints"] = ((view["keypoints"] - (x0, y0) + 0.5) * (sx, sy) - 0.5).astype(np.float32)
+        out["keypoints"] = grid_points(view["keypoints"] - (x0, y0), window.hw, out_hw).astype(np.float32)
     return out
 
 
@@ -72,9 +66,7 @@ def hflip(view: dict) -> dict:
     for field in map_fields():
         if field.flips_x:
             out[field.name][..., 0] *= -1.0
-    K = view["K"].copy()
-    K[0, 2] = W - 1 - K[0, 2]
-    out["K"] = K
+    out["K"] = Camera(view["K"], (view["depth"].shape[0], W)).flipped().K
     if view["pose"] is not None:
         out["pose"] = np.diag([-1.0, 1.0, 1.0, 1.0]) @ view["pose"]
     if view["keypoints"] is not None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from ..config import ModelConfig
+from ..train_recipe import ModelConfig
 from .backbone import BACKBONES, ScaleFusion
 from .heads import AttentionHead, DescriptorHead, KeypointHead, SemanticNormalHead, StabilityHead
 from .sdak import SDAK

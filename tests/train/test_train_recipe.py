@@ -3,7 +3,7 @@ import re
 import pytest
 
 from labelgen.errors import ConfigError
-from labelgen.train.config import Config, load_config
+from labelgen.train.train_recipe import Config, load_config
 
 
 def test_defaults_match_the_paper():

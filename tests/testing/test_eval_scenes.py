@@ -1,7 +1,7 @@
 import numpy as np
 
 from labelgen.eval.homography import read_homography
-from labelgen.eval.synthetic import (
+from labelgen.testing.eval_scenes import (
     FOLD_SLOPE,
     fold_homographies,
     look_at,

@@ -1,7 +1,7 @@
 import pytest
 
-from labelgen.engine.config import load_run_config
-from labelgen.engine.engine_config import EngineConfig, peek_engine
+from labelgen.engine.engine_section import EngineConfig, peek_engine
+from labelgen.engine.run_recipe import load_run_config
 
 
 @pytest.mark.parametrize("recipe, sets, extra", [

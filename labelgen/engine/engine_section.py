@@ -5,8 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
-from ..config import build, merge, parse_overrides, read_yaml
 from ..errors import ConfigError
+from ..structured import build, merge, parse_overrides, read_yaml
 
 SCHEDULERS = ("threads", "processes")
 

@@ -6,7 +6,7 @@ import h5py
 import numpy as np
 import pytest
 
-from labelgen.demo.synthetic import make_demo_dataset
+from labelgen.demo.dataset import make_demo_dataset
 from labelgen.io.manifest import read_manifest, read_pairs
 from labelgen.io.megadepth import MEGADEPTH1500_TEST_SCENES, index_megadepth
 from labelgen.io.moge import read_fov_K, read_moge_depth, read_moge_normals

@@ -5,8 +5,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-from ..config import load_structured, to_plain
 from ..errors import ConfigError
+from ..structured import load_structured, to_plain
 
 
 @dataclass

@@ -2,11 +2,11 @@ from pathlib import Path
 
 import pytest
 
-from labelgen.engine.config import fingerprinted, load_run_config
+from labelgen.engine.run_recipe import fingerprinted, load_run_config
 from labelgen.errors import ConfigError
-from labelgen.teachers.config import SegmentationTeacherConfig, settings
 from labelgen.teachers.registry import resolve_teacher
 from labelgen.teachers.stage import teacher_stage
+from labelgen.teachers.teacher_section import SegmentationTeacherConfig, settings
 
 RECIPE = Path(__file__).resolve().parents[2] / "pipelines" / "megadepth_teachers.yaml"
 

@@ -1,8 +1,8 @@
 import pytest
 
-from labelgen.config import build, parse_overrides
-from labelgen.engine.config import RunConfig
+from labelgen.engine.run_recipe import RunConfig
 from labelgen.errors import ConfigError
+from labelgen.structured import build, parse_overrides
 
 
 def test_overrides_nest_and_parse_yaml_values():
@@ -23,7 +23,7 @@ def test_build_checks_types_keys_and_reads_exponent_floats():
 
 
 def test_keys_the_input_kind_never_reads_are_an_error_naming_the_valid_ones():
-    from labelgen.engine.config import load_run_config
+    from labelgen.engine.run_recipe import load_run_config
 
     with pytest.raises(ConfigError, match=r"input\.moge") as err:
         load_run_config(None, ["input.kind=folder", "input.root=/data", "input.moge=moge", "input.seg_index_base=1"])
@@ -36,7 +36,7 @@ def test_keys_the_input_kind_never_reads_are_an_error_naming_the_valid_ones():
 
 def test_input_kind_picks_the_config_class():
     from labelgen.demo.kind import DemoInput
-    from labelgen.engine.config import load_run_config
+    from labelgen.engine.run_recipe import load_run_config
     from labelgen.io.megadepth import MegaDepthInput
 
     assert type(load_run_config(None, ["input.root=/d"]).input) is MegaDepthInput
@@ -53,7 +53,7 @@ def test_a_set_value_yaml_cannot_parse_is_a_config_error_naming_the_key(item):
 
 
 def test_recipes_that_are_deep_or_not_files(tmp_path):
-    from labelgen.config import read_yaml
+    from labelgen.structured import read_yaml
 
     (tmp_path / "deep.yaml").write_text("a: " + "[" * 5000 + "]" * 5000 + "\n")
     with pytest.raises(ConfigError, match="nested too deeply"):

@@ -5,15 +5,15 @@ import hashlib
 import json
 from dataclasses import dataclass, field
 
-from ..config import load_structured, to_plain
 from ..errors import ConfigError
 from ..input_kinds import default_input, input_config_class, input_kind
-from ..io.input_config import InputConfig
+from ..io.input_section import InputConfig
 from ..ops.keypoints import KeypointConfig
 from ..shards.schema import Compression
 from ..spec import LabelSpec
-from ..teachers.config import TeachersConfig, validate_teachers
-from .engine_config import SCHEDULERS, EngineConfig
+from ..structured import load_structured, to_plain
+from ..teachers.teacher_section import TeachersConfig, validate_teachers
+from .engine_section import SCHEDULERS, EngineConfig
 
 
 @dataclass(frozen=True)
