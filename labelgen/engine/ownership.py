@@ -62,7 +62,8 @@ def check_owner(out_dir, run_id: str) -> None:
         owner = None
     if owner != run_id:
         raise Superseded(f"run {run_id} has ended (the folder's run is {owner}); this task's output is dropped",
-                         path=out_dir)
+                         path=out_dir, hint=f"only one `labelgen run` may write a folder: {OWNER_FILE} names the "
+                                            "one that does; if that is not this run, rerun once it has ended")
 
 
 def temp_files(out_dir: Path) -> list[Path]:

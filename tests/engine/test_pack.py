@@ -53,3 +53,18 @@ def test_a_bad_sample_is_recorded_and_the_shard_completes(demo_copy, tmp_path):
     assert marker["failures"][0]["kind"] != "internal_error" and not marker["retry"]
     assert len(marker["samples"]) == 2
     assert np.isfinite(marker["stability_counts"]).all()
+
+
+def test_a_task_of_a_run_that_no_longer_owns_the_folder_writes_nothing(demo_tree, tmp_path):
+    # the result is final: an ended run's orphaned task is dropped, a live run stops with it (never a retry)
+    from dataclasses import replace
+
+    from labelgen.engine.ownership import OWNER_FILE, RUN_FILE, temp_files
+
+    root, manifest = demo_tree
+    (tmp_path / RUN_FILE).write_text("{}")
+    (tmp_path / OWNER_FILE).write_text("run-b")
+    result = pack_shard(replace(_task(manifest, root, tmp_path), run_id="run-a"))
+    assert result["final"]["kind"] == "superseded" and "run-b" in result["final"]["message"]
+    assert completed_marker(_task(manifest, root, tmp_path)) is None and temp_files(tmp_path) == []
+    assert sorted(p.name for p in tmp_path.rglob("*.h5")) == []

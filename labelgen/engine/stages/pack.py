@@ -224,7 +224,9 @@ FINAL_OUTPUT_KINDS = ("disk_full", "output_not_writable", "output_not_visible")
 
 def _output_errors_are_final(task_function):
     """Run a shard task; an OSError writing OUT becomes an OutputError naming the folder, and one of the
-    FINAL_OUTPUT_KINDS is returned as {"final": record} instead of raised (dask would retry it)."""
+    FINAL_OUTPUT_KINDS is returned as {"final": record} instead of raised (dask would retry it), and so is
+    Superseded: an ended run's orphaned task writes nothing, and a live run whose folder another run took over
+    stops with it."""
     import functools
 
     @functools.wraps(task_function)
@@ -236,7 +238,7 @@ def _output_errors_are_final(task_function):
                 return task_function(task, *args)
         except Superseded as err:
             log.warning("%s", err)
-            return {"superseded": True, "resumed": False}
+            return {"final": err.to_record(), "resumed": False}
         except LabelgenError as err:
             if err.kind in FINAL_OUTPUT_KINDS:
                 return {"final": err.to_record(), "resumed": False}
@@ -303,7 +305,7 @@ def merge_parts(task: ShardTask, *parts: dict) -> dict:
     write the marker, then delete the part files (a failed merge leaves them for its retry; the next run
     removes leftovers). Returns the marker, like pack_shard."""
     for part in parts:
-        if "final" in part or "superseded" in part:
+        if "final" in part:
             return part
     check_owner(task.out_dir, task.run_id)
     done = completed_marker(task)
