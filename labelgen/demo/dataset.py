@@ -1,6 +1,8 @@
 """A tiny synthetic dataset in the real layouts: MegaDepth v1 tree, LoFTR-style scene_info, MoGe-2 folders,
 COCO-panoptic segmentations. Depth, normals and segments are rendered analytically from boxes (ground slabs,
 a building, a tree, a person) seen by pinhole cameras that look at the same spot, so pairs overlap.
+Textures are band-limited by each pixel's footprint, as a camera's pixels average: point-sampled, they aliased
+differently in each view, which made matches imprecise or wrong.
 
 World frame: y up. Cameras: OpenCV frame (x right, y down, z forward), poses world-to-camera.
 """
@@ -123,22 +125,67 @@ def _hash_unit(*ints: np.ndarray) -> np.ndarray:
     return (h >> np.uint64(40)).astype(np.float64) / float(1 << 24)
 
 
-def _value_noise(coords: np.ndarray, in_face: np.ndarray, box_index: np.ndarray, face_axis: np.ndarray,
-                 key: int) -> np.ndarray:
-    """Smooth noise in [0, 1) (H, W) on each face: lattice values hashed with `key` at the integer points of `coords`
-    (H, W, 3), blended with smoothstep weights over the face's two axes (`in_face` (H, W, 3) 0/1)."""
+def _face_axes(face_axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The two world axes spanning a face, (H, W) each, from its normal's axis (H, W)."""
+    return np.where(face_axis == 0, 1, 0), np.where(face_axis == 2, 1, 2)
+
+
+def _lattice_noise(coords: np.ndarray, ramp: np.ndarray | None, box_index: np.ndarray, face_axis: np.ndarray,
+                   key: int) -> np.ndarray:
+    """Noise in [0, 1) (H, W) on each face: values hashed with `key` at the integer points of the face's
+    coordinates `coords` (H, W, 2), blended over each cell by smoothstep (`ramp` None: smooth noise) or by a
+    linear step `ramp` (H, W, 2) cells wide at mid-cell (blocks whose edges are anti-aliased)."""
     base = np.floor(coords)
-    frac = (coords - base) * in_face
-    weight = frac * frac * (3.0 - 2.0 * frac)
-    base = base.astype(np.int64) * in_face.astype(np.int64)
+    frac = coords - base
+    if ramp is None:
+        weight = frac * frac * (3.0 - 2.0 * frac)
+    else:
+        weight = np.clip((frac - 0.5) / ramp + 0.5, 0.0, 1.0)
+    base = base.astype(np.int64)
     total = np.zeros(coords.shape[:2])
-    for corner in np.ndindex(2, 2, 2):
-        offset = np.array(corner)
-        lattice = base + offset * in_face.astype(np.int64)
-        value = _hash_unit(lattice[..., 0], lattice[..., 1], lattice[..., 2], box_index, face_axis,
+    for corner in np.ndindex(2, 2):
+        value = _hash_unit(base[..., 0] + corner[0], base[..., 1] + corner[1], box_index, face_axis,
                            np.int64(key) + 1)
-        total += value * np.prod(np.where(offset == 1, weight, 1.0 - weight), axis=-1)
+        total += value * np.prod(np.where(np.array(corner) == 1, weight, 1.0 - weight), axis=-1)
     return total
+
+
+def _face_footprint(rays: np.ndarray, R: np.ndarray, K: np.ndarray, depth: np.ndarray, face_axis: np.ndarray,
+                    axes: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """Metres per pixel (H, W, 2) along the face's two axes where each pixel's ray meets its face: a pixel step
+    turns the ray (H, W, 3) by R^T e / f, and the hit point slides along the face by
+    depth (dr - r (n . dr) / (n . r)) for the face normal n."""
+    along = []
+    for step in (R[0] / K[0, 0], R[1] / K[1, 1]):  # world ray change per pixel in u, then v
+        n_step = step[face_axis]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            n_ray = np.take_along_axis(rays, face_axis[..., None], -1)[..., 0]
+            slide = depth[..., None] * (step - rays * (n_step / n_ray)[..., None])
+        along.append(np.stack([np.take_along_axis(slide, a[..., None], -1)[..., 0] for a in axes], -1))
+    return np.nan_to_num(np.hypot(*along), nan=np.inf, posinf=np.inf)
+
+
+def _surface_shade(points: np.ndarray, footprint: np.ndarray, cell: np.ndarray, box_index: np.ndarray,
+                   face_axis: np.ndarray, axes: tuple[np.ndarray, np.ndarray], texture_seed: int) -> np.ndarray:
+    """Surface brightness in [0, 1] (H, W): hashed blocks of `cell` metres (H, W) plus NOISE_OCTAVES of smooth
+    noise, each band-limited by the pixel footprint (H, W, 2) as a camera's pixels average: block edges ramp
+    over one pixel, and detail under 3 pixels a cell fades to its mean, gone at 1 (aliased detail differs from
+    view to view, and matches on it are wrong)."""
+    coords = np.stack([np.take_along_axis(points, a[..., None], -1)[..., 0] for a in axes], -1) / cell[..., None]
+    with np.errstate(divide="ignore"):  # sky pixels have no footprint; their shade is not used
+        pixels_per_cell = cell[..., None] / footprint  # (H, W, 2)
+
+    def band_limited(value: np.ndarray, lattice: float) -> np.ndarray:
+        visible = np.clip(np.min(pixels_per_cell, axis=-1) * lattice / 2.0 - 0.5, 0.0, 1.0)
+        return 0.5 + visible * (value - 0.5)
+
+    blocks = band_limited(_lattice_noise(coords, np.maximum(1.0 / pixels_per_cell, 1e-3), box_index, face_axis,
+                                         texture_seed), 1.0)
+    grain = sum(weight * band_limited(_lattice_noise(coords / scale, None, box_index, face_axis,
+                                                     1000 * texture_seed + octave), scale)
+                for octave, (scale, weight) in enumerate(NOISE_OCTAVES))
+    mixed = 0.4 * blocks + 0.6 * grain / sum(weight for _, weight in NOISE_OCTAVES)
+    return np.clip(0.5 + CONTRAST * (mixed - 0.5), 0.0, 1.0)  # averaging octaves narrows the spread
 
 
 def render(boxes: list[Box], K: np.ndarray, pose: np.ndarray, size: tuple[int, int], seed: int,
@@ -183,16 +230,10 @@ def render(boxes: list[Box], K: np.ndarray, pose: np.ndarray, size: tuple[int, i
     depth = np.where(hit, depth, 0.0)
 
     points = centre + rays * depth[..., None]
-    in_face = 1 - axis_onehot  # the two axes spanning the hit face
-    cell = np.array([CELL_SIZES.get(b.category, 0.3) for b in boxes] + [1.0])[box_index][..., None]
-    cells = np.floor(points / cell).astype(np.int64) * in_face.astype(np.int64)
-    blocks = _hash_unit(cells[..., 0], cells[..., 1], cells[..., 2], box_index, face_axis,
-                        np.int64(texture_seed))
-    grain = sum(weight * _value_noise(points / (cell * scale), in_face, box_index, face_axis,
-                                      1000 * texture_seed + octave)
-                for octave, (scale, weight) in enumerate(NOISE_OCTAVES))
-    mixed = 0.4 * blocks + 0.6 * grain / sum(weight for _, weight in NOISE_OCTAVES)
-    shade = np.clip(0.5 + CONTRAST * (mixed - 0.5), 0.0, 1.0)  # averaging octaves narrows the spread
+    axes = _face_axes(face_axis)
+    cell = np.array([CELL_SIZES.get(b.category, 0.3) for b in boxes] + [1.0])[box_index]
+    footprint = _face_footprint(rays, R, K, depth, face_axis, axes)
+    shade = _surface_shade(points, footprint, cell, box_index, face_axis, axes, texture_seed)
     base = np.array([BASE_COLOURS[b.category] for b in boxes] + [(0, 0, 0)], np.float64)[box_index]
     light = 0.6 + 0.4 * np.abs(normals_world @ np.array([0.3, 0.8, -0.5]))
     colour = base * (0.2 + 1.0 * shade)[..., None] * light[..., None]
