@@ -1,6 +1,6 @@
 """A tiny synthetic dataset in the real layouts: MegaDepth v1 tree, LoFTR-style scene_info, MoGe-2 folders,
 COCO-panoptic segmentations. Depth, normals and segments are rendered analytically from boxes (ground slabs,
-a building, a tree, a person) seen by pinhole cameras that look at the same spot, so pairs overlap.
+a building, a tree, a person) seen by pinhole cameras that look at the building's corner, so pairs overlap.
 Textures are band-limited by each pixel's footprint, as a camera's pixels average: point-sampled, they aliased
 differently in each view, which made matches imprecise or wrong.
 
@@ -32,6 +32,9 @@ BASE_COLOURS = {"pavement-merged": (150, 140, 125), "road": (90, 90, 95), "build
 # the demo's distances, so that detectors find repeatable corners and blobs on every surface
 NOISE_OCTAVES = ((2.0, 1.0), (0.7, 1.0), (0.25, 0.8))
 CONTRAST = 2.5
+# cameras: 11 m from the building's front-right corner (2 m up), looking 35 degrees off the front wall's normal
+# and down from 4 m (more of the ground seen less obliquely), on a ring of these radii (sideways, up) in metres
+VIEW_AZIMUTH_DEG, VIEW_DISTANCE, CAMERA_HEIGHT, RING_RADII = 35.0, 11.0, 4.0, (2.0, 1.2)
 CELL_SIZES = {"pavement-merged": 0.5, "road": 0.4, "building-other-merged": 0.3, "tree-merged": 0.15,
               "person": 0.1}
 
@@ -75,9 +78,9 @@ def _scene_boxes(rng: np.random.Generator) -> list[Box]:
     jitter = rng.uniform(-0.5, 0.5, size=4)
     boxes = [((-25, -1, -10), (-1.2, 0, 40), "pavement-merged"), ((-1.2, -1, -10), (1.2, 0, 40), "road"),
              ((1.2, -1, -10), (25, 0, 40), "pavement-merged"),
-             ((-4 + jitter[0], 0, 9), (3 + jitter[0], 5 + jitter[1], 13), "building-other-merged"),
-             ((-3.4 + jitter[2], 0, 5), (-2.6 + jitter[2], 3.5, 6), "tree-merged"),
-             ((1.6 + jitter[3], 0, 4), (2.1 + jitter[3], 1.8, 4.4), "person")]
+             ((-4 + jitter[0], 0, 9), (3 + jitter[0], 5 + jitter[1], 15), "building-other-merged"),
+             ((0.0 + jitter[2], 0, 5.5), (0.8 + jitter[2], 3.5, 6.5), "tree-merged"),
+             ((4.5 + jitter[3], 0, 5), (5.0 + jitter[3], 1.8, 5.4), "person")]
     return [Box(np.array(lo, float), np.array(hi, float), category) for lo, hi, category in boxes]
 
 
@@ -96,14 +99,24 @@ def _look_at(centre: np.ndarray, target: np.ndarray) -> np.ndarray:
 
 
 def _cameras(rng, n_images: int, size: tuple[int, int]):
+    """K (3, 3) and n_images world-to-camera poses (4, 4) on a ring across one line of sight to the building's
+    front-right corner. Seen obliquely, the corner shows two walls at right angles: with one wall in view, most
+    matches lie on one plane, whose essential matrix is ambiguous (ORB's translation errors reach 80-90 degrees).
+    On a ring no pair is much shorter than the rest: with 6 views, baselines are 0.10 to 0.34 of the distance
+    (on a line they were 0.05 to 0.29, and the nearest pairs saw too little parallax)."""
     H, W = size
     focal = 0.9 * W
     K = np.array([[focal, 0.0, W / 2.0], [0.0, focal, H / 2.0], [0.0, 0.0, 1.0]])
+    azimuth = np.radians(VIEW_AZIMUTH_DEG)
+    forward = np.array([-np.sin(azimuth), 0.0, np.cos(azimuth)])
+    sideways = np.array([np.cos(azimuth), 0.0, np.sin(azimuth)])
+    corner = np.array([3.0, 2.0, 9.0])
     poses = []
-    for x in np.linspace(-1.5, 1.5, n_images):
-        centre = np.array([x, 1.6, -2.0]) + rng.uniform(-0.2, 0.2, 3)
-        target = np.array([0.0, 1.8, 10.0]) + rng.uniform(-0.5, 0.5, 3)
-        poses.append(_look_at(centre, target))
+    for angle in 2 * np.pi * np.arange(n_images) / n_images:
+        centre = (corner - VIEW_DISTANCE * forward + RING_RADII[0] * np.cos(angle) * sideways
+                  + np.array([0.0, CAMERA_HEIGHT - corner[1] + RING_RADII[1] * np.sin(angle), 0.0])
+                  + rng.uniform(-0.2, 0.2, 3))
+        poses.append(_look_at(centre, corner + rng.uniform(-0.5, 0.5, 3)))
     return K, poses
 
 
