@@ -1,6 +1,7 @@
 """OUT/run.log: labelgen's own log and, unless --verbose, dask's. dask logs to the console by default (a worker's
-"Compute Failed" block with its traceback for every failed try, a nanny's restarts, a scheduler's warnings); a
-run's console is for labelgen's lines, so those go to the file instead."""
+"Compute Failed" block with its traceback for every failed try, a nanny's restarts, a scheduler's warnings, and
+Python warnings such as distributed's "Port 8787 is already in use" when another cluster holds the dashboard's
+port); a run's console is for labelgen's lines, so those go to the file instead."""
 from __future__ import annotations
 
 import contextlib
@@ -8,7 +9,10 @@ import logging
 from pathlib import Path
 
 LOG_FILE = "run.log"
-DASK_LOGGERS = ("distributed", "dask", "dask_jobqueue", "tornado")
+# and every logger under these that distributed's logging config gave a console handler of its own
+# (distributed.client, tornado.application, bokeh, ...); "py.warnings": Python's warnings, once
+# logging.captureWarnings is on
+ROUTED_LOGGERS = ("distributed", "dask", "dask_jobqueue", "tornado", "bokeh", "py.warnings")
 _FORMAT = "%(asctime)s %(levelname)s %(name)s: %(message)s"
 
 
@@ -19,10 +23,12 @@ def _file_handler(path) -> logging.Handler:
 
 
 def route_dask_logs(handler: logging.Handler, keep_console: bool = False) -> list:
-    """Send dask's loggers to `handler` (and, with keep_console, to where they went); returns what to pass to
-    restore_dask_logs."""
+    """Send dask's loggers and Python's warnings to `handler` (and, with keep_console, to where they went);
+    returns what to pass to restore_dask_logs."""
+    if not keep_console:
+        logging.captureWarnings(True)
     saved = []
-    for name in DASK_LOGGERS:
+    for name in _routed_logger_names():
         logger = logging.getLogger(name)
         saved.append((logger, list(logger.handlers), logger.propagate))
         logger.handlers = [*(logger.handlers if keep_console else []), handler]
@@ -30,7 +36,16 @@ def route_dask_logs(handler: logging.Handler, keep_console: bool = False) -> lis
     return saved
 
 
+def _routed_logger_names() -> list[str]:
+    existing = [name for name, logger in logging.root.manager.loggerDict.items()
+                if isinstance(logger, logging.Logger) and logger.handlers
+                and name.startswith(tuple(f"{root}." for root in ROUTED_LOGGERS))]
+    return [*ROUTED_LOGGERS, *sorted(existing)]
+
+
 def restore_dask_logs(saved: list) -> None:
+    if saved:
+        logging.captureWarnings(False)
     for logger, handlers, propagate in saved:
         logger.handlers = handlers
         logger.propagate = propagate

@@ -69,6 +69,9 @@ def import_cluster_backend(engine: EngineConfig) -> None:
             raise ConfigError("--cluster slurm needs dask-jobqueue", hint="pip install 'labelgen[cluster]'") from None
 
 
+SBATCH_CHECK_S = 30   # sbatch retries an unreachable controller for 60 s before it gives up
+
+
 def slurm_keywords(cluster: ClusterConfig, *, gpu: bool) -> dict:
     """The SLURMCluster keywords of the config, the cluster YAML (--cluster-config) winning over them."""
     kwargs = {"cores": cluster.cores, "processes": cluster.processes, "memory": cluster.memory,
@@ -102,6 +105,35 @@ def describe_slurm_jobs(cluster: ClusterConfig, *, gpu: bool) -> str:
     return (f"slurm jobs ({cluster.minimum_jobs} to {cluster.maximum_jobs}; each {cores} core{'s' * (cores != 1)}, "
             f"{kwargs['memory']}, {gpus} GPU{'s' * (gpus != 1)}, {processes} worker process{'es' * (processes != 1)}"
             f", walltime {kwargs['walltime']})")
+
+
+def check_slurm_job(job_script: str, cluster: ClusterConfig) -> None:
+    """`sbatch --test-only` of the run's worker job script: a controller that does not answer, or a partition,
+    account or resource request it refuses, is one ConfigError now, not jobs that never start (dask-jobqueue
+    only logs a failed submission and tries again)."""
+    import shutil
+    import subprocess
+    import tempfile
+
+    if shutil.which("sbatch") is None:
+        raise ConfigError("--cluster slurm: sbatch is not on this machine's PATH",
+                          hint="run labelgen on a SLURM login node (or load SLURM's environment module first)")
+    with tempfile.NamedTemporaryFile("w", suffix=".sh", prefix="labelgen-job-") as script:
+        script.write(job_script)
+        script.flush()
+        try:
+            done = subprocess.run(["sbatch", "--test-only", script.name], check=False, capture_output=True,
+                                  text=True, timeout=SBATCH_CHECK_S)
+        except subprocess.TimeoutExpired:
+            raise ConfigError(f"`sbatch --test-only` of the worker job did not answer in {SBATCH_CHECK_S} s",
+                              hint="check that this machine reaches the SLURM controller: `scontrol ping`") from None
+    if done.returncode != 0:
+        errors = [line.strip() for line in done.stderr.splitlines() if line.strip()]
+        asked = ", ".join(f"{key} {getattr(cluster, key)}" for key in ("queue", "account", "cores", "memory", "walltime")
+                          if getattr(cluster, key))
+        raise ConfigError(f"SLURM refuses the run's worker job ({asked}): {errors[-1] if errors else done.returncode}",
+                          hint="check engine.cluster.* (queue, account, cores, memory, walltime) and --cluster-config "
+                               "against `sinfo`; `scontrol ping` checks the controller")
 
 
 def slurm_cluster(cluster: ClusterConfig, *, gpu: bool):
@@ -169,8 +201,13 @@ def _start_cluster(engine: EngineConfig, gpu: bool):
 
     if engine.cluster.kind == "slurm":
         cluster = slurm_cluster(engine.cluster, gpu=gpu)
-        cluster.adapt(minimum_jobs=engine.cluster.minimum_jobs, maximum_jobs=engine.cluster.maximum_jobs)
         log.info("SLURM job script:\n%s", cluster.job_script())
+        try:
+            check_slurm_job(cluster.job_script(), engine.cluster)
+        except ConfigError:
+            cluster.close()
+            raise
+        cluster.adapt(minimum_jobs=engine.cluster.minimum_jobs, maximum_jobs=engine.cluster.maximum_jobs)
     else:
         threads = engine.scheduler == "threads"
         cluster = LocalCluster(n_workers=1 if threads else engine.workers,

@@ -3,9 +3,15 @@ import pytest
 from labelgen.demo.dataset import SCENE_INFO_DIR, make_demo_dataset
 from labelgen.io.megadepth import index_megadepth
 
-from .runs import RECIPE, write_many
+from .runs import RECIPE, stop_started, write_many
 
 FAST = ["keypoints.num_homographies=2", "output.shard_size=2", "engine.batch_size=2"]
+
+
+@pytest.fixture(autouse=True)
+def stop_started_runs():
+    yield
+    stop_started()
 
 
 @pytest.fixture(scope="session")

@@ -1,6 +1,9 @@
 """Helpers for tests that run `labelgen run` as a user would: its own process, on 12 small demo views (the
 `tree` fixture of tests/engine/conftest.py)."""
+import contextlib
 import json
+import os
+import signal
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -40,9 +43,24 @@ def command(tree, out, run: Run, *extra) -> list[str]:
     return args + list(extra)
 
 
+STARTED: list[subprocess.Popen] = []   # stopped after each test by conftest's stop_started_runs
+
+
 def start(args, cwd) -> subprocess.Popen:
-    return subprocess.Popen(args, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    proc = subprocess.Popen(args, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
+    STARTED.append(proc)
+    return proc
+
+
+def stop_started() -> None:
+    """Kill the process group of every run a test started (what is left of it after a failed assertion, a
+    timeout or a killed client): an orphaned run or worker would hold its ports into the next tests."""
+    while STARTED:
+        proc = STARTED.pop()
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
 
 
 def finish(proc: subprocess.Popen, timeout: float = 240) -> tuple[int, str, str]:

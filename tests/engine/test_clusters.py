@@ -2,7 +2,9 @@
 external dask cluster, with worker jobs cancelled, retired and killed in the middle of a run. Each run goes
 through the `labelgen` command in a process of its own, as a user would start it."""
 import json
+import os
 import signal
+import subprocess
 import time
 
 import pytest
@@ -56,6 +58,25 @@ def test_a_slurm_run_gives_the_local_run_bit_for_bit_and_leaves_no_job(slurm_cle
     assert "labelgen.engine: first worker ready: SLURMCluster-" in (out / "run.log").read_text()
     assert_clean_complete(out, local["fast"])
     wait_until(lambda: not slurm_clean.jobs(), 30, "squeue to empty (a cancelled job is COMPLETING briefly)")
+
+
+def test_a_job_slurm_refuses_is_one_line_at_once_and_no_job(slurm_clean, tree, tmp_path):
+    # dask-jobqueue would only log each refused sbatch and try again: the run would wait for workers forever
+    args = command(tree, tmp_path / "out", FAST, *slurm_args(tmp_path, "engine.cluster.queue=no_such_partition"))
+    code, _, err = finish(start(args, tmp_path), timeout=120)
+    assert code != 0 and "Traceback" not in err, err
+    assert len(err.strip().splitlines()) == 1, err
+    assert "SLURM refuses the run's worker job (queue no_such_partition, cores 1, memory 2GB" in err
+    assert "Invalid partition" in err
+    assert slurm_clean.jobs() == []
+
+
+def test_no_sbatch_on_the_path_is_one_line(tree, tmp_path):
+    env = {**os.environ, "PATH": str(tmp_path)}   # no SLURM client here
+    proc = subprocess.run(command(tree, tmp_path / "out", FAST, "--cluster", "slurm"), cwd=tmp_path, env=env,
+                          check=False, capture_output=True, text=True, timeout=120)
+    assert proc.returncode != 0 and "Traceback" not in proc.stderr, proc.stderr
+    assert "sbatch is not on this machine's PATH" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
 
 
 def test_a_worker_job_cancelled_mid_run_costs_nothing(slurm_clean, tree, local, tmp_path):
