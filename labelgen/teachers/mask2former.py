@@ -1,12 +1,11 @@
 """teachers.segmentation: mask2former, a panoptic Mask2Former through `transformers` (stands in for ODISE).
 
-Its post_process_panoptic_segmentation gives a segment-id map and segments_info entries whose `label_id`
-is the contiguous index into the checkpoint's config.id2label (not a COCO category id); an entry can repeat
-for fused stuff classes, so entries are de-duplicated by segment id.
+The image processor (transformers' PIL one) prepares the inputs; the panoptic post-processing is labelgen's
+(panoptic.py: transformers' algorithm, vectorised on the model's device). Its segments' label ids are the
+contiguous index into the checkpoint's config.id2label (not COCO category ids).
 """
 from __future__ import annotations
 
-import contextlib
 from pathlib import Path
 
 import numpy as np
@@ -14,19 +13,8 @@ import numpy as np
 from ..errors import ConfigError
 from .checkpoints import key_mismatch
 from .teacher_section import SegmentationTeacherConfig
-
-AUTOCAST_DTYPES = {"fp16": "float16", "bf16": "bfloat16"}
-
-
-def segments_from_panoptic(segmentation: np.ndarray, segments_info: list[dict], id2label: dict) -> dict:
-    """transformers' panoptic result -> {"ids": int32 (H, W), 0 = void, "names": {segment id: category name}}.
-    Pixels whose id no segment names (transformers marks them -1 or 0) become void."""
-    names = {}
-    for segment in segments_info:
-        names.setdefault(int(segment["id"]), str(id2label[int(segment["label_id"])]))
-    ids = np.asarray(segmentation).astype(np.int32)
-    known = np.isin(ids, np.fromiter(names, np.int32, len(names)))
-    return {"ids": np.where(known, ids, 0).astype(np.int32), "names": names}
+from .device import autocast, to_device
+from .panoptic import Panoptic, PanopticSettings, panoptic_segments
 
 
 def load_mask2former(checkpoint: Path, device: str):
@@ -61,24 +49,19 @@ class Mask2FormerSegmentation:
         self.cfg, self.device = cfg, device
         self.model, self.processor = load_mask2former(checkpoint, device)
         self.id2label = {int(k): v for k, v in self.model.config.id2label.items()}
+        self.settings = PanopticSettings(cfg.threshold, cfg.mask_threshold, cfg.overlap_mask_area_threshold)
 
-    def panoptic(self, images: np.ndarray) -> list[dict]:
-        """transformers' post_process_panoptic_segmentation results at the images' size."""
+    def panoptic(self, images: np.ndarray) -> list[Panoptic]:
+        """The panoptic results (segment ids, their label ids) of same-size images (B, H, W, 3) at their size."""
         import torch
 
-        inputs = self.processor(images=list(images), return_tensors="pt").to(self.device)
-        autocast = (torch.autocast("cuda", dtype=getattr(torch, AUTOCAST_DTYPES[self.cfg.precision]))
-                    if self.device.startswith("cuda") and self.cfg.precision in AUTOCAST_DTYPES
-                    else contextlib.nullcontext())
-        with torch.inference_mode(), autocast:
+        inputs = {key: to_device(value, self.device)
+                  for key, value in self.processor(images=list(images), return_tensors="pt").items()}
+        with torch.inference_mode(), autocast(self.device, self.cfg.precision):
             outputs = self.model(**inputs)
-        outputs.class_queries_logits = outputs.class_queries_logits.float()
-        outputs.masks_queries_logits = outputs.masks_queries_logits.float()
-        return self.processor.post_process_panoptic_segmentation(
-            outputs, threshold=self.cfg.threshold, mask_threshold=self.cfg.mask_threshold,
-            overlap_mask_area_threshold=self.cfg.overlap_mask_area_threshold, label_ids_to_fuse=set(),
-            target_sizes=[images.shape[1:3]] * len(images))
+        return panoptic_segments(outputs.class_queries_logits, outputs.masks_queries_logits, images.shape[1:3],
+                                 self.settings)
 
     def predict(self, images: np.ndarray) -> list[dict]:
-        return [segments_from_panoptic(result["segmentation"].cpu().numpy(), result["segments_info"], self.id2label)
+        return [{"ids": result.ids, "names": {k: str(self.id2label[label]) for k, label in result.segments.items()}}
                 for result in self.panoptic(images)]

@@ -17,6 +17,7 @@ from ..errors import ConfigError
 from ..io.moge import unit_normals
 from .checkpoints import key_mismatch
 from .teacher_section import NormalsTeacherConfig
+from .device import on_cuda, to_device
 
 CHECKPOINT_FILE = "model.pt"
 
@@ -69,8 +70,8 @@ class MoGeNormals:
         bool; points, depth, intrinsics on request (only what is asked for leaves the device)."""
         import torch
 
-        batch = torch.from_numpy(np.ascontiguousarray(images)).to(self.device).permute(0, 3, 1, 2).float() / 255.0
-        fp16 = self.cfg.precision == "fp16" and self.device.startswith("cuda")
+        batch = to_device(torch.from_numpy(np.ascontiguousarray(images)), self.device).permute(0, 3, 1, 2).float() / 255.0
+        fp16 = self.cfg.precision == "fp16" and on_cuda(self.device)
         with warnings.catch_warnings():  # infer() asks for an fp32 autocast, which the CPU declines (harmless)
             warnings.filterwarnings("ignore", "In CPU autocast", UserWarning)
             output = self.model.infer(batch, num_tokens=self.cfg.num_tokens, use_fp16=fp16)

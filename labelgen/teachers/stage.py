@@ -20,6 +20,8 @@ from ..io.manifest import SampleRecord
 from ..io.moge import unit_normals
 from ..io.sample import RawSample
 from .cache import DEFAULT_CACHE_DIR, TeacherCache, image_digest
+from .teacher_section import TeachersConfig
+from .device import peak_memory
 from .registry import ResolvedTeacher, loaded_teacher, resolve_teachers
 from .teacher_section import TeachersConfig
 
@@ -86,12 +88,15 @@ class Role:
     apply: Callable[[RawSample, dict, dict], None]
 
 
+PEAK = "peak_gpu_mib"
 ROLES = {"normals": Role(_encode_normals, _apply_normals), "segmentation": Role(_encode_segments, _apply_segments)}
 
 
 @dataclass
 class TeacherReport:
-    """Per role: outputs computed, read from the cache, and cache entries found damaged; seconds spent."""
+    """Per role: outputs computed, read from the cache, and cache entries found damaged; on CUDA also
+    peak_gpu_mib, the highest peak GPU memory of one of its batches (torch.cuda.max_memory_allocated during
+    it); seconds spent."""
 
     counts: dict = field(default_factory=dict)
     seconds: float = 0.0
@@ -100,10 +105,18 @@ class TeacherReport:
         role_counts = self.counts.setdefault(role, {"computed": 0, "cached": 0, "damaged": 0})
         role_counts[what] += n
 
+    def peak(self, role: str, mib: float | None) -> None:
+        if mib is not None:
+            role_counts = self.counts.setdefault(role, {"computed": 0, "cached": 0, "damaged": 0})
+            role_counts[PEAK] = max(role_counts.get(PEAK, 0.0), round(mib, 1))
+
     def merge(self, other: TeacherReport) -> None:
         for role, counts in other.counts.items():
             for what, n in counts.items():
-                self.count(role, what, n)
+                if what == PEAK:
+                    self.peak(role, n)
+                else:
+                    self.count(role, what, n)
         self.seconds += other.seconds
 
 
@@ -115,18 +128,21 @@ def _same_size_batches(raws: list[RawSample], size: int):
             yield [raws[i] for i in members[start:start + size]]
 
 
-def _forward(teacher: ResolvedTeacher, batch: list[RawSample], device: str) -> list[dict]:
-    """The teacher's encoded outputs of one same-size batch."""
-    outputs = loaded_teacher(teacher, device).predict(np.stack([raw.image for raw in batch]))
+def _forward(teacher: ResolvedTeacher, batch: list[RawSample], device: str, report: TeacherReport) -> list[dict]:
+    """The teacher's encoded outputs of one same-size batch; its peak GPU memory into the report."""
+    model = loaded_teacher(teacher, device)
+    with peak_memory(device) as peak:
+        outputs = model.predict(np.stack([raw.image for raw in batch]))
+    report.peak(teacher.role, peak["mib"])
     if len(outputs) != len(batch):
         raise _bad_output(teacher, f"{len(outputs)} outputs for {len(batch)} images")
     return [ROLES[teacher.role].encode(teacher, output, raw.image.shape[:2]) for raw, output in zip(batch, outputs)]
 
 
-def _forward_isolating(teacher, batch, device, fail) -> list[tuple[RawSample, dict]]:
+def _forward_isolating(teacher, batch, device, fail, report) -> list[tuple[RawSample, dict]]:
     """(sample, encoded output) of a batch; if the batch fails as a whole, one by one, failing only the bad."""
     try:
-        return list(zip(batch, _forward(teacher, batch, device)))
+        return list(zip(batch, _forward(teacher, batch, device, report)))
     except Exception as err:  # noqa: BLE001 - narrowed below, sample by sample
         if len(batch) == 1:
             fail(err, batch[0])
@@ -134,7 +150,7 @@ def _forward_isolating(teacher, batch, device, fail) -> list[tuple[RawSample, di
     done = []
     for raw in batch:
         try:
-            done.append((raw, _forward(teacher, [raw], device)[0]))
+            done.append((raw, _forward(teacher, [raw], device, report)[0]))
         except Exception as err:  # noqa: BLE001 - recorded in the report
             fail(err, raw)
     return done
@@ -169,7 +185,7 @@ def run_teachers(raws: list[RawSample], stage: TeacherStage, device: str, *, tax
             _apply(role, raw, arrays, context, teacher, failing)
             report.count(teacher.role, "cached")
         for batch in _same_size_batches(todo, teacher.config.batch_size):
-            for raw, arrays in _forward_isolating(teacher, batch, device, failing):
+            for raw, arrays in _forward_isolating(teacher, batch, device, failing, report):
                 if cache:
                     cache.put(fingerprint, digests[id(raw)], arrays)
                 _apply(role, raw, arrays, context, teacher, failing)

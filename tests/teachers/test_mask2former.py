@@ -8,7 +8,8 @@ import pytest
 from labelgen.errors import ConfigError
 from labelgen.io.segmentation import classify_label_map, read_segmentation
 from labelgen.taxonomy import default_taxonomy
-from labelgen.teachers.mask2former import Mask2FormerSegmentation, load_mask2former, segments_from_panoptic
+from labelgen.teachers.teacher_section import SegmentationTeacherConfig
+from labelgen.teachers.mask2former import Mask2FormerSegmentation, load_mask2former
 from labelgen.teachers.registry import loaded_teacher, resolve_teacher
 from labelgen.teachers.teacher_section import SegmentationTeacherConfig
 
@@ -25,16 +26,6 @@ def scene(hw=(48, 64)):
     image[hw[0] // 2:] = (90, 90, 90)
     image[hw[0] // 2:, hw[1] // 4: hw[1] // 2] = (200, 30, 30)
     return image
-
-
-def test_segments_are_deduplicated_by_id_and_label_id_indexes_id2label():
-    segmentation = np.array([[1, 1, 2], [-1, 2, 3]])
-    info = [{"id": 1, "label_id": 4, "was_fused": True}, {"id": 2, "label_id": 0, "was_fused": False},
-            {"id": 1, "label_id": 4, "was_fused": True}]     # a fused stuff class repeats its entry
-    out = segments_from_panoptic(segmentation, info, dict(enumerate(CATEGORY_NAMES)))
-    assert out["names"] == {1: "road", 2: "person"}
-    np.testing.assert_array_equal(out["ids"], [[1, 1, 2], [0, 2, 0]])  # -1 and unnamed 3 are void
-    assert out["ids"].dtype == np.int32
 
 
 def test_the_checkpoint_loads_through_the_registry_and_predicts_segments(mask2former_checkpoint):
@@ -55,16 +46,14 @@ def test_panoptic_output_written_as_coco_panoptic_reads_back_as_the_same_class_m
     teacher = Mask2FormerSegmentation(CONFIG, folder, "cpu")
     image = scene()
     result = teacher.panoptic(image[None])[0]
-    segmentation = result["segmentation"].cpu().numpy().astype(np.int64)
-    segments = {s["id"]: s for s in result["segments_info"]}
-    assert segments, "the tiny model found no segment"
-    ids = np.where(np.isin(segmentation, list(segments)), segmentation, 0)
+    assert result.segments, "the tiny model found no segment"
+    ids = result.ids.astype(np.int64)
     rgb = np.stack([ids % 256, ids // 256 % 256, ids // 65536], axis=-1).astype(np.uint8)
     cv2.imwrite(str(tmp_path / "img.png"), rgb[..., ::-1])
     (tmp_path / "panoptic.json").write_text(json.dumps({
         "categories": [{"id": k, "name": name} for k, name in teacher.id2label.items()],
         "annotations": [{"file_name": "img.png", "segments_info": [
-            {"id": int(s["id"]), "category_id": int(s["label_id"])} for s in segments.values()]}]}))
+            {"id": segment, "category_id": label} for segment, label in result.segments.items()]}]}))
     taxonomy = default_taxonomy()
     from_files = read_segmentation({"format": "coco_panoptic", "path": "img.png", "json": "panoptic.json"},
                                    tmp_path, image.shape[:2], taxonomy, 1)
