@@ -32,6 +32,7 @@ teachers:
     threshold: 0.8
     mask_threshold: 0.5
     overlap_mask_area_threshold: 0.8
+  depth: null                 # null = MVS depth (MoGe-2's for a manifest record without one); moge = MoGe-2's for all
   cache: null                 # null = OUT/teacher_cache; share one between runs with --teacher-cache DIR
 engine:
   scheduler: processes

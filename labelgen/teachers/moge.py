@@ -1,9 +1,13 @@
-"""teachers.normals: moge, MoGe-2 (package dlr-moge, import name `moge`) computing normals in the run.
+"""teachers.normals: moge, MoGe-2 (package dlr-moge, import name `moge`) computing normals in the run, and its
+metric depth where the run takes it (teachers.depth).
 
 MoGe's in-memory `normal` is already in labelgen's frame (OpenCV: x right, y down, z forward; facing the
 camera, docs/labels.md section 2): its normal.png writer flips y and z for display and labelgen's reader
-(labelgen.io.moge) flips them back, so the in-run path only applies the mask and renormalises
-(tests/teachers/test_moge.py writes normal.png with MoGe's own function and reads it back to prove it).
+(labelgen.io.moge) flips them back, so the in-run path only applies the mask and renormalises. Its `depth` is
+z-depth (points[..., 2]) in metres, as depth.exr stores it; for depth MoGe is given the sample's horizontal FoV
+from K, so the depth fits the K the labels use (MoGe assumes the principal point at the image centre).
+tests/teachers/test_moge.py writes normal.png, depth.exr and mask.png with MoGe's own writers and reads them
+back with labelgen's MoGe folder reader to prove both conventions.
 """
 from __future__ import annotations
 
@@ -29,6 +33,21 @@ def labelgen_normals(normal: np.ndarray, mask: np.ndarray | None = None) -> np.n
     if mask is not None:
         normals = np.where(np.asarray(mask, bool)[..., None], normals, 0.0)
     return unit_normals(normals)
+
+
+def labelgen_depth(depth: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+    """MoGe's in-memory depth (H, W) (inf outside its mask) (+ its bool mask) -> float32 (H, W), 0 = invalid
+    (outside the mask, non-finite or <= 0), as labelgen.io.depth.sanitize_depth leaves a depth file."""
+    depth = np.asarray(depth, np.float32)
+    valid = np.isfinite(depth) & (depth > 0)
+    if mask is not None:
+        valid &= np.asarray(mask, bool)
+    return np.where(valid, depth, 0.0).astype(np.float32)
+
+
+def fov_x_degrees(K: np.ndarray, width: int) -> np.ndarray:
+    """Horizontal field of view in degrees of intrinsics K (B, 3, 3) for images `width` pixels wide (B,)."""
+    return np.degrees(2.0 * np.arctan(width / (2.0 * np.asarray(K, np.float64)[:, 0, 0])))
 
 
 def load_moge_model(checkpoint: Path, device: str):
@@ -65,19 +84,27 @@ class MoGeNormals:
         self.cfg, self.device = cfg, device
         self.model = load_moge_model(checkpoint, device)
 
-    def infer(self, images: np.ndarray, keys=("normal", "mask")) -> dict:
+    def infer(self, images: np.ndarray, keys=("normal", "mask"), fov_x: np.ndarray | None = None) -> dict:
         """MoGe's own infer() outputs `keys` for a batch as numpy arrays: normal (B, H, W, 3), mask (B, H, W)
-        bool; points, depth, intrinsics on request (only what is asked for leaves the device)."""
+        bool; points, depth, intrinsics on request (only what is asked for leaves the device). fov_x (B,)
+        degrees: the cameras' horizontal FoV (None: MoGe estimates it)."""
         import torch
 
         batch = to_device(torch.from_numpy(np.ascontiguousarray(images)), self.device).permute(0, 3, 1, 2).float() / 255.0
         fp16 = self.cfg.precision == "fp16" and on_cuda(self.device)
+        fov = None if fov_x is None else torch.as_tensor(np.asarray(fov_x, np.float32), device=self.device)
         with warnings.catch_warnings():  # infer() asks for an fp32 autocast, which the CPU declines (harmless)
             warnings.filterwarnings("ignore", "In CPU autocast", UserWarning)
-            output = self.model.infer(batch, num_tokens=self.cfg.num_tokens, use_fp16=fp16)
+            output = self.model.infer(batch, num_tokens=self.cfg.num_tokens, use_fp16=fp16, fov_x=fov)
         return {key: output[key].float().cpu().numpy() if output[key].is_floating_point() else output[key].cpu().numpy()
                 for key in keys}
 
-    def predict(self, images: np.ndarray) -> list[dict]:
-        output = self.infer(images)
-        return [{"normals": labelgen_normals(output["normal"][k], output["mask"][k])} for k in range(len(images))]
+    def predict(self, images: np.ndarray, K: np.ndarray | None = None) -> list[dict]:
+        """{"normals"} per image; with K (B, 3, 3) also {"depth": float32 (H, W) metres, 0 = invalid}, MoGe
+        told each camera's FoV."""
+        if K is None:
+            output = self.infer(images)
+            return [{"normals": labelgen_normals(output["normal"][k], output["mask"][k])} for k in range(len(images))]
+        output = self.infer(images, ("normal", "mask", "depth"), fov_x=fov_x_degrees(K, images.shape[2]))
+        return [{"normals": labelgen_normals(output["normal"][k], output["mask"][k]),
+                 "depth": labelgen_depth(output["depth"][k], output["mask"][k])} for k in range(len(images))]

@@ -1,12 +1,13 @@
 """The teacher stage of a shard task: raw samples (decoded once) -> teacher outputs, from the cache or from
-the model in same-size batches on the worker's device -> RawSample.normals / .classes, which the label stage
-then uses exactly like normals and segmentations read from files.
+the model in same-size batches on the worker's device -> RawSample.normals / .classes (and .depth where MoGe-2's
+depth is taken, teachers.depth), which the label stage then uses exactly like the maps read from files.
 
 Each role's output passes through its cache form (normals float16, segment ids int32 + names) on both
 paths, so a sample labelled from the cache is bit for bit the one labelled from a fresh forward.
 """
 from __future__ import annotations
 
+import hashlib
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -16,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError, LabelgenError
+from ..io.depth import sanitize_depth
 from ..io.manifest import SampleRecord
 from ..io.moge import unit_normals
 from ..io.sample import RawSample
@@ -32,6 +34,7 @@ class TeacherStage:
 
     teachers: tuple[ResolvedTeacher, ...] = ()
     cache_dir: str | None = None
+    depth: str | None = None     # the normals teacher's depth for: "every" image, those "missing" a depth file
 
     @property
     def batch_size(self) -> int:
@@ -39,10 +42,23 @@ class TeacherStage:
 
     def without_teacher_inputs(self, record: SampleRecord) -> SampleRecord:
         """The record without the file inputs a teacher replaces (they are not read)."""
-        return replace(record, **{t.role: None for t in self.teachers}) if self.teachers else record
+        replaced = {t.role: None for t in self.teachers}
+        if self.depth == "every":
+            replaced.update(depth=None, depth_format=None)
+        return replace(record, **replaced) if replaced else record
+
+    def wants_depth(self, teacher: ResolvedTeacher, raw: RawSample) -> bool:
+        """Whether the teacher gives this sample's depth (raw.depth is None: the sample has no depth file)."""
+        return teacher.role == "normals" and (self.depth == "every" or (self.depth == "missing" and raw.depth is None))
 
     def provenance(self) -> dict:
-        return {t.role: t.provenance() for t in self.teachers}
+        roles = {t.role: t.provenance() for t in self.teachers}
+        if self.depth:
+            roles["depth"] = {"teacher": "normals", "for": DEPTH_FOR[self.depth]}
+        return roles
+
+
+DEPTH_FOR = {"every": "every image", "missing": "images without a depth file"}
 
 
 def _bad_output(teacher: ResolvedTeacher, message: str) -> ConfigError:
@@ -57,8 +73,17 @@ def _encode_normals(teacher, output: dict, hw) -> dict[str, np.ndarray]:
     return {"normals": normals.astype(np.float16)}
 
 
+def _encode_depth(teacher, output: dict, hw) -> dict[str, np.ndarray]:
+    depth = np.asarray(output.get("depth"))
+    if depth.shape != tuple(hw) or depth.dtype.kind != "f":
+        raise _bad_output(teacher, f"depth {depth.dtype} {depth.shape}, not float ({hw[0]}, {hw[1]})")
+    return {"depth": depth.astype(np.float32)}
+
+
 def _apply_normals(raw: RawSample, arrays: dict, context: dict) -> None:
     raw.normals = unit_normals(arrays["normals"].astype(np.float32))
+    if "depth" in arrays:  # through the depth files' validity rule (0 = invalid; none valid: no_valid_depth)
+        raw.depth = sanitize_depth(arrays["depth"], path=raw.sources.get("image"))
 
 
 def _encode_segments(teacher, output: dict, hw) -> dict[str, np.ndarray]:
@@ -102,8 +127,9 @@ class TeacherReport:
     seconds: float = 0.0
 
     def count(self, role: str, what: str, n: int = 1) -> None:
+        """Add n to one count: computed, cached, damaged, or depth (samples given the teacher's depth)."""
         role_counts = self.counts.setdefault(role, {"computed": 0, "cached": 0, "damaged": 0})
-        role_counts[what] += n
+        role_counts[what] = role_counts.get(what, 0) + n
 
     def peak(self, role: str, mib: float | None) -> None:
         if mib is not None:
@@ -120,29 +146,40 @@ class TeacherReport:
         self.seconds += other.seconds
 
 
-def _same_size_batches(raws: list[RawSample], size: int):
-    order = sorted(range(len(raws)), key=lambda i: raws[i].image.shape)
-    for _, group in groupby(order, key=lambda i: raws[i].image.shape):
+def _batches(raws: list[RawSample], size: int, with_depth: dict[int, bool]):
+    """(with depth, batch): batches of at most `size` samples of one image size, all with or all without depth
+    (with_depth: id(raw) -> bool)."""
+    def key(i):
+        return raws[i].image.shape, with_depth[id(raws[i])]
+
+    for (_, depth), group in groupby(sorted(range(len(raws)), key=key), key=key):
         members = list(group)
         for start in range(0, len(members), size):
-            yield [raws[i] for i in members[start:start + size]]
+            yield depth, [raws[i] for i in members[start:start + size]]
 
 
-def _forward(teacher: ResolvedTeacher, batch: list[RawSample], device: str, report: TeacherReport) -> list[dict]:
-    """The teacher's encoded outputs of one same-size batch; its peak GPU memory into the report."""
+def _forward(teacher: ResolvedTeacher, batch: list[RawSample], device: str, report: TeacherReport,
+             with_depth: bool) -> list[dict]:
+    """The teacher's encoded outputs of one same-size batch (with depth: predict(images, K) and its "depth");
+    its peak GPU memory into the report."""
     model = loaded_teacher(teacher, device)
+    images = np.stack([raw.image for raw in batch])
     with peak_memory(device) as peak:
-        outputs = model.predict(np.stack([raw.image for raw in batch]))
+        outputs = model.predict(images, K=np.stack([raw.K for raw in batch])) if with_depth else model.predict(images)
     report.peak(teacher.role, peak["mib"])
     if len(outputs) != len(batch):
         raise _bad_output(teacher, f"{len(outputs)} outputs for {len(batch)} images")
-    return [ROLES[teacher.role].encode(teacher, output, raw.image.shape[:2]) for raw, output in zip(batch, outputs)]
+    encoded = []
+    for raw, output in zip(batch, outputs):
+        arrays = ROLES[teacher.role].encode(teacher, output, raw.image.shape[:2])
+        encoded.append({**arrays, **_encode_depth(teacher, output, raw.image.shape[:2])} if with_depth else arrays)
+    return encoded
 
 
-def _forward_isolating(teacher, batch, device, fail, report) -> list[tuple[RawSample, dict]]:
+def _forward_isolating(teacher, batch, device, fail, report, with_depth) -> list[tuple[RawSample, dict]]:
     """(sample, encoded output) of a batch; if the batch fails as a whole, one by one, failing only the bad."""
     try:
-        return list(zip(batch, _forward(teacher, batch, device, report)))
+        return list(zip(batch, _forward(teacher, batch, device, report, with_depth)))
     except Exception as err:  # noqa: BLE001 - narrowed below, sample by sample
         if len(batch) == 1:
             fail(err, batch[0])
@@ -150,10 +187,19 @@ def _forward_isolating(teacher, batch, device, fail, report) -> list[tuple[RawSa
     done = []
     for raw in batch:
         try:
-            done.append((raw, _forward(teacher, [raw], device, report)[0]))
+            done.append((raw, _forward(teacher, [raw], device, report, with_depth)[0]))
         except Exception as err:  # noqa: BLE001 - recorded in the report
             fail(err, raw)
     return done
+
+
+def _cache_key(teacher: ResolvedTeacher, digest: str, raw: RawSample, with_depth: bool) -> tuple[str, str]:
+    """(fingerprint, digest) of a sample's cache entry. With depth, MoGe was given the FoV from K, which
+    changes its outputs: the entry is the teacher's "-depth" one, keyed by the image and K's fx and width."""
+    if not with_depth:
+        return teacher.fingerprint, digest
+    camera = f"{digest}|fx={float(raw.K[0, 0])!r}|width={raw.image.shape[1]}"
+    return f"{teacher.fingerprint}-depth", hashlib.sha256(camera.encode()).hexdigest()
 
 
 def run_teachers(raws: list[RawSample], stage: TeacherStage, device: str, *, taxonomy, unknown_class: int,
@@ -171,36 +217,43 @@ def run_teachers(raws: list[RawSample], stage: TeacherStage, device: str, *, tax
         fail(err, raw)
 
     for teacher in stage.teachers:
-        role, fingerprint = ROLES[teacher.role], teacher.fingerprint
+        role = ROLES[teacher.role]
+        wants = {id(raw): stage.wants_depth(teacher, raw) for raw in raws}
+        keys = {id(raw): _cache_key(teacher, digests[id(raw)], raw, wants[id(raw)]) for raw in raws} if cache else {}
         todo = []
         for raw in raws:
             if id(raw) in failed:
                 continue
-            arrays, status = cache.get(fingerprint, digests[id(raw)]) if cache else (None, "miss")
+            arrays, status = cache.get(*keys[id(raw)]) if cache else (None, "miss")
             if status == "damaged":
                 report.count(teacher.role, "damaged")
             if arrays is None:
                 todo.append(raw)
                 continue
-            _apply(role, raw, arrays, context, teacher, failing)
+            _apply(role, raw, arrays, context, teacher, failing, report)
             report.count(teacher.role, "cached")
-        for batch in _same_size_batches(todo, teacher.config.batch_size):
-            for raw, arrays in _forward_isolating(teacher, batch, device, failing, report):
+        for with_depth, batch in _batches(todo, teacher.config.batch_size, wants):
+            for raw, arrays in _forward_isolating(teacher, batch, device, failing, report, with_depth):
                 if cache:
-                    cache.put(fingerprint, digests[id(raw)], arrays)
-                _apply(role, raw, arrays, context, teacher, failing)
+                    cache.put(*keys[id(raw)], arrays)
+                _apply(role, raw, arrays, context, teacher, failing, report)
                 report.count(teacher.role, "computed")
     report.seconds = time.perf_counter() - start
     return [raw for raw in raws if id(raw) not in failed], report
 
 
-def _apply(role: Role, raw: RawSample, arrays: dict, context: dict, teacher: ResolvedTeacher, fail) -> None:
+def _apply(role: Role, raw: RawSample, arrays: dict, context: dict, teacher: ResolvedTeacher, fail,
+           report: TeacherReport) -> None:
     try:
         role.apply(raw, arrays, context)
     except LabelgenError as err:
         fail(err, raw)
         return
-    raw.sources[teacher.role] = f"teacher {teacher.config.model} (checkpoint sha256 {teacher.checkpoint_sha256})"
+    source = f"teacher {teacher.config.model} (checkpoint sha256 {teacher.checkpoint_sha256})"
+    raw.sources[teacher.role] = source
+    if "depth" in arrays:   # the sample's depth provenance: this teacher, not a file
+        raw.sources["depth"] = f"{source}, metric depth with the FoV of K"
+        report.count(teacher.role, "depth")
 
 
 def teacher_stage(cfg: TeachersConfig, out_dir) -> TeacherStage:
@@ -210,4 +263,7 @@ def teacher_stage(cfg: TeachersConfig, out_dir) -> TeacherStage:
     if not teachers:
         return TeacherStage()
     cache_dir = Path(cfg.cache).expanduser() if cfg.cache else Path(out_dir) / DEFAULT_CACHE_DIR
-    return TeacherStage(teachers, str(cache_dir.absolute()))
+    depth = None
+    if cfg.normals.model == "moge":
+        depth = "every" if cfg.depth == "moge" else "missing"
+    return TeacherStage(teachers, str(cache_dir.absolute()), depth)

@@ -38,10 +38,13 @@ class SegmentationTeacherConfig:
 @dataclass(frozen=True)
 class TeachersConfig:
     """cache: folder of teacher outputs (--teacher-cache), null = OUT/teacher_cache; allow_download: let a
-    hub id that is not in the local cache be downloaded (off: a run never downloads; HF_HUB_OFFLINE wins)."""
+    hub id that is not in the local cache be downloaded (off: a run never downloads; HF_HUB_OFFLINE wins).
+    depth: "moge" = MoGe-2's metric depth for every image (needs normals.model moge; depth files are not read);
+    null = the input's depth files, MoGe-2's depth only for an image without one when normals.model is moge."""
 
     normals: NormalsTeacherConfig = field(default_factory=NormalsTeacherConfig)
     segmentation: SegmentationTeacherConfig = field(default_factory=SegmentationTeacherConfig)
+    depth: Literal["moge"] | None = None
     cache: str | None = None
     allow_download: bool = False
 
@@ -58,6 +61,10 @@ def settings(cfg) -> dict:
 
 
 def validate_teachers(cfg: TeachersConfig) -> None:
+    if cfg.depth is not None and cfg.normals.model != "moge":
+        raise ConfigError(f"teachers.depth={cfg.depth!r} takes MoGe-2's depth, which needs teachers.normals.model=moge "
+                          f"(it is {cfg.normals.model!r})", hint="set teachers.normals.model=moge with its checkpoint, "
+                          "or drop teachers.depth to read the depth files")
     for role, teacher in cfg.roles().items():
         if teacher.batch_size < 1:
             raise ConfigError(f"teachers.{role}.batch_size must be >= 1, got {teacher.batch_size}")

@@ -93,3 +93,36 @@ def test_a_folder_holding_model_pt_loads_and_bad_checkpoints_are_config_errors(m
         MoGeNormals(NormalsTeacherConfig(model="moge", precision="bf16"), path, "cpu")
     with pytest.raises(ConfigError, match="needs teachers.normals.checkpoint"):
         MoGeNormals(CONFIG, None, "cpu")
+
+
+def test_moge_s_depth_exr_read_back_by_labelgen_is_the_in_run_depth_and_is_z_depth_with_k_s_fov(moge_checkpoint,
+                                                                                             tmp_path):
+    """MoGe's own writer (moge infer --maps: depth.exr the float depth as it is, inf outside the mask, through
+    cv2.imwrite; mask.png as mask * 255) read by labelgen's "moge" depth format = the in-run depth exactly; the
+    depth is points[..., 2] (z, not the ray length) and MoGe used the focal of the K whose FoV it was given."""
+    from labelgen.io.depth import read_depth, sanitize_depth
+    from labelgen.io.exr import write_exr
+    from labelgen.teachers.moge import fov_x_degrees, labelgen_depth
+
+    path, _ = moge_checkpoint
+    image = images(1)
+    K = np.array([[[70.0, 0, 32], [0, 70.0, 24], [0, 0, 1]]])
+    teacher = MoGeNormals(CONFIG, path, "cpu")
+    output = teacher.infer(image, ("depth", "mask", "points", "intrinsics"), fov_x=fov_x_degrees(K, 64))
+    depth, mask, points = output["depth"][0], output["mask"][0], output["points"][0]
+    assert mask.mean() > 0.5 and np.isinf(depth[~mask]).all()   # infer(apply_mask=True): inf outside its mask
+    np.testing.assert_allclose(depth[mask], points[mask][:, 2], rtol=1e-6)
+    np.testing.assert_allclose(output["intrinsics"][0][0, 0] * 64, K[0, 0, 0], rtol=1e-5)  # normalised fx
+
+    folder = tmp_path / "moge_out"
+    folder.mkdir()
+    try:   # MoGe's line; OpenCV wheels built without OpenEXR cannot write it: the same one-channel float file
+        assert cv2.imwrite(str(folder / "depth.exr"), depth, [cv2.IMWRITE_EXR_TYPE, cv2.IMWRITE_EXR_TYPE_FLOAT])
+    except cv2.error:
+        write_exr(folder / "depth.exr", depth)
+    cv2.imwrite(str(folder / "mask.png"), (mask * 255).astype(np.uint8))
+    from_files = sanitize_depth(read_depth(folder, "moge"), path=folder)
+    in_run = teacher.predict(image, K=K)[0]["depth"]
+    np.testing.assert_array_equal(from_files, in_run)
+    np.testing.assert_array_equal(in_run, labelgen_depth(depth, mask))
+    assert (in_run[~mask] == 0).all() and (in_run[mask] > 0).all()

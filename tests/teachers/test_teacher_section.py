@@ -47,3 +47,18 @@ def test_settings_are_what_changes_outputs():
     cfg = SegmentationTeacherConfig(model="mask2former", checkpoint="/a", batch_size=3)
     assert "checkpoint" not in settings(cfg) and "batch_size" not in settings(cfg)
     assert settings(cfg)["threshold"] == 0.8
+
+
+def test_teachers_depth_needs_moge_normals_and_moge_normals_give_depth_only_where_asked(moge_checkpoint, tmp_path):
+    with pytest.raises(ConfigError, match="teachers.depth='moge' takes MoGe-2's depth, which needs "
+                                          "teachers.normals.model=moge"):
+        load_run_config(None, ["input.root=/data", "teachers.depth=moge"])
+    with pytest.raises(ConfigError, match="is not one of"):
+        load_run_config(None, ["input.root=/data", "teachers.normals.model=moge", "teachers.depth=mvs"])
+    base = ["input.root=/data", "teachers.normals.model=moge", f"teachers.normals.checkpoint={moge_checkpoint[0]}"]
+    every = teacher_stage(load_run_config(None, [*base, "teachers.depth=moge"]).teachers, tmp_path)
+    missing = teacher_stage(load_run_config(None, base).teachers, tmp_path)
+    assert (every.depth, missing.depth) == ("every", "missing")
+    assert every.provenance()["depth"] != missing.provenance()["depth"]   # another depth source refuses resume
+    user = load_run_config(None, ["input.root=/data", "teachers.normals.model=my_pkg.mod:Teacher"]).teachers
+    assert teacher_stage(user, tmp_path).depth is None

@@ -164,7 +164,7 @@ def _load_batch(lines, task: ShardTask, taxonomy) -> tuple[list, list, float, Te
         try:
             record = task.teachers.without_teacher_inputs(SampleRecord.from_json(line))
             raws.append(load_sample(record, Path(task.root), taxonomy=taxonomy, spec=task.labels.spec,
-                                    policy=task.policy))
+                                    policy=task.policy, depth_optional=task.teachers.depth is not None))
         except Exception as err:  # noqa: BLE001 - recorded in the report, the shard goes on
             failures.append(_failure(err, line, task.shard_no))
     load_s = time.perf_counter() - start
