@@ -264,20 +264,22 @@ class _Workers:
     imports) while the caller indexes, and shut down while it writes the report. Both ends run in the same
     thread because dask keeps the current client in a context variable of the thread that entered it."""
 
-    def __init__(self, config: RunConfig, gpu: bool, start: float, log_file: str | None, route_dask_logs):
+    def __init__(self, config: RunConfig, gpu: bool, start: float, log_file: str | None, route_dask_logs,
+                 setup: dict):
         self._thread = ThreadPoolExecutor(1, thread_name_prefix="labelgen-workers")
         self._stack = contextlib.ExitStack()
-        self._starting = self._thread.submit(self._start, config, gpu, start, log_file, route_dask_logs)
+        self._starting = self._thread.submit(self._start, config, gpu, start, log_file, route_dask_logs, setup)
         self._closing = None
 
-    def _start(self, config: RunConfig, gpu: bool, start: float, log_file: str | None, route_dask_logs):
+    def _start(self, config: RunConfig, gpu: bool, start: float, log_file: str | None, route_dask_logs,
+               setup: dict):
         route_dask_logs()  # imports distributed here, alongside the indexing
         from .worker_setup import WorkerSetup
 
         client = self._open(config, gpu)
         client.wait_for_workers(1)  # a SLURM run: its first job's worker, which may take a while to be scheduled
         log.info("first worker ready: %s", next(iter(client.scheduler_info()["workers"].values()))["name"])
-        client.register_plugin(WorkerSetup(config.keypoints.enabled, log_file))
+        client.register_plugin(WorkerSetup(config.keypoints.enabled, log_file, **setup))  # teachers loaded too
         return client, time.perf_counter() - start
 
     def _open(self, config: RunConfig, gpu: bool):
@@ -337,7 +339,8 @@ def _run(config: RunConfig, out_dir: Path, meta: dict, fingerprint: str, run_id:
     local = not (config.engine.scheduler.startswith("tcp://") or config.engine.cluster.kind)
     device = resolve_device(config.engine.device) if local else config.engine.device  # remote: on the worker
     gpu = wants_gpu(config.engine, device)
-    with _Workers(config, gpu, start, _local_log_file(config, out_dir, verbose), route_dask_logs) as workers:
+    setup = {"teachers": teachers, "device": device}
+    with _Workers(config, gpu, start, _local_log_file(config, out_dir, verbose), route_dask_logs, setup) as workers:
         indexed = index_inputs(config.input, out_dir)
         index_s = time.perf_counter() - start
         log.info("indexed %d samples, %d pairs, %d problems", len(indexed.result.records),

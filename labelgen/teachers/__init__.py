@@ -5,11 +5,13 @@ Built in (pip install 'labelgen[teachers]'): teachers.normals.model: moge (MoGe-
 teachers.segmentation.model: mask2former (transformers, mask2former.py).
 
 Your own teacher (e.g. ODISE): teachers.<role>.model: "my_pkg.odise:OdiseTeacher", a factory called once per
-worker process as factory(config, checkpoint: Path | None, device: str), config being the role's section
+worker process, when the worker starts, as factory(config, checkpoint: Path | None, device: str), config being the role's section
 (teachers.<role>.*) and checkpoint teachers.<role>.checkpoint resolved to a local path. It returns an object
 whose predict(images uint8 (B, H, W, 3) RGB, same size) gives one dict per image:
   normals:       {"normals": float (H, W, 3)} unit normals in the OpenCV camera frame (x right, y down,
                  z forward) pointing towards the camera, (0, 0, 0) where it has none;
   segmentation:  {"ids": int (H, W) segment ids, 0 = void, "names": {segment id: category name}}, the
                  names mapped through the taxonomy like a segmentation file's.
+(The built-in MoGe-2 also takes predict(images, K=(B, 3, 3)) and then adds {"depth": float (H, W) metres,
+0 = invalid} for teachers.depth.)
 """

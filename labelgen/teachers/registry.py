@@ -99,6 +99,12 @@ def loaded_teacher(teacher: ResolvedTeacher, device: str):
     return result
 
 
+def preload_teacher(teacher: ResolvedTeacher, device: str) -> bool:
+    """Load the teacher's model now (a worker's start), kept for loaded_teacher; False when the load failed
+    (the error is kept too, for the shard tasks to report)."""
+    return not isinstance(_load_once(teacher, device), LabelgenError)
+
+
 @functools.lru_cache(maxsize=4)
 def _load_once(teacher: ResolvedTeacher, device: str):
     try:
