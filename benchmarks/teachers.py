@@ -1,6 +1,6 @@
 """Each teacher stage inside `labelgen run` against the bare model call on the same batches, same process.
 
-Run: python benchmarks/teachers.py [--arch moge-vits m2f-swin-t] [--size 240 320] [--images 4] [--batch 2]
+Run: python benchmarks/teachers.py [--arch moge-vits m2f-swin-t] [--size 240 320] [--images 4] [--batch 2 [4 ...]]
      [--tokens 600] [--homographies 8] [--device cpu] [--m2f-head random|confident]
 Real-size architectures with random weights (the FLOPs of the trained ones): MoGe-2 ViT-S / ViT-L
 (moge-vits, moge-vitl) and Mask2Former Swin-T / Swin-L with 200 queries over COCO's 133 classes (m2f-swin-t,
@@ -26,6 +26,7 @@ import json
 import sys
 import tempfile
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -176,12 +177,13 @@ def main():
                         choices=[*MOGE_ARCHS, *SWIN_ARCHS])
     parser.add_argument("--size", nargs=2, type=int, default=[240, 320], metavar=("H", "W"))
     parser.add_argument("--images", type=int, default=4)
-    parser.add_argument("--batch", type=int, default=2)
+    parser.add_argument("--batch", type=int, nargs="+", default=[2], help="one or more batch sizes")
     parser.add_argument("--tokens", type=int, default=600)
     parser.add_argument("--homographies", type=int, default=8)
     parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     parser.add_argument("--m2f-head", choices=["random", "confident"], default="random")
     args = parser.parse_args()
+    warnings.filterwarnings("ignore", "In CPU autocast", UserWarning)  # MoGe's fp32 autocast, declined on the CPU
     torch.set_num_threads(1)  # as in a shard task (labelgen.engine.stages.pack: one thread per task)
     work = Path(tempfile.mkdtemp(prefix="labelgen-teachers-bench-"))
     data = work / "data"
@@ -189,42 +191,48 @@ def main():
     indexed = index_megadepth(data, scene_info=SCENE_INFO_DIR, trust_pickle=True)
     indexed.write(data / "manifest.jsonl")
     images = np.stack([read_image_file(data / r.image)[0] for r in indexed.records])
-    print(f"{args.images} images {args.size[1]}x{args.size[0]}, batch {args.batch}, device {args.device}, "
-          f"one torch thread, Mask2Former head {args.m2f_head}")
+    print(f"{args.images} images {args.size[1]}x{args.size[0]}, device {args.device}, one torch thread, "
+          f"Mask2Former head {args.m2f_head}")
     for arch in args.arch:
-        moge = arch in MOGE_ARCHS
-        role = "normals" if moge else "segmentation"
-        checkpoint = (moge_checkpoint(arch, work) if moge else
+        checkpoint = (moge_checkpoint(arch, work) if arch in MOGE_ARCHS else
                       mask2former_checkpoint(arch, work, tuple(args.size), args.m2f_head == "confident"))
-        section = {"model": "moge" if moge else "mask2former", "checkpoint": str(checkpoint), "batch_size": args.batch}
-        if moge:
-            section["num_tokens"] = args.tokens
-        cfg = (NormalsTeacherConfig if moge else SegmentationTeacherConfig)(**section)
-        teacher = loaded_teacher(resolve_teacher(role, cfg, allow_download=False), args.device)  # kept for the run
-        before, peaks = bare_seconds(teacher, images, args.batch, args.device, args.tokens)
-        overrides = [f"input.manifest={data / 'manifest.jsonl'}", f"input.root={data}", "input.kind=manifest",
-                     "engine.scheduler=threads", "engine.workers=1", f"engine.device={args.device}",
-                     f"engine.batch_size={args.batch}", f"output.shard_size={args.images}",
-                     f"keypoints.num_homographies={args.homographies}", f"teachers.cache={work / ('cache-' + arch)}",
-                     *[f"teachers.{role}.{key}={value}" for key, value in section.items()]]
-        with TimedCalls(teacher, args.device) as forward:
-            report = run(load_run_config(None, overrides), work / f"out-{arch}", progress=False).report
-        after, _ = bare_seconds(teacher, images, args.batch, args.device, args.tokens)
-        assert report["teachers"][role]["computed"] == args.images, json.dumps(report["teachers"])
-        bare, labelling, timings, n = (before + after) / 2, report["timings"]["labelling_s"], report["timings"], args.images
-        print(f"{arch:11s} bare {before / n:7.3f} / {after / n:.3f} s/image (before / after the run) | run "
-              f"{labelling / n:7.3f} s/image (teacher stage {timings['teacher_s'] / n:.3f}, labels "
-              f"{timings['label_s'] / n:.3f}, write {timings['write_s'] / n:.3f}; forward "
-              f"{forward.seconds / n:.3f}) | overhead {100 * (labelling - forward.seconds) / forward.seconds:+.1f} % of "
-              f"the run's forward, {100 * (labelling - bare) / bare:+.1f} % of the mean bare")
-        if args.device.startswith("cuda"):
-            print(f"{'':11s} peak GPU MiB per bare batch of {args.batch}: {', '.join(f'{p:.0f}' for p in peaks)}; "
-                  f"in the run: {report['teachers'][role].get('peak_gpu_mib', 0):.0f}")
-        if not moge:
-            ours, theirs, found = post_processing_seconds(teacher, images, args.batch, args.device)
-            print(f"{'':11s} panoptic post-processing {ours / n:.4f} s/image (labelgen) against {theirs / n:.4f} "
-                  f"(transformers), {found} segments")
+        for batch in args.batch:
+            measure(arch, checkpoint, batch, images, data, work, args)
     sys.stdout.flush()
+
+
+def measure(arch: str, checkpoint: Path, batch: int, images: np.ndarray, data: Path, work: Path, args) -> None:
+    """One architecture at one batch size: bare, the run, post-processing; prints its lines."""
+    moge = arch in MOGE_ARCHS
+    role = "normals" if moge else "segmentation"
+    section = {"model": "moge" if moge else "mask2former", "checkpoint": str(checkpoint), "batch_size": batch}
+    if moge:
+        section["num_tokens"] = args.tokens
+    cfg = (NormalsTeacherConfig if moge else SegmentationTeacherConfig)(**section)
+    teacher = loaded_teacher(resolve_teacher(role, cfg, allow_download=False), args.device)  # kept for the run
+    before, peaks = bare_seconds(teacher, images, batch, args.device, args.tokens)
+    overrides = [f"input.manifest={data / 'manifest.jsonl'}", f"input.root={data}", "input.kind=manifest",
+                 "engine.scheduler=threads", "engine.workers=1", f"engine.device={args.device}",
+                 f"engine.batch_size={batch}", f"output.shard_size={args.images}",
+                 f"keypoints.num_homographies={args.homographies}", f"teachers.cache={work / f'cache-{arch}-{batch}'}",
+                 *[f"teachers.{role}.{key}={value}" for key, value in section.items()]]
+    with TimedCalls(teacher, args.device) as forward:
+        report = run(load_run_config(None, overrides), work / f"out-{arch}-{batch}", progress=False).report
+    after, _ = bare_seconds(teacher, images, batch, args.device, args.tokens)
+    assert report["teachers"][role]["computed"] == args.images, json.dumps(report["teachers"])
+    bare, labelling, timings, n = (before + after) / 2, report["timings"]["labelling_s"], report["timings"], args.images
+    print(f"{arch:11s} batch {batch}: bare {before / n:7.3f} / {after / n:.3f} s/image (before / after the run) | run "
+          f"{labelling / n:7.3f} s/image (teacher stage {timings['teacher_s'] / n:.3f}, labels "
+          f"{timings['label_s'] / n:.3f}, write {timings['write_s'] / n:.3f}; forward "
+          f"{forward.seconds / n:.3f}) | overhead {100 * (labelling - forward.seconds) / forward.seconds:+.1f} % of "
+          f"the run's forward, {100 * (labelling - bare) / bare:+.1f} % of the mean bare")
+    if args.device.startswith("cuda"):
+        print(f"{'':11s} peak GPU MiB per bare batch of {batch}: {', '.join(f'{p:.0f}' for p in peaks)}; "
+              f"in the run: {report['teachers'][role].get('peak_gpu_mib', 0):.0f}")
+    if not moge:
+        ours, theirs, found = post_processing_seconds(teacher, images, batch, args.device)
+        print(f"{'':11s} panoptic post-processing {ours / n:.4f} s/image (labelgen) against {theirs / n:.4f} "
+              f"(transformers), {found} segments")
 
 
 if __name__ == "__main__":
