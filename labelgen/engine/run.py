@@ -126,7 +126,8 @@ def _submit(client, tasks: list[ShardTask], config: RunConfig, gpu: bool) -> dic
     slots = _slots(client, config.engine)
     futures = {}
     for task in tasks:
-        min_part = task.labels.batch_size if gpu else 1  # a GPU batch; "auto" on a remote CPU worker is 1
+        # a GPU batch ("auto" on a remote CPU worker is 1), and the teachers' batch, which a part would cut short
+        min_part = max(task.labels.batch_size if gpu else 1, task.teachers.batch_size)
         count = parts_per_shard(len(tasks), slots, len(task.records), min_part)
         key = f"labelgen-shard-{task.shard_no:05d}-{run_id}"
         if count == 1:

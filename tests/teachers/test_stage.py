@@ -167,6 +167,13 @@ class WrongShape:
 
 def not_a_teacher(config, checkpoint, device):
     return object()
+
+class Recording(Planes):
+    """Planes, noting the size of each batch it is given."""
+    batches = []
+    def predict(self, images):
+        Recording.batches.append(len(images))
+        return super().predict(images)
 '''
 
 
@@ -256,3 +263,15 @@ def test_rerunning_into_the_same_folder_with_another_spec_and_overwrite_keeps_th
     other = recipe(tmp_path, moge_checkpoint[0], mask2former_checkpoint[0], eps=0.25)
     assert labelgen_run(other, copy, demo_tree, "--overwrite") == 0
     assert {role: c["computed"] for role, c in report(copy)["teachers"].items()} == {"normals": 0, "segmentation": 0}
+
+
+def test_a_shard_is_not_split_into_parts_smaller_than_the_teacher_s_batch(user_teachers, demo_tree, tmp_path):
+    """2 worker threads, shards of 4: the run would label each shard in 2 parts of 2; a teacher batch of 4
+    keeps the 4 together (the shard of the 2 samples left is one batch of 2)."""
+    path = tmp_path / "recipe.yaml"
+    path.write_text(yaml.safe_dump({
+        "input": {"kind": "manifest"}, "output": {"shard_size": 4}, "keypoints": {"enabled": False},
+        "teachers": {"normals": {"model": f"{user_teachers}:Recording", "batch_size": 4}},
+        "engine": {"scheduler": "threads", "workers": 2}}))
+    assert labelgen_run(path, tmp_path / "out", demo_tree) == 0
+    assert sorted(sys.modules[user_teachers].Recording.batches) == [2, 4]
