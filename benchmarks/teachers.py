@@ -37,7 +37,6 @@ from labelgen.engine.run import run
 from labelgen.engine.run_recipe import load_run_config
 from labelgen.io.images import read_image_file
 from labelgen.io.megadepth import index_megadepth
-from labelgen.teachers.teacher_section import NormalsTeacherConfig, SegmentationTeacherConfig
 from labelgen.teachers.device import autocast, peak_memory
 from labelgen.teachers.panoptic import panoptic_segments
 from labelgen.teachers.registry import loaded_teacher, resolve_teacher

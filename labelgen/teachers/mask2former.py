@@ -12,9 +12,9 @@ import numpy as np
 
 from ..errors import ConfigError
 from .checkpoints import key_mismatch
-from .teacher_section import SegmentationTeacherConfig
 from .device import autocast, to_device
 from .panoptic import Panoptic, PanopticSettings, panoptic_segments
+from .teacher_section import SegmentationTeacherConfig
 
 
 def load_mask2former(checkpoint: Path, device: str):

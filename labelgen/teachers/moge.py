@@ -20,8 +20,8 @@ import numpy as np
 from ..errors import ConfigError
 from ..io.moge import unit_normals
 from .checkpoints import key_mismatch
-from .teacher_section import NormalsTeacherConfig
 from .device import on_cuda, to_device
+from .teacher_section import NormalsTeacherConfig
 
 CHECKPOINT_FILE = "model.pt"
 

@@ -22,7 +22,6 @@ from ..io.manifest import SampleRecord
 from ..io.moge import unit_normals
 from ..io.sample import RawSample
 from .cache import DEFAULT_CACHE_DIR, TeacherCache, image_digest
-from .teacher_section import TeachersConfig
 from .device import peak_memory
 from .registry import ResolvedTeacher, loaded_teacher, resolve_teachers
 from .teacher_section import TeachersConfig

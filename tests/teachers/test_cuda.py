@@ -10,11 +10,11 @@ import yaml
 
 from labelgen.cli import main
 from labelgen.shards.verify import verify_dataset
-from labelgen.teachers.teacher_section import NormalsTeacherConfig, SegmentationTeacherConfig
 from labelgen.teachers.device import autocast, peak_memory, to_device
 from labelgen.teachers.mask2former import Mask2FormerSegmentation
 from labelgen.teachers.moge import MoGeNormals
 from labelgen.teachers.panoptic import PanopticSettings, panoptic_segments
+from labelgen.teachers.teacher_section import NormalsTeacherConfig, SegmentationTeacherConfig
 
 from .test_mask2former import scene
 from .test_moge import images

@@ -11,8 +11,8 @@ from labelgen.cli import main
 from labelgen.io.images import read_image_file
 from labelgen.io.manifest import read_manifest, write_manifest
 from labelgen.shards.verify import verify_dataset
-from labelgen.teachers.teacher_section import NormalsTeacherConfig
 from labelgen.teachers.moge import MoGeNormals
+from labelgen.teachers.teacher_section import NormalsTeacherConfig
 
 
 def recipe(tmp_path, moge, name, depth=None):

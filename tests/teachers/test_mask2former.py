@@ -8,7 +8,6 @@ import pytest
 from labelgen.errors import ConfigError
 from labelgen.io.segmentation import classify_label_map, read_segmentation
 from labelgen.taxonomy import default_taxonomy
-from labelgen.teachers.teacher_section import SegmentationTeacherConfig
 from labelgen.teachers.mask2former import Mask2FormerSegmentation, load_mask2former
 from labelgen.teachers.registry import loaded_teacher, resolve_teacher
 from labelgen.teachers.teacher_section import SegmentationTeacherConfig

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import torch
 
-from labelgen.teachers.teacher_section import SegmentationTeacherConfig
 from labelgen.teachers.mask2former import Mask2FormerSegmentation
 from labelgen.teachers.panoptic import PanopticSettings, panoptic_segments
+from labelgen.teachers.teacher_section import SegmentationTeacherConfig
 
 from .test_mask2former import scene
 
