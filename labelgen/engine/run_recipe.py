@@ -76,6 +76,11 @@ def validate(config: RunConfig) -> RunConfig:
         if not ok:
             raise ConfigError(message)
     validate_teachers(config.teachers)
+    # a kind-specific key (megadepth): its depth-less images need a teacher that gives depth
+    if getattr(config.input, "allow_missing_depth", False) and config.teachers.normals.model != "moge":
+        raise ConfigError("input.allow_missing_depth keeps images without a depth map, which only MoGe-2's depth "
+                          f"can label; teachers.normals.model is {config.teachers.normals.model!r}",
+                          hint="set teachers.normals.model=moge with its checkpoint, or drop input.allow_missing_depth")
     kind = input_kind(config.input.kind)
     if kind.needs_root and not (config.input.root or config.input.manifest):
         raise ConfigError(f"input.kind={kind.name} needs a data root", hint="pass --root DIR")

@@ -219,6 +219,7 @@ class MegaDepthInput(InputConfig):
     moge: str | None = None             # folder of MoGe-2 outputs <scene>/<stem>/
     segmentation: str | None = None     # folder of per-scene segmentations
     seg_index_base: Literal[0, 1] | None = None   # semantic-PNG convention: 1 (ADE, 0 = void) or 0
+    allow_missing_depth: bool = False   # keep images without a depth map (MoGe-2's depth labels them: teachers.*)
 
 
 def index_megadepth_input(cfg: MegaDepthInput, out_dir: Path) -> tuple[Path, IndexResult]:
@@ -226,4 +227,4 @@ def index_megadepth_input(cfg: MegaDepthInput, out_dir: Path) -> tuple[Path, Ind
     return root, index_megadepth(root, scene_info=cfg.scene_info, scenes=cfg.scenes, exclude_test=cfg.exclude_test,
                                  trust_pickle=cfg.trust_pickle, moge=cfg.moge, segmentation=cfg.segmentation,
                                  seg_index_base=cfg.seg_index_base, min_overlap=cfg.min_overlap,
-                                 policy=cfg.policy())
+                                 require_depth=not cfg.allow_missing_depth, policy=cfg.policy())

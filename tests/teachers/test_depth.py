@@ -121,3 +121,41 @@ def test_without_moge_normals_a_sample_without_depth_fails_as_before(demo_tree, 
     failures = report(out)["failures"]
     assert [(f["name"], f["kind"]) for f in failures] == [(records[0].name, "missing_depth")]
     assert "teachers.normals.model=moge" in failures[0]["hint"]
+
+
+def megadepth_recipe(tmp_path, moge=None):
+    from labelgen.demo.dataset import SCENE_INFO_DIR
+
+    path = tmp_path / "megadepth.yaml"
+    recipe_ = {"input": {"kind": "megadepth", "scene_info": SCENE_INFO_DIR, "trust_pickle": True,
+                         "segmentation": "segmentation", "allow_missing_depth": True},
+               "output": {"shard_size": 3}, "keypoints": {"num_homographies": 2},
+               "engine": {"scheduler": "threads", "workers": 1, "batch_size": 2}}
+    if moge is not None:
+        recipe_["teachers"] = {"normals": {"model": "moge", "checkpoint": str(moge), "num_tokens": 64,
+                                           "batch_size": 2}}
+    path.write_text(yaml.safe_dump(recipe_))
+    return path
+
+
+def test_the_megadepth_kind_keeps_images_without_depth_for_moge_s_depth(demo_copy, moge_checkpoint, tmp_path):
+    root, manifest = demo_copy
+    records = read_manifest(manifest)
+    for record in records[::3]:   # as in MegaDepth, where some images of a scene have no depth map
+        (root / record.depth).unlink()
+    out = tmp_path / "out"
+    assert main(["run", str(megadepth_recipe(tmp_path, moge_checkpoint[0])), "--root", str(root), "--out", str(out),
+                 "--no-progress"]) == 0
+    assert verify_dataset(out) == []
+    assert report(out)["samples_written"] == 6 and report(out)["teachers"]["normals"]["depth"] == 2
+    sources = depth_sources(out)
+    assert {name for name, source in sources.items() if source.startswith("teacher moge")} == \
+        {record.name for record in records[::3]}
+
+
+def test_allow_missing_depth_without_a_depth_teacher_is_a_config_error(demo_tree, tmp_path, capsys):
+    root, _ = demo_tree
+    assert main(["run", str(megadepth_recipe(tmp_path)), "--root", str(root), "--out", str(tmp_path / "out"),
+                 "--no-progress"]) != 0
+    err = capsys.readouterr().err
+    assert "input.allow_missing_depth" in err and "teachers.normals.model=moge" in err
