@@ -99,7 +99,7 @@ MESSAGES_REACH = {
 }
 FLAG = r"(?<![\w-])--[a-z][a-z0-9-]*"
 # a program named in a message: its flags are checked against it (other programs' flags are not labelgen's)
-PROGRAM = r"\b(?:labelgen [a-z-]+(?: [a-z]+)?|moge infer|dask worker|dask scheduler|colmap [a-z_]+|pip install|tensorboard)"
+PROGRAM = r"\b(?:labelgen [a-z-]+(?: [a-z]+)?|moge infer|dask worker|dask scheduler|colmap [a-z_]+|pip install|tensorboard|sbatch)"
 
 
 def _message_strings(path):
