@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -260,6 +261,13 @@ def _end_of_run(out_dir: Path, run_id: str) -> None:
         log.warning("could not remove the temp files: %r", err)
 
 
+WORKER_POLL_S = 1.0   # how often a run waiting for its first worker looks whether it was stopped
+
+
+class _StoppedBeforeWorkers(Exception):
+    """The run ended while it still waited for its first worker."""
+
+
 class _Workers:
     """The run's dask client, opened and closed in one helper thread: the workers start (seconds: processes,
     imports) while the caller indexes, and shut down while it writes the report. Both ends run in the same
@@ -269,6 +277,7 @@ class _Workers:
                  setup: dict):
         self._thread = ThreadPoolExecutor(1, thread_name_prefix="labelgen-workers")
         self._stack = contextlib.ExitStack()
+        self._stopping = threading.Event()
         self._starting = self._thread.submit(self._start, config, gpu, start, log_file, route_dask_logs, setup)
         self._closing = None
 
@@ -278,10 +287,21 @@ class _Workers:
         from .worker_setup import WorkerSetup
 
         client = self._open(config, gpu)
-        client.wait_for_workers(1)  # a SLURM run: its first job's worker, which may take a while to be scheduled
+        self._wait_for_a_worker(client)
         log.info("first worker ready: %s", next(iter(client.scheduler_info()["workers"].values()))["name"])
         client.register_plugin(WorkerSetup(config.keypoints.enabled, log_file, **setup))  # teachers loaded too
         return client, time.perf_counter() - start
+
+    def _wait_for_a_worker(self, client) -> None:
+        """Until the first worker is up: a SLURM job may wait in the queue for hours. A run stopped meanwhile
+        (Ctrl-C, a failed index) stops waiting, so its jobs are cancelled at once rather than never."""
+        while not self._stopping.is_set():
+            try:
+                client.wait_for_workers(1, timeout=WORKER_POLL_S)
+                return
+            except TimeoutError:
+                continue
+        raise _StoppedBeforeWorkers()
 
     def _open(self, config: RunConfig, gpu: bool):
         """Open the client; a local cluster that failed to start (its fork server killed, say) is tried once
@@ -308,6 +328,7 @@ class _Workers:
 
     def close(self):
         """Start shutting the workers down (after their start, in the helper thread); returns its future."""
+        self._stopping.set()
         if self._closing is None:
             self._closing = self._thread.submit(self._stack.close)
         return self._closing
@@ -319,7 +340,8 @@ class _Workers:
         error = self.close().exception()  # waits for the start, then for the shutdown
         self._thread.shutdown()
         started = self._starting.exception()
-        if started is not None and exc is not None and started is not exc:
+        if started is not None and exc is not None and started is not exc \
+                and not isinstance(started, _StoppedBeforeWorkers):
             log.error("starting the workers failed too: %r", started)
         if error is not None and exc_type is None:
             raise error

@@ -71,6 +71,19 @@ def test_a_job_slurm_refuses_is_one_line_at_once_and_no_job(slurm_clean, tree, t
     assert slurm_clean.jobs() == []
 
 
+def test_ctrl_c_while_the_first_job_waits_in_the_queue_stops_at_once_and_cancels_it(slurm_clean, tree, tmp_path):
+    args = command(tree, tmp_path / "out", FAST, *slurm_args(tmp_path))
+    (tmp_path / "slurm.yaml").write_text((tmp_path / "slurm.yaml").read_text()
+                                         + "job_extra_directives: ['--begin=now+1hour']\n")  # queued, not run
+    proc = start(args, tmp_path)
+    wait_until(lambda: slurm_clean.jobs(), 120, "the run's job in the queue")
+    proc.send_signal(signal.SIGINT)
+    code, _, err = finish(proc, timeout=60)
+    assert code == 130, err
+    assert err.strip().startswith("labelgen run: interrupted: ") and len(err.strip().splitlines()) == 1, err
+    wait_until(lambda: not slurm_clean.jobs(), 30, "the queued job cancelled")
+
+
 def test_no_sbatch_on_the_path_is_one_line(tree, tmp_path):
     env = {**os.environ, "PATH": str(tmp_path)}   # no SLURM client here
     proc = subprocess.run(command(tree, tmp_path / "out", FAST, "--cluster", "slurm"), cwd=tmp_path, env=env,
@@ -98,9 +111,11 @@ def test_a_worker_job_cancelled_mid_run_costs_nothing(slurm_clean, tree, local, 
 def test_worker_jobs_past_their_lifetime_retire_and_the_run_completes_on_new_ones(slurm_clean, tree, local,
                                                                                    tmp_path):
     out = tmp_path / "out"
-    proc = start(command(tree, out, SLOW, *slurm_args(tmp_path, "engine.cluster.lifetime=3s",
-                                                         "engine.cluster.lifetime_stagger=null",
-                                                         "engine.cluster.maximum_jobs=1")), tmp_path)
+    # 40 of the 120 one-sample shards: a few 3-second jobs, each replaced after SLURM and dask's adapt take
+    # their time (about 20 s a job here), so the run stays well inside the wait below
+    proc = start(command(tree, out, SLOW.plus("engine.limit=40"),
+                         *slurm_args(tmp_path, "engine.cluster.lifetime=3s", "engine.cluster.lifetime_stagger=null",
+                                     "engine.cluster.maximum_jobs=1")), tmp_path)
     seen: set = set()
 
     def watch():
@@ -114,7 +129,7 @@ def test_worker_jobs_past_their_lifetime_retire_and_the_run_completes_on_new_one
     logs = "".join(path.read_text() for path in (tmp_path / "slurm-logs").iterdir())
     assert "Reason: worker-lifetime-reached" in logs
     assert verify_dataset(out) == [] and temps(out) == []
-    assert len(digests(out)) == 120
+    assert len(digests(out)) == 40
     wait_until(lambda: not slurm_clean.jobs(), 30, "squeue to empty")
 
 
@@ -166,7 +181,8 @@ def test_an_external_cluster_run_stopped_then_rerun_at_once(tree, local, tmp_pat
         code, _, err = finish(proc)
         if signum == signal.SIGTERM:
             assert code == 143 and err.strip().startswith("labelgen run: interrupted:"), err
-            assert temps(out) == []
+            # a part task that started before the run's end drops its temp file when it ends
+            wait_until(lambda: temps(out) == [], 60, "the stopped run's part tasks to drop their temp files")
         else:
             assert code == -signal.SIGKILL
         code, _, err = finish(start(command(tree, out, settings, "--scheduler", cluster.address), tmp_path))

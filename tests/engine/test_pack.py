@@ -5,7 +5,14 @@ import numpy as np
 
 import labelgen
 from labelgen.engine.stages.labels import LabelStageConfig
-from labelgen.engine.stages.pack import PackConfig, ShardTask, completed_marker, marker_path, pack_shard
+from labelgen.engine.stages.pack import (
+    PackConfig,
+    ShardTask,
+    completed_marker,
+    marker_path,
+    pack_part,
+    pack_shard,
+)
 from labelgen.ops.keypoints import KeypointConfig
 from labelgen.shards.index import dataset_meta, write_index
 from labelgen.spec import LabelSpec
@@ -64,7 +71,31 @@ def test_a_task_of_a_run_that_no_longer_owns_the_folder_writes_nothing(demo_tree
     root, manifest = demo_tree
     (tmp_path / RUN_FILE).write_text("{}")
     (tmp_path / OWNER_FILE).write_text("run-b")
-    result = pack_shard(replace(_task(manifest, root, tmp_path), run_id="run-a"))
-    assert result["final"]["kind"] == "superseded" and "run-b" in result["final"]["message"]
+    for result in (pack_shard(replace(_task(manifest, root, tmp_path), run_id="run-a")),
+                   pack_part(replace(_task(manifest, root, tmp_path), run_id="run-a"), 0, 2)):
+        assert result["final"]["kind"] == "superseded" and "run-b" in result["final"]["message"]
     assert completed_marker(_task(manifest, root, tmp_path)) is None and temp_files(tmp_path) == []
     assert sorted(p.name for p in tmp_path.rglob("*.h5")) == []
+
+
+def test_a_part_finished_after_its_run_ended_removes_its_own_file(demo_tree, tmp_path, monkeypatch):
+    # the run ends (its owner file goes, then its sweep of temp files) while the part's file is being written:
+    # the detached part is not left behind for nobody to merge or remove
+    from dataclasses import replace
+
+    from labelgen.engine.ownership import OWNER_FILE, RUN_FILE, temp_files
+    from labelgen.shards.writer import ShardWriter
+
+    root, manifest = demo_tree
+    (tmp_path / RUN_FILE).write_text("{}")
+    (tmp_path / OWNER_FILE).write_text("run-a")
+    detach = ShardWriter.detach
+
+    def detach_while_the_run_ends(writer):
+        path = detach(writer)
+        (tmp_path / OWNER_FILE).unlink()
+        return path
+    monkeypatch.setattr(ShardWriter, "detach", detach_while_the_run_ends)
+    result = pack_part(replace(_task(manifest, root, tmp_path), run_id="run-a"), 0, 2)
+    assert result["final"]["kind"] == "superseded"
+    assert temp_files(tmp_path) == [] and list(tmp_path.rglob("*.h5*")) == []

@@ -293,8 +293,15 @@ def pack_part(task: ShardTask, index: int, count: int) -> dict:
     with _writer(task, part_path) as writer:
         built = _label_into(writer, task, part_records(task.records, index, count))
         t0 = time.perf_counter()
+        part = writer.detach()
+    # checked after the file is complete: if the run still owns OUT now, its end-of-run sweep comes later and
+    # removes the part should it never be merged; if not, the part is this task's to remove
+    try:
         check_owner(task.out_dir, task.run_id)
-        built["file"] = str(writer.detach())
+    except Superseded:
+        part.unlink(missing_ok=True)
+        raise
+    built["file"] = str(part)
     built["timings"]["write_s"] += time.perf_counter() - t0
     return {**built, "resumed": False}
 
