@@ -56,8 +56,9 @@ cat "$OUT/preflight.txt"
 if (( status != 0 )); then echo "preflight failed: see $OUT/preflight.txt"; exit 3; fi
 
 # the tests first: their run compiles labelgen's numba kernels, which the benchmark then finds cached
+# (in this process: the machine has no pytest-xdist, which pyproject's addopts ask for)
 step cuda_tests 200 "$PY" -m pytest tests/teachers/test_cuda.py tests/teachers/test_panoptic.py -p no:cacheprovider \
-  -q -rs --basetemp="$OUT/.pytest-tmp"
+  -o addopts="--import-mode=importlib" -q -rs --basetemp="$OUT/.pytest-tmp"
 # shellcheck disable=SC2086  # SIZE and BATCHES are word lists
 step bench_megadepth 300 "$PY" benchmarks/teachers.py --device "$DEVICE" --size $SIZE --tokens "$TOKENS" \
   --images "$IMAGES" --batch $BATCHES --arch moge-vits m2f-swin-t --homographies 8

@@ -56,3 +56,11 @@ def tiny_checkpoint(tmp_path_factory):
     config.train.steps = 1
     train(GESS(config.model), synthetic_batches(1, 1, hw=(16, 16)), config, run, progress=False)
     return checkpoint_path(run)
+
+
+def pytest_collection_modifyitems(config, items):
+    """The tests of the single-node SLURM (one munge and one controller per machine) go to one pytest-xdist
+    worker."""
+    for item in items:
+        if {"slurm", "slurm_clean"} & set(item.fixturenames):
+            item.add_marker(pytest.mark.xdist_group("slurm"))

@@ -96,7 +96,7 @@ def test_distributed_local_cluster_gives_the_same_arrays(demo_tree, tmp_path):
     root, manifest = demo_tree
     run(config(manifest, root), tmp_path / "threads", progress=False)
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=None) as cluster:
+                      dashboard_address=None, scheduler_kwargs={"dashboard_address": ":0"}) as cluster:
         result = run(config(manifest, root, scheduler=cluster.scheduler_address), tmp_path / "tcp", progress=False)
     assert result.complete
     assert_same_dataset(arrays(tmp_path / "threads"), arrays(tmp_path / "tcp"))
