@@ -6,6 +6,8 @@
 # machine has no network, so nothing is installed and no venv is made. labelgen is imported from this
 # worktree (PYTHONPATH), not installed. preflight.txt says what was found; a missing module stops the script
 # there (exit 3) with its name, so the next session knows what to bring.
+# What the lent machines' image lacks comes as wheels: benchmarks/device_wheels.sh fetches them and prints the
+# two calls that carry and install them, the second ending in this script.
 #
 # Run (repository root):  bash benchmarks/device_teachers.sh   (OUT defaults to ./device-out)
 # Writes: preflight.txt, cuda_tests.txt, bench_megadepth.txt (ViT-S, Swin-T at 768x1024, batches 1/4/8),
