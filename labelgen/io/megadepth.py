@@ -36,20 +36,22 @@ class _Tree:
         return sorted((self.root / self.megadepth / scene).glob("dense*"))
 
     def image_path(self, image: str, depth: str | None) -> str:
-        """Map Undistorted_SfM/<scene>/images/<x> to MegaDepth_v1/<scene>/denseN/imgs/<stem>.jpg when that
-        exists (the dense folder of `depth` first), else keep the given path."""
+        """Map Undistorted_SfM/<scene>/images/<x> to MegaDepth_v1/<scene>/denseN/imgs/<x> (its own name, as
+        `x.JPG`), else .../imgs/<stem>.jpg, when that exists (the dense folder of `depth` first); else keep
+        the given path."""
         match = UNDISTORTED.search(image)
         if match is None:
             return image
-        stem = PurePosixPath(match["file"]).stem
+        names = dict.fromkeys((match["file"], f"{PurePosixPath(match['file']).stem}.jpg"))
         dense_dirs = self.dense_dirs(match["scene"])
         if depth is not None:
             depth_dense = PurePosixPath(depth).parent.parent.name
             dense_dirs.sort(key=lambda folder: folder.name != depth_dense)
         for folder in dense_dirs:
-            candidate = folder / "imgs" / f"{stem}.jpg"
-            if candidate.is_file():
-                return self.rel(candidate)
+            for name in names:
+                candidate = folder / "imgs" / name
+                if candidate.is_file():
+                    return self.rel(candidate)
         return image
 
     def depth_path(self, depth, image: str, scene: str) -> str | None:

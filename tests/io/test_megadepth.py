@@ -89,3 +89,15 @@ def test_allow_missing_depth_keeps_images_of_an_evaluation_download(tmp_path):
     loose = index_megadepth(tmp_path, scene_info=scene.scene_info, trust_pickle=True, require_depth=False)
     assert not loose.problems and len(loose.records) == 3 and len(loose.pairs) == 3
     assert all(r.depth is None and r.depth_format is None and r.pose is not None for r in loose.records)
+
+
+def test_undistorted_paths_find_dense_images_by_their_own_suffix(megadepth_root):
+    imgs = megadepth_root / MEGADEPTH / "0001" / "dense0" / "imgs"
+    (imgs / "b.jpg").rename(imgs / "b.JPG")
+    with np.load(megadepth_root / "scene_info" / "0001.npz", allow_pickle=True) as data:
+        info = {key: data[key] for key in data.files}
+    info["image_paths"][1] = "Undistorted_SfM/0001/images/b.JPG"
+    np.savez(megadepth_root / "scene_info" / "0001.npz", **info)
+    result = index_megadepth(megadepth_root, scene_info="scene_info", trust_pickle=True)
+    assert [r.image for r in result.records] == [f"{MEGADEPTH.as_posix()}/0001/dense0/imgs/{s}" for s in
+                                                  ("a.jpg", "b.JPG")]
