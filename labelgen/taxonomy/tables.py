@@ -68,7 +68,7 @@ def read_keywords(path) -> dict[str, int]:
 def _read_rows(path: Path, required: tuple[str, ...]):
     regular_file(path, what="taxonomy table", missing_kind="missing_file")  # a FIFO would block the open
     try:
-        with open(path, newline="", encoding="utf-8") as f:
+        with open(path, newline="", encoding="utf-8-sig") as f:  # Excel writes a BOM before the header
             reader = csv.DictReader(f)
             header = reader.fieldnames or []
             missing = [c for c in required if c not in header]

@@ -15,7 +15,7 @@ def read_vocabulary(path) -> list[str]:
     """Entries of the vocabulary file at `path` (index = position); InputError if missing or malformed."""
     path = regular_file(path, what="vocabulary file", missing_kind="missing_file")  # a FIFO would block the read
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")  # -sig: a BOM (Windows editors) is not part of line 0
     except (OSError, UnicodeDecodeError) as err:
         raise InputError(f"unreadable vocabulary: {err}", path=path, kind="bad_vocabulary",
                          hint="a UTF-8 text file, one category a line") from None

@@ -43,3 +43,9 @@ def test_keywords(tmp_path):
     assert read_keywords(write(tmp_path, "keyword,category_name\nShrub,short_term\n")) == {"shrub": 3}
     with pytest.raises(InputError, match="one word"):
         read_keywords(write(tmp_path, "keyword,category\nshrub land,3\n"))
+
+
+def test_a_table_saved_by_excel_with_a_byte_order_mark(tmp_path):
+    path = tmp_path / "t.csv"
+    path.write_bytes("\ufeffname,category\r\nkiosk,stable\r\n".encode())
+    assert [(e.name, e.category) for e in read_table(path).entries] == [("kiosk", 1)]

@@ -24,3 +24,9 @@ def test_missing_vocabulary(tmp_path):
     with pytest.raises(InputError) as err:
         read_vocabulary(tmp_path / "none.txt")
     assert err.value.kind == "missing_file"
+
+
+def test_a_byte_order_mark_is_not_part_of_the_first_entry(tmp_path):
+    path = tmp_path / "v.txt"
+    path.write_bytes("\ufeffperson\r\nsky\r\n".encode())
+    assert read_vocabulary(path) == ["person", "sky"]
