@@ -152,9 +152,21 @@ def index_megadepth(root, *, scene_info=None, scenes=None, exclude_test: bool = 
         raise ConfigError(f"data root {root} is not a folder")
     with applied(policy, root):
         return _index(root, scene_info, keep=_scene_filter(scenes, exclude_test), trust_pickle=trust_pickle,
-                      moge_dir=folder_in_root(root, moge, "moge"),
-                      seg_root=folder_in_root(root, segmentation, "segmentation"),
+                      moge_dir=_extras_folder(root, moge, "moge"),
+                      seg_root=_extras_folder(root, segmentation, "segmentation"),
                       seg_index_base=seg_index_base, min_overlap=min_overlap, require_depth=require_depth)
+
+
+def _extras_folder(root: Path, folder, key: str) -> Path | None:
+    """input.moge / input.segmentation as a folder under root; ConfigError when it is not one (a missing
+    folder would silently give every sample normals from depth, or no semantic label)."""
+    path = folder_in_root(root, folder, key)
+    if path is not None and not path.is_dir():
+        raise ConfigError(f"input.{key} {str(folder)!r} is not a folder under the data root {root}", path=path,
+                          hint=f"give the folder relative to the data root, or none: labelgen run: --set "
+                               f"input.{key}=DIR or --set input.{key}=null; labelgen index megadepth: --{key} DIR "
+                               f"or leave it out")
+    return path
 
 
 def _index(root: Path, scene_info, *, keep, trust_pickle: bool, moge_dir: Path | None, seg_root: Path | None,

@@ -101,3 +101,12 @@ def test_undistorted_paths_find_dense_images_by_their_own_suffix(megadepth_root)
     result = index_megadepth(megadepth_root, scene_info="scene_info", trust_pickle=True)
     assert [r.image for r in result.records] == [f"{MEGADEPTH.as_posix()}/0001/dense0/imgs/{s}" for s in
                                                   ("a.jpg", "b.JPG")]
+
+
+@pytest.mark.parametrize("key", ["moge", "segmentation"])
+def test_a_moge_or_segmentation_folder_that_is_not_there_stops_the_index(megadepth_root, key):
+    (megadepth_root / "a_file").write_text("")
+    for folder in ("odise", "a_file"):
+        with pytest.raises(ConfigError) as err:
+            index_megadepth(megadepth_root, scene_info="scene_info", trust_pickle=True, **{key: folder})
+        assert f"input.{key} '{folder}' is not a folder" in str(err.value) and f"--{key} DIR" in str(err.value)
