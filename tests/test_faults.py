@@ -419,6 +419,14 @@ def dropped_samples_counted(data):
     return "'1/2 samples ... 1 failure(s) (1 left out at indexing)'; inspect lists it"
 
 
+@case("general", "an empty manifest")
+def empty_manifest(data):
+    manifest = data.manifest()
+    result = data.run("--manifest", manifest)
+    assert result.code == 1 and f"no sample to label: {manifest} names none" in result.stderr
+    return "exit 1, one line: the manifest names no sample"
+
+
 @case("15", "one cameras.json entry without K")
 def camera_without_K(data):
     data.cameras({"a": {"K": K}, "b": {"pose": np.eye(4).tolist()}})

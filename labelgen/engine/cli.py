@@ -42,12 +42,32 @@ def _compiles_kernels(config) -> bool:
     return bool(uncached_kernel_modules(modules))
 
 
+def split_index_problems(report: dict) -> tuple[list[dict], list[dict]]:
+    """A run report's index problems: (those of one sample each, the others: a whole scene_info or other
+    input file refused, a bad pair)."""
+    problems = report.get("index_problems", [])
+    return [p for p in problems if p.get("name")], [p for p in problems if not p.get("name")]
+
+
+def failures_words(report: dict) -> str:
+    """'N failure(s) (M left out at indexing)', plus the index problems that are no one sample's."""
+    left_out, other = split_index_problems(report)
+    words = f"{len(report.get('failures', [])) + len(left_out)} failure(s) ({len(left_out)} left out at indexing)"
+    return words + (f", {len(other)} index problem(s) of whole files or pairs" if other else "")
+
+
+def problem_line(problem: dict) -> str:
+    """One failure or index problem as the run and inspect list it."""
+    where = f" ({problem['path']})" if problem.get("path") else ""
+    what = f"failed {problem['name']}" if problem.get("name") else "index problem"
+    return f"{what}: [{problem['kind']}] {problem['message']}{where}"
+
+
 def summary_line(result) -> str:
     """The last line of `labelgen run` (a RunResult): what was written, what a resume kept, the throughput."""
     report, timings = result.report, result.report["timings"]
-    left_out = sum(1 for p in report["index_problems"] if p.get("name"))
     written = f"{report['samples_written']}/{report['samples_total']} samples"
-    failed = f"{len(report['failures']) + left_out} failure(s) ({left_out} left out at indexing)"
+    failed = failures_words(report)
     resumed = report.get("shards_resumed", 0)
     if result.complete and resumed and resumed == report["num_shards"]:
         return (f"labelgen run: all {resumed} shard(s) already complete; nothing to do ({written}, {failed}) "
@@ -94,13 +114,18 @@ def _run_command(args) -> int:
     result = run(config, args.out, overwrite=args.overwrite, progress=not args.no_progress, verbose=args.verbose,
                  on_start=lambda plan: print(plan.line(), flush=True))
     report = result.report
-    left_out = [p for p in report["index_problems"] if p.get("name")]
+    left_out, other = split_index_problems(report)
     print(summary_line(result))
-    for failure in [*left_out, *report["failures"]][:10]:
-        where = f" ({failure['path']})" if failure.get("name") and failure.get("path") else ""
-        print(f"  failed {failure.get('name') or failure.get('path')}: [{failure['kind']}] {failure['message']}{where}")
+    for problem in [*other, *left_out, *report["failures"]][:10]:  # a whole file refused first: it costs most
+        print(f"  {problem_line(problem)}")
     if not result.complete:
         print("labelgen run: some shards failed; rerun the same command to retry them", file=sys.stderr)
+        return 1
+    if report["samples_total"] == 0:
+        source = config.input.manifest or report["data_root"]
+        found = ("; see the index problems above and OUT/report.json" if other else
+                 " (an empty manifest, a scene_info folder without npz files, or every scene filtered out)")
+        print(f"labelgen run: no sample to label: {source} names none{found}", file=sys.stderr)
         return 1
     if report["samples_written"] == 0:
         root = report["data_root"]

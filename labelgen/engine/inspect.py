@@ -7,6 +7,7 @@ import numpy as np
 
 from ..report.run_report import read_run_report
 from ..shards.reader import read_index
+from .cli import failures_words, problem_line, split_index_problems
 
 
 def _quantiles(histogram: dict, qs=(0.05, 0.25, 0.5, 0.75, 0.95)) -> list[float]:
@@ -35,11 +36,9 @@ def inspect_dataset(out_dir) -> str:
     if "stability_histogram" in report:
         q = _quantiles(report["stability_histogram"])
         rows.append(("stability p5/25/50/75/95", " / ".join(f"{v:.2f}" for v in q)))
-    failures = report.get("failures", [])
-    left_out = [p for p in report.get("index_problems", []) if p.get("name")]
-    rows.append(("failures", f"{len(failures) + len(left_out)} ({len(left_out)} left out at indexing)"))
+    left_out, other = split_index_problems(report)
+    rows.append(("failures", failures_words(report)))
     width = max(len(k) for k, _ in rows)
     lines = [f"{k:<{width}}  {v}" for k, v in rows]
-    lines += [f"  - {f.get('name') or f.get('path')}: [{f['kind']}] {f['message']}"
-              for f in [*left_out, *failures][:20]]
+    lines += [f"  - {problem_line(p)}" for p in [*other, *left_out, *report.get("failures", [])][:20]]
     return "\n".join(lines)

@@ -190,3 +190,34 @@ def test_a_run_that_will_compile_kernels_says_so_first(demo_tree, tmp_path, caps
         assert "compiling" not in capsys.readouterr().out
     finally:
         sys.modules.pop(kernels.stem, None)
+
+
+MEGADEPTH_RUN = ["--scheduler", "threads", "--workers", "1", "--no-progress", "--set", "keypoints.enabled=false",
+                 "--set", "input.trust_pickle=true", "--set", "input.scene_info=scene_info_0.1_0.7"]
+
+
+def test_a_scene_index_refused_whole_is_counted_and_listed_by_run_and_inspect(demo_copy, tmp_path, capsys):
+    root, _ = demo_copy
+    bad = root / "scene_info_0.1_0.7" / "0002_0.npz"
+    bad.write_bytes(bad.read_bytes()[:100])   # its scene's three images are never seen
+    out = tmp_path / "out"
+    assert main(["run", str(RECIPE.with_name("megadepth_gt.yaml")), "--root", str(root), "--out", str(out),
+                 *MEGADEPTH_RUN]) == 0
+    line = f"index problem: [unreadable_scene_info] not an npz (zip) file ({bad})"
+    printed = capsys.readouterr().out
+    assert "0 failure(s) (0 left out at indexing), 1 index problem(s) of whole files or pairs" in printed
+    assert f"  {line}\n" in printed
+    assert main(["inspect", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "1 index problem(s) of whole files or pairs" in printed and f"  - {line}\n" in printed
+
+
+def test_a_run_given_no_sample_says_so(demo_copy, tmp_path, capsys):
+    root, _ = demo_copy
+    for info in (root / "scene_info_0.1_0.7").glob("*.npz"):
+        info.unlink()
+    assert main(["run", str(RECIPE.with_name("megadepth_gt.yaml")), "--root", str(root), "--out",
+                 str(tmp_path / "out"), *MEGADEPTH_RUN]) == 1
+    error = capsys.readouterr().err
+    assert f"no sample to label: {root} names none (an empty manifest, a scene_info folder" in error
+    assert "could be labelled" not in error
