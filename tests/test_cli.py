@@ -30,6 +30,16 @@ def test_errors_a_user_can_cause_are_one_line(command, capsys, error, words):
     assert err.splitlines() == [f"labelgen inspect: error: {words}"]
 
 
+def test_a_refused_atomic_write_names_the_file_it_was_writing_not_its_temp(tmp_path, capsys):
+    from labelgen.demo.dataset import make_demo_dataset
+
+    make_demo_dataset(tmp_path / "data", n_scenes=1, n_images=2, size=(24, 32))
+    (tmp_path / "md.jsonl").mkdir()   # the manifest's name is taken by a folder: the rename onto it fails
+    assert cli.main(["index", "megadepth", "--root", str(tmp_path / "data"), "--scene-info", "scene_info_0.1_0.7",
+                     "--trust-pickle", "--out", str(tmp_path / "md.jsonl")]) == 2
+    assert capsys.readouterr().err == f"labelgen index: error: {tmp_path / 'md.jsonl'}: Is a directory\n"
+
+
 def test_a_genuine_bug_still_raises(command):
     command(ZeroDivisionError("a bug"))
     with pytest.raises(ZeroDivisionError):
