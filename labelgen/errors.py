@@ -52,6 +52,17 @@ class ShapeError(InputError):
     default_kind = "bad_shape"
 
 
+class SetupError(LabelgenError):
+    """This installation lacks what reading an input takes (an HDF5 compression filter): not the input's fault,
+    so a rerun after the fix redoes the sample (RETRIED_KINDS)."""
+
+    default_kind = "missing_codec"
+
+
+# failure kinds a rerun redoes (the shard's marker asks for a retry): not the input's fault
+RETRIED_KINDS = frozenset({"internal_error", SetupError.default_kind})
+
+
 class SchemaError(LabelgenError):
     """A shard or dataset on disk does not match the schema or its checksums."""
 

@@ -56,6 +56,24 @@ def exr_header_only(path: Path, hw: tuple[int, int]) -> Path:
     return path
 
 
+UNREGISTERED_H5_FILTER = 32099   # an id in the registered-filter range that no HDF5 plugin claims
+
+
+def h5_with_missing_filter(path: Path, depth: np.ndarray) -> Path:
+    """An HDF5 file whose dataset "depth" needs filter UNREGISTERED_H5_FILTER: written with lzf (h5py's own,
+    id 32000), then that id patched in its filter pipeline message. The chunks hold lzf data that no one reads."""
+    import h5py
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with h5py.File(path, "w") as handle:
+        handle.create_dataset("depth", data=depth, compression="lzf", chunks=depth.shape)
+    data = bytearray(path.read_bytes())
+    at = data.index(struct.pack("<H", 32000))  # the only occurrence in a file this small (checked by its test)
+    data[at:at + 2] = struct.pack("<H", UNREGISTERED_H5_FILTER)
+    path.write_bytes(bytes(data))
+    return path
+
+
 def fifo(path: Path) -> Path:
     """A named pipe at `path`: opening it for reading blocks until a writer appears, which none will."""
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -27,7 +27,7 @@ import pytest
 
 from labelgen.train.log import RowLog
 
-from .faultdata import bomb_png, deep_json, exr_header_only, fifo, npy_header_only
+from .faultdata import bomb_png, deep_json, exr_header_only, fifo, h5_with_missing_filter, npy_header_only
 
 REPO = Path(__file__).resolve().parents[1]
 FOLDER_RECIPE = REPO / "pipelines" / "folder.yaml"
@@ -333,6 +333,17 @@ def zero_byte_depth(data):
     loaded = data.run_manifest(data.record("a"), data.record("b"), extra=["--overwrite"])
     assert loaded.labelled() == ["b"] and loaded.failure("a")["kind"] == "unreadable_depth"
     return "a left out / fails [unreadable_depth], b labelled"
+
+
+@case("7", "a depth .h5 compressed with an HDF5 filter this installation lacks")
+def h5_filter_missing(data):
+    (data.root / "depth" / "a.npy").unlink()
+    h5_with_missing_filter(data.root / "depth" / "a.h5", np.full(HW, 2.0, np.float32))
+    result = data.run()
+    failure = result.failure("a")
+    assert result.labelled() == ["b"] and failure["kind"] == "missing_codec" and "hdf5plugin" in failure["hint"]
+    assert json.loads((data.out / "shards" / "shard-00000.json").read_text())["retry"] is True
+    return "a fails [missing_codec: install hdf5plugin], b labelled; the shard is redone by a rerun"
 
 
 @case("8", "cameras.json nested 200k levels deep")

@@ -13,7 +13,7 @@ import cv2
 import h5py
 import numpy as np
 
-from ..errors import InputError, ShapeError
+from ..errors import InputError, SetupError, ShapeError
 from . import exr, moge
 from .arrays import array_header, read_array
 from .images import decode_image, image_size
@@ -59,12 +59,26 @@ def read_h5_depth(path) -> np.ndarray:
     with _open_h5(path) as handle:
         node = _h5_dataset(handle, path)
         check_pixels(depth_grid(node.shape, node.dtype, path), path=path, what="depth")
+        _check_filters(node, path)
         try:
             data = node[()]
         except OSError as err:
             raise InputError(f"cannot read depth data: {err}", path=path, kind="truncated_h5",
                              hint="the download is incomplete or damaged; fetch this file again") from None
     return _as_2d(data, path)
+
+
+def _check_filters(node: h5py.Dataset, path: Path) -> None:
+    """SetupError naming the compression filter of `node` that this HDF5 library lacks (HDF5 itself reports
+    it as a failed read, which looks like a damaged file)."""
+    plist = node.id.get_create_plist()
+    for k in range(plist.get_nfilters()):
+        code, _, _, name = plist.get_filter(k)
+        if not h5py.h5z.filter_avail(code):
+            raise SetupError(f"dataset {H5_DATASET!r} is compressed with HDF5 filter {code} "
+                             f"({name.decode(errors='replace') or 'unnamed'}), which this installation lacks",
+                             path=path, hint="pip install hdf5plugin (it registers blosc, lz4, zstd, bitshuffle "
+                                             "...) or re-save the file with gzip; a rerun then labels it")
 
 
 def depth_grid(shape, dtype, path) -> tuple[int, int]:

@@ -2,10 +2,11 @@ import cv2
 import numpy as np
 import pytest
 
-from labelgen.errors import InputError
+from labelgen.errors import InputError, SetupError
 from labelgen.io.depth import depth_size, read_depth, sanitize_depth
 from labelgen.io.exr import write_exr
 
+from ..faultdata import UNREGISTERED_H5_FILTER, h5_with_missing_filter
 from .conftest import write_colmap_array, write_h5
 
 DEPTH = np.arange(1, 16 * 24 + 1, dtype=np.float32).reshape(16, 24) / 10
@@ -25,6 +26,19 @@ def test_truncated_h5(tmp_path):
         with pytest.raises(InputError) as err:
             call()
         assert err.value.kind == "truncated_h5" and "cut.h5" in str(err.value)
+
+
+def test_h5_compressed_with_a_filter_this_installation_lacks_is_a_setup_error(tmp_path):
+    import h5py
+
+    path = h5_with_missing_filter(tmp_path / "d.h5", np.full((16, 24), 2.0, np.float32))
+    with h5py.File(path) as handle:
+        assert str(UNREGISTERED_H5_FILTER) in handle["depth"]._filters   # the patch took
+    assert depth_size(path, "h5") == (16, 24)   # the header needs no filter
+    with pytest.raises(SetupError) as err:
+        read_depth(path, "h5")
+    assert err.value.kind == "missing_codec" and err.value.path == str(path)
+    assert f"filter {UNREGISTERED_H5_FILTER}" in err.value.message and "hdf5plugin" in err.value.hint
 
 
 def test_h5_without_depth_dataset_and_garbage(tmp_path):

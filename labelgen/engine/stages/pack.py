@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ...errors import LabelgenError
+from ...errors import RETRIED_KINDS, LabelgenError
 from ...io.atomic import write_json_atomic
 from ...io.manifest import SampleRecord
 from ...io.policy import InputPolicy
@@ -256,7 +256,7 @@ def _commit(task: ShardTask, writer: ShardWriter, built: dict) -> dict:
               "fingerprint": task.fingerprint, **built, "semantic_pixels": writer.semantic_pixels,
               "device": task.labels.device,
               # an error that is not the input's fault (OOM, I/O, a bug) may pass: let a rerun redo the shard
-              "retry": any(f["kind"] == "internal_error" for f in built["failures"])}
+              "retry": any(f["kind"] in RETRIED_KINDS for f in built["failures"])}
     write_json_atomic(marker_path(task.out_dir, task.shard_no), marker)
     return {**marker, "resumed": False}
 
