@@ -36,20 +36,22 @@ class _Tree:
         return sorted((self.root / self.megadepth / scene).glob("dense*"))
 
     def image_path(self, image: str, depth: str | None) -> str:
-        """Map Undistorted_SfM/<scene>/images/<x> to MegaDepth_v1/<scene>/denseN/imgs/<stem>.jpg when that
-        exists (the dense folder of `depth` first), else keep the given path."""
+        """Map Undistorted_SfM/<scene>/images/<x> to MegaDepth_v1/<scene>/denseN/imgs/<x> (its own name, as
+        `x.JPG`), else .../imgs/<stem>.jpg, when that exists (the dense folder of `depth` first); else keep
+        the given path."""
         match = UNDISTORTED.search(image)
         if match is None:
             return image
-        stem = PurePosixPath(match["file"]).stem
+        names = dict.fromkeys((match["file"], f"{PurePosixPath(match['file']).stem}.jpg"))
         dense_dirs = self.dense_dirs(match["scene"])
         if depth is not None:
             depth_dense = PurePosixPath(depth).parent.parent.name
             dense_dirs.sort(key=lambda folder: folder.name != depth_dense)
         for folder in dense_dirs:
-            candidate = folder / "imgs" / f"{stem}.jpg"
-            if candidate.is_file():
-                return self.rel(candidate)
+            for name in names:
+                candidate = folder / "imgs" / name
+                if candidate.is_file():
+                    return self.rel(candidate)
         return image
 
     def depth_path(self, depth, image: str, scene: str) -> str | None:
@@ -150,9 +152,21 @@ def index_megadepth(root, *, scene_info=None, scenes=None, exclude_test: bool = 
         raise ConfigError(f"data root {root} is not a folder")
     with applied(policy, root):
         return _index(root, scene_info, keep=_scene_filter(scenes, exclude_test), trust_pickle=trust_pickle,
-                      moge_dir=folder_in_root(root, moge, "moge"),
-                      seg_root=folder_in_root(root, segmentation, "segmentation"),
+                      moge_dir=_extras_folder(root, moge, "moge"),
+                      seg_root=_extras_folder(root, segmentation, "segmentation"),
                       seg_index_base=seg_index_base, min_overlap=min_overlap, require_depth=require_depth)
+
+
+def _extras_folder(root: Path, folder, key: str) -> Path | None:
+    """input.moge / input.segmentation as a folder under root; ConfigError when it is not one (a missing
+    folder would silently give every sample normals from depth, or no semantic label)."""
+    path = folder_in_root(root, folder, key)
+    if path is not None and not path.is_dir():
+        raise ConfigError(f"input.{key} {str(folder)!r} is not a folder under the data root {root}", path=path,
+                          hint=f"give the folder relative to the data root, or none: labelgen run: --set "
+                               f"input.{key}=DIR or --set input.{key}=null; labelgen index megadepth: --{key} DIR "
+                               f"or leave it out")
+    return path
 
 
 def _index(root: Path, scene_info, *, keep, trust_pickle: bool, moge_dir: Path | None, seg_root: Path | None,
