@@ -5,6 +5,7 @@ import sys
 from pathlib import Path
 
 from ..errors import ConfigError
+from .problems import failures_words, problem_line, split_index_problems
 
 
 def _run_overrides(args) -> dict:
@@ -40,27 +41,6 @@ def _compiles_kernels(config) -> bool:
         return False
     modules = KERNEL_MODULES + (KEYPOINT_KERNEL_MODULES if config.keypoints.enabled else ())
     return bool(uncached_kernel_modules(modules))
-
-
-def split_index_problems(report: dict) -> tuple[list[dict], list[dict]]:
-    """A run report's index problems: (those of one sample each, the others: a whole scene_info or other
-    input file refused, a bad pair)."""
-    problems = report.get("index_problems", [])
-    return [p for p in problems if p.get("name")], [p for p in problems if not p.get("name")]
-
-
-def failures_words(report: dict) -> str:
-    """'N failure(s) (M left out at indexing)', plus the index problems that are no one sample's."""
-    left_out, other = split_index_problems(report)
-    words = f"{len(report.get('failures', [])) + len(left_out)} failure(s) ({len(left_out)} left out at indexing)"
-    return words + (f", {len(other)} index problem(s) of whole files or pairs" if other else "")
-
-
-def problem_line(problem: dict) -> str:
-    """One failure or index problem as the run and inspect list it."""
-    where = f" ({problem['path']})" if problem.get("path") else ""
-    what = f"failed {problem['name']}" if problem.get("name") else "index problem"
-    return f"{what}: [{problem['kind']}] {problem['message']}{where}"
 
 
 def summary_line(result) -> str:

@@ -7,7 +7,7 @@ import numpy as np
 
 from ..report.run_report import read_run_report
 from ..shards.reader import read_index
-from .cli import failures_words, problem_line, split_index_problems
+from .problems import failures_words, problem_line, split_index_problems
 
 
 def _quantiles(histogram: dict, qs=(0.05, 0.25, 0.5, 0.75, 0.95)) -> list[float]:
