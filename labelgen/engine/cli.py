@@ -5,7 +5,7 @@ import sys
 from pathlib import Path
 
 from ..errors import ConfigError
-from .problems import failures_words, problem_line, split_index_problems
+from .problems import failures_words, hint_lines, problem_line, split_index_problems
 
 
 def _run_overrides(args) -> dict:
@@ -96,8 +96,9 @@ def _run_command(args) -> int:
     report = result.report
     left_out, other = split_index_problems(report)
     print(summary_line(result))
-    for problem in [*other, *left_out, *report["failures"]][:10]:  # a whole file refused first: it costs most
-        print(f"  {problem_line(problem)}")
+    shown = [*other, *left_out, *report["failures"]][:10]  # a whole file refused first: it costs most
+    for line in [*map(problem_line, shown), *hint_lines(shown)]:
+        print(f"  {line}")
     if not result.complete:
         print("labelgen run: some shards failed; rerun the same command to retry them", file=sys.stderr)
         return 1

@@ -7,7 +7,7 @@ import numpy as np
 
 from ..report.run_report import read_run_report
 from ..shards.reader import read_index
-from .problems import failures_words, problem_line, split_index_problems
+from .problems import failures_words, hint_lines, problem_line, split_index_problems
 
 
 def _quantiles(histogram: dict, qs=(0.05, 0.25, 0.5, 0.75, 0.95)) -> list[float]:
@@ -40,5 +40,6 @@ def inspect_dataset(out_dir) -> str:
     rows.append(("failures", failures_words(report)))
     width = max(len(k) for k, _ in rows)
     lines = [f"{k:<{width}}  {v}" for k, v in rows]
-    lines += [f"  - {problem_line(p)}" for p in [*other, *left_out, *report.get("failures", [])][:20]]
+    shown = [*other, *left_out, *report.get("failures", [])][:20]
+    lines += [f"  - {line}" for line in [*map(problem_line, shown), *hint_lines(shown)]]
     return "\n".join(lines)

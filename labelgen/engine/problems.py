@@ -22,3 +22,12 @@ def problem_line(problem: dict) -> str:
     where = f" ({problem['path']})" if problem.get("path") else ""
     what = f"failed {problem['name']}" if problem.get("name") else "index problem"
     return f"{what}: [{problem['kind']}] {problem['message']}{where}"
+
+
+def hint_lines(problems: list[dict]) -> list[str]:
+    """The fix of each kind among `problems`, once (every sample refused for one cause shows it once)."""
+    hints: dict[str, str] = {}
+    for problem in problems:
+        if problem.get("hint"):
+            hints.setdefault(problem["kind"], problem["hint"])
+    return [f"fix [{kind}]: {hint}" for kind, hint in hints.items()]

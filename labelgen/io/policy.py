@@ -19,8 +19,8 @@ from pathlib import Path
 from ..errors import ConfigError, InputError
 
 DEFAULT_MAX_PIXELS = 64_000_000    # 64 MP: MegaDepth's largest images are about 1600 x 1600
-OUTSIDE_ROOT_HINT = ("labelgen reads only files inside the data root; for data symlinked in on purpose set "
-                     "input.allow_outside_root=true (labelgen index: --allow-outside-root)")
+OUTSIDE_ROOT_HINT = ("labelgen reads only files inside the data root; for data symlinked in on purpose: "
+                     "labelgen run: --set input.allow_outside_root=true; labelgen index: --allow-outside-root")
 
 
 @dataclass(frozen=True)

@@ -6,6 +6,7 @@ import pytest
 from labelgen.cli import main
 from labelgen.engine import run_recipe
 from labelgen.errors import ConfigError
+from labelgen.io.policy import OUTSIDE_ROOT_HINT
 
 RECIPE = Path(__file__).resolve().parents[2] / "pipelines" / "demo.yaml"  # engine.scheduler: processes
 
@@ -221,3 +222,17 @@ def test_a_run_given_no_sample_says_so(demo_copy, tmp_path, capsys):
     error = capsys.readouterr().err
     assert f"no sample to label: {root} names none (an empty manifest, a scene_info folder" in error
     assert "could be labelled" not in error
+
+
+def test_a_tree_symlinked_in_from_outside_the_root_prints_its_fix_once(demo_copy, tmp_path, capsys):
+    root, _ = demo_copy
+    store = tmp_path / "store"
+    (root / "phoenix").rename(store)
+    (root / "phoenix").symlink_to(store)   # as on clusters: the dataset lives elsewhere, linked into the root
+    assert main(["run", str(RECIPE.with_name("megadepth_gt.yaml")), "--root", str(root), "--out",
+                 str(tmp_path / "out"), *MEGADEPTH_RUN]) == 1
+    printed = capsys.readouterr().out
+    assert printed.count("[outside_root]") > 1
+    fixes = [line for line in printed.splitlines() if line.startswith("  fix ")]
+    assert fixes == ["  fix [outside_root]: " + OUTSIDE_ROOT_HINT]
+    assert "--set input.allow_outside_root=true" in OUTSIDE_ROOT_HINT
