@@ -81,7 +81,7 @@ def _read_pair_lines(root: Path) -> list[tuple[str, str, float]]:
         return []
     input_file(path, what=PAIRS_FILE, missing_kind="bad_pairs")
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")  # -sig: a BOM (Windows editors) is not a pair
     except (OSError, UnicodeDecodeError) as err:
         raise ConfigError(f"cannot read {PAIRS_FILE}: {err}", path=path, kind="bad_pairs") from None
     pairs = []

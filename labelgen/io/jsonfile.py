@@ -26,7 +26,7 @@ def read_json(path, *, what: str, kind: str, missing_kind: str, error: type = In
     errors as parse_json, plus `missing_kind` when it is absent and "not_a_file" for FIFOs and devices."""
     path = input_file(path, what=what, missing_kind=missing_kind)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")  # -sig: a BOM (Windows editors) is not JSON
     except (OSError, UnicodeDecodeError) as err:
         raise error(f"cannot read {what}: {err}", path=path, kind=kind, hint=hint) from None
     return parse_json(text, path=path, kind=kind, error=error, hint=hint)

@@ -121,7 +121,7 @@ def _read_lines(path: Path, what: str):
                               "`labelgen index` writes it where --out says")
     regular_file(path, what=what, missing_kind="missing_manifest")
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")  # -sig: a BOM (Windows editors) is not JSON
     except (OSError, UnicodeDecodeError) as err:
         raise InputError(f"cannot read: {err}", path=path, kind="bad_manifest") from None
     for number, line in enumerate(text.splitlines(), start=1):

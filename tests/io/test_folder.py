@@ -85,6 +85,14 @@ def test_a_bad_camera_entry_costs_only_its_sample(folder_root):
     assert err.value.path.endswith("cameras.json")
 
 
+
+def test_a_pairs_txt_and_cameras_json_saved_with_a_byte_order_mark_read_the_same(folder_root):
+    expected = index_folder(folder_root)
+    for name in ("pairs.txt", "cameras.json"):   # as Notepad saves "UTF-8"
+        (folder_root / name).write_bytes(b"\xef\xbb\xbf" + (folder_root / name).read_bytes())
+    result = index_folder(folder_root)
+    assert result.pairs == [("a", "b", 0.5)] and result.records == expected.records
+
 def test_pairs_txt_quoted_names_and_bad_overlaps(folder_root):
     (folder_root / "pairs.txt").write_text('"a" b 0.5\na c nan\nb c 1.5\nc a -0.1\n"unclosed b\n')
     result = index_folder(folder_root)

@@ -37,6 +37,16 @@ def test_round_trip(tmp_path):
     assert problems_path(tmp_path / "m.jsonl").name == "m.problems.json"
 
 
+
+def test_a_manifest_and_pairs_file_saved_with_a_byte_order_mark_read_the_same(tmp_path):
+    records = [SampleRecord.from_json(line()), SampleRecord.from_json(line(name="0001/b"))]
+    write_manifest(tmp_path / "m.jsonl", records)
+    write_pairs(pairs_path(tmp_path / "m.jsonl"), [("0001/a", "0001/b", 0.5)])
+    for path in (tmp_path / "m.jsonl", tmp_path / "m.pairs.jsonl"):   # as Notepad saves "UTF-8"
+        path.write_bytes(b"\xef\xbb\xbf" + path.read_bytes())
+    assert read_manifest(tmp_path / "m.jsonl") == records
+    assert read_pairs(tmp_path / "m.pairs.jsonl") == [("0001/a", "0001/b", 0.5)]
+
 def test_optional_keys_may_be_left_out(tmp_path):
     (tmp_path / "m.jsonl").write_text(json.dumps({"name": "a", "image": "a.jpg", "K": K}) + "\n\n")
     (record,) = read_manifest(tmp_path / "m.jsonl")

@@ -78,6 +78,13 @@ def test_coco_panoptic_round_trip(tmp_path, taxonomy, unknown_class):
     assert result.unmapped == {"flux capacitor": 5}
 
 
+
+def test_a_coco_json_with_a_byte_order_mark_reads_the_same(tmp_path, taxonomy):
+    seg = write_coco(tmp_path)
+    (tmp_path / "panoptic.json").write_bytes(b"\xef\xbb\xbf" + (tmp_path / "panoptic.json").read_bytes())
+    result = read_segmentation(seg, tmp_path, (4, 6), taxonomy, 255)
+    np.testing.assert_array_equal(result.classes, expected_classes(IDS, 255))
+
 def test_coco_panoptic_resampled_to_image_grid(tmp_path, taxonomy):
     result = read_segmentation(write_coco(tmp_path), tmp_path, (8, 12), taxonomy, 255)
     np.testing.assert_array_equal(result.classes, expected_classes(IDS, 255).repeat(2, 0).repeat(2, 1))
