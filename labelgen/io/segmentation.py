@@ -181,6 +181,19 @@ def _read_coco_panoptic(seg: dict, root: Path, **_) -> _Labels:
                    f"the PNG holds segment ids missing from segments_info of {png.name} in {json_path.name}")
 
 
+def whole_number(value) -> int:
+    """An id from a JSON or npz: an integer, or a float or string that is one (3.0, "3"); ValueError for 1.5,
+    which int() would silently make 1 (another segment's class), and TypeError for a bool."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, str, np.integer, np.floating)):
+        raise TypeError(f"{value!r} is not an integer id")
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    number = float(value)
+    if not number.is_integer():   # 1.5, nan, inf
+        raise ValueError(f"{value!r} is not an integer id")
+    return int(number)
+
+
 def _panoptic_segments(annotation, number: int) -> list[dict]:
     """segments_info of annotations[number] as [{"id", "category_id", "annotation"}]; TypeError or ValueError
     naming the entry that is not an object with integer id and category_id."""
@@ -189,7 +202,7 @@ def _panoptic_segments(annotation, number: int) -> list[dict]:
     segments = []
     for k, segment in enumerate(annotation["segments_info"]):
         try:
-            segments.append({"id": int(segment["id"]), "category_id": int(segment["category_id"]),
+            segments.append({"id": whole_number(segment["id"]), "category_id": whole_number(segment["category_id"]),
                              "annotation": number})
         except (KeyError, TypeError, ValueError) as err:
             raise ValueError(f"annotations[{number}].segments_info[{k}]: {type(err).__name__} {err} in "
@@ -203,7 +216,7 @@ def _coco_panoptic_json(path: str, mtime_ns: int, size: int) -> _CocoPanoptic:
     A malformed annotation fails only the PNG it names (recorded in `broken`), not the whole file."""
     data = read_json(path, what="panoptic JSON", kind="bad_segmentation_json", missing_kind="missing_segmentation")
     try:
-        categories = {int(c["id"]): str(c["name"]) for c in data["categories"]}
+        categories = {whole_number(c["id"]): str(c["name"]) for c in data["categories"]}
         entries = data["annotations"]
         if not isinstance(entries, list):
             raise TypeError("'annotations' is not a list")
@@ -270,7 +283,7 @@ def _segments_info(info: np.ndarray, path: Path) -> list[dict]:
     try:
         if isinstance(value, str):
             value = json.loads(value)
-        return [{"id": int(s["id"]), "category_id": int(s["category_id"])} for s in value]
+        return [{"id": whole_number(s["id"]), "category_id": whole_number(s["category_id"])} for s in value]
     except (json.JSONDecodeError, KeyError, TypeError, ValueError) as err:
         raise _unreadable(path, f"segments_info is not a list of {{id, category_id}}: {err}") from None
 

@@ -143,6 +143,26 @@ def test_a_malformed_annotation_fails_only_the_png_it_names(tmp_path, taxonomy):
     assert "no readable file_name, e.g. annotations[1]" in err.message
 
 
+
+@pytest.mark.parametrize("bad", [1.5, "2.5", float("nan"), True, None, [3]])
+def test_an_id_that_is_not_a_whole_number_is_refused_not_truncated(tmp_path, taxonomy, bad):
+    # int(1.5) == 1: a fractional category_id read as another category would label the segment wrongly
+    cat_id = {name: 10 + k for k, name in enumerate(CATEGORIES.values())}
+    segments = [{"id": i, "category_id": cat_id[n], "iscrowd": 0} for i, n in CATEGORIES.items()]
+    segments[0]["category_id"] = bad
+    err = expect_error("bad_segmentation_json", write_coco(tmp_path, segments=segments), tmp_path)
+    assert "segments_info[0]" in err.message
+    info = [{"id": i, "category_id": k} for k, i in enumerate(CATEGORIES)]
+    info[0]["category_id"] = bad
+    expect_error("unreadable_segmentation", write_d2(tmp_path, info=info), tmp_path)
+
+
+def test_whole_number_ids_written_as_floats_or_strings_read_as_integers(tmp_path, taxonomy):
+    cat_id = {name: 10 + k for k, name in enumerate(CATEGORIES.values())}
+    segments = [{"id": float(i), "category_id": str(cat_id[n])} for i, n in CATEGORIES.items()]
+    result = read_segmentation(write_coco(tmp_path, segments=segments), tmp_path, (4, 6), taxonomy, 255)
+    np.testing.assert_array_equal(result.classes, expected_classes(IDS, 255))
+
 def test_hostile_segmentation_files(tmp_path):
     seg = write_coco(tmp_path)
     (tmp_path / "panoptic.json").write_text(deep_json(100_000))
