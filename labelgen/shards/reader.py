@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import operator
 import os
 from pathlib import Path
 
@@ -155,7 +156,12 @@ class Dataset:
         return meta
 
     def _position(self, key) -> int:
-        i = self.index_of(key) if isinstance(key, str) else int(key)
+        if isinstance(key, str):
+            i = self.index_of(key)
+        elif isinstance(key, (bool, np.bool_)) or not hasattr(key, "__index__"):  # 3.0, True: a caller's slip
+            raise TypeError(f"a sample is picked by an integer index or its name, not {key!r} ({type(key).__name__})")
+        else:
+            i = operator.index(key)
         if not -len(self) <= i < len(self):
             raise IndexError(f"sample {i} out of range for {len(self)} samples in {self.root}")
         return i % len(self)

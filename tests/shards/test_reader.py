@@ -64,6 +64,10 @@ def test_unknown_name_and_index_out_of_range(tmp_path, samples):
         ds["nope"]
     with pytest.raises(IndexError):
         ds[7]
+    assert ds[np.int64(1)]["name"] == ds[-1]["name"] == ds[1]["name"]
+    for slip in (1.0, True, None):   # int() took 1.0 and True as sample 1
+        with pytest.raises(TypeError, match="integer index or its name"):
+            ds[slip]
 
 
 def _child_reads(ds, queue):
