@@ -28,6 +28,7 @@ RIG_FILES = ("rigs", "frames")
 DEFAULT_DEPTH = "stereo/depth_maps"
 UNDISTORT_HINT = ("undistort the images first: colmap image_undistorter --image_path IMAGES --input_path SPARSE "
                   "--output_path DENSE, then index DENSE (its images/, sparse/ and stereo/)")
+PINHOLE_TOLERANCE_PX = 1e-3  # a camera whose projection strays further from its K's is not a pinhole
 # (suffix appended to the image name, or to its stem, depth_format)
 DEPTH_CANDIDATES = ((".geometric.bin", True, "colmap"), (".photometric.bin", True, "colmap"),
                     (".h5", False, "h5"), (".npy", False, "npy"))
@@ -100,6 +101,22 @@ def _depth_for(depth_dir: Path | None, image_name: str) -> tuple[Path, str] | No
     return None
 
 
+def pinhole_error_px(camera) -> float:
+    """Largest distance (px), over a 5 x 5 grid of pixels spanning the image, between a pixel and where the
+    camera projects the ray its K gives that pixel: 0 for a pinhole projection, > 0 for distortion or a
+    fisheye projection (pycolmap's is_undistorted() holds for a fisheye model with zero distortion), NaN
+    when K is not finite and invertible (refused as bad_intrinsics)."""
+    (fx, _, cx), (_, fy, cy), _ = camera.calibration_matrix()
+    u, v = (axis.ravel() for axis in np.meshgrid(np.linspace(0, camera.width, 5),
+                                                 np.linspace(0, camera.height, 5)))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rays = np.stack([(u - cx) / fx, (v - cy) / fy, np.ones_like(u)], axis=1)
+    if not np.isfinite(rays).all():
+        return float("nan")
+    projected = camera.img_from_cam(rays, check_cheirality=False)
+    return float(np.max(np.hypot(projected[:, 0] - u, projected[:, 1] - v)))
+
+
 def _check_camera_size(image_path: Path, camera) -> None:
     """K belongs to the camera's W x H: an image of another size (resized) would get a wrong K."""
     H, W = image_size(image_path)
@@ -127,6 +144,10 @@ def _record(model, image, *, root: Path, images_dir: Path, depth_dir: Path | Non
         raise InputError(f"camera {image.camera_id} is {camera.model_name} with non-zero distortion (parameters "
                          f"{camera.params_to_string()})", path=image_path, kind="distorted_camera",
                          hint=UNDISTORT_HINT)
+    if (stray := pinhole_error_px(camera)) > PINHOLE_TOLERANCE_PX:
+        raise InputError(f"camera {image.camera_id} is {camera.model_name}, whose projection is not a pinhole's "
+                         f"even without distortion (pixels move up to {stray:.3g} px from "
+                         "where its K puts them)", path=image_path, kind="distorted_camera", hint=UNDISTORT_HINT)
     _check_camera_size(image_path, camera)
     pose = np.eye(4)
     pose[:3] = image.cam_from_world().matrix()
@@ -216,7 +237,7 @@ def index_colmap(root, *, sparse_dir="sparse", images="images", depth=None, scen
     """Index the COLMAP model in `sparse_dir` with its images in `images` and depth maps in `depth` (default
     stereo/depth_maps when it exists), all relative to `root` or absolute inside it, into records, pairs and
     problems. Sample names are the image names without suffix, under `scene/` when given. A model that cannot
-    be read stops the index (InputError); a bad image or depth map costs its sample only."""
+    be read, or holds no image, stops the index (InputError); a bad image or depth map costs its sample only."""
     root = Path(root)
     if not root.is_dir():
         raise ConfigError(f"data root {root} is not a folder")
@@ -230,6 +251,11 @@ def index_colmap(root, *, sparse_dir="sparse", images="images", depth=None, scen
             raise ConfigError(f"input.{key} {folder} is not a folder")
     with applied(policy, root):
         model = load_model(sparse_path)
+        if not model.images:
+            raise InputError("the COLMAP model holds no image", path=sparse_path, kind="empty_model",
+                             hint="give a model the mapper registered images in, e.g. the largest of sparse/0, "
+                                  "sparse/1 ... (labelgen index colmap: --sparse; labelgen run: --set "
+                                  "input.sparse=...)")
         result, kept, seen = IndexResult(), [], set()
         source = sparse_path.relative_to(root).as_posix()
         for image_id in sorted(model.images):

@@ -28,8 +28,8 @@ COLMAP_HELP = """\
 Layout (folders relative to ROOT): --sparse, a COLMAP model (cameras, images, points3D as .bin or .txt; read
 with pycolmap); --images, the images under the names the model gives; --depth (default stereo/depth_maps when
 it exists), depth maps NAME.geometric.bin, else NAME.photometric.bin (COLMAP MVS), or STEM.h5 / STEM.npy.
-Cameras must be undistorted (PINHOLE, SIMPLE_PINHOLE, or zero distortion); images of a distorted camera are
-left out as distorted_camera. Pairs come from shared 3D points (D2-Net's overlap and scale ratio).
+Cameras must be undistorted (PINHOLE, SIMPLE_PINHOLE, or zero distortion; no fisheye); images of a distorted
+camera are left out as distorted_camera. Pairs come from shared 3D points (D2-Net's overlap and scale ratio).
 MegaDepth without its pickled scene_info: --sparse Undistorted_SfM/<scene>/sparse --images
 phoenix/S6/zl548/MegaDepth_v1/<scene>/dense0/imgs --depth .../dense0/depths --scene <scene>."""
 

@@ -199,6 +199,40 @@ def test_photometric_h5_and_npy_depth_and_a_size_unlike_the_camera(scene):
     assert kinds(index_colmap(scene))["a"] == "missing_depth"
 
 
+FISHEYE_MODELS = ("OPENCV_FISHEYE", "SIMPLE_RADIAL_FISHEYE", "RADIAL_FISHEYE", "THIN_PRISM_FISHEYE",
+                  "RAD_TAN_THIN_PRISM_FISHEYE")
+ZERO_DISTORTION_PINHOLES = ("SIMPLE_PINHOLE", "PINHOLE", "SIMPLE_RADIAL", "RADIAL", "OPENCV", "FULL_OPENCV", "FOV",
+                            "SIMPLE_DIVISION", "DIVISION")
+
+
+@pytest.mark.parametrize("model_name", FISHEYE_MODELS + ZERO_DISTORTION_PINHOLES)
+def test_a_fisheye_camera_is_distorted_even_with_zero_distortion(model_name, tmp_path):
+    """pycolmap's is_undistorted() holds for every model whose extra parameters are 0, but a fisheye model
+    then still projects equidistantly (r = f theta): its images must not get the pinhole K."""
+    camera = pycolmap.Camera.create_from_model_id(1, getattr(pycolmap.CameraModelId, model_name), 20.0, HW[1], HW[0])
+    params = np.array(camera.params, float)
+    params[camera.extra_params_idxs()] = 0.0
+    assert pycolmap.Camera(model=model_name, width=HW[1], height=HW[0], params=params).is_undistorted()
+    images = {"a.jpg": (1, *IMAGES["a.jpg"][1:]), "b.jpg": (1, *IMAGES["b.jpg"][1:])}
+    result = index_colmap(write_scene(tmp_path / "s", build_model(images, {1: (model_name, list(params))})))
+    if model_name in FISHEYE_MODELS:
+        assert not result.records and kinds(result) == {"a": "distorted_camera", "b": "distorted_camera"}
+        assert "not a pinhole's" in result.problems[0]["message"] and "image_undistorter" in result.problems[0]["hint"]
+    else:
+        assert [r.name for r in result.records] == ["a", "b"] and not result.problems
+
+
+def test_a_model_without_images_stops_the_index_naming_it(tmp_path):
+    root = tmp_path / "s"
+    (root / "sparse").mkdir(parents=True)
+    (root / "images").mkdir()
+    pycolmap.Reconstruction().write(str(root / "sparse"))
+    with pytest.raises(InputError) as err:
+        index_colmap(root)
+    assert err.value.kind == "empty_model" and err.value.path == str(root / "sparse")
+    assert "--sparse" in err.value.hint
+
+
 def test_resized_image_is_refused_for_its_camera(scene):
     write_jpg(scene / "images" / "a.jpg", (32, 48))
     result = index_colmap(scene, scene="s1")
