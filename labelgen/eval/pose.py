@@ -49,7 +49,8 @@ class PosePair:
 
 def load_pose_pairs(manifest: Path, root: Path, pairs_file: Path | None = None) -> list[PosePair]:
     """Pairs of a manifest (from `pairs_file`, else the manifest's FILE.pairs.jsonl) with their images, K and
-    relative pose. A pair naming an unknown sample or one without a pose is kept with its failure."""
+    relative pose. A pair naming an unknown sample, one without a pose, or one image twice (or two views from one
+    place: no baseline) is kept with its failure."""
     root = Path(root)
     if not root.is_dir():
         raise InputError("data root is not a folder", path=root, kind="missing_input",
@@ -74,6 +75,11 @@ def load_pose_pairs(manifest: Path, root: Path, pairs_file: Path | None = None) 
                                       hint="relative pose needs world-to-camera poses (scene_info, "
                                            "cameras.json)"
                                       ).to_record()
+        elif not has_baseline(records[name0].pose, records[name1].pose):
+            same = f"names {name0} twice" if name0 == name1 else f"{name0} and {name1} share a camera centre"
+            pair.failure = InputError(f"pair {same}: no baseline, so no translation direction to score",
+                                      path=pairs_file, kind="no_baseline",
+                                      hint="relative pose needs two views from different places").to_record()
         else:
             r0, r1 = records[name0], records[name1]
             pair.item0, pair.item1 = (ImageItem(r.name, root / r.image, r.image) for r in (r0, r1))
@@ -83,6 +89,13 @@ def load_pose_pairs(manifest: Path, root: Path, pairs_file: Path | None = None) 
     if not pairs:
         raise InputError("the pairs file lists no pairs", path=pairs_file, kind="missing_pairs")
     return pairs
+
+
+def has_baseline(pose0: np.ndarray, pose1: np.ndarray) -> bool:
+    """Whether two world-to-camera poses (4, 4) have camera centres apart by more than rounding (1e-9 of the
+    larger translation): without, the relative translation, whose direction the protocol scores, is 0."""
+    baseline = np.linalg.norm(relative_pose(pose0, pose1)[:3, 3])
+    return bool(baseline > 1e-9 * max(np.linalg.norm(pose0[:3, 3]), np.linalg.norm(pose1[:3, 3])))
 
 
 def failed_errors() -> dict:

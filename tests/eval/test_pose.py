@@ -82,6 +82,26 @@ def test_bad_pairs_and_images_are_recorded_as_failures(pose_manifest, pose_scene
     assert json.dumps(rows[3]["failure"]) and rows[3]["failure"]["path"].endswith("view002.jpg")
 
 
+def test_a_pair_without_baseline_is_its_own_failure_not_a_pose_miss(pose_manifest, pose_scene, tmp_path):
+    """An image paired with itself, or two views from one place, has no translation direction: it used to be
+    described and matched and then reported as no_pose_found (or scored t against a zero vector)."""
+    records = read_manifest(pose_manifest)
+    records[2].pose = records[2].pose.copy()
+    records[2].pose[:3, :3] = np.eye(3)
+    centre = -records[1].pose[:3, :3].T @ records[1].pose[:3, 3]
+    records[2].pose[:3, 3] = -centre  # view002 turned about view001's centre: a pure rotation
+    manifest = tmp_path / "m.jsonl"
+    write_manifest(manifest, records)
+    names = [record.name for record in records]
+    write_pairs(tmp_path / "m.pairs.jsonl", [(names[0], names[1], 0.5), (names[1], names[1], 0.5),
+                                             (names[1], names[2], 0.5)])
+    pairs = load_pose_pairs(manifest, pose_scene.root)
+    assert [pair.failure and pair.failure["kind"] for pair in pairs] == [None, "no_baseline", "no_baseline"]
+    assert "twice" in pairs[1].failure["message"] and "share a camera centre" in pairs[2].failure["message"]
+    rows = _evaluate(tmp_path, pairs, _sift())["per_pair"]
+    assert rows[0]["failure"] is None and rows[1]["error_deg"] == np.inf and rows[1]["matches"] == 0
+
+
 def test_too_few_matches_is_no_estimate():
     K = np.array([[100.0, 0, 50], [0, 100, 40], [0, 0, 1]])
     assert opencv_relative_pose(np.zeros((4, 2)), np.zeros((4, 2)), K, K, 0.5) is None
