@@ -5,6 +5,7 @@ Illumination (i_) and viewpoint (v_) sequences are reported separately and toget
 from __future__ import annotations
 
 import argparse
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -114,8 +115,8 @@ def _thresholds(text: str) -> tuple[float, ...]:
         values = tuple(float(v) for v in text.split(",") if v.strip())
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
-    if not values or min(values) <= 0:
-        raise argparse.ArgumentTypeError("thresholds must be positive")
+    if not values or not all(math.isfinite(v) and v > 0 for v in values):
+        raise argparse.ArgumentTypeError(f"thresholds must be finite positive numbers, got {text!r}")
     return values
 
 

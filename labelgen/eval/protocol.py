@@ -5,6 +5,7 @@ load, what one pair's row holds, how rows sum up and what it draws (pose.py, hom
 such file plus its entry in cli.PROTOCOLS."""
 from __future__ import annotations
 
+import math
 import sys
 from pathlib import Path
 from typing import ClassVar
@@ -34,8 +35,8 @@ class Protocol:
         self.estimator = check_estimator(estimator)
         self.matcher = Matcher(matcher)
         self.ransac_px = self.default_px[estimator] if ransac_px is None else float(ransac_px)
-        if not self.ransac_px > 0:
-            raise ConfigError(f"--ransac-px {ransac_px}: the RANSAC threshold must be positive")
+        if not (math.isfinite(self.ransac_px) and self.ransac_px > 0):
+            raise ConfigError(f"--ransac-px {ransac_px}: the RANSAC threshold must be a finite positive number")
         self.progress = progress
 
     @staticmethod

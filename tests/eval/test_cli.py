@@ -82,6 +82,22 @@ def test_bad_inputs_exit_2_with_the_path(hpatches, pose_manifest, tmp_path, caps
               "--out", str(tmp_path)])
 
 
+@pytest.mark.parametrize("option, value", [("--auc-px", "nan"), ("--auc-px", "1,inf"), ("--ransac-px", "inf"),
+                                           ("--ransac-px", "nan")])
+def test_non_finite_thresholds_are_refused_before_any_work(hpatches, tmp_path, capsys, option, value):
+    """--auc-px nan gave an AUC column of nan (null in results.json), --ransac-px inf a RANSAC that takes every
+    match as an inlier."""
+    argv = ["eval", "homography", "--root", str(hpatches), "--extractor", "sift", option, value,
+            "--out", str(tmp_path / "o"), "--no-progress"]
+    try:
+        code = main(argv)
+    except SystemExit as exit_:  # argparse's own refusal of a bad --auc-px
+        code = exit_.code
+    err = capsys.readouterr().err
+    assert code == 2 and "finite positive" in err and "Traceback" not in err
+    assert not (tmp_path / "o" / "results.json").exists()
+
+
 def test_nothing_evaluable_exits_1(hpatches, tmp_path, capsys):
     root = tmp_path / "hp"
     (root / "v_empty").mkdir(parents=True)
