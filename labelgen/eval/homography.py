@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,7 +26,8 @@ EXCLUDED_SEQUENCES = ("i_contruction", "i_crownnight", "i_dc", "i_pencils", "i_w
 MMA_THRESHOLDS = tuple(range(1, 11))
 MMA_KEYS = tuple(str(t) for t in MMA_THRESHOLDS)
 SPLITS = {"i": "illumination", "v": "viewpoint"}
-IMAGE_SUFFIX = ".ppm"
+IMAGE_SUFFIXES = (".ppm", ".png")  # the release's; .png: a lossless copy, as some mirrors ship it
+IMAGES_HINT = "each HPatches sequence holds 1.ppm .. 6.ppm (or the same images as .png)"
 MMA_PNG = "mma.png"
 
 
@@ -69,28 +71,44 @@ def read_homography(path: Path) -> np.ndarray:
         raise InputError("homography file not found", path=path, kind="missing_homography",
                          hint="each HPatches sequence holds H_1_2 .. H_1_6")
     try:
-        H = np.loadtxt(path, dtype=np.float64)
-    except ValueError as err:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # numpy warns on an empty file, which the shape check refuses
+            H = np.loadtxt(path, dtype=np.float64, ndmin=2)
+    except ValueError as err:  # also UnicodeDecodeError: a binary file
         raise InputError(f"not a numeric 3x3 matrix: {err}", path=path, kind="bad_homography") from None
-    if H.shape != (3, 3) or not np.isfinite(H).all() or abs(np.linalg.det(H)) < 1e-12:
-        raise InputError(f"expected a finite invertible 3x3 matrix, got shape {H.shape}", path=path,
+    if H.shape != (3, 3):
+        what = "an empty file" if H.size == 0 else f"{H.shape[0]} line(s) of {H.shape[1]} number(s)"
+        raise InputError(f"expected a 3x3 matrix (three lines of three numbers), got {what}", path=path,
+                         kind="bad_homography")
+    if not np.isfinite(H).all():
+        raise InputError("the matrix holds NaN or infinite values", path=path, kind="bad_homography")
+    if abs(np.linalg.det(H)) < 1e-12:
+        raise InputError(f"the matrix is singular (determinant {np.linalg.det(H):.3g})", path=path,
                          kind="bad_homography")
     return H
 
 
+def sequence_image(folder: Path, k: int) -> Path:
+    """folder/k.ppm, else folder/k.png when only that exists (a missing one: k.ppm)."""
+    paths = [folder / f"{k}{suffix}" for suffix in IMAGE_SUFFIXES]
+    return next((path for path in paths if path.exists()), paths[0])
+
+
 def load_homography_pairs(root: Path) -> list[HomographyPair]:
-    """The five pairs (1, k), k = 2..6, of every kept sequence; a missing or bad H file is the pair's
-    failure."""
+    """The five pairs (1, k), k = 2..6, of every kept sequence; a missing or bad H file, or a missing image, is
+    the pair's failure."""
     root = Path(root)
     pairs = []
     for sequence in list_sequences(root):
-        files = [f"{k}{IMAGE_SUFFIX}" for k in range(1, 7)]
-        items = [ImageItem(f"{sequence}/{k}", root / sequence / name, f"{sequence}/{name}")
-                 for k, name in enumerate(files, start=1)]
+        paths = [sequence_image(root / sequence, k) for k in range(1, 7)]
+        items = [ImageItem(f"{sequence}/{k}", path, f"{sequence}/{path.name}") for k, path in enumerate(paths, 1)]
         for k in range(2, 7):
             pair = HomographyPair(sequence, k, items[0], items[k - 1])
             try:
                 pair.H = read_homography(root / sequence / f"H_1_{k}")
+                missing = next((item.path for item in pair.items if not item.path.exists()), None)
+                if missing is not None:
+                    raise InputError("image file not found", path=missing, kind="missing_image", hint=IMAGES_HINT)
             except InputError as err:
                 pair.failure = err.to_record()
             pairs.append(pair)
@@ -133,8 +151,8 @@ class HomographyProtocol(Protocol):
     name = "homography"
     summary = "HPatches MMA and homography AUC"
     description = """\
-HPatches (hpatches-sequences-release: i_*/ and v_*/ with 1.ppm..6.ppm and H_1_2..H_1_6; D2-Net's 8 excluded
-sequences skipped): MMA at 1..10 px of the matches (--matcher), reprojecting image 1's keypoints through H_1_k,
+HPatches (hpatches-sequences-release: i_*/ and v_*/ with 1.ppm..6.ppm (or .png) and H_1_2..H_1_6; D2-Net's 8
+excluded sequences skipped): MMA at 1..10 px of the matches (--matcher), reprojecting image 1's keypoints through H_1_k,
 and homography AUC of the mean error of the image corners (0,0), (W,0), (W,H), (0,H) after RANSAC (--estimator
 opencv: cv2.findHomography, poselib: PoseLib LO-RANSAC); illumination (i), viewpoint (v) and all.
 Writes OUT/results.json and OUT/mma.png; features are cached in OUT/cache/ by image content (reruns resume)."""

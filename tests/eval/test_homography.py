@@ -1,3 +1,6 @@
+import warnings
+
+import cv2
 import numpy as np
 import pytest
 
@@ -68,6 +71,43 @@ def test_missing_files_are_failures_and_the_eval_goes_on(hpatches, tmp_path):
     assert kinds == [None, "missing_homography", "bad_homography", "unreadable_image", None]
     assert rows[1]["failure"]["path"].endswith("H_1_3") and rows[1]["corner_error_px"] == np.inf
     assert rows[1]["accuracy"]["1"] == 0.0
+
+
+@pytest.mark.parametrize("text, words", [
+    ("", "an empty file"), ("1 0 0 0\n0 1 0 0\n", "2 line(s) of 4 number(s)"), ("1 0 0 0 1 0 0 0 1\n", "1 line(s) of 9"),
+    ("nan 0 0\n0 1 0\n0 0 1\n", "NaN or infinite"), ("1 2 3\n2 4 6\n0 0 1\n", "singular"),
+    ("1,0,0\n0,1,0\n0,0,1\n", "not a numeric 3x3 matrix"),
+])
+def test_a_bad_homography_file_says_what_is_wrong_with_it(tmp_path, text, words):
+    """An empty H file made numpy print a UserWarning with its source line; a NaN one was reported as
+    'got shape (3, 3)', the shape expected."""
+    path = tmp_path / "H_1_2"
+    path.write_text(text)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(InputError) as err:
+            read_homography(path)
+    assert err.value.kind == "bad_homography" and words in str(err.value) and "(3, 3)" not in str(err.value)
+
+
+def test_png_sequences_are_read_and_a_missing_image_names_the_hpatches_layout(hpatches, tmp_path):
+    """HPatches converted to .png (a lossless copy) gave every pair missing_image on 1.ppm, with a hint about a
+    manifest."""
+    root = tmp_path / "hp"
+    for sequence in ("i_lamp", "v_bird"):
+        (root / sequence).mkdir(parents=True)
+        for path in (hpatches / sequence).iterdir():
+            if path.suffix == ".ppm":
+                cv2.imwrite(str(root / sequence / f"{path.stem}.png"), cv2.imread(str(path)))
+            else:
+                (root / sequence / path.name).write_bytes(path.read_bytes())
+    (root / "v_bird" / "4.png").unlink()
+    reference = _evaluate(tmp_path / "ppm", hpatches)["per_sequence"][0]
+    sequences = _evaluate(tmp_path / "png", root)["per_sequence"]
+    assert sequences[0]["mma"] == reference["mma"] and all(row["failure"] is None for row in sequences[0]["pairs"])
+    failure = sequences[1]["pairs"][2]["failure"]
+    assert failure["kind"] == "missing_image" and failure["path"].endswith("v_bird/4.ppm")
+    assert "1.ppm .. 6.ppm" in failure["hint"] and "manifest" not in failure["hint"]
 
 
 def test_bad_roots_are_typed_errors(tmp_path):
