@@ -24,6 +24,9 @@ from .segmentation import SEGMENTATION_FORMATS
 
 REQUIRED_KEYS = ("name", "image", "K")
 RUN_MANIFEST = "manifest.jsonl"     # the manifest `labelgen run` indexes into its output folder
+ZIP_MAGIC = b"PK\x03\x04"          # an npz: a scene_info / MegaDepth-1500 index handed in as a manifest
+NPZ_HINT = ("index it first: labelgen index megadepth --root ROOT --scene-info FILE --trust-pickle --out M.jsonl, "
+            "adding --allow-missing-depth for an evaluation set such as MegaDepth-1500; then pass M.jsonl")
 OPTIONAL_KEYS = ("depth", "depth_format", "pose", "normals", "segmentation", "source")
 
 
@@ -109,6 +112,11 @@ def _check_entry(entry, key: str, formats: dict, fail) -> None:
             fail(f"{key} {name!r} must be {valid}")
 
 
+def _starts_with(path: Path, magic: bytes) -> bool:
+    with open(path, "rb") as handle:
+        return handle.read(len(magic)) == magic
+
+
 def _read_lines(path: Path, what: str):
     """(line number, parsed JSON) for each non-blank line of a JSON-lines file; InputError on a missing file,
     a folder or bad JSON."""
@@ -123,6 +131,9 @@ def _read_lines(path: Path, what: str):
     try:
         text = path.read_text(encoding="utf-8-sig")  # -sig: a BOM (Windows editors) is not JSON
     except (OSError, UnicodeDecodeError) as err:
+        if isinstance(err, UnicodeDecodeError) and _starts_with(path, ZIP_MAGIC):
+            raise InputError(f"a zip archive (an npz scene index?), not a {what} of JSON lines", path=path,
+                             kind="bad_manifest", hint=NPZ_HINT) from None
         raise InputError(f"cannot read: {err}", path=path, kind="bad_manifest") from None
     for number, line in enumerate(text.splitlines(), start=1):
         if line.strip():

@@ -85,6 +85,19 @@ def test_invalid_json_and_duplicate_names(tmp_path):
     assert err.value.kind == "missing_manifest"
 
 
+def test_an_npz_scene_index_given_as_a_manifest_says_to_index_it_first(tmp_path):
+    """MegaDepth-1500's LoFTR npz passed straight to --manifest read as "cannot read: 'utf-8' codec can't
+    decode byte 0xf4"."""
+    info = tmp_path / "0015_0.1_0.3.npz"
+    np.savez(info, image_paths=np.array(["Undistorted_SfM/0015/images/a.jpg"], dtype=object),
+             pair_infos=np.array([((0, 0), 0.5, None)], dtype=object))
+    for read in (read_manifest, read_pairs):
+        with pytest.raises(InputError) as err:
+            read(info)
+        assert err.value.kind == "bad_manifest" and "zip archive (an npz scene index?)" in str(err.value)
+        assert "labelgen index megadepth --root ROOT --scene-info FILE --trust-pickle" in err.value.hint
+
+
 def test_bad_pairs_line(tmp_path):
     (tmp_path / "p.jsonl").write_text('{"i": "a", "j": "b", "overlap": 0.1}\n{"i": "a"}\n')
     with pytest.raises(InputError, match="line 2"):
