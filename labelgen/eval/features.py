@@ -20,6 +20,7 @@ from .feature_layout import FEATURE_KEYS, checked_features, descriptor_kind
 from .images import ImageItem, content_digest
 
 DIGEST = re.compile(r"[0-9a-f]{64}")
+SHOWN_SKIPS = 3  # images an extractor could not describe printed by name; the rest are counted
 
 
 def cache_folder(base: Path, name: str, fingerprint: dict) -> Path:
@@ -95,6 +96,9 @@ class FeatureSource:
             if digest is None or not self.cache.path(digest).is_file():
                 todo.setdefault(digest or f"key:{item.key}", item)
         self._describe(list(todo.values()), progress)
+        if len(self.failures) > SHOWN_SKIPS:
+            print(f"labelgen eval: {self.extractor.name}: {len(self.failures) - SHOWN_SKIPS} more image(s) skipped; "
+                  "each pair's failure is in results.json", file=sys.stderr)
 
     def _describe(self, todo: list[ImageItem], progress: bool) -> None:
         from tqdm import tqdm
@@ -104,7 +108,8 @@ class FeatureSource:
             for item, features in self.extractor.extract(todo):
                 if isinstance(features, InputError):
                     self.failures[item.key] = features
-                    print(f"labelgen eval: {self.extractor.name}: skipped image: {features}", file=sys.stderr)
+                    if len(self.failures) <= SHOWN_SKIPS:
+                        print(f"labelgen eval: {self.extractor.name}: skipped image: {features}", file=sys.stderr)
                 elif self.digests.get(item.key) is None:
                     self.unreadable[item.key] = features
                     self.extracted += 1

@@ -101,6 +101,17 @@ def test_a_missing_image_is_the_extractors_failure(tmp_path):
     assert caught.value.kind == "missing_image" and caught.value.path.endswith("gone.ppm")
 
 
+def test_a_wrong_root_names_a_few_skipped_images_and_counts_the_rest(tmp_path, capsys):
+    """A wrong --root over MegaDepth-1500 printed one "skipped image" line per image (about 1500)."""
+    items = [ImageItem(f"gone{k}", tmp_path / f"gone{k}.ppm", f"gone{k}.ppm") for k in range(10)]
+    source = FeatureSource(CountingSift(), items, tmp_path / "cache", progress=False)
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 4 and all("skipped image" in line for line in lines[:3])
+    assert lines[3].endswith("7 more image(s) skipped; each pair's failure is in results.json")
+    assert {key: error.kind for key, error in source.failures.items()} == {f"gone{k}": "missing_image"
+                                                                          for k in range(10)}
+
+
 def test_a_different_setting_gets_its_own_cache_folder(tmp_path):
     a = cache_folder(tmp_path, "sift", {"max_keypoints": 10})
     assert a == cache_folder(tmp_path, "sift", {"max_keypoints": 10})
