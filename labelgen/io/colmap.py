@@ -248,7 +248,8 @@ def index_colmap(root, *, sparse_dir="sparse", images="images", depth=None, scen
     depth_dir = folder_in_root(root, depth, "depth")
     for key, folder in (("images", images_dir), ("depth", depth_dir)):
         if folder is not None and not folder.is_dir():
-            raise ConfigError(f"input.{key} {folder} is not a folder")
+            raise ConfigError(f"the {key} folder {folder} is not a folder",
+                              hint=f"labelgen index colmap: --{key}; labelgen run: --set input.{key}=...")
     with applied(policy, root):
         model = load_model(sparse_path)
         if not model.images:

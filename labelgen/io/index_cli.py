@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import argparse
 
-from ..errors import ConfigError
+from ..errors import ConfigError, record_line
 from .colmap import index_colmap
 from .folder import index_folder
 from .indexing import IndexResult
@@ -127,6 +127,7 @@ def _report(result: IndexResult, out) -> int:
     print(f"samples: {len(result.records)}  pairs: {len(result.pairs)}  problems: {len(result.problems)} ({by_kind})")
     print("wrote " + ", ".join(str(path) for path in written))
     if not result.records:
-        print("no usable sample found; see the problems file for why")
+        why = f"the first problem: {record_line(result.problems[0])}" if result.problems else "the input names none"
+        print(f"no usable sample found; {why}")
         return 1
     return 0

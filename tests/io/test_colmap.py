@@ -287,6 +287,16 @@ def test_cli_writes_pairs_with_both_directions_and_fails_in_one_line(scene, caps
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
 
 
+def test_a_wrong_images_or_depth_folder_names_the_flag_of_each_command(scene, capsys):
+    """`labelgen index colmap --images nope` said "input.images ... is not a folder", a key it has no flag for."""
+    out = scene / "out" / "c.jsonl"
+    for flag in ("--images", "--depth"):
+        assert main(["index", "colmap", "--root", str(scene), flag, "nope", "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith(f"labelgen index: error: the {flag[2:]} folder {scene / 'nope'} is not a folder")
+        assert f"labelgen index colmap: {flag}; labelgen run: --set input.{flag[2:]}=..." in err
+
+
 MD_IMAGES = {"a.jpg": (1, [0.1, 0.2, 0.3, 0.9], [1.0, 2.0, 3.0], [1, 2, 3, 4, 5, 6]),
              "b.jpg": (2, [0.0, -0.1, 0.05, 1.0], [0.5, 0.0, 2.0], [4, 5, 6, 7, 8]),
              "c.jpg": (1, [0.02, 0.0, 0.0, 1.0], [0.0, 0.1, 4.0], [5, 10, 11, 12]),

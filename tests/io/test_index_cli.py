@@ -18,11 +18,19 @@ def test_index_megadepth_writes_manifest_pairs_problems(megadepth_root, capsys):
     assert [p["kind"] for p in problems] == ["missing_depth"]
 
 
-def test_nothing_usable_exits_one(megadepth_root, capsys):
+def test_nothing_usable_exits_one_printing_the_first_problem(megadepth_root, capsys):
+    """It said only "see the problems file for why" (also over an empty problems file)."""
     out = megadepth_root / "md.jsonl"
     assert main(["index", "megadepth", "--root", str(megadepth_root), "--out", str(out)]) == 1
-    assert "no_intrinsics 5" in capsys.readouterr().out
-    assert out.exists() and out.read_text() == ""
+    printed = capsys.readouterr().out.strip().splitlines()
+    assert "no_intrinsics 5" in printed[0] and out.exists() and out.read_text() == ""
+    first = json.loads(out.with_name("md.problems.json").read_text())[0]
+    assert printed[-1] == f"no usable sample found; the first problem: [no_intrinsics] {first['path']}: " \
+                          f"{first['message']} ({first['hint']})"
+    empty = megadepth_root / "empty"
+    (empty / "images").mkdir(parents=True)
+    assert main(["index", "folder", "--root", str(empty), "--out", str(out)]) == 1
+    assert capsys.readouterr().out.strip().splitlines()[-1] == "no usable sample found; the input names none"
 
 
 def test_untrusted_pickle_exits_two_with_the_reason(megadepth_root, capsys):
