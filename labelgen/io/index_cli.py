@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import argparse
 
-from ..errors import ConfigError
+from ..errors import ConfigError, record_line
 from .colmap import index_colmap
 from .folder import index_folder
 from .indexing import IndexResult
@@ -28,8 +28,8 @@ COLMAP_HELP = """\
 Layout (folders relative to ROOT): --sparse, a COLMAP model (cameras, images, points3D as .bin or .txt; read
 with pycolmap); --images, the images under the names the model gives; --depth (default stereo/depth_maps when
 it exists), depth maps NAME.geometric.bin, else NAME.photometric.bin (COLMAP MVS), or STEM.h5 / STEM.npy.
-Cameras must be undistorted (PINHOLE, SIMPLE_PINHOLE, or zero distortion); images of a distorted camera are
-left out as distorted_camera. Pairs come from shared 3D points (D2-Net's overlap and scale ratio).
+Cameras must be undistorted (PINHOLE, SIMPLE_PINHOLE, or zero distortion; no fisheye); images of a distorted
+camera are left out as distorted_camera. Pairs come from shared 3D points (D2-Net's overlap and scale ratio).
 MegaDepth without its pickled scene_info: --sparse Undistorted_SfM/<scene>/sparse --images
 phoenix/S6/zl548/MegaDepth_v1/<scene>/dense0/imgs --depth .../dense0/depths --scene <scene>."""
 
@@ -127,6 +127,7 @@ def _report(result: IndexResult, out) -> int:
     print(f"samples: {len(result.records)}  pairs: {len(result.pairs)}  problems: {len(result.problems)} ({by_kind})")
     print("wrote " + ", ".join(str(path) for path in written))
     if not result.records:
-        print("no usable sample found; see the problems file for why")
+        why = f"the first problem: {record_line(result.problems[0])}" if result.problems else "the input names none"
+        print(f"no usable sample found; {why}")
         return 1
     return 0
