@@ -6,6 +6,8 @@ built before DataLoader workers start and used inside them.
 from __future__ import annotations
 
 import contextlib
+import hashlib
+import io
 import json
 import operator
 import os
@@ -69,6 +71,11 @@ class Dataset:
             for k, name in enumerate(shard["samples"]):
                 self._locations.append((shard_no, k))
                 self.names.append(name)
+        recorded = self.index.get("num_samples", len(self.names))
+        if recorded != len(self.names):
+            raise SchemaError(f"index.json says {recorded} samples but its shards list {len(self.names)} (edited?)",
+                              path=self.root / INDEX_FILE, kind="bad_index",
+                              hint="rerun `labelgen run` into this folder to rewrite it")
         self._by_name = {name: i for i, name in enumerate(self.names)}
         self._pairs = None
         self._files: dict[int, h5py.File] = {}
@@ -83,13 +90,21 @@ class Dataset:
         """(name_i, name_j, overlap) of the stored pair index (from scene_info), loaded on first use."""
         if self._pairs is None:
             path = self.root / self.index.get("pairs_file", "pairs.npz")
+            hint = "run `labelgen verify`; rerun `labelgen run` to rewrite it"
             try:
-                with np.load(path) as table:
+                data = path.read_bytes()
+                with np.load(io.BytesIO(data)) as table:
                     i, j, overlap = table["i"], table["j"], table["overlap"]
             except (OSError, KeyError, ValueError) as err:
-                raise SchemaError(f"pair index unreadable: {err}", path=path,
-                                  hint="run `labelgen verify`; rerun `labelgen run` to rewrite it") from None
+                raise SchemaError(f"pair index unreadable: {err}", path=path, hint=hint) from None
+            recorded = self.index.get("pairs_sha256")
+            if recorded is not None and hashlib.sha256(data).hexdigest() != recorded:
+                raise SchemaError("the pair index's sha256 is not the one index.json recorded (another run's "
+                                  "pairs.npz?)", path=path, kind="bad_index", hint=hint)
             names = self.names
+            if len(i) and (max(i.max(), j.max()) >= len(names) or min(i.min(), j.min()) < 0):
+                raise SchemaError(f"the pair index names samples past the {len(names)} of index.json", path=path,
+                                  kind="bad_index", hint=hint)
             self._pairs = [(names[a], names[b], float(o)) for a, b, o in zip(i.tolist(), j.tolist(), overlap.tolist())]
         return self._pairs
 
@@ -118,16 +133,11 @@ class Dataset:
             except (OSError, ValueError) as err:
                 raise SchemaError(f"cannot open shard: {err}", path=path, kind="corrupt_shard",
                                   hint="run `labelgen verify` on the dataset; rerun `labelgen run` to rebuild it")
-            if handle.attrs.get("schema_version") != SCHEMA_VERSION:
+            try:
+                _check_shard(handle, names, shard, path)
+            except SchemaError:
                 handle.close()
-                raise SchemaError(f"shard schema {handle.attrs.get('schema_version')} is not {SCHEMA_VERSION}",
-                                  path=path)
-            if names != list(shard["samples"]):
-                handle.close()
-                raise SchemaError(f"the shard holds samples {(names or [])[:3]}... but index.json lists "
-                                  f"{shard['samples'][:3]}... for it (a shard file copied over another?)",
-                                  path=path, kind="corrupt_shard",
-                                  hint="rerun `labelgen run` into this folder to rebuild the shard")
+                raise
             self._files[shard_no] = handle
         return handle
 
@@ -237,6 +247,23 @@ class Dataset:
     def __setstate__(self, state):
         self.__dict__.update(state)
         self._pid = os.getpid()
+
+
+def _check_shard(handle: h5py.File, names, shard: dict, path: Path) -> None:
+    """SchemaError unless the open shard is the one index.json lists: its schema, its sample names, and its
+    size (one stat, where a sha256 would read the whole file; `labelgen verify` compares those)."""
+    if handle.attrs.get("schema_version") != SCHEMA_VERSION:
+        raise SchemaError(f"shard schema {handle.attrs.get('schema_version')} is not {SCHEMA_VERSION}", path=path)
+    rebuild = "rerun `labelgen run` into this folder to rebuild the shard"
+    if names != list(shard["samples"]):
+        raise SchemaError(f"the shard holds samples {(names or [])[:3]}... but index.json lists "
+                          f"{shard['samples'][:3]}... for it (a shard file copied over another?)",
+                          path=path, kind="corrupt_shard", hint=rebuild)
+    size = path.stat().st_size
+    if shard.get("bytes") not in (None, size):
+        raise SchemaError(f"the shard is {size} bytes, index.json recorded {shard['bytes']} (a shard of another run "
+                          "copied in under the same sample names?)", path=path, kind="corrupt_shard",
+                          hint=f"run `labelgen verify` on the dataset; {rebuild}")
 
 
 def open_dataset(out_dir) -> Dataset:

@@ -1,5 +1,6 @@
 """Integrity on read: a changed byte in a chunk, a corrupt attribute, or a shard copied over another is an
 error naming the shard and the sample, never silent garbage."""
+import json
 import shutil
 
 import h5py
@@ -66,3 +67,39 @@ def test_a_shard_copied_over_another_is_refused(tmp_path, samples):
         ds.read("0001/img0")
     assert "shard-00000.h5" in str(err.value.path)
     assert ds.read("0001/img2")["name"] == "0001/img2"
+
+
+def test_a_shard_of_another_run_under_the_same_names_is_refused(tmp_path, samples):
+    """Another run over the same scenes (another seed, spec or teacher) names its samples alike."""
+    write_dataset(tmp_path / "a", samples[:4], shard_size=2)
+    other = [dict(s, depth=s["depth"] * 2, image=255 - s["image"]) for s in samples[:4]]
+    write_dataset(tmp_path / "b", other, shard_size=2)
+    shutil.copy(tmp_path / "b/shards/shard-00001.h5", tmp_path / "a/shards/shard-00001.h5")
+    ds = labelgen.open_dataset(tmp_path / "a")
+    assert ds.read("0001/img0")["name"] == "0001/img0"
+    with pytest.raises(SchemaError, match="another run") as err:
+        ds.read("0001/img2")
+    assert "shard-00001.h5" in str(err.value.path) and err.value.kind == "corrupt_shard"
+
+
+def test_a_pair_index_of_another_run_is_refused(tmp_path, samples):
+    write_dataset(tmp_path / "a", samples[:4], pairs=[("0001/img0", "0001/img1", 0.9)])
+    write_dataset(tmp_path / "b", samples[:4], pairs=[("0001/img2", "0001/img3", 0.9)])
+    shutil.copy(tmp_path / "b/pairs.npz", tmp_path / "a/pairs.npz")
+    with pytest.raises(SchemaError, match="another run's pairs.npz") as err:
+        len(labelgen.open_dataset(tmp_path / "a").pairs)
+    assert str(err.value.path).endswith("pairs.npz")
+
+
+def test_an_index_that_lost_a_shard_is_refused(tmp_path, samples):
+    index = write_dataset(tmp_path, samples[:4], shard_size=2, pairs=[("0001/img0", "0001/img3", 0.9)])
+    index["shards"].pop(0)
+    (tmp_path / "index.json").write_text(json.dumps(index))
+    with pytest.raises(SchemaError, match="says 4 samples but its shards list 2") as err:
+        labelgen.open_dataset(tmp_path)
+    assert err.value.kind == "bad_index"
+    index["num_samples"] = 2  # edited along: the pairs still name the fourth sample
+    del index["pairs_sha256"]
+    (tmp_path / "index.json").write_text(json.dumps(index))
+    with pytest.raises(SchemaError, match="names samples past the 2"):
+        len(labelgen.open_dataset(tmp_path).pairs)

@@ -1,5 +1,7 @@
 """The image as JPEG tiles: windows decode only the tiles they touch and equal crops of the full image; the
 tiles assembled are the image up to JPEG loss; a corrupt tile is an error naming the shard and the sample."""
+import json
+
 import cv2
 import h5py
 import numpy as np
@@ -142,6 +144,9 @@ def test_tile_bytes_that_pass_their_checksum_but_do_not_decode_are_named(tmp_pat
         data[start + 2:stop] = 0
         del group["image"]
         group.create_dataset("image", data=data, chunks=data.shape, fletcher32=True)
+    index = json.loads((tmp_path / "index.json").read_text())
+    index["shards"][0]["bytes"] = shard.stat().st_size  # as the buggy writer would have recorded it
+    (tmp_path / "index.json").write_text(json.dumps(index))
     ds = labelgen.open_dataset(tmp_path)
     np.testing.assert_array_equal(ds.read(1, window=(IMAGE_TILE, 0, 10, 10))["image"].shape, (10, 10, 3))
     with pytest.raises(SchemaError, match="0001/img1.*tile at y=0, x=0") as err:
