@@ -17,7 +17,8 @@ def verify_dataset(out_dir, *, deep: bool = False) -> list[str]:
     """Problems found in the dataset at out_dir (empty list = healthy).
 
     Checks every shard listed in index.json: present, sha256 as recorded, schema version, sample count
-    and names as indexed, every stored map present. deep=True also decompresses every map.
+    and names as indexed, every stored map present. deep=True also decompresses every map (of a shard whose
+    sha256 differs too: which sample is damaged).
     """
     out_dir = Path(out_dir)
     index = read_index(out_dir)
@@ -35,7 +36,8 @@ def verify_dataset(out_dir, *, deep: bool = False) -> list[str]:
         digest = file_sha256(path)
         if digest != shard["sha256"]:
             problems.append(f"{path}: sha256 {digest[:16]}... differs from the index's {shard['sha256'][:16]}...")
-            continue
+            if not deep:  # deep: go on, to name the sample and map of a bad chunk
+                continue
         try:
             with h5py.File(path, "r") as handle:
                 problems.extend(_check_shard(handle, shard, path, deep))

@@ -33,3 +33,14 @@ def test_pair_index_is_checked(tmp_path, samples):
     write_dataset(tmp_path, samples, pairs=[("0001/img0", "0001/img1", 0.5)])
     (tmp_path / "pairs.npz").write_bytes(b"garbage")
     assert verify_dataset(tmp_path) == [f"{tmp_path / 'pairs.npz'}: sha256 differs from the index's"]
+
+
+def test_deep_verify_names_the_damaged_sample_of_a_shard_whose_sha256_differs(tmp_path, samples, capsys):
+    from .test_integrity import _flip_byte_in_chunk
+
+    index = write_dataset(tmp_path, samples, shard_size=2)
+    _flip_byte_in_chunk(tmp_path / index["shards"][1]["file"], "samples/00001/depth")
+    problems = verify_dataset(tmp_path, deep=True)
+    assert len(problems) == 2 and "sha256" in problems[0]
+    assert "sample 0001/img3: corrupt data in 'depth'" in problems[1]
+    assert verify_dataset(tmp_path) == problems[:1]
