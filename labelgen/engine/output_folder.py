@@ -29,25 +29,27 @@ MAX_LISTED = 8
 NOT_RECORDED = "(not recorded)"
 
 
-def output_error(err: OSError, out_dir, doing: str) -> OutputError:
-    """An OSError met while `doing` something in out_dir as one OutputError naming the file and what to do."""
+def output_error(err: OSError, out_dir, doing: str, option: str = "--out",
+                 rerun: str = "rerun (a rerun resumes)") -> OutputError:
+    """An OSError met while `doing` something in out_dir as one OutputError naming the file and what to do.
+    option: the command's folder option; rerun: how the command continues, for the hints."""
     if err.errno in (errno.ENOSPC, errno.EDQUOT):
-        kind, hint = "disk_full", f"free space on the disk holding {out_dir}, then rerun (a rerun resumes)"
+        kind, hint = "disk_full", f"free space on the disk holding {out_dir}, then {rerun}"
     elif err.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
-        kind, hint = "output_not_writable", f"make {out_dir} writable, or choose another --out"
+        kind, hint = "output_not_writable", f"make {out_dir} writable, or choose another {option}"
     else:
-        kind, hint = "output_error", f"check {out_dir}, or choose another --out"
+        kind, hint = "output_error", f"check {out_dir}, or choose another {option}"
     return OutputError(f"cannot write the output folder while {doing}: {err.strerror or err}",
                        path=err.filename or out_dir, kind=kind, hint=hint)
 
 
 @contextlib.contextmanager
-def writing_into(out_dir, doing: str):
-    """Turn an OSError raised inside the block into output_error(err, out_dir, doing)."""
+def writing_into(out_dir, doing: str, option: str = "--out", rerun: str = "rerun (a rerun resumes)"):
+    """Turn an OSError raised inside the block into output_error(err, out_dir, doing, option, rerun)."""
     try:
         yield
     except OSError as err:
-        raise output_error(err, out_dir, doing) from None
+        raise output_error(err, out_dir, doing, option, rerun) from None
 
 
 @contextlib.contextmanager
@@ -56,7 +58,7 @@ def exclusive(out_dir: Path, command: str = "labelgen run", option: str = "--out
     instead of deleting or overwriting our temp files. The kernel drops the lock when the process dies, kill -9
     included. option: the command's folder option, for the message."""
     with contextlib.ExitStack() as stack:
-        with writing_into(out_dir, "creating it and its lock file"):
+        with writing_into(out_dir, "creating it and its lock file", option):
             out_dir.mkdir(parents=True, exist_ok=True)
             handle = stack.enter_context(open(out_dir / LOCK_FILE, "w"))
         try:

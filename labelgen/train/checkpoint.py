@@ -20,7 +20,18 @@ MAX_NAMED = 4
 def save_checkpoint(path: Path, state: dict) -> None:
     """Write atomically (a temp file unique to this write, then rename): a crash or a full disk mid-write
     leaves the previous checkpoint intact and no temp file (a full disk: OutputError kind disk_full)."""
-    replace_atomically(Path(path), lambda handle: torch.save(state, handle), f"writing checkpoint {Path(path).name}")
+    replace_atomically(Path(path), lambda handle: _save(state, handle), f"writing checkpoint {Path(path).name}")
+
+
+def _save(state: dict, handle) -> None:
+    """torch.save; a failed write (a full disk) re-raised as its OSError, which torch's zip writer hides behind
+    a RuntimeError of its own when it closes the archive."""
+    try:
+        torch.save(state, handle)
+    except RuntimeError as err:
+        if isinstance(err.__context__, OSError):
+            raise err.__context__ from None
+        raise
 
 
 def load_checkpoint(path: Path, map_location="cpu") -> dict:

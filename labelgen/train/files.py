@@ -9,14 +9,21 @@ from pathlib import Path
 from ..engine.output_folder import exclusive, writing_into
 from ..io.atomic import TMP_MARK, atomic_open
 
+OPTION, RERUN = "--run-dir", "rerun (with --resume once checkpoints/last.pt exists)"   # hints of a refused write
+
+
+def _writing(folder: Path, doing: str):
+    """writing_into, with the hints of `labelgen train`."""
+    return writing_into(folder, doing, OPTION, RERUN)
+
 
 @contextlib.contextmanager
 def locked_run_dir(run_dir: Path):
     """Hold RUN_DIR/.lock for the whole training: a second `labelgen train` into it fails at once. Temp files
     a killed run left (only a lock holder writes them) are removed first."""
     run_dir = Path(run_dir)
-    with exclusive(run_dir, command="labelgen train", option="--run-dir"):
-        with writing_into(run_dir, "removing a killed run's temp files"):
+    with exclusive(run_dir, command="labelgen train", option=OPTION):
+        with _writing(run_dir, "removing a killed run's temp files"):
             for stale in [*run_dir.glob(f"*{TMP_MARK}*"), *run_dir.glob(f"*/*{TMP_MARK}*")]:
                 stale.unlink()
         yield
@@ -27,7 +34,7 @@ def replace_atomically(path: Path, write: Callable[[object], None], doing: str) 
     On any failure (a full disk: OutputError kind disk_full naming the file) the temp file is removed and
     `path` keeps its previous content."""
     path = Path(path)
-    with writing_into(path.parent, doing):
+    with _writing(path.parent, doing):
         path.parent.mkdir(parents=True, exist_ok=True)
         with atomic_open(path) as handle:
             write(handle)
@@ -36,7 +43,7 @@ def replace_atomically(path: Path, write: Callable[[object], None], doing: str) 
 def append_or_nothing(path: Path, data: bytes, doing: str) -> None:
     """Append `data` to `path`; a failed write (a full disk) cuts the file back to its previous length, so
     it never ends in a partial line."""
-    with writing_into(path.parent, doing), open(path, "ab") as handle:
+    with _writing(path.parent, doing), open(path, "ab") as handle:
         start = handle.tell()
         try:
             handle.write(data)

@@ -28,6 +28,45 @@ def test_a_full_disk_mid_checkpoint_keeps_the_old_one_and_leaves_no_temp(tmp_pat
     assert torch.load(path, weights_only=True) == {"step": 1}
 
 
+
+class _FillingDisk:
+    """A file whose disk fills up after `room` bytes (torch.save's zip writer then raises a RuntimeError of
+    its own, the OSError only its __context__)."""
+
+    def __init__(self, handle, room: int):
+        self.handle, self.room = handle, room
+
+    def write(self, data) -> int:
+        self.room -= len(data)
+        if self.room < 0:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return self.handle.write(data)
+
+    def flush(self) -> None:
+        self.handle.flush()
+
+
+def test_a_real_torch_save_onto_a_full_disk_is_one_disk_full_error(tmp_path, monkeypatch):
+    import contextlib
+
+    from labelgen.train import files
+
+    path = tmp_path / "checkpoints" / "last.pt"
+    save_checkpoint(path, {"step": 1})
+    real_open = files.atomic_open
+
+    @contextlib.contextmanager
+    def filling(target):
+        with real_open(target) as handle:
+            yield _FillingDisk(handle, room=100_000)
+
+    monkeypatch.setattr(files, "atomic_open", filling)
+    with pytest.raises(OutputError) as caught:
+        save_checkpoint(path, {"step": 2, "weights": torch.zeros(100_000)})
+    assert caught.value.kind == "disk_full" and "--resume" in caught.value.hint
+    assert [p.name for p in path.parent.iterdir()] == ["last.pt"]
+    assert torch.load(path, weights_only=True) == {"step": 1}
+
 def test_the_run_dir_lock_refuses_a_second_trainer(tmp_path):
     second = pytest.raises(ConfigError, match="another labelgen train.*--run-dir")
     with locked_run_dir(tmp_path), second, locked_run_dir(tmp_path):
@@ -78,3 +117,10 @@ def test_taking_the_lock_removes_a_killed_runs_temp_files(tmp_path):
     with locked_run_dir(tmp_path):
         assert not any(path.exists() for path in stale)
     assert (tmp_path / "checkpoints" / "last.pt").read_bytes() == b"kept"
+
+
+def test_a_run_dir_that_cannot_be_made_names_the_option_of_train(tmp_path):
+    (tmp_path / "a-file").write_text("")
+    with pytest.raises(OutputError) as caught, locked_run_dir(tmp_path / "a-file" / "run"):
+        pass
+    assert "another --run-dir" in caught.value.hint and "--out" not in caught.value.hint
