@@ -90,14 +90,25 @@ def _validator(config, device):
 
 
 def run_train(args) -> int:
+    from .stopping import TrainingStopped, stop_requests
+
+    if args.data is None or args.run_dir is None:
+        raise ConfigError("--data and --run-dir are required to train", hint="see labelgen train --help")
+    with stop_requests() as stop:
+        try:
+            return _train(args, stop)
+        except TrainingStopped as stopped:
+            print(f"labelgen train: {stopped.line()}", file=sys.stderr, flush=True)
+            return stopped.exit_code
+
+
+def _train(args, stop) -> int:
     from ..errors import InputError
     from .data import PairDataset
     from .files import locked_run_dir
     from .loop import checkpoint_path, epoch_batches, run_files, seed_everything, train
     from .model import GESS
 
-    if args.data is None or args.run_dir is None:
-        raise ConfigError("--data and --run-dir are required to train", hint="see labelgen train --help")
     config = _config(args)
     seed_everything(config.train.seed)  # before the model is built: its initial weights come from the seed
     device = _device(args.device)
@@ -118,7 +129,8 @@ def run_train(args) -> int:
                                           seed=config.train.seed, pin_memory=device.type == "cuda")
         print(_describe_start(config, config.train.steps, device), file=sys.stderr)
         log = train(GESS(config.model), source, config, args.run_dir, device=device, steps_per_epoch=per_epoch,
-                    resume=args.resume, progress=not args.no_progress, validator=_validator(config, device))
+                    resume=args.resume, progress=not args.no_progress, validator=_validator(config, device),
+                    stop=stop)
     last = log.last or {}
     losses = ", ".join(f"{k} {v:.4g}" for k, v in last.items() if k not in ("step", "epoch", "lr", "grad_norm"))
     print(f"labelgen train: {last.get('step', 0)} steps on {device}; last step: {losses}")

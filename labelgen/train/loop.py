@@ -24,6 +24,7 @@ from .files import replace_atomically
 from .log import PNG, RowLog, plot_run
 from .losses import GESSLoss
 from .schedule import lr_factor
+from .stopping import StopRequest, TrainingStopped, stop_requests
 from .train_recipe import Config
 
 # batches of one epoch, from batch `start` on: (epoch, start) -> iterable of pair batches
@@ -245,34 +246,52 @@ class _Trainer:
             self.best = value
             save_checkpoint(best_path(self.run_dir), self._state())
 
-    def run(self, source: EpochSource, resumed: bool) -> None:
+    def run(self, source: EpochSource, resumed: bool, stop: StopRequest) -> None:
         self.log.start(self.step if resumed else 0)
         if self.validator is not None:
             self.val_log.start(self.step if resumed else 0)
         self.board = open_board(self.run_dir, self.config.train.tensorboard, self.step if resumed else None)
         self.model.train()
-        first, started = self.step + 1, time.perf_counter()
         bar = tqdm(total=self.total, initial=self.step, disable=not self.progress, desc="train", dynamic_ncols=True)
         try:
-            while self.step < self.total:
-                yielded = False
-                for batch in _named_data_errors(source(self.epoch, self.position)):
-                    yielded = True
-                    self.train_step(batch)
-                    bar.update(1)
-                    self._after_step(bar, first, started)
-                    if self.step >= self.total:
-                        break
-                else:
-                    if not yielded and self.position == 0:
-                        raise InputError(f"epoch {self.epoch} produced no batches", kind="empty_dataset",
-                                         hint="check the dataset and train.batch_size")
-                    self.epoch, self.position = self.epoch + 1, 0
+            self._steps(source, bar, stop)
+            if stop.signum is not None and self.step < self.total:
+                self.flush(bar)
+                self.save()
+                raise TrainingStopped(stop.signum, self.step)
         finally:
             bar.close()
             if self.board is not None:
                 self.board.close()
         plot_run(self.run_dir)
+
+    def _steps(self, source: EpochSource, bar, stop: StopRequest) -> None:
+        """Train to the last step, or to the end of the step under way once a stop is requested."""
+        first, started = self.step + 1, time.perf_counter()
+        stepping = False
+        try:
+            while self.step < self.total and stop.signum is None:
+                yielded = False
+                for batch in _named_data_errors(source(self.epoch, self.position)):
+                    if stop.signum is not None:
+                        return
+                    yielded = stepping = True
+                    self.train_step(batch)
+                    bar.update(1)
+                    self._after_step(bar, first, started)
+                    stepping = False
+                    if self.step >= self.total or stop.signum is not None:
+                        return
+                if not yielded and self.position == 0:
+                    raise InputError(f"epoch {self.epoch} produced no batches", kind="empty_dataset",
+                                     hint="check the dataset and train.batch_size")
+                self.epoch, self.position = self.epoch + 1, 0
+        except Exception:
+            if stop.signum is None:
+                raise
+            if stepping:  # the signal's side effects (a DataLoader worker gone) cut the step short: not saved
+                raise TrainingStopped(stop.signum) from None
+            # else the signal stopped the DataLoader's workers while the next batch was awaited: the steps are whole
 
     def _after_step(self, bar, first: int, started: float) -> None:
         t = self.config.train
@@ -296,13 +315,15 @@ class _Trainer:
 
 def train(model: nn.Module, batches: Iterable[dict] | EpochSource, config: Config, run_dir: str | Path, *,
           device: str | torch.device = "cpu", steps_per_epoch: int | None = None, resume: bool = False,
-          progress: bool = True, validator=None) -> RowLog:
+          progress: bool = True, validator=None, stop: StopRequest | None = None) -> RowLog:
     """Train `model` on pair batches (the PairDataset contract, collated) for config.train.steps steps, or
     config.train.epochs epochs of `steps_per_epoch` (default len(batches)). `batches` is a re-iterable
     (one pass = one epoch) or an EpochSource. Writes RUN/config.yaml, RUN/checkpoints/last.pt every
     train.checkpoint_every steps and at the end, the loss log (RUN/losses.jsonl, .csv, .png at the end) and
     RUN/tb. validator (labelgen.train.validation.Validator): run every train.val_every steps and at the end
-    into RUN/val.jsonl, keeping RUN/checkpoints/best.pt. Returns the loss log.
+    into RUN/val.jsonl, keeping RUN/checkpoints/best.pt. A SIGINT or SIGTERM (stopping.stop_requests; `stop`:
+    the caller's, else one for this call) ends the step under way, checkpoints it and raises TrainingStopped.
+    Returns the loss log.
     """
     run_dir, device = Path(run_dir), torch.device(device)
     source = batches if callable(batches) else (lambda epoch, start: itertools.islice(batches, start, None))
@@ -323,7 +344,8 @@ def train(model: nn.Module, batches: Iterable[dict] | EpochSource, config: Confi
         seed_everything(config.train.seed)
     text = yaml.safe_dump(config.to_dict(), sort_keys=False).encode()
     replace_atomically(run_dir / "config.yaml", lambda handle: handle.write(text), "writing config.yaml")
-    trainer.run(source, resume)
+    with contextlib.nullcontext(stop) if stop is not None else stop_requests() as request:
+        trainer.run(source, resume, request)
     return trainer.log
 
 
