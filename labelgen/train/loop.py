@@ -151,6 +151,9 @@ class _Trainer:
 
     def resume(self) -> None:
         path = checkpoint_path(self.run_dir)
+        if not path.is_file():
+            raise InputError("checkpoint not found: nothing to resume", path=path, kind="missing_checkpoint",
+                             hint="start without --resume (a run killed before its first checkpoint left none)")
         state = load_checkpoint(path)  # on CPU: RNG states must stay CPU tensors
         differences = model_differences(model_config_of(state, path), self.config.model)
         if differences:
@@ -162,6 +165,9 @@ class _Trainer:
         if "scaler" in state:
             self.scaler.load_state_dict(state["scaler"])
         self.step, self.epoch, self.position = state["step"], state["epoch"], state["position"]
+        if self.step > self.total:
+            raise ConfigError(f"the checkpoint is at step {self.step}, past the {self.total} steps asked for",
+                              path=path, kind="bad_value", hint=f"resume with --steps {self.step} or more")
         self.best = state.get("best")
         _set_rng_state(state["rng"])
 

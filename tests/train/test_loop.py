@@ -89,9 +89,20 @@ def test_resume_continues_with_the_same_next_loss(tmp_path, one_thread):
 
 def test_resume_without_checkpoint_is_a_clear_error(tmp_path):
     config = tiny_config(1)
-    with pytest.raises(InputError, match="checkpoint not found"):
+    with pytest.raises(InputError, match="checkpoint not found") as caught:
         train(GESS(config.model), synthetic_batches(1, 1, hw=(16, 16)), config, tmp_path, resume=True,
               progress=False)
+    assert "without --resume" in caught.value.hint
+
+
+def test_resume_past_the_steps_asked_for_is_refused_before_anything_is_written(tmp_path, one_thread):
+    batches = synthetic_batches(1, 2, hw=(16, 16), n_points=8)
+    config = tiny_config(2)
+    train(GESS(config.model), batches, config, tmp_path, progress=False)
+    saved = (tmp_path / "config.yaml").read_text()
+    with pytest.raises(ConfigError, match="at step 2, past the 1 steps") as caught:
+        train(GESS(config.model), batches, tiny_config(1), tmp_path, resume=True, progress=False)
+    assert "--steps 2" in caught.value.hint and (tmp_path / "config.yaml").read_text() == saved
 
 
 def test_epoch_batches_resumes_mid_epoch_without_the_skipped_items():
