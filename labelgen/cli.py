@@ -57,20 +57,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"labelgen {args.command}: error: {err}", file=sys.stderr)
         return 2
     except OSError as err:  # a file system refusal, not a bug: one line naming the path (other errors trace back)
-        where = f"{_refused_path(err)}: " if err.filename else ""
+        where = f"{err.filename}: " if err.filename else ""
         print(f"labelgen {args.command}: error: {where}{err.strerror or err}", file=sys.stderr)
         return 2
-
-
-def _refused_path(err: OSError) -> str:
-    """The file an OSError is about, as the user named it: an atomic write's temp file (gone by now) stands for
-    the file it was to become, the rename's target (filename2) where there is one."""
-    from .io.atomic import TMP_MARK
-
-    name = str(err.filename)
-    if TMP_MARK not in name:
-        return name
-    return str(err.filename2) if err.filename2 else name[:name.rindex(TMP_MARK)]
 
 
 if __name__ == "__main__":

@@ -6,7 +6,8 @@
 
 A reader sees the old file or the new one, never part of one, and after a crash the new one is on disk
 once the call returned. A failed write (an exception, a full disk) removes its temp file and re-raises:
-an OSError keeps its errno (ENOSPC for a full disk) for the caller to turn into its own error. Temp names
+an OSError keeps its errno (ENOSPC for a full disk) for the caller to turn into its own error, and
+names the file being written, not the temp file it was about. Temp names
 hold TMP_MARK, so a killed process's leftovers can be found (labelgen.engine.ownership.temp_files).
 """
 from __future__ import annotations
@@ -57,8 +58,10 @@ def atomic_path(path, *, tag: str = "", before_rename: Callable[[], None] | None
         if before_rename is not None:
             before_rename()
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as err:
         tmp.unlink(missing_ok=True)
+        if isinstance(err, OSError) and err.filename is not None and os.fspath(err.filename) == os.fspath(tmp):
+            err.filename, err.filename2 = os.fspath(path), None  # the temp file is gone: name the file written
         raise
     fsync_dir(path.parent)
 

@@ -82,3 +82,12 @@ def test_fsyncs_the_file_before_the_rename_and_the_folder_after(tmp_path, monkey
     monkeypatch.setattr(os, "fsync", record)
     atomic_write(tmp_path / "f", b"data")
     assert synced == [("file", False), ("dir", True)]
+
+
+def test_a_refused_write_s_error_names_the_file_being_written_not_its_temp(tmp_path):
+    target = tmp_path / "m.jsonl"
+    target.mkdir()   # the rename onto it fails; the temp file is gone by the time the caller sees the error
+    with pytest.raises(OSError) as err:
+        atomic_write(target, "x")
+    assert err.value.filename == str(target) and err.value.filename2 is None
+    assert TMP_MARK not in str(err.value)
