@@ -10,12 +10,12 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from tqdm import tqdm
 
 from .._version import __version__
 from ..device import resolve_device
 from ..errors import LabelgenError, OutputError
 from ..io.atomic import write_json_atomic
+from ..progress import progress_bar
 from ..shards.index import SHARDS_DIR, dataset_meta
 from ..shards.schema import SCHEMA_VERSION
 from ..teachers.stage import TeacherStage, teacher_stage
@@ -165,7 +165,8 @@ def _schedule(client, tasks: list[ShardTask], config: RunConfig, gpu: bool, prog
     markers, errors, written = {}, [], 0
     total = sum(len(t.records) for t in tasks)
     bar_format = "{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}<{remaining}{postfix}]"
-    with tqdm(total=total, unit="sample", desc="labelgen run", disable=not progress, bar_format=bar_format) as bar:
+    with progress_bar(total=total, unit="sample", desc="labelgen run", disable=not progress,
+                      bar_format=bar_format) as bar:
         start = time.perf_counter()
         futures = _submit(client, tasks, config, gpu)
         for future in as_completed(futures):

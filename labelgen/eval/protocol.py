@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import ClassVar
 
 from ..errors import ConfigError, InputError
+from ..progress import progress_bar
 from .estimators import check_estimator
 from .matching import Matcher
 from .results import combined, format_table, write_json
@@ -87,11 +88,9 @@ class Protocol:
 
     def rows(self, pairs: list, source) -> list[dict]:
         """Every pair's row (progress bar); how many failed goes to stderr."""
-        from tqdm import tqdm
-
         name = source.extractor.name
-        rows = [self.row(pair, source) for pair in tqdm(pairs, desc=f"{self.name} {name}",
-                                                        disable=not self.progress)]
+        rows = [self.row(pair, source) for pair in progress_bar(pairs, desc=f"{self.name} {name}", unit="pair",
+                                                                disable=not self.progress)]
         failed = sum(row["failure"] is not None for row in rows)
         if failed:
             print(f"labelgen eval {self.name}: {name}: {failed} of {len(rows)} pairs failed", file=sys.stderr)

@@ -18,6 +18,7 @@ from torch import nn
 from tqdm import tqdm
 
 from ..errors import ConfigError, InputError, LabelgenError
+from ..progress import progress_bar
 from .board import TB_DIR, open_board, write_scalars
 from .checkpoint import load_checkpoint, load_weights, model_config_of, model_differences, save_checkpoint
 from .files import replace_atomically
@@ -258,7 +259,8 @@ class _Trainer:
             self.val_log.start(self.step if resumed else 0)
         self.board = open_board(self.run_dir, self.config.train.tensorboard, self.step if resumed else None)
         self.model.train()
-        bar = tqdm(total=self.total, initial=self.step, disable=not self.progress, desc="train", dynamic_ncols=True)
+        bar = progress_bar(total=self.total, initial=self.step, disable=not self.progress, desc="train", unit="step",
+                           dynamic_ncols=True)
         try:
             self._steps(source, bar, stop)
             if stop.signum is not None and self.step < self.total:

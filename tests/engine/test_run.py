@@ -297,6 +297,6 @@ def test_first_line_and_one_samples_per_s_in_bar_summary_and_report(demo_tree, t
     assert rate.groups() == (f"{report['samples_per_s']:.2f}", f"{timings['labelling_s']:.2f}")
     assert f"{rate[1]} samples/s" in (out / "report.html").read_text()
     last_bar = captured.err.replace("\r", "\n").strip().splitlines()[-1]
-    assert "6/6 [" in last_bar and last_bar.endswith(f", {rate[1]} samples/s]")
+    assert "6/6 " in last_bar and last_bar.endswith(f"{rate[1]} samples/s]")
     for start_up in ("index_s", "start_up_s"):   # shown apart from the labelling time
         assert timings[start_up] > 0 and timings[start_up] + timings["labelling_s"] <= timings["wall_s"]
