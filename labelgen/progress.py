@@ -99,5 +99,5 @@ def _every_s() -> float:
 
 
 def _clock_time(seconds: float) -> str:
-    seconds = int(round(seconds))
+    seconds = round(seconds)
     return f"{seconds // 3600}:{seconds // 60 % 60:02d}:{seconds % 60:02d}"

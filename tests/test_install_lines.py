@@ -1,8 +1,9 @@
 """The install lines agree: the README's test command is what .ci/run runs, and the Dockerfile installs what
 pyproject.toml and .ci/run do (no base image can be pulled here, so the Dockerfile is read, not built)."""
 import re
-import tomllib
 from pathlib import Path
+
+import tomllib
 
 REPO = Path(__file__).resolve().parents[1]
 MOGE_LINE = re.compile(r"pip install --no-deps dlr-moge==\S+ dlr-utils3d==\S+")
@@ -53,8 +54,8 @@ def test_the_dockerfile_installs_what_ci_does():
 
 def test_the_dockerfile_ships_docs_and_keeps_caches_off_site_packages():
     dockerfile = (REPO / "Dockerfile").read_text(encoding="utf-8")
-    assert re.search(r"^COPY docs ", dockerfile, re.M), "error hints cite docs/: the image must carry it"
-    env = dict(re.findall(r"(\w+)=(\S+)", " ".join(re.findall(r"^ENV (.*)$", dockerfile, re.M))))
+    assert re.search(r"^COPY docs ", dockerfile, re.MULTILINE), "error hints cite docs/: the image must carry it"
+    env = dict(re.findall(r"(\w+)=(\S+)", " ".join(re.findall(r"^ENV (.*)$", dockerfile, re.MULTILINE))))
     assert env["NUMBA_CACHE_DIR"].startswith("/cache/") and env["HF_HOME"].startswith("/cache/")
     warm = dockerfile.index("labelgen run pipelines/demo.yaml")
     assert warm > dockerfile.index('pip install ".[all]"'), "the kernels are compiled after labelgen is installed"

@@ -2,8 +2,11 @@
 import io
 import subprocess
 import sys
+from pathlib import Path
 
 from labelgen.progress import EVERY_ENV, LineProgress, progress_bar
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 class Clock:
@@ -55,8 +58,7 @@ def test_a_terminal_gets_tqdm_and_a_bad_interval_the_default(monkeypatch):
 def test_labelgen_run_into_a_log_file_writes_lines_not_bar_redraws(tmp_path):
     done = subprocess.run([sys.executable, "-c", "from labelgen.cli import main; raise SystemExit(main())",
                            "run", "pipelines/demo.yaml", "--out", str(tmp_path / "out")],
-                          capture_output=True, text=True, timeout=600,
-                          cwd=__import__("pathlib").Path(__file__).resolve().parents[1])
+                          capture_output=True, text=True, timeout=600, check=False, cwd=REPO)
     assert done.returncode == 0, done.stderr
     progress = [line for line in done.stderr.splitlines() if line.startswith("labelgen run: 12/12")]
     assert "\r" not in done.stderr and len(progress) == 1

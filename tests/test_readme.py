@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-RUNNABLE = re.compile(r"^```sh\n(.*?)^```", re.S | re.M)
+RUNNABLE = re.compile(r"^```sh\n(.*?)^```", re.DOTALL | re.MULTILINE)
 
 pytestmark = pytest.mark.slow
 
@@ -25,7 +25,7 @@ def run_blocks(blocks: list[str], cwd: Path) -> None:
     env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"}
     for block in blocks:
         done = subprocess.run(["bash", "-euo", "pipefail", "-c", block], cwd=cwd, env=env, text=True,
-                              capture_output=True, timeout=900)
+                              capture_output=True, timeout=900, check=False)
         assert done.returncode == 0, f"{block}\nexit {done.returncode}\n{done.stdout[-3000:]}\n{done.stderr[-3000:]}"
 
 

@@ -5,6 +5,8 @@ import pytest
 
 from labelgen.cli import main
 
+from ..optional import POSELIB
+
 POSE_KEYS = {"auc@5", "auc@10", "auc@20", "pairs", "per_pair", "config"}
 PAIR_KEYS = {"name0", "name1", "error_deg", "error_R_deg", "error_t_deg", "matches", "inliers", "failure"}
 
@@ -151,6 +153,7 @@ def test_a_second_eval_into_a_locked_folder_fails_at_once(hpatches, tmp_path, ca
     assert err.count("\n") == 1 and not (tmp_path / "out" / "results.json").exists()
 
 
+@POSELIB
 def test_estimator_and_matcher_choices(hpatches, tmp_path, capsys):
     out = tmp_path / "o"
     assert main(["eval", "homography", "--root", str(hpatches), "--extractor", "sift", "--estimator", "poselib",

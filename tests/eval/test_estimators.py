@@ -13,6 +13,8 @@ from labelgen.eval.estimators import (
 from labelgen.eval.metrics import apply_homography, corner_error, pose_error_deg
 from labelgen.testing.eval_scenes import look_at, random_homography
 
+from ..optional import POSELIB
+
 K = np.array([[288.0, 0, 159.5], [0, 288, 119.5], [0, 0, 1]])
 
 
@@ -46,6 +48,7 @@ def test_distant_points_still_count_for_cheirality():
     assert opencv_relative_pose(p0, p1, K, K, 0.5, distance=50) is None  # no candidate has an inlier
 
 
+@POSELIB
 def test_matches_on_an_image_edge_are_no_estimate_not_an_error():
     """240 matches mostly on x = 0 with three x values in the other image make the five-point solver's
     polynomial degenerate (cv2.error in solvePoly); the pair has no pose, the evaluation goes on."""
@@ -64,6 +67,7 @@ def test_matches_on_an_image_edge_are_no_estimate_not_an_error():
     assert poselib_relative_pose(p0[:4], p1[:4], K, K, 2.0) is None
 
 
+@POSELIB
 def test_opencv_and_poselib_agree_on_a_clean_pair():
     p0, p1, pose = _pair((3.0, 8.0), noise=0.1)
     estimates = [opencv_relative_pose(p0, p1, K, K, 0.5), poselib_relative_pose(p0, p1, K, K, 2.0)]
@@ -79,6 +83,7 @@ def test_opencv_and_poselib_agree_on_a_clean_pair():
         assert corner_error(estimate.H, H, (320, 240)) < 1e-3 and estimate.inliers.all()
 
 
+@POSELIB
 def test_estimator_names_are_checked():
     assert check_estimator("poselib") == "poselib"
     with pytest.raises(ConfigError, match="unknown estimator 'colmap'"):

@@ -17,6 +17,8 @@ from labelgen.eval.homography import (
 )
 from labelgen.ops.camera import Camera
 
+from ..optional import POSELIB
+
 
 def _evaluate(tmp_path, root, kind="sift", **settings):
     protocol = HomographyProtocol(root, progress=False, **settings)
@@ -132,6 +134,7 @@ def test_keypoints_from_a_smaller_grid_return_to_native_pixels():
     np.testing.assert_array_equal(native_keypoints(same), features["keypoints"])
 
 
+@POSELIB
 def test_opencv_and_poselib_agree_on_the_synthetic_sequences(hpatches, tmp_path):
     opencv = _evaluate(tmp_path, hpatches)
     poselib = _evaluate(tmp_path, hpatches, estimator="poselib")

@@ -12,6 +12,8 @@ from labelgen.eval.features import FeatureSource
 from labelgen.eval.pose import PoseProtocol, load_pose_pairs
 from labelgen.io.manifest import read_manifest, write_manifest, write_pairs
 
+from ..optional import POSELIB
+
 
 def _sift(long_side=None):
     return OpenCVExtractor("sift", max_keypoints=1024, long_side=long_side)
@@ -116,6 +118,7 @@ def test_missing_inputs_are_typed_errors(pose_manifest, pose_scene, tmp_path):
         load_pose_pairs(tmp_path / "missing.jsonl", pose_scene.root)
 
 
+@POSELIB
 def test_opencv_and_poselib_agree_on_the_synthetic_scene(pose_manifest, pose_scene, tmp_path):
     pairs = load_pose_pairs(pose_manifest, pose_scene.root)
     opencv = _evaluate(tmp_path, pairs, _sift())

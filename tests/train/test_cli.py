@@ -1,4 +1,5 @@
 import json
+from importlib.util import find_spec
 
 import cv2
 import h5py
@@ -56,7 +57,10 @@ def test_train_resume_and_export(data_dir, tmp_path, capsys):
     assert all(term in out[0] for term in ("des", "normal", "seg", "sta", "total"))
     assert f"last checkpoint:   {run / 'checkpoints' / 'last.pt'}" in captured.out
     assert f"loss curves:       {run / 'losses.png'}" in captured.out
-    assert f"tensorboard --logdir {run / 'tb'}" in captured.out
+    if find_spec("tensorboard"):
+        assert f"tensorboard --logdir {run / 'tb'}" in captured.out
+    else:  # the train extra is missing: said once, and no TensorBoard line points at an empty folder
+        assert "tensorboard is not installed" in captured.err and "tensorboard --logdir" not in captured.out
     assert (run / "config.yaml").is_file() and (run / "losses.png").is_file()
     # a second start without --resume refuses to overwrite; --resume continues (config from the run)
     assert main(["train", "--data", str(data_dir), "--run-dir", str(run), "--steps", "3", *TINY]) == 2
