@@ -21,7 +21,7 @@ from .images import image_size
 from .indexing import IndexResult, add_checked
 from .input_section import InputConfig
 from .manifest import SampleRecord
-from .policy import InputPolicy, applied, folder_in_root, input_file
+from .policy import InputPolicy, applied, folder_flags, folder_in_root, input_file
 
 MODEL_FILES = ("cameras", "images", "points3D")
 RIG_FILES = ("rigs", "frames")
@@ -244,12 +244,12 @@ def index_colmap(root, *, sparse_dir="sparse", images="images", depth=None, scen
     check_pair_limits(min_overlap, max_overlap, max_scale_ratio)
     if depth is None and (root / DEFAULT_DEPTH).is_dir():
         depth = DEFAULT_DEPTH
-    sparse_path, images_dir = folder_in_root(root, sparse_dir, "sparse"), folder_in_root(root, images, "images")
-    depth_dir = folder_in_root(root, depth, "depth")
+    sparse_path, images_dir, depth_dir = (folder_in_root(root, folder, key, "colmap") for key, folder in
+                                          (("sparse", sparse_dir), ("images", images), ("depth", depth)))
     for key, folder in (("images", images_dir), ("depth", depth_dir)):
         if folder is not None and not folder.is_dir():
             raise ConfigError(f"the {key} folder {folder} is not a folder",
-                              hint=f"labelgen index colmap: --{key}; labelgen run: --set input.{key}=...")
+                              hint=folder_flags("colmap", key))
     with applied(policy, root):
         model = load_model(sparse_path)
         if not model.images:

@@ -160,7 +160,7 @@ def index_megadepth(root, *, scene_info=None, scenes=None, exclude_test: bool = 
 def _extras_folder(root: Path, folder, key: str) -> Path | None:
     """input.moge / input.segmentation as a folder under root; ConfigError when it is not one (a missing
     folder would silently give every sample normals from depth, or no semantic label)."""
-    path = folder_in_root(root, folder, key)
+    path = folder_in_root(root, folder, key, "megadepth")
     if path is not None and not path.is_dir():
         raise ConfigError(f"input.{key} {str(folder)!r} is not a folder under the data root {root}", path=path,
                           hint=f"give the folder relative to the data root, or none: labelgen run: --set "

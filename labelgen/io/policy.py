@@ -117,13 +117,18 @@ def check_pixels(shape, *, path, what: str) -> None:
                               "(labelgen index: --max-pixels) if it is genuine")
 
 
-def folder_in_root(root: Path, folder, key: str) -> Path | None:
-    """input.<key>, a folder relative to root or absolute, as a path under root (records hold paths relative
-    to root); ConfigError when it lies outside. None stays None."""
+def folder_flags(command: str, key: str) -> str:
+    """Where input.<key> is set, for a hint: the flag of `labelgen index <command>` and the run's key."""
+    return f"labelgen index {command}: --{key}; labelgen run: --set input.{key}=..."
+
+
+def folder_in_root(root: Path, folder, key: str, command: str) -> Path | None:
+    """input.<key> (`labelgen index <command>`'s --<key>), a folder relative to root or absolute, as a path
+    under root (records hold paths relative to root); ConfigError when it lies outside. None stays None."""
     if folder is None:
         return None
     path = Path(folder) if Path(folder).is_absolute() else root / folder
     if not path.is_relative_to(root):
-        raise ConfigError(f"input.{key} {path} lies outside the data root {root}",
-                          hint="give a folder inside the data root, relative to it")
+        raise ConfigError(f"the {key} folder {path} lies outside the data root {root}",
+                          hint=f"give a folder inside the data root, relative to it ({folder_flags(command, key)})")
     return path

@@ -297,6 +297,17 @@ def test_a_wrong_images_or_depth_folder_names_the_flag_of_each_command(scene, ca
         assert f"labelgen index colmap: {flag}; labelgen run: --set input.{flag[2:]}=..." in err
 
 
+def test_a_folder_outside_the_root_names_the_flag_not_the_run_key(scene, tmp_path, capsys):
+    """`labelgen index colmap --images /outside` said "input.images ... lies outside the data root"."""
+    out = scene / "out" / "c.jsonl"
+    for flag in ("--sparse", "--images", "--depth"):
+        assert main(["index", "colmap", "--root", str(scene), flag, str(tmp_path), "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith(f"labelgen index: error: the {flag[2:]} folder {tmp_path} lies outside the data root")
+        assert f"labelgen index colmap: {flag}; labelgen run: --set input.{flag[2:]}=..." in err
+        assert len(err.strip().splitlines()) == 1
+
+
 MD_IMAGES = {"a.jpg": (1, [0.1, 0.2, 0.3, 0.9], [1.0, 2.0, 3.0], [1, 2, 3, 4, 5, 6]),
              "b.jpg": (2, [0.0, -0.1, 0.05, 1.0], [0.5, 0.0, 2.0], [4, 5, 6, 7, 8]),
              "c.jpg": (1, [0.02, 0.0, 0.0, 1.0], [0.0, 0.1, 4.0], [5, 10, 11, 12]),
