@@ -1,5 +1,6 @@
 """What the colmap input kind's model work costs, apart from the per-image header checks every kind does:
-reading a binary model with pycolmap plus its size check (load_model), collecting each image's points and
+reading a binary model (load_model: the walk of its files and the check of their references, then pycolmap's
+read; each timed apart too), collecting each image's points and
 normalised depths (Covisibility.of) and the covisibility pairs (covisible_pairs), with and without D2-Net's
 scale ratio. The model is synthetic: IMAGES cameras along a path, POINTS 3D points, each seen by TRACK images
 close to one another on the path (as in a MegaDepth scene: 1-2k images, ~10^5 points, tracks of ~10-20).
@@ -17,6 +18,7 @@ import numpy as np
 import pycolmap
 
 from labelgen.io.colmap import Covisibility, covisible_pairs, load_model
+from labelgen.io.colmap_files import check_references, read_binary_tables
 
 
 def synthetic_model(n_images: int, n_points: int, track: int, seed: int = 0) -> pycolmap.Reconstruction:
@@ -65,7 +67,10 @@ def main() -> None:
         model.write(folder)
         size = sum(path.stat().st_size for path in Path(folder).glob("*.bin"))
         print(f"{args.images} images, {args.points} points, tracks of {args.track}: {size / 1e6:.1f} MB of .bin")
-        model = _timed("load_model (pycolmap read + size check)", lambda: load_model(Path(folder)))
+        _timed("  pycolmap.Reconstruction alone", lambda: pycolmap.Reconstruction(folder))
+        tables = _timed("  read_binary_tables (walk the .bin files)", lambda: read_binary_tables(Path(folder)))
+        _timed("  check_references", lambda: check_references(tables, Path(folder)))
+        model = _timed("load_model (walk + check + pycolmap read)", lambda: load_model(Path(folder)))
     images = [model.images[k] for k in sorted(model.images)]
     names = [image.name for image in images]
     cover = _timed("Covisibility.of", lambda: Covisibility.of(model, images))

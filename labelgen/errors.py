@@ -59,8 +59,15 @@ class SetupError(LabelgenError):
     default_kind = "missing_codec"
 
 
+class InternalError(LabelgenError):
+    """An invariant of labelgen's own computation broke: a labelgen bug, whatever the input (which its
+    checks should have refused first)."""
+
+    default_kind = "internal_error"
+
+
 # failure kinds a rerun redoes (the shard's marker asks for a retry): not the input's fault
-RETRIED_KINDS = frozenset({"internal_error", SetupError.default_kind})
+RETRIED_KINDS = frozenset({InternalError.default_kind, SetupError.default_kind})
 
 
 class SchemaError(LabelgenError):

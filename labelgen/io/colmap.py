@@ -16,15 +16,14 @@ from pathlib import Path, PurePosixPath
 import numpy as np
 from scipy import sparse
 
-from ..errors import ConfigError, InputError
+from ..errors import ConfigError, InputError, InternalError
+from .colmap_files import MODEL_FILES, RIG_FILES, check_references, read_binary_tables, tables_of
 from .images import image_size
 from .indexing import IndexResult, add_checked
 from .input_section import InputConfig
 from .manifest import SampleRecord
 from .policy import InputPolicy, applied, folder_flags, folder_in_root, input_file
 
-MODEL_FILES = ("cameras", "images", "points3D")
-RIG_FILES = ("rigs", "frames")
 DEFAULT_DEPTH = "stereo/depth_maps"
 UNDISTORT_HINT = ("undistort the images first: colmap image_undistorter --image_path IMAGES --input_path SPARSE "
                   "--output_path DENSE, then index DENSE (its images/, sparse/ and stereo/)")
@@ -59,34 +58,23 @@ def _model_format(sparse_dir: Path) -> str:
                            "--set input.sparse=...)")
 
 
-def _binary_sizes(model) -> dict[str, int]:
-    """Byte sizes of cameras.bin, images.bin and points3D.bin as COLMAP writes `model`."""
-    cameras = 8 + sum(24 + 8 * len(camera.params) for camera in model.cameras.values())
-    images = 8 + sum(4 + 56 + 4 + len(image.name.encode()) + 1 + 8 + 24 * image.num_points2D()
-                     for image in model.images.values())
-    points = 8 + sum(51 + 8 * point.track.length() for point in model.points3D.values())
-    return {"cameras": cameras, "images": images, "points3D": points}
-
-
 def load_model(sparse_dir: Path):
-    """The pycolmap.Reconstruction in `sparse_dir`. InputError kind "unreadable_model" when pycolmap cannot
-    read it, "truncated_model" when a .bin file is not the size its content needs (COLMAP reads a cut file
-    silently, filling in what is missing)."""
+    """The pycolmap.Reconstruction in `sparse_dir`, once its files are checked (labelgen.io.colmap_files):
+    InputError kind "truncated_model" when a .bin file is not the size its records need (COLMAP reads a cut
+    file silently, filling in what is missing), "inconsistent_model" when the files' references to each other
+    do not hold, "unreadable_model" when pycolmap cannot read it."""
     pycolmap = _pycolmap()
     suffix = _model_format(sparse_dir)
+    if suffix == "bin":  # walked before pycolmap reads it: pycolmap may loop for minutes on a cut file
+        check_references(read_binary_tables(sparse_dir), sparse_dir)
     try:
         model = pycolmap.Reconstruction(str(sparse_dir))
     except Exception as err:  # noqa: BLE001 - pycolmap raises ValueError, IndexError ... for damaged files
         raise InputError(f"pycolmap cannot read the model: {' '.join(str(err).split())}", path=sparse_dir,
                          kind="unreadable_model",
                          hint="the model is damaged or incomplete; export it again (colmap model_converter)") from None
-    if suffix == "bin":
-        for name, expected in _binary_sizes(model).items():
-            path = sparse_dir / f"{name}.bin"
-            if path.stat().st_size != expected:
-                raise InputError(f"{path.stat().st_size} bytes, but the {name} it holds need {expected}", path=path,
-                                 kind="truncated_model", hint="the file was cut short or damaged; copy or export "
-                                                              "the model again (colmap model_converter)")
+    if suffix == "txt":
+        check_references(tables_of(model, suffix), sparse_dir)
     return model
 
 
@@ -177,6 +165,11 @@ class Covisibility:
         for image in images:
             seen = np.unique(np.array([p.point3D_id for p in image.get_observation_points2D()], np.int64))
             rows = np.searchsorted(point_ids, seen)
+            # a point the model lacks would be counted as another point's row
+            if np.any(rows >= len(point_ids)) or not np.array_equal(point_ids[rows], seen):
+                raise InternalError(f"image {image.image_id} ({image.name}) sees 3D points the model does not "
+                                    "hold, which load_model's reference checks should have refused",
+                                    hint="a labelgen bug: please report it with the model")
             points.append(rows)
             depth = xyz1[rows] @ image.cam_from_world().matrix()[2]
             ndepth.append(depth / model.cameras[image.camera_id].mean_focal_length())
@@ -208,6 +201,9 @@ def covisible_pairs(cover: Covisibility, names: list[str], *, min_overlap: float
     pairs, directed = [], {}
     for i, j, count in sorted(zip(shared.row.tolist(), shared.col.tolist(), shared.data.tolist())):
         overlap_i, overlap_j = count / seen[i], count / seen[j]
+        if max(overlap_i, overlap_j) > 1:  # shared points are points of both: never more than either sees
+            raise InternalError(f"pair {names[i]} - {names[j]} shares {count} 3D points, more than one of them "
+                                f"sees ({seen[i]}, {seen[j]})", hint="a labelgen bug: please report it with the model")
         overlap = min(overlap_i, overlap_j)
         if not min_overlap < overlap <= max_overlap:
             continue

@@ -283,7 +283,8 @@ def test_cli_writes_pairs_with_both_directions_and_fails_in_one_line(scene, caps
     (scene / "sparse" / "cameras.bin").write_bytes(b"\0" * 5)
     assert main(["index", "colmap", "--root", str(scene), "--out", str(out)]) == 2
     err = capsys.readouterr().err
-    assert err.startswith(f"labelgen index: error: {scene / 'sparse'}: pycolmap cannot read the model")
+    assert err.startswith(f"labelgen index: error: {scene / 'sparse' / 'cameras.bin'}: 5 bytes, which end inside "
+                          "its record count")
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
 
 
