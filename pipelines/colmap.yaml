@@ -17,6 +17,8 @@ input:
   max_overlap: 1.0
   max_scale_ratio: null       # e.g. 1.5 keeps pairs whose depths differ by at most 1.5x somewhere
   normals: depth              # a reconstruction has no normals of its own
+  allow_missing_depth: false  # true keeps images without a depth map (no MVS); needs teachers.normals.model: moge,
+                              # whose depth labels them (report.json depth_scale checks it against the model's points)
 output:
   long_side: 1024
   shard_size: 64

@@ -96,6 +96,10 @@ def _run_command(args) -> int:
     report = result.report
     left_out, other = split_index_problems(report)
     print(summary_line(result))
+    if report.get("depth_scale"):
+        from ..io.sfm_scale import scale_line
+
+        print(f"  depth scale: {scale_line(report['depth_scale'])} (report.json depth_scale)")
     shown = [*other, *left_out, *report["failures"]][:10]  # a whole file refused first: it costs most
     for line in [*map(problem_line, shown), *hint_lines(shown)]:
         print(f"  {line}")

@@ -16,6 +16,7 @@ from .._version import __version__
 from ..device import resolve_device
 from ..errors import LabelgenError, OutputError
 from ..io.atomic import write_json_atomic
+from ..io.sfm_scale import model_points
 from ..shards.index import SHARDS_DIR, dataset_meta
 from ..shards.schema import SCHEMA_VERSION
 from ..teachers.stage import TeacherStage, teacher_stage
@@ -83,10 +84,14 @@ def _tasks(config: RunConfig, indexed, out_dir: Path, meta: dict, device: str, f
     pack = PackConfig(jpeg_quality=config.output.jpeg_quality, compression=config.output.compression,
                       taxonomy_tables=tuple(str(Path(table).absolute()) for table in config.semantics.tables))
     size = config.output.shard_size
-    return [ShardTask(shard_no=k, records=tuple(records[start:start + size]), root=str(indexed.root),
-                      out_dir=str(out_dir.absolute()), meta=shard_meta(meta), fingerprint=fingerprint, labels=labels,
-                      pack=pack, policy=config.input.policy(), run_id=run_id, teachers=teachers)
-            for k, start in enumerate(range(0, len(records), size))]
+    points = model_points(indexed.root, records) if teachers.depth else {}  # to check MoGe's depth against
+
+    def task(k: int, shard: list[dict]) -> ShardTask:
+        return ShardTask(shard_no=k, records=tuple(shard), root=str(indexed.root), out_dir=str(out_dir.absolute()),
+                         meta=shard_meta(meta), fingerprint=fingerprint, labels=labels, pack=pack,
+                         policy=config.input.policy(), run_id=run_id, teachers=teachers,
+                         sfm_points={r["name"]: points[r["name"]] for r in shard if r["name"] in points})
+    return [task(k, records[start:start + size]) for k, start in enumerate(range(0, len(records), size))]
 
 
 def shard_meta(meta: dict) -> dict:

@@ -108,8 +108,9 @@ class PoseProtocol(Protocol):
     name = "pose"
     summary = "relative pose AUC (MegaDepth-1500 protocol)"
     description = """\
-Relative pose AUC@5/10/20 (percent) over the pairs of a manifest made by `labelgen index megadepth` (K and
-world-to-camera pose per image), as LoFTR and LightGlue evaluate MegaDepth-1500: matches (--matcher), then
+Relative pose AUC@5/10/20 (percent) over the pairs of a manifest (K and world-to-camera pose per image, no
+depth needed) made by `labelgen index megadepth` or `labelgen index colmap --allow-missing-depth`, as
+LoFTR and LightGlue evaluate MegaDepth-1500: matches (--matcher), then
 --estimator opencv: cv2.findEssentialMat RANSAC (threshold --ransac-px over the mean focal length, confidence
 0.99999) and recoverPose counting points up to --cheirality-distance baselines away, or --estimator poselib:
 PoseLib LO-RANSAC with refinement (Sampson threshold --ransac-px); error = max(rotation, translation direction
@@ -133,7 +134,7 @@ are cached in OUT/cache/ by image content (reruns resume)."""
     @staticmethod
     def add_arguments(parser) -> None:
         parser.add_argument("--manifest", required=True, type=Path,
-                            help="manifest from `labelgen index megadepth`")
+                            help="manifest from `labelgen index megadepth` or `labelgen index colmap`")
         parser.add_argument("--root", required=True, type=Path,
                             help="data root the manifest's paths are relative to")
         parser.add_argument("--pairs", type=Path,

@@ -229,11 +229,13 @@ def check_pair_limits(min_overlap: float, max_overlap: float, max_scale_ratio: f
 
 def index_colmap(root, *, sparse_dir="sparse", images="images", depth=None, scene: str | None = None,
                  min_overlap: float = 0.0, max_overlap: float = 1.0, max_scale_ratio: float | None = None,
-                 policy: InputPolicy | None = None) -> IndexResult:
+                 require_depth: bool = True, policy: InputPolicy | None = None) -> IndexResult:
     """Index the COLMAP model in `sparse_dir` with its images in `images` and depth maps in `depth` (default
     stereo/depth_maps when it exists), all relative to `root` or absolute inside it, into records, pairs and
     problems. Sample names are the image names without suffix, under `scene/` when given. A model that cannot
-    be read, or holds no image, stops the index (InputError); a bad image or depth map costs its sample only."""
+    be read, or holds no image, stops the index (InputError); a bad image or depth map costs its sample only.
+    require_depth=False keeps an image without a depth map as a record with depth None (relative pose needs
+    none; a run takes MoGe-2's depth for it)."""
     root = Path(root)
     if not root.is_dir():
         raise ConfigError(f"data root {root} is not a folder")
@@ -269,7 +271,7 @@ def index_colmap(root, *, sparse_dir="sparse", images="images", depth=None, scen
                 continue
             seen.add(record.name)
             before = len(result.records)
-            add_checked(result, root, record)
+            add_checked(result, root, record, require_depth=require_depth)
             if len(result.records) > before:
                 kept.append(image)
     result.pairs, result.directed_overlaps = covisible_pairs(
@@ -288,6 +290,7 @@ class ColmapInput(InputConfig):
     scene: str | None = None             # sample names <scene>/<stem> (MegaDepth: the scene id)
     max_overlap: float = 1.0
     max_scale_ratio: float | None = None  # D2-Net's depth scale ratio of a pair; None: no limit
+    allow_missing_depth: bool = False   # keep images without a depth map (MoGe-2's depth labels them: teachers.*)
 
     def __post_init__(self):
         check_pair_limits(self.min_overlap, self.max_overlap, self.max_scale_ratio)
@@ -297,4 +300,5 @@ def index_colmap_input(cfg: ColmapInput, out_dir: Path) -> tuple[Path, IndexResu
     root = Path(cfg.root)
     return root, index_colmap(root, sparse_dir=cfg.sparse, images=cfg.images, depth=cfg.depth, scene=cfg.scene,
                               min_overlap=cfg.min_overlap, max_overlap=cfg.max_overlap,
-                              max_scale_ratio=cfg.max_scale_ratio, policy=cfg.policy())
+                              max_scale_ratio=cfg.max_scale_ratio, require_depth=not cfg.allow_missing_depth,
+                              policy=cfg.policy())

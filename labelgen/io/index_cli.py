@@ -30,6 +30,8 @@ with pycolmap); --images, the images under the names the model gives; --depth (d
 it exists), depth maps NAME.geometric.bin, else NAME.photometric.bin (COLMAP MVS), or STEM.h5 / STEM.npy.
 Cameras must be undistorted (PINHOLE, SIMPLE_PINHOLE, or zero distortion; no fisheye); images of a distorted
 camera are left out as distorted_camera. Pairs come from shared 3D points (D2-Net's overlap and scale ratio).
+A model without MVS depth: --allow-missing-depth keeps its images (depth null) for labelgen eval pose, or for
+labelgen run with MoGe-2's depth (teachers.normals.model=moge).
 MegaDepth without its pickled scene_info: --sparse Undistorted_SfM/<scene>/sparse --images
 phoenix/S6/zl548/MegaDepth_v1/<scene>/dense0/imgs --depth .../dense0/depths --scene <scene>."""
 
@@ -82,6 +84,9 @@ def register(subparsers) -> None:
     colmap.add_argument("--min-overlap", type=float, default=0.0, help="keep pairs with overlap above this")
     colmap.add_argument("--max-overlap", type=float, default=1.0, help="keep pairs with overlap up to this")
     colmap.add_argument("--max-scale-ratio", type=float, help="keep pairs whose D2-Net scale ratio is up to this")
+    colmap.add_argument("--allow-missing-depth", action="store_true",
+                        help="keep images without a depth map (no MVS: relative-pose evaluation, or MoGe-2's depth "
+                             "in labelgen run)")
     colmap.add_argument("--out", required=True, help="manifest to write, FILE.jsonl")
     _policy_arguments(colmap)
     colmap.set_defaults(func=_run_colmap)
@@ -116,7 +121,8 @@ def _run_folder(args) -> int:
 def _run_colmap(args) -> int:
     return _report(index_colmap(args.root, sparse_dir=args.sparse, images=args.images, depth=args.depth,
                                 scene=args.scene, min_overlap=args.min_overlap, max_overlap=args.max_overlap,
-                                max_scale_ratio=args.max_scale_ratio, policy=_policy(args)), args.out)
+                                max_scale_ratio=args.max_scale_ratio, require_depth=not args.allow_missing_depth,
+                                policy=_policy(args)), args.out)
 
 
 def _report(result: IndexResult, out) -> int:
@@ -125,6 +131,11 @@ def _report(result: IndexResult, out) -> int:
     counts = result.problem_counts()
     by_kind = ", ".join(f"{kind} {count}" for kind, count in counts.items()) or "none"
     print(f"samples: {len(result.records)}  pairs: {len(result.pairs)}  problems: {len(result.problems)} ({by_kind})")
+    without = sum(record.depth is None for record in result.records)
+    if without:
+        print(f"{without} of {len(result.records)} samples have no depth map (depth null in the manifest): "
+              "labelgen eval pose needs none; labelgen run labels them with MoGe-2's depth "
+              "(teachers.normals.model=moge)")
     print("wrote " + ", ".join(str(path) for path in written))
     if not result.records:
         why = f"the first problem: {record_line(result.problems[0])}" if result.problems else "the input names none"

@@ -13,6 +13,7 @@ from pathlib import Path
 
 from ..errors import InputError, LabelgenError
 from ..io.atomic import atomic_write
+from ..io.sfm_scale import scale_line
 from ..shards.reader import INDEX_FILE, open_dataset
 from .plots import CLASS_ORDER, class_fraction_svg, stability_histogram_svg
 from .preview import choose_indices
@@ -93,7 +94,24 @@ def summary_section(report: dict, index: dict) -> str:
         ("spec version", index.get("spec_version", NOT_RECORDED)),
         ("taxonomy hash", index.get("taxonomy_hash") or NOT_RECORDED),
     ]
-    return "".join(["<h2>Run summary</h2>", _key_value_table(rows), timings_section(report.get("timings"))])
+    if report.get("depth_scale"):
+        rows.append(("depth scale", scale_line(report["depth_scale"])))
+    return "".join(["<h2>Run summary</h2>", _key_value_table(rows), depth_scale_section(report.get("depth_scale")),
+                    timings_section(report.get("timings"))])
+
+
+def depth_scale_section(summary: dict | None) -> str:
+    """Per image, MoGe-2's depth against the COLMAP points' depth (labelgen.io.sfm_scale)."""
+    if not summary:
+        return ""
+    rows = [{"image": name, **{key: f"{value:.4g}" if isinstance(value, float) else value
+                               for key, value in entry.items()}} for name, entry in summary["per_image"].items()]
+    return "".join(["<h3>Depth scale</h3>",
+                    _note("For each image given MoGe-2's depth whose COLMAP model holds points it sees: the median "
+                          "(and quartiles) over those points of MoGe's depth at the pixel the point was observed in "
+                          "over the point's depth in that camera. 1 for a metric model; for a model of arbitrary "
+                          "scale, the same for all images when MoGe's depth is consistent."),
+                    problems_table(rows, ("image", "ratio", "q25", "q75", "points"))])
 
 
 def timings_section(timings: dict | None) -> str:

@@ -6,6 +6,7 @@ from pathlib import Path
 import numpy as np
 
 from ...io.atomic import write_json_atomic
+from ...io.sfm_scale import scale_summary
 from ...shards.index import write_index
 from ...spec import CLASS_KEYS
 from ...teachers.stage import TeacherReport
@@ -37,9 +38,10 @@ def build_report(markers: list[dict], index_problems: list[dict], *, samples_tot
     stability = np.zeros(STABILITY_BINS, np.int64)
     stage = {"load_s": 0.0, "teacher_s": 0.0, "label_s": 0.0, "write_s": 0.0}
     teachers = TeacherReport()
-    failures = []
+    failures, depth_scales = [], {}
     for marker in markers:
         failures.extend(marker["failures"])
+        depth_scales.update(marker.get("depth_scale", {}))
         for key, value in marker["class_pixels"].items():
             class_pixels[key] += value
         for name, pixels in marker["unmapped"].items():
@@ -62,6 +64,7 @@ def build_report(markers: list[dict], index_problems: list[dict], *, samples_tot
         "shards_resumed": len(markers) - len(fresh),
         "timings": {**timings, **stage},
         "teachers": teachers.counts,   # role -> outputs computed / read from the cache / damaged entries redone
+        "depth_scale": scale_summary(depth_scales),   # MoGe-2's depth against the COLMAP points' (io.sfm_scale)
         "samples_per_s": samples_per_second(sum(len(m["samples"]) for m in fresh), timings.get("labelling_s", 0.0)),
         "bytes_per_sample": total_bytes / written if written else 0.0,
         "device": ", ".join(sorted({m.get("device", "?") for m in markers})) or "-", "scheduler": scheduler,

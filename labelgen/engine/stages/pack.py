@@ -54,6 +54,7 @@ class ShardTask:
     policy: InputPolicy = field(default_factory=InputPolicy)   # which input files may be read (root, pixels)
     run_id: str = ""               # the invocation that submitted it (ownership.check_owner)
     teachers: TeacherStage = field(default_factory=TeacherStage)  # models computing normals / segmentations
+    sfm_points: dict = field(default_factory=dict)  # name -> COLMAP points it sees (io.sfm_scale): MoGe's depth check
 
 
 def marker_path(out_dir, shard_no: int) -> Path:
@@ -155,9 +156,11 @@ def _on_worker(task: ShardTask) -> ShardTask:
     return task
 
 
-def _load_batch(lines, task: ShardTask, taxonomy) -> tuple[list, list, float, TeacherReport]:
-    """(raw samples, failures, seconds, teacher report) of reading manifest lines and running the teachers
-    on them (in the reader thread: a batch's forward overlaps the labelling and writing of the one before)."""
+def _load_batch(lines, task: ShardTask, taxonomy) -> tuple[list, list, float, TeacherReport, dict]:
+    """(raw samples, failures, seconds, teacher report, depth scales) of reading manifest lines and running the
+    teachers on them (in the reader thread: a batch's forward overlaps the labelling and writing of the one
+    before); depth scales: name -> io.sfm_scale.depth_scale of each sample given the teacher's depth that has
+    COLMAP points."""
     start = time.perf_counter()
     raws, failures = [], []
     for line in lines:
@@ -169,12 +172,25 @@ def _load_batch(lines, task: ShardTask, taxonomy) -> tuple[list, list, float, Te
             failures.append(_failure(err, line, task.shard_no))
     load_s = time.perf_counter() - start
     if not task.teachers.teachers:
-        return raws, failures, load_s, TeacherReport()
+        return raws, failures, load_s, TeacherReport(), {}
+    given_depth = {raw.name for raw in raws if raw.depth is None}  # the teacher's depth, or none
     raws, report = run_teachers(
         raws, task.teachers, task.labels.device, taxonomy=taxonomy, unknown_class=task.labels.spec.unknown_class,
         fail=lambda err, raw: failures.append(_failure(err, {"name": raw.name, "image": raw.sources["image"]},
                                                        task.shard_no)))
-    return raws, failures, load_s, report
+    return raws, failures, load_s, report, _depth_scales(raws, given_depth, task.sfm_points)
+
+
+def _depth_scales(raws, given_depth: set[str], sfm_points: dict) -> dict:
+    from ...io.sfm_scale import depth_scale
+
+    scales = {}
+    for raw in raws:
+        if raw.name in given_depth and raw.name in sfm_points and raw.depth is not None:
+            scale = depth_scale(raw.depth, sfm_points[raw.name])
+            if scale is not None:
+                scales[raw.name] = scale
+    return scales
 
 
 def _label_into(writer: ShardWriter, task: ShardTask, records) -> dict:
@@ -184,7 +200,7 @@ def _label_into(writer: ShardWriter, task: ShardTask, records) -> dict:
     from ...taxonomy import load_taxonomy
 
     taxonomy = load_taxonomy(task.pack.taxonomy_tables)
-    failures, names, stats, teachers = [], [], ShardStats(), TeacherReport()
+    failures, names, stats, teachers, scales = [], [], ShardStats(), TeacherReport(), {}
     timings = {"load_s": 0.0, "teacher_s": 0.0, "label_s": 0.0, "write_s": 0.0}
     size = task.labels.batch_size if task.labels.device != "cpu" else 1  # the CPU labels one at a time
     size = max(size, task.teachers.batch_size)
@@ -192,8 +208,9 @@ def _label_into(writer: ShardWriter, task: ShardTask, records) -> dict:
     with ThreadPoolExecutor(1, thread_name_prefix="labelgen-read") as reader:
         ahead = [reader.submit(_load_batch, batch, task, taxonomy) for batch in batches[:1]]
         for k in range(len(batches)):
-            raws, failed, load_s, taught = ahead.pop().result()
+            raws, failed, load_s, taught, scaled = ahead.pop().result()
             teachers.merge(taught)
+            scales.update(scaled)
             timings["teacher_s"] += taught.seconds
             if k + 1 < len(batches):
                 ahead.append(reader.submit(_load_batch, batches[k + 1], task, taxonomy))
@@ -209,7 +226,7 @@ def _label_into(writer: ShardWriter, task: ShardTask, records) -> dict:
             timings["label_s"] += t2 - t1
             timings["write_s"] += time.perf_counter() - t2
     return {"samples": names, "failures": failures, **stats.to_marker(), "timings": timings,
-            "teachers": teachers.counts}
+            "teachers": teachers.counts, "depth_scale": {name: scales[name] for name in names if name in scales}}
 
 
 def _writer(task: ShardTask, path) -> ShardWriter:
@@ -342,5 +359,6 @@ def _merge(task: ShardTask, parts) -> dict:
         timings["write_s"] += time.perf_counter() - t0
         built = {"samples": [name for part in parts for name in part["samples"]],
                  "failures": [failure for part in parts for failure in part["failures"]],
-                 **stats.to_marker(), "timings": timings, "teachers": teachers.counts, "parts": len(parts)}
+                 **stats.to_marker(), "timings": timings, "teachers": teachers.counts, "parts": len(parts),
+                 "depth_scale": {name: scale for part in parts for name, scale in part["depth_scale"].items()}}
         return _commit(task, writer, built)
