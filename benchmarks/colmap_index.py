@@ -2,7 +2,8 @@
 reading a binary model (load_model: the walk of its files and the check of their references, then pycolmap's
 read; each timed apart too), collecting each image's points and
 normalised depths (Covisibility.of) and the covisibility pairs (covisible_pairs), with and without D2-Net's
-scale ratio. The model is synthetic: IMAGES cameras along a path, POINTS 3D points, each seen by TRACK images
+scale ratio, and the points a run hands its shards to check MoGe-2's depth against (io.sfm_scale.model_points,
+which reads the model again). The model is synthetic: IMAGES cameras along a path, POINTS 3D points, each seen by TRACK images
 close to one another on the path (as in a MegaDepth scene: 1-2k images, ~10^5 points, tracks of ~10-20).
 
   python benchmarks/colmap_index.py [--images 300] [--points 30000] [--track 10]
@@ -19,6 +20,7 @@ import pycolmap
 
 from labelgen.io.colmap import Covisibility, covisible_pairs, load_model
 from labelgen.io.colmap_files import check_references, read_binary_tables
+from labelgen.io.sfm_scale import model_points
 
 
 def synthetic_model(n_images: int, n_points: int, track: int, seed: int = 0) -> pycolmap.Reconstruction:
@@ -71,6 +73,11 @@ def main() -> None:
         tables = _timed("  read_binary_tables (walk the .bin files)", lambda: read_binary_tables(Path(folder)))
         _timed("  check_references", lambda: check_references(tables, Path(folder)))
         model = _timed("load_model (walk + check + pycolmap read)", lambda: load_model(Path(folder)))
+        lines = [{"name": image.name, "source": {"colmap": ".", "image_id": image_id}}
+                 for image_id, image in model.images.items()]
+        points = _timed("model_points (MoGe depth check's points)", lambda: model_points(Path(folder), lines))
+        print(f"  {sum(len(p) for p in points.values())} observations, "
+              f"{sum(p.nbytes for p in points.values()) / 1e6:.1f} MB handed to the shard tasks")
     images = [model.images[k] for k in sorted(model.images)]
     names = [image.name for image in images]
     cover = _timed("Covisibility.of", lambda: Covisibility.of(model, images))

@@ -17,7 +17,7 @@ import numpy as np
 from scipy import sparse
 
 from ..errors import ConfigError, InputError, InternalError
-from .colmap_files import MODEL_FILES, RIG_FILES, check_references, read_binary_tables, tables_of
+from .colmap_files import MODEL_FILES, RIG_FILES, ModelTables, check_references, read_binary_tables, tables_of
 from .images import image_size
 from .indexing import IndexResult, add_checked
 from .input_section import InputConfig
@@ -63,19 +63,33 @@ def load_model(sparse_dir: Path):
     InputError kind "truncated_model" when a .bin file is not the size its records need (COLMAP reads a cut
     file silently, filling in what is missing), "inconsistent_model" when the files' references to each other
     do not hold, "unreadable_model" when pycolmap cannot read it."""
+    return _load(sparse_dir, with_model=True)[0]
+
+
+def load_tables(sparse_dir: Path) -> ModelTables:
+    """The model's checked tables (ids, poses, observations, points: labelgen.io.colmap_files), as load_model
+    checks them; a binary model is not read by pycolmap for them."""
+    return _load(sparse_dir, with_model=False)[1]
+
+
+def _load(sparse_dir: Path, *, with_model: bool):
     pycolmap = _pycolmap()
-    suffix = _model_format(sparse_dir)
+    suffix, tables = _model_format(sparse_dir), None
     if suffix == "bin":  # walked before pycolmap reads it: pycolmap may loop for minutes on a cut file
-        check_references(read_binary_tables(sparse_dir), sparse_dir)
+        tables = read_binary_tables(sparse_dir)
+        check_references(tables, sparse_dir)
+        if not with_model:
+            return None, tables
     try:
         model = pycolmap.Reconstruction(str(sparse_dir))
     except Exception as err:  # noqa: BLE001 - pycolmap raises ValueError, IndexError ... for damaged files
         raise InputError(f"pycolmap cannot read the model: {' '.join(str(err).split())}", path=sparse_dir,
                          kind="unreadable_model",
                          hint="the model is damaged or incomplete; export it again (colmap model_converter)") from None
-    if suffix == "txt":
-        check_references(tables_of(model, suffix), sparse_dir)
-    return model
+    if tables is None:
+        tables = tables_of(model, suffix)
+        check_references(tables, sparse_dir)
+    return model, tables
 
 
 def _depth_for(depth_dir: Path | None, image_name: str) -> tuple[Path, str] | None:

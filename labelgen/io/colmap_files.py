@@ -28,8 +28,10 @@ TRACK_ELEMENT = np.dtype([("image_id", "<u4"), ("point2D_idx", "<u4")])
 
 @dataclass
 class ModelTables:
-    """The ids a model's files hold and refer to. observations[k]: uint64 (n_k,) the 3D point id of each 2D
-    point of image k (INVALID_POINT3D for none); track_*: int64 (T,) the track elements of every 3D point;
+    """The ids a model's files hold and refer to, and the geometry the depth check takes. observations[k]:
+    uint64 (n_k,) the 3D point id of each 2D point of image k (INVALID_POINT3D for none), observation_xy[k]
+    float64 (n_k, 2) where it lies (COLMAP pixel coordinates); cam_from_world[k] float64 (3, 4) image k's pose;
+    point_xyz float64 (P, 3) the 3D points' positions; track_*: int64 (T,) the track elements of every 3D point;
     rigs: rig id -> its sensors as (type, id); frames: frame id -> (rig id, its data as (type, sensor id,
     data id)); both None for a legacy three-file model."""
 
@@ -39,6 +41,9 @@ class ModelTables:
     image_names: list[str] = field(default_factory=list)
     image_cameras: list[int] = field(default_factory=list)
     observations: list[np.ndarray] = field(default_factory=list)
+    observation_xy: list[np.ndarray] = field(default_factory=list)
+    cam_from_world: list[np.ndarray] = field(default_factory=list)
+    point_xyz: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     point_ids: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint64))
     track_points: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint64))
     track_images: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
@@ -112,6 +117,15 @@ class _Records:
                              hint=f"the file was cut short, padded or damaged; {EXPORT_HINT}")
 
 
+def pose_matrix(pose) -> np.ndarray:
+    """(3, 4) [R | t] of COLMAP's qw, qx, qy, qz, tx, ty, tz (the quaternion normalised)."""
+    w, x, y, z = np.asarray(pose[:4], np.float64) / (np.linalg.norm(pose[:4]) or 1.0)
+    R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                  [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                  [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    return np.column_stack([R, np.asarray(pose[4:], np.float64)])
+
+
 def _camera_params(model_id: int, path: Path) -> int:
     import pycolmap
 
@@ -136,25 +150,30 @@ def _read_images(records: _Records, tables: ModelTables) -> None:
     count = records.count()
     for k in range(count):
         records.read = k
-        image_id, *_, camera_id = records.take("I7dI")
+        image_id, *pose, camera_id = records.take("I7dI")
         tables.image_ids.append(image_id)
         tables.image_cameras.append(camera_id)
+        tables.cam_from_world.append(pose_matrix(pose))
         tables.image_names.append(records.name())
         (num_points,) = records.take("Q")
-        tables.observations.append(records.array(POINT2D, num_points)["point3D_id"])
+        points2D = records.array(POINT2D, num_points)
+        tables.observations.append(points2D["point3D_id"])
+        tables.observation_xy.append(points2D["xy"])
     records.end(count)
 
 
 def _read_points(records: _Records, tables: ModelTables) -> None:
     count = records.count()
     ids, lengths, starts = (np.zeros(count, dtype) for dtype in (np.uint64, np.int64, np.int64))
+    xyz = np.zeros((count, 3))
     for k in range(count):
         records.read = k
-        ids[k], *_, lengths[k] = records.take("Q3d3BdQ")
+        values = records.take("Q3d3BdQ")  # id, xyz, rgb, error, track length
+        ids[k], xyz[k], lengths[k] = values[0], values[1:4], values[8]
         starts[k] = records.skip(TRACK_ELEMENT.itemsize * int(lengths[k]))
     records.end(count)
     track = records.gather(starts, lengths, TRACK_ELEMENT)
-    tables.point_ids, tables.track_points = ids, np.repeat(ids, lengths)
+    tables.point_ids, tables.point_xyz, tables.track_points = ids, xyz, np.repeat(ids, lengths)
     tables.track_images, tables.track_indices = (track[key].astype(np.int64) for key in TRACK_ELEMENT.names)
 
 
@@ -206,10 +225,13 @@ def tables_of(model, suffix: str) -> ModelTables:
         tables.image_ids.append(image_id)
         tables.image_names.append(image.name)
         tables.image_cameras.append(image.camera_id)
+        tables.cam_from_world.append(image.cam_from_world().matrix())
         tables.observations.append(np.array([p.point3D_id for p in image.points2D], np.uint64))
+        tables.observation_xy.append(np.array([p.xy for p in image.points2D], np.float64).reshape(-1, 2))
     points = [(point_id, element.image_id, element.point2D_idx) for point_id, point in sorted(model.points3D.items())
               for element in point.track.elements]
     tables.point_ids = np.array(sorted(model.points3D), np.uint64)
+    tables.point_xyz = np.array([model.points3D[point_id].xyz for point_id in sorted(model.points3D)]).reshape(-1, 3)
     track = np.array(points, np.int64).reshape(-1, 3)
     tables.track_points, tables.track_images, tables.track_indices = track[:, 0].astype(np.uint64), track[:, 1], track[:, 2]
     return tables

@@ -19,25 +19,29 @@ from ..errors import LabelgenError
 log = logging.getLogger("labelgen.io")
 
 
-def observed_points(model, image) -> np.ndarray:
+def observed_points(tables, k: int) -> np.ndarray:
     """float32 (N, 3): u, v (COLMAP's pixel coordinates: the top-left pixel's centre at (0.5, 0.5)) and depth
-    in the camera of each 2D point of `image` with a 3D point in front of the camera."""
-    observations = image.get_observation_points2D()
-    if not observations:
-        return np.zeros((0, 3), np.float32)
-    uv = np.array([point.xy for point in observations], np.float64)
-    xyz1 = np.array([[*model.points3D[point.point3D_id].xyz, 1.0] for point in observations])
-    z = xyz1 @ image.cam_from_world().matrix()[2]
+    in the camera of each 2D point of image k of `tables` (colmap_files.ModelTables, checked) with a 3D point
+    in front of the camera."""
+    from .colmap_files import INVALID_POINT3D
+
+    observed = tables.observations[k]
+    seen = observed != INVALID_POINT3D
+    order = np.argsort(tables.point_ids)
+    rows = order[np.searchsorted(tables.point_ids[order], observed[seen])]  # every id is a point's (checked)
+    R, t = tables.cam_from_world[k][:, :3], tables.cam_from_world[k][:, 3]
+    z = tables.point_xyz[rows] @ R[2] + t[2]
     keep = z > 0
-    return np.column_stack([uv[keep], z[keep]]).astype(np.float32)
+    return np.column_stack([tables.observation_xy[k][seen][keep], z[keep]]).astype(np.float32)
 
 
 def model_points(root, records: list[dict]) -> dict[str, np.ndarray]:
     """sample name -> observed_points of its image, for the manifest lines (dicts) whose source names a COLMAP
     model ({"colmap": model folder relative to root, "image_id": id}); each model is read once, with
-    load_model's checks. Samples of other sources are left out, and so (with a warning: the check is the
-    report's, the labels do not need it) those of a model that cannot be read or lacks their image."""
-    from .colmap import load_model
+    load_model's checks (colmap.load_tables). Samples of other sources are left out, and so (with a warning:
+    the check is the report's, the labels do not need it) those of a model that cannot be read or lacks their
+    image."""
+    from .colmap import load_tables
 
     by_model: dict[str, list[dict]] = defaultdict(list)
     for record in records:
@@ -47,18 +51,19 @@ def model_points(root, records: list[dict]) -> dict[str, np.ndarray]:
     points = {}
     for folder, members in by_model.items():
         try:
-            model = load_model(Path(root) / folder)
+            tables = load_tables(Path(root) / folder)
         except LabelgenError as err:
             log.warning("no depth scale check for the %d sample(s) of the COLMAP model %s: %s", len(members),
                         folder, err)
             continue
-        lacking = [record["name"] for record in members if record["source"]["image_id"] not in model.images]
+        images = {image_id: k for k, image_id in enumerate(tables.image_ids)}
+        lacking = [record["name"] for record in members if record["source"]["image_id"] not in images]
         if lacking:
             log.warning("no depth scale check for %d sample(s), first %s: the COLMAP model %s lacks their image "
                         "id (re-index it)", len(lacking), lacking[0], folder)
         for record in members:
             if record["name"] not in lacking:
-                points[record["name"]] = observed_points(model, model.images[record["source"]["image_id"]])
+                points[record["name"]] = observed_points(tables, images[record["source"]["image_id"]])
     return points
 
 

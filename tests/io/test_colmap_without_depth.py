@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from labelgen.cli import main
+from labelgen.io.colmap import load_tables
 from labelgen.io.manifest import read_manifest
 from labelgen.io.sfm_scale import depth_scale, model_points, observed_points, scale_summary
 
@@ -76,7 +77,12 @@ def test_the_points_of_each_record_come_from_its_model(colmap_scene, tmp_path, c
     assert seen.dtype == np.float32 and seen.shape == (model.images[2].num_points3D, 3)
     xyz = np.array([colmap_scene.points[p.point3D_id] for p in model.images[2].get_observation_points2D()])
     np.testing.assert_allclose(seen[:, 2], xyz @ pose[2, :3] + pose[2, 3], rtol=1e-6)
-    np.testing.assert_array_equal(seen, observed_points(model, model.images[2]))
+    uv = np.array([p.xy for p in model.images[2].get_observation_points2D()], np.float32)
+    np.testing.assert_array_equal(seen[:, :2], uv)
+    text = tmp_path / "text"
+    text.mkdir()
+    model.write_text(str(text))   # the text model's tables (read through pycolmap) give the same points
+    np.testing.assert_allclose(observed_points(load_tables(text), 1), seen, rtol=1e-6)
     lines[0]["source"]["image_id"] = 99
     lines[1]["source"] = {"colmap": "elsewhere", "image_id": 2}
     with caplog.at_level("WARNING", logger="labelgen.io"):
