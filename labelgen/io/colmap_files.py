@@ -90,7 +90,13 @@ class _Records:
         end = self.data.find(b"\0", self.at)
         if end < 0:
             self._need(len(self.data) - self.at + 1)
-        name, self.at = self.data[self.at:end].decode("utf-8", "replace"), end + 1
+        try:
+            name = self.data[self.at:end].decode("utf-8")
+        except UnicodeDecodeError:  # pycolmap would hand it on as bytes Python cannot make a str of
+            raise InputError(f"the name of {self.what} record {self.read + 1} is not UTF-8: "
+                             f"{self.data[self.at:end]!r}", path=self.path, kind="unreadable_model",
+                             hint=f"the file is damaged; {EXPORT_HINT}") from None
+        self.at = end + 1
         return name
 
     def _need(self, size: int) -> None:
@@ -169,8 +175,8 @@ def _read_points(records: _Records, tables: ModelTables) -> None:
     for k in range(count):
         records.read = k
         values = records.take("Q3d3BdQ")  # id, xyz, rgb, error, track length
+        starts[k] = records.skip(TRACK_ELEMENT.itemsize * values[8])  # first: a damaged length overflows int64
         ids[k], xyz[k], lengths[k] = values[0], values[1:4], values[8]
-        starts[k] = records.skip(TRACK_ELEMENT.itemsize * int(lengths[k]))
     records.end(count)
     track = records.gather(starts, lengths, TRACK_ELEMENT)
     tables.point_ids, tables.point_xyz, tables.track_points = ids, xyz, np.repeat(ids, lengths)

@@ -142,3 +142,18 @@ def test_a_record_count_no_file_could_hold_is_refused_before_reading_on(scene):
     path.write_bytes(np.uint64(2**62).tobytes() + path.read_bytes()[8:])
     err = refused(scene)
     assert err.kind == "truncated_model" and "too few for the 4611686018427387904 3D point record(s)" in err.message
+
+
+def test_damaged_fields_found_by_fuzzing_are_one_typed_error(scene):
+    """A track length above 2^63 raised OverflowError; an image name that is not UTF-8, UnicodeDecodeError."""
+    points = scene / "sparse" / "points3D.bin"
+    original = points.read_bytes()
+    points.write_bytes(original[:51] + b"\xff" * 8 + original[59:])   # the first point's track length
+    assert refused(scene).kind == "truncated_model"
+    points.write_bytes(original)
+    images = scene / "sparse" / "images.bin"
+    data = bytearray(images.read_bytes())
+    data[72] = 0x9D   # the first byte of the first image's name (after count, id, pose, camera id)
+    images.write_bytes(bytes(data))
+    err = refused(scene)
+    assert err.kind == "unreadable_model" and "the name of image record 1 is not UTF-8" in err.message
