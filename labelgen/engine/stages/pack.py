@@ -41,7 +41,8 @@ class PackConfig:
 
 @dataclass(frozen=True)
 class ShardTask:
-    """Everything one shard needs; small and picklable so it travels to any dask worker."""
+    """Everything one shard needs; picklable so it travels to any dask worker, and small (its COLMAP points,
+    when MoGe-2's depth is checked, take 12 bytes per observation)."""
 
     shard_no: int
     records: tuple[dict, ...]      # manifest lines
