@@ -27,6 +27,9 @@ from .policy import InputPolicy, applied, folder_flags, folder_in_root, input_fi
 DEFAULT_DEPTH = "stereo/depth_maps"
 UNDISTORT_HINT = ("undistort the images first: colmap image_undistorter --image_path IMAGES --input_path SPARSE "
                   "--output_path DENSE, then index DENSE (its images/, sparse/ and stereo/)")
+NO_DEPTH_HINT = ("no MVS depth map (colmap patch_match_stereo writes them); to keep the image without one: "
+                 "labelgen index colmap --allow-missing-depth, labelgen run --set input.allow_missing_depth=true "
+                 "(relative pose needs no depth; a run takes MoGe-2's, teachers.normals.model=moge)")
 PINHOLE_TOLERANCE_PX = 1e-3  # a camera whose projection strays further from its K's is not a pinhole
 # (suffix appended to the image name, or to its stem, depth_format)
 DEPTH_CANDIDATES = ((".geometric.bin", True, "colmap"), (".photometric.bin", True, "colmap"),
@@ -285,7 +288,7 @@ def index_colmap(root, *, sparse_dir="sparse", images="images", depth=None, scen
                 continue
             seen.add(record.name)
             before = len(result.records)
-            add_checked(result, root, record, require_depth=require_depth)
+            add_checked(result, root, record, require_depth=require_depth, missing_depth_hint=NO_DEPTH_HINT)
             if len(result.records) > before:
                 kept.append(image)
     result.pairs, result.directed_overlaps = covisible_pairs(

@@ -20,6 +20,7 @@ from .policy import check_pixels, input_file
 log = logging.getLogger("labelgen.io")
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
+MISSING_DEPTH_HINT = "some MegaDepth images have no depth; such samples are left out"
 
 
 @dataclass
@@ -64,7 +65,8 @@ class IndexResult:
 
 
 def check_record(root: Path, record: SampleRecord, *,
-                 require_depth: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+                 require_depth: bool = True,
+                 missing_depth_hint: str = MISSING_DEPTH_HINT) -> tuple[np.ndarray, np.ndarray | None]:
     """Cheap checks that a record can be loaded: files exist, h5/npy/PNG/EXR headers readable, sizes agree
     in aspect, K present and valid with its principal point inside the image. Reads no pixel data.
     require_depth=False accepts a record without depth (evaluation manifests need only images, K and poses).
@@ -74,7 +76,7 @@ def check_record(root: Path, record: SampleRecord, *,
     check_pixels(image_hw, path=image_path, what="image")
     if record.depth is None and require_depth:
         raise InputError(f"no depth map found for {record.name}", path=image_path, kind="missing_depth",
-                         hint="some MegaDepth images have no depth; such samples are left out")
+                         hint=missing_depth_hint)
     if record.depth is not None:
         depth_path = root / record.depth
         depth_hw = depth_size(depth_path, record.depth_format)
@@ -108,14 +110,16 @@ def check_record(root: Path, record: SampleRecord, *,
     return K, pose
 
 
-def add_checked(result: IndexResult, root: Path, record: SampleRecord, *, require_depth: bool = True) -> None:
+def add_checked(result: IndexResult, root: Path, record: SampleRecord, *, require_depth: bool = True,
+                missing_depth_hint: str = MISSING_DEPTH_HINT) -> None:
     """Append `record` (K and pose as float64 arrays) to the result if it passes check_record, else log
     its problem. Without require_depth, a depth path naming no file is dropped from the record. An unforeseen
     error is the sample's problem too ("internal_error", traceback logged): one odd file never stops the index."""
     if not require_depth and record.depth is not None and not (root / record.depth).is_file():
         record.depth = record.depth_format = None
     try:
-        record.K, record.pose = check_record(root, record, require_depth=require_depth)
+        record.K, record.pose = check_record(root, record, require_depth=require_depth,
+                                             missing_depth_hint=missing_depth_hint)
     except InputError as err:
         result.add_problem(err, record.name)
     except Exception as err:  # recorded with its traceback, the index goes on

@@ -27,7 +27,10 @@ def index(scene, out, *flags) -> int:
 def test_allow_missing_depth_keeps_the_images_marked_without_depth(colmap_scene, tmp_path, capsys):
     out = tmp_path / "m.jsonl"
     assert index(colmap_scene, out) == 1
-    assert "problems: 4 (missing_depth 4)" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "problems: 4 (missing_depth 4)" in printed
+    assert "no usable sample found; the first problem: [missing_depth]" in printed
+    assert "labelgen index colmap --allow-missing-depth" in printed   # it was MegaDepth's hint
     assert index(colmap_scene, out, "--allow-missing-depth") == 0
     printed = capsys.readouterr().out
     assert "samples: 4  pairs: 6  problems: 0 (none)" in printed
