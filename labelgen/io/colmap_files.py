@@ -1,4 +1,5 @@
-"""The references between a COLMAP model's files, read and checked before the model is trusted.
+"""A COLMAP model's files as tables (ids, the references between them, the geometry the depth check takes),
+read and checked before the model is trusted.
 
 A binary model is walked record by record here, before pycolmap reads it: a file cut short or padded is
 "truncated_model" (pycolmap reads past the end of a cut file, filling in what is missing, and a cut
