@@ -16,18 +16,20 @@ from pathlib import Path, PurePosixPath
 import numpy as np
 from scipy import sparse
 
-from ..errors import ConfigError, InputError
+from ..errors import ConfigError, InputError, InternalError
+from .colmap_files import MODEL_FILES, RIG_FILES, ModelTables, check_references, read_binary_tables, tables_of
 from .images import image_size
 from .indexing import IndexResult, add_checked
 from .input_section import InputConfig
 from .manifest import SampleRecord
-from .policy import InputPolicy, applied, folder_in_root, input_file
+from .policy import InputPolicy, applied, folder_flags, folder_in_root, input_file
 
-MODEL_FILES = ("cameras", "images", "points3D")
-RIG_FILES = ("rigs", "frames")
 DEFAULT_DEPTH = "stereo/depth_maps"
 UNDISTORT_HINT = ("undistort the images first: colmap image_undistorter --image_path IMAGES --input_path SPARSE "
                   "--output_path DENSE, then index DENSE (its images/, sparse/ and stereo/)")
+NO_DEPTH_HINT = ("no MVS depth map (colmap patch_match_stereo writes them); to keep the image without one: "
+                 "labelgen index colmap --allow-missing-depth, labelgen run --set input.allow_missing_depth=true "
+                 "(relative pose needs no depth; a run takes MoGe-2's, teachers.normals.model=moge)")
 PINHOLE_TOLERANCE_PX = 1e-3  # a camera whose projection strays further from its K's is not a pinhole
 # (suffix appended to the image name, or to its stem, depth_format)
 DEPTH_CANDIDATES = ((".geometric.bin", True, "colmap"), (".photometric.bin", True, "colmap"),
@@ -59,35 +61,38 @@ def _model_format(sparse_dir: Path) -> str:
                            "--set input.sparse=...)")
 
 
-def _binary_sizes(model) -> dict[str, int]:
-    """Byte sizes of cameras.bin, images.bin and points3D.bin as COLMAP writes `model`."""
-    cameras = 8 + sum(24 + 8 * len(camera.params) for camera in model.cameras.values())
-    images = 8 + sum(4 + 56 + 4 + len(image.name.encode()) + 1 + 8 + 24 * image.num_points2D()
-                     for image in model.images.values())
-    points = 8 + sum(51 + 8 * point.track.length() for point in model.points3D.values())
-    return {"cameras": cameras, "images": images, "points3D": points}
-
-
 def load_model(sparse_dir: Path):
-    """The pycolmap.Reconstruction in `sparse_dir`. InputError kind "unreadable_model" when pycolmap cannot
-    read it, "truncated_model" when a .bin file is not the size its content needs (COLMAP reads a cut file
-    silently, filling in what is missing)."""
+    """The pycolmap.Reconstruction in `sparse_dir`, once its files are checked (labelgen.io.colmap_files):
+    InputError kind "truncated_model" when a .bin file is not the size its records need (COLMAP reads a cut
+    file silently, filling in what is missing), "inconsistent_model" when the files' references to each other
+    do not hold, "unreadable_model" when pycolmap cannot read it."""
+    return _load(sparse_dir, with_model=True)[0]
+
+
+def load_tables(sparse_dir: Path) -> ModelTables:
+    """The model's checked tables (ids, poses, observations, points: labelgen.io.colmap_files), as load_model
+    checks them; a binary model is not read by pycolmap for them."""
+    return _load(sparse_dir, with_model=False)[1]
+
+
+def _load(sparse_dir: Path, *, with_model: bool):
     pycolmap = _pycolmap()
-    suffix = _model_format(sparse_dir)
+    suffix, tables = _model_format(sparse_dir), None
+    if suffix == "bin":  # walked before pycolmap reads it: pycolmap may loop for minutes on a cut file
+        tables = read_binary_tables(sparse_dir)
+        check_references(tables, sparse_dir)
+        if not with_model:
+            return None, tables
     try:
         model = pycolmap.Reconstruction(str(sparse_dir))
     except Exception as err:  # noqa: BLE001 - pycolmap raises ValueError, IndexError ... for damaged files
         raise InputError(f"pycolmap cannot read the model: {' '.join(str(err).split())}", path=sparse_dir,
                          kind="unreadable_model",
                          hint="the model is damaged or incomplete; export it again (colmap model_converter)") from None
-    if suffix == "bin":
-        for name, expected in _binary_sizes(model).items():
-            path = sparse_dir / f"{name}.bin"
-            if path.stat().st_size != expected:
-                raise InputError(f"{path.stat().st_size} bytes, but the {name} it holds need {expected}", path=path,
-                                 kind="truncated_model", hint="the file was cut short or damaged; copy or export "
-                                                              "the model again (colmap model_converter)")
-    return model
+    if tables is None:
+        tables = tables_of(model, suffix)
+        check_references(tables, sparse_dir)
+    return model, tables
 
 
 def _depth_for(depth_dir: Path | None, image_name: str) -> tuple[Path, str] | None:
@@ -177,6 +182,11 @@ class Covisibility:
         for image in images:
             seen = np.unique(np.array([p.point3D_id for p in image.get_observation_points2D()], np.int64))
             rows = np.searchsorted(point_ids, seen)
+            # a point the model lacks would be counted as another point's row
+            if np.any(rows >= len(point_ids)) or not np.array_equal(point_ids[rows], seen):
+                raise InternalError(f"image {image.image_id} ({image.name}) sees 3D points the model does not "
+                                    "hold, which load_model's reference checks should have refused",
+                                    hint="a labelgen bug: please report it with the model")
             points.append(rows)
             depth = xyz1[rows] @ image.cam_from_world().matrix()[2]
             ndepth.append(depth / model.cameras[image.camera_id].mean_focal_length())
@@ -208,6 +218,9 @@ def covisible_pairs(cover: Covisibility, names: list[str], *, min_overlap: float
     pairs, directed = [], {}
     for i, j, count in sorted(zip(shared.row.tolist(), shared.col.tolist(), shared.data.tolist())):
         overlap_i, overlap_j = count / seen[i], count / seen[j]
+        if max(overlap_i, overlap_j) > 1:  # shared points are points of both: never more than either sees
+            raise InternalError(f"pair {names[i]} - {names[j]} shares {count} 3D points, more than one of them "
+                                f"sees ({seen[i]}, {seen[j]})", hint="a labelgen bug: please report it with the model")
         overlap = min(overlap_i, overlap_j)
         if not min_overlap < overlap <= max_overlap:
             continue
@@ -233,23 +246,25 @@ def check_pair_limits(min_overlap: float, max_overlap: float, max_scale_ratio: f
 
 def index_colmap(root, *, sparse_dir="sparse", images="images", depth=None, scene: str | None = None,
                  min_overlap: float = 0.0, max_overlap: float = 1.0, max_scale_ratio: float | None = None,
-                 policy: InputPolicy | None = None) -> IndexResult:
+                 require_depth: bool = True, policy: InputPolicy | None = None) -> IndexResult:
     """Index the COLMAP model in `sparse_dir` with its images in `images` and depth maps in `depth` (default
     stereo/depth_maps when it exists), all relative to `root` or absolute inside it, into records, pairs and
     problems. Sample names are the image names without suffix, under `scene/` when given. A model that cannot
-    be read, or holds no image, stops the index (InputError); a bad image or depth map costs its sample only."""
+    be read, or holds no image, stops the index (InputError); a bad image or depth map costs its sample only.
+    require_depth=False keeps an image without a depth map as a record with depth None (relative pose needs
+    none; a run takes MoGe-2's depth for it)."""
     root = Path(root)
     if not root.is_dir():
         raise ConfigError(f"data root {root} is not a folder")
     check_pair_limits(min_overlap, max_overlap, max_scale_ratio)
     if depth is None and (root / DEFAULT_DEPTH).is_dir():
         depth = DEFAULT_DEPTH
-    sparse_path, images_dir = folder_in_root(root, sparse_dir, "sparse"), folder_in_root(root, images, "images")
-    depth_dir = folder_in_root(root, depth, "depth")
+    sparse_path, images_dir, depth_dir = (folder_in_root(root, folder, key, "colmap") for key, folder in
+                                          (("sparse", sparse_dir), ("images", images), ("depth", depth)))
     for key, folder in (("images", images_dir), ("depth", depth_dir)):
         if folder is not None and not folder.is_dir():
             raise ConfigError(f"the {key} folder {folder} is not a folder",
-                              hint=f"labelgen index colmap: --{key}; labelgen run: --set input.{key}=...")
+                              hint=folder_flags("colmap", key))
     with applied(policy, root):
         model = load_model(sparse_path)
         if not model.images:
@@ -273,7 +288,7 @@ def index_colmap(root, *, sparse_dir="sparse", images="images", depth=None, scen
                 continue
             seen.add(record.name)
             before = len(result.records)
-            add_checked(result, root, record)
+            add_checked(result, root, record, require_depth=require_depth, missing_depth_hint=NO_DEPTH_HINT)
             if len(result.records) > before:
                 kept.append(image)
     result.pairs, result.directed_overlaps = covisible_pairs(
@@ -292,6 +307,7 @@ class ColmapInput(InputConfig):
     scene: str | None = None             # sample names <scene>/<stem> (MegaDepth: the scene id)
     max_overlap: float = 1.0
     max_scale_ratio: float | None = None  # D2-Net's depth scale ratio of a pair; None: no limit
+    allow_missing_depth: bool = False   # keep images without a depth map (MoGe-2's depth labels them: teachers.*)
 
     def __post_init__(self):
         check_pair_limits(self.min_overlap, self.max_overlap, self.max_scale_ratio)
@@ -301,4 +317,5 @@ def index_colmap_input(cfg: ColmapInput, out_dir: Path) -> tuple[Path, IndexResu
     root = Path(cfg.root)
     return root, index_colmap(root, sparse_dir=cfg.sparse, images=cfg.images, depth=cfg.depth, scene=cfg.scene,
                               min_overlap=cfg.min_overlap, max_overlap=cfg.max_overlap,
-                              max_scale_ratio=cfg.max_scale_ratio, policy=cfg.policy())
+                              max_scale_ratio=cfg.max_scale_ratio, require_depth=not cfg.allow_missing_depth,
+                              policy=cfg.policy())

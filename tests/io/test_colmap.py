@@ -283,7 +283,8 @@ def test_cli_writes_pairs_with_both_directions_and_fails_in_one_line(scene, caps
     (scene / "sparse" / "cameras.bin").write_bytes(b"\0" * 5)
     assert main(["index", "colmap", "--root", str(scene), "--out", str(out)]) == 2
     err = capsys.readouterr().err
-    assert err.startswith(f"labelgen index: error: {scene / 'sparse'}: pycolmap cannot read the model")
+    assert err.startswith(f"labelgen index: error: {scene / 'sparse' / 'cameras.bin'}: 5 bytes, which end inside "
+                          "its record count")
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
 
 
@@ -295,6 +296,17 @@ def test_a_wrong_images_or_depth_folder_names_the_flag_of_each_command(scene, ca
         err = capsys.readouterr().err
         assert err.startswith(f"labelgen index: error: the {flag[2:]} folder {scene / 'nope'} is not a folder")
         assert f"labelgen index colmap: {flag}; labelgen run: --set input.{flag[2:]}=..." in err
+
+
+def test_a_folder_outside_the_root_names_the_flag_not_the_run_key(scene, tmp_path, capsys):
+    """`labelgen index colmap --images /outside` said "input.images ... lies outside the data root"."""
+    out = scene / "out" / "c.jsonl"
+    for flag in ("--sparse", "--images", "--depth"):
+        assert main(["index", "colmap", "--root", str(scene), flag, str(tmp_path), "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith(f"labelgen index: error: the {flag[2:]} folder {tmp_path} lies outside the data root")
+        assert f"labelgen index colmap: {flag}; labelgen run: --set input.{flag[2:]}=..." in err
+        assert len(err.strip().splitlines()) == 1
 
 
 MD_IMAGES = {"a.jpg": (1, [0.1, 0.2, 0.3, 0.9], [1.0, 2.0, 3.0], [1, 2, 3, 4, 5, 6]),
