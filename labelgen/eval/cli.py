@@ -4,9 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..errors import ConfigError
 from .estimators import ESTIMATORS
-from .extractor_specs import SPEC_HELP
+from .extractor_specs import DEFAULT_MAX_KEYPOINTS, SPEC_HELP, ExtractorSpec
 from .homography import HomographyProtocol
 from .matching import MATCHER_HELP
 from .pose import PoseProtocol
@@ -20,7 +19,9 @@ def _common(parser) -> None:
     parser.add_argument("--matcher", default="mnn", metavar="MATCHER", help=f"{MATCHER_HELP} (default mnn)")
     parser.add_argument("--estimator", default="opencv", choices=ESTIMATORS,
                         help="RANSAC of OpenCV (default) or PoseLib's LO-RANSAC (the eval extra)")
-    parser.add_argument("--max-keypoints", type=int, default=2048, help="keypoints per image (default 2048)")
+    parser.add_argument("--max-keypoints", type=int, metavar="N",
+                        help="keypoints per image, for every extractor (precomputed: the best by score); default: "
+                             f"the protocol's ({DEFAULT_MAX_KEYPOINTS} for pose and homography)")
     parser.add_argument("--nms", type=int, default=4,
                         help="GESS non-maximum suppression radius, px (default 4)")
     parser.add_argument("--device", default="auto", help="GESS inference device: auto, cpu or cuda[:N]")
@@ -45,18 +46,27 @@ def register(subparsers) -> None:
         parser.set_defaults(func=run_protocol, protocol=protocol)
 
 
-def _extractors(args, long_side: int | None) -> list:
-    """Every --extractor built before any work starts, so a missing checkpoint fails at once."""
+def max_keypoints_of(args, protocol) -> int:
+    """--max-keypoints, else the protocol's default."""
+    return protocol.default_max_keypoints if args.max_keypoints is None else args.max_keypoints
+
+
+def _extractors(args, long_side: int | None, max_keypoints: int | None = None) -> list:
+    """Every --extractor built before any work starts, so a missing checkpoint fails at once; each is capped at
+    `max_keypoints` (default: --max-keypoints, else 2048), precomputed features included."""
     from .extractors import build_extractor
 
-    if args.max_keypoints < 1 or args.batch_size < 1 or args.nms < 0:
-        raise ConfigError("--max-keypoints and --batch-size must be >= 1, --nms >= 0")
-    specs = list(dict.fromkeys(args.extractor))
-    return [build_extractor(spec, max_keypoints=args.max_keypoints, long_side=long_side, nms=args.nms,
-                            device_name=args.device, batch_size=args.batch_size) for spec in specs]
+    if max_keypoints is None:
+        max_keypoints = DEFAULT_MAX_KEYPOINTS if args.max_keypoints is None else args.max_keypoints
+    specs = [ExtractorSpec(text, max_keypoints=max_keypoints, long_side=long_side, nms=args.nms,
+                           device=args.device, batch_size=args.batch_size) for text in dict.fromkeys(args.extractor)]
+    for spec in specs:
+        spec.kind  # noqa: B018 - an unknown extractor fails before any is built (a checkpoint is loaded)
+    return [build_extractor(spec) for spec in specs]
 
 
 def run_protocol(args) -> int:
     protocol = args.protocol.from_args(args)
-    extractors = _extractors(args, protocol.resize)
-    return protocol.run(extractors, args.out, {"max_keypoints": args.max_keypoints})
+    max_keypoints = max_keypoints_of(args, protocol)
+    extractors = _extractors(args, protocol.resize, max_keypoints)
+    return protocol.run(extractors, args.out, {"max_keypoints": max_keypoints})

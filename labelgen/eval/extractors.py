@@ -1,5 +1,5 @@
 """Feature extractors under evaluation: OpenCV SIFT and ORB, GESS checkpoints (the export-features code) and
-precomputed features in export-features' HDF5 layout.
+precomputed features (feature_files.py: export-features' HDF5 layout or hloc's).
 
 Every extractor gives, per image, a dict: keypoints (N,2) f32 xy pixels on the grid detected on, scores (N,),
 descriptors (N,D) f32 or (N,B) uint8 packed bits, image_size [W,H] of that grid and native_size [W0,H0] of the
@@ -12,15 +12,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConfigError, InputError
+from ..errors import InputError
 from ..train.export import extract_images, load_model, read_rgb, to_tensor
-from .extractor_specs import SPEC_HELP
-from .feature_layout import checked_features
+from .extractor_specs import DEFAULT_MAX_KEYPOINTS, ExtractorSpec
+from .feature_files import PrecomputedFeatures, size_wh
 from .images import ImageItem, content_digest
-
-
-def _size_wh(hw) -> np.ndarray:
-    return np.array([hw[1], hw[0]], dtype=np.int64)
 
 
 class OpenCVExtractor:
@@ -55,7 +51,7 @@ class OpenCVExtractor:
         order = np.argsort(-scores, kind="stable")[: self.max_keypoints]
         return {"keypoints": points[order].astype(np.float32), "scores": scores[order].astype(np.float32),
                 "descriptors": np.asarray(descriptors)[order].astype(dtype),
-                "image_size": _size_wh(rgb.shape)}
+                "image_size": size_wh(rgb.shape)}
 
     def extract(self, items: Iterable[ImageItem]) -> Iterator[tuple[ImageItem, dict | InputError]]:
         for item in items:
@@ -64,7 +60,7 @@ class OpenCVExtractor:
             except InputError as err:
                 yield item, err
                 continue
-            yield item, {**self.detect(rgb), "native_size": _size_wh(native_hw)}
+            yield item, {**self.detect(rgb), "native_size": size_wh(native_hw)}
 
 
 class GessExtractor:
@@ -94,78 +90,24 @@ class GessExtractor:
         for item, features in extract_images(self.model, items, load, batch_size=self.batch_size,
                                              top_k=self.max_keypoints, nms=self.nms):
             if not isinstance(features, InputError):
-                features["native_size"] = _size_wh(native.pop(item.key))
+                features["native_size"] = size_wh(native.pop(item.key))
             yield item, features
 
 
-class PrecomputedFeatures:
-    """Groups of an HDF5 file in export-features' layout (keypoints, descriptors, optional scores and
-    image_size), looked up by the image's stored_name, else by its key."""
+def build_extractor(spec: str | ExtractorSpec, *, max_keypoints: int = DEFAULT_MAX_KEYPOINTS,
+                    long_side: int | None = None, nms: int = 4, device_name: str = "auto", batch_size: int = 8):
+    """The extractor an ExtractorSpec (or a --extractor text with the settings given here) names, see SPEC_HELP.
+    ConfigError for unknown values or bad settings, InputError for a missing checkpoint or features file."""
+    if isinstance(spec, str):
+        spec = ExtractorSpec(spec, max_keypoints=max_keypoints, long_side=long_side, nms=nms, device=device_name,
+                             batch_size=batch_size)
+    kind = spec.kind
+    if kind in ("sift", "orb"):
+        return OpenCVExtractor(kind, max_keypoints=spec.max_keypoints, long_side=spec.long_side)
+    if kind in ("features", "hloc"):
+        return PrecomputedFeatures(Path(spec.file), max_keypoints=spec.max_keypoints,
+                                   layout="hloc" if kind == "hloc" else "auto")
+    from ..device import resolve_device
 
-    precomputed = True
-
-    def __init__(self, path: Path):
-        import h5py
-
-        self.path, self.name = Path(path), f"features:{path}"
-        if not self.path.is_file():
-            raise InputError("features file not found", path=self.path, kind="missing_features",
-                             hint="write it with `labelgen export-features` (or any tool using its layout)")
-        try:
-            self.h5 = h5py.File(self.path, "r")
-        except OSError as err:
-            raise InputError(f"cannot open features file: {err}", path=self.path,
-                             kind="bad_features") from None
-
-    def fingerprint(self) -> dict:
-        attrs = {key: value.tolist() if isinstance(value, (np.ndarray, np.generic)) else value
-                 for key, value in self.h5.attrs.items()}
-        return {"extractor": "features", "path": str(self.path.resolve()), **attrs}
-
-    def load(self, item: ImageItem) -> dict[str, np.ndarray]:
-        """The stored features of `item`; InputError when the file has no group for it, or one not in the
-        feature layout (feature_layout.py)."""
-        import h5py
-
-        name = next((n for n in (item.stored_name, item.key) if n in self.h5), None)
-        if name is None:
-            raise InputError(f"no features for {item.stored_name!r} (nor {item.key!r})", path=self.path,
-                             kind="missing_features", hint="export the features of every evaluated image")
-        group = self.h5[name]
-        if not isinstance(group, h5py.Group) or "keypoints" not in group or "descriptors" not in group:
-            raise InputError(f"{name!r} is not a group with keypoints and descriptors", path=self.path,
-                             kind="bad_features", hint="write features in export-features' layout")
-        keypoints, descriptors = group["keypoints"][()], group["descriptors"][()]
-        scores = group["scores"][()] if "scores" in group else np.ones(len(np.atleast_1d(keypoints)), np.float32)
-        native = _size_wh(native_hw(item.path))
-        size = group["image_size"][()] if "image_size" in group else native
-        return checked_features({"keypoints": keypoints, "scores": scores, "descriptors": descriptors,
-                                 "image_size": size, "native_size": native}, path=self.path, what=f"group {name!r}")
-
-
-def native_hw(path: Path) -> tuple[int, int]:
-    """(H, W) of an image file: from the JPEG/PNG header, else by decoding it."""
-    from ..io.images import image_size, read_image
-
-    try:
-        return image_size(path)
-    except InputError as err:
-        if err.kind != "unreadable_image":
-            raise
-        return read_image(path).shape[:2]
-
-
-def build_extractor(spec: str, *, max_keypoints: int, long_side: int | None, nms: int = 4,
-                    device_name: str = "auto", batch_size: int = 8):
-    """The extractor a --extractor value names (see SPEC_HELP). ConfigError for unknown values, InputError for
-    a missing checkpoint or features file."""
-    if spec in ("sift", "orb"):
-        return OpenCVExtractor(spec, max_keypoints=max_keypoints, long_side=long_side)
-    if spec.startswith("features:"):
-        return PrecomputedFeatures(Path(spec.removeprefix("features:")))
-    if spec.endswith((".pt", ".pth")):
-        from ..device import resolve_device
-
-        return GessExtractor(Path(spec), max_keypoints=max_keypoints, long_side=long_side, nms=nms,
-                             device=resolve_device(device_name), batch_size=batch_size)
-    raise ConfigError(f"unknown extractor {spec!r}", hint=f"use {SPEC_HELP}")
+    return GessExtractor(Path(spec.file), max_keypoints=spec.max_keypoints, long_side=spec.long_side, nms=spec.nms,
+                         device=resolve_device(spec.device), batch_size=spec.batch_size)

@@ -12,6 +12,7 @@ from typing import ClassVar
 
 from ..errors import ConfigError, InputError
 from .estimators import check_estimator
+from .extractor_specs import DEFAULT_MAX_KEYPOINTS
 from .matching import Matcher
 from .results import combined, format_table, write_json
 
@@ -29,6 +30,7 @@ class Protocol:
     columns: tuple = ()   # (key, title) of the printed table
     default_px: ClassVar[dict[str, float]] = {}  # estimator -> default RANSAC threshold, px
     resize: int | None = None  # long side the images are scaled down to (None: as stored)
+    default_max_keypoints = DEFAULT_MAX_KEYPOINTS  # --max-keypoints when not given (Aachen's protocol: 10,000)
 
     def __init__(self, *, estimator: str = "opencv", matcher: str = "mnn", ransac_px: float | None = None,
                  progress: bool = True):
