@@ -106,6 +106,9 @@ MESSAGES_REACH = {
     "labelgen/train/": ("train",),
     "labelgen/train/cli.py:run_train": ("train",),
     "labelgen/train/cli.py:run_export": ("export-features",),
+    "labelgen/train/export.py": ("export-features",),
+    "labelgen/train/image_sets.py": ("export-features",),
+    "labelgen/eval/feature_writer.py": ("export-features",),
 }
 FLAG = r"(?<![\w-])--[a-z][a-z0-9-]*"
 # a program named in a message: its flags are checked against it (other programs' flags are not labelgen's)

@@ -39,16 +39,29 @@ def register(subparsers) -> None:
     plot.set_defaults(func=run_plot)
 
     export = subparsers.add_parser("export-features", help="keypoints + descriptors of images to HDF5",
-                                   description="Run a trained GESS checkpoint on images; write features to HDF5.")
-    export.add_argument("--checkpoint", required=True, type=Path)
-    export.add_argument("--images", required=True, type=Path, help="image folder, or a text file of image paths")
+                                   description="Run a trained GESS checkpoint (or OpenCV's SIFT / ORB) on images; "
+                                               "write features to HDF5 in labelgen's or hloc's layout, and "
+                                               "optionally hloc's matches.h5 for a pair list.")
+    which = export.add_mutually_exclusive_group(required=True)
+    which.add_argument("--checkpoint", type=Path, help="a GESS training checkpoint")
+    which.add_argument("--extractor", choices=("sift", "orb"), help="an OpenCV baseline instead of a checkpoint")
+    export.add_argument("--images", required=True, type=Path,
+                        help="a folder (a COLMAP model's, a folder layout's or a MegaDepth tree's images when it is "
+                             "one, else every image under it), a manifest .jsonl, or a text file of image paths")
+    export.add_argument("--root", type=Path, help="data root of a manifest's image paths (default: its folder)")
     export.add_argument("--out", required=True, type=Path, help="output .h5")
-    export.add_argument("--top-k", type=int, default=2048, help="keypoints per image (default 2048)")
+    export.add_argument("--layout", choices=("labelgen", "hloc"), default="labelgen",
+                        help="labelgen's (default) or hloc's features.h5 layout (docs/formats.md)")
+    export.add_argument("--top-k", "--max-keypoints", dest="top_k", type=int, default=2048,
+                        help="keypoints per image (default 2048)")
     export.add_argument("--nms", type=int, default=4, help="non-maximum suppression radius in px (default 4)")
     export.add_argument("--resize", type=int, metavar="LONG_SIDE",
                         help="scale images down to this long side first (default: stored size)")
     export.add_argument("--batch-size", type=int, default=1, help="same-size images per forward pass (default 1)")
     export.add_argument("--device", default="auto")
+    export.add_argument("--pairs", type=Path, help="hloc's pair list (name0 name1 a line) to match into --matches")
+    export.add_argument("--matches", type=Path, help="hloc's matches.h5 to write for --pairs")
+    export.add_argument("--matcher", default="mnn", help="mnn (default) or ratio:R, as labelgen eval's")
     export.add_argument("--no-progress", action="store_true")
     export.set_defaults(func=run_export)
 
@@ -149,12 +162,27 @@ def run_plot(args) -> int:
 
 
 def run_export(args) -> int:
+    from ..eval.feature_writer import export_matches
+    from ..eval.matching import Matcher
     from .export import export_features
 
     if args.top_k < 1 or args.nms < 0 or args.batch_size < 1 or (args.resize is not None and args.resize < 8):
         raise ConfigError("--top-k and --batch-size must be >= 1, --nms >= 0, --resize >= 8")
-    summary = export_features(args.checkpoint, args.images, args.out, top_k=args.top_k, nms=args.nms,
-                              long_side=args.resize, batch_size=args.batch_size,
-                              device=_device(args.device), progress=not args.no_progress)
-    print(json.dumps({"out": str(args.out), "written": summary["written"], "skipped": len(summary["skipped"])}))
+    if (args.pairs is None) != (args.matches is None):
+        raise ConfigError("--pairs and --matches go together: the pair list to match and the matches.h5 to write")
+    matcher = Matcher(args.matcher) if args.pairs is not None else None
+    summary = export_features(args.checkpoint or args.extractor, args.images, args.out, top_k=args.top_k,
+                              nms=args.nms, long_side=args.resize, batch_size=args.batch_size,
+                              device=_device(args.device), progress=not args.no_progress, layout=args.layout,
+                              root=args.root)
+    report = {"out": str(args.out), "written": summary["written"], "skipped": len(summary["skipped"])}
+    if matcher is not None and summary["written"]:
+        matched = export_matches(args.out, args.pairs, args.matches, matcher)
+        report.update(matches=str(args.matches), pairs_written=matched["written"],
+                      pairs_skipped=len(matched["skipped"]))
+        if matched["skipped"]:
+            name0, name1 = matched["skipped"][0]
+            print(f"labelgen export-features: {len(matched['skipped'])} pair(s) name an image without features, "
+                  f"the first: {name0} {name1}", file=sys.stderr)
+    print(json.dumps(report))
     return 0 if summary["written"] else 2

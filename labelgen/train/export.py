@@ -51,19 +51,6 @@ def list_images(images: str | Path) -> list[tuple[str, Path, str | None]]:
     return listed
 
 
-def _read_listed(item: tuple[str, Path, str | None], long_side: int | None) -> torch.Tensor:
-    """read_image of a list_images entry; a file a list line names but that is missing is "missing_input"
-    naming the line."""
-    _, path, where = item
-    try:
-        return read_image(path, long_side)
-    except InputError as err:
-        if err.kind != "missing_image" or where is None:
-            raise
-        raise InputError(f"{where}: image not found", path=path, kind="missing_input",
-                         hint="a relative line is resolved against the list's folder") from None
-
-
 def read_rgb(path: Path, long_side: int | None = None) -> tuple[np.ndarray, tuple[int, int]]:
     """Image file -> (RGB (H,W,3) uint8 on its stored pixel grid, EXIF orientation ignored, long side scaled
     down to `long_side` (area; never upscaled), native (H0, W0)). InputError when missing or unreadable."""
@@ -151,32 +138,61 @@ def extract_images(model: GESS, items: Iterable, load: Callable[[object], torch.
         yield from run(next(iter(pending)))
 
 
+def _export_extractor(checkpoint, *, top_k: int, nms: int, long_side: int | None, batch_size: int, device):
+    """The eval extractor export-features runs: OpenCV's for "sift" / "orb", else the GESS checkpoint's."""
+    from ..eval.extractors import GessExtractor, OpenCVExtractor
+
+    if str(checkpoint) in ("sift", "orb"):
+        return OpenCVExtractor(str(checkpoint), max_keypoints=top_k, long_side=long_side)
+    return GessExtractor(Path(checkpoint), max_keypoints=top_k, long_side=long_side, nms=nms, device=device,
+                         batch_size=batch_size)
+
+
+def _named(error: InputError, where: str | None) -> InputError:
+    """A missing image that a list line or manifest sample names: "missing_input" naming the line."""
+    if error.kind != "missing_image" or where is None:
+        return error
+    return InputError(f"{where}: image not found", path=error.path, kind="missing_input",
+                      hint="a list's relative line is resolved against the list's folder, a manifest's image "
+                           "against --root")
+
+
 def export_features(checkpoint: str | Path, images: str | Path, out: str | Path, *, top_k: int = 2048,
                     nms: int = 4, long_side: int | None = None, batch_size: int = 1,
-                    device: str | torch.device = "cpu", progress: bool = True) -> dict:
-    """Write one HDF5 group per image name holding keypoints (N,2) f32 xy pixels, scores (N,) f32,
-    descriptors (N,D) f32 unit-norm and image_size [W,H] (of the grid detected on: the stored image, long
-    side scaled down to `long_side`). Unreadable images are skipped and reported.
-    Returns {"written": n, "skipped": [error records]}."""
-    import h5py
+                    device: str | torch.device = "cpu", progress: bool = True, layout: str = "labelgen",
+                    root: str | Path | None = None) -> dict:
+    """Describe the images `images` stands for (image_sets.image_set: a layout's images, a manifest, a folder, a
+    list) with a GESS checkpoint (or "sift" / "orb") and write one HDF5 group per image name, with the sha256 of
+    its file: in labelgen's layout keypoints (N,2) f32 xy on the grid detected on (the stored image, long side
+    scaled down to `long_side`), scores (N,), descriptors (N,D) and image_size [W,H] of that grid; in hloc's
+    (eval/hloc_layout.py) keypoints on the stored image's grid and descriptors (D,N). Unreadable images are
+    skipped and reported. Returns {"written": n, "skipped": [error records], "images": what was taken}."""
     from tqdm import tqdm
 
-    model = load_model(checkpoint, device)
-    listed = list_images(images)
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    from ..eval.feature_layout import checked_features
+    from ..eval.feature_writer import feature_file
+    from ..eval.images import ImageItem, content_digest
+    from .image_sets import image_set
+
+    found = image_set(Path(images), None if root is None else Path(root))
+    print(f"labelgen export-features: {images}: {found.description}", file=sys.stderr)
+    first: dict[str, tuple[Path, str | None]] = {}
+    for name, path, place in found.listed:  # a name listed twice (a manifest's shared image): described once
+        first.setdefault(name, (path, place))
+    items = [ImageItem(name, path, name) for name, (path, _) in first.items()]
+    extractor = _export_extractor(checkpoint, top_k=top_k, nms=nms, long_side=long_side, batch_size=batch_size,
+                                  device=device)
+    attrs = {"extractor": extractor.name, "top_k": top_k, "nms": nms, "long_side": long_side or 0}
+    if str(checkpoint) not in ("sift", "orb"):
+        attrs["checkpoint"] = str(checkpoint)
     skipped = []
-    with h5py.File(out, "w") as h5:
-        h5.attrs.update({"format": FORMAT, "checkpoint": str(checkpoint), "top_k": top_k, "nms": nms,
-                         "long_side": long_side or 0, "descriptor_dim": model.config.descriptor_dim})
-        results = extract_images(model, listed, lambda item: _read_listed(item, long_side),
-                                 batch_size=batch_size, top_k=top_k, nms=nms)
-        for (name, _, _), features in tqdm(results, total=len(listed), desc="export", disable=not progress):
+    with feature_file(Path(out), layout, attrs) as writer:
+        results = extractor.extract(items)
+        for item, features in tqdm(results, total=len(items), desc="export", disable=not progress):
             if isinstance(features, InputError):
-                skipped.append(features.to_record())
-                print(f"labelgen export-features: skipped: {features}", file=sys.stderr)
+                error = _named(features, first[item.key][1])
+                skipped.append(error.to_record())
+                print(f"labelgen export-features: skipped: {error}", file=sys.stderr)
                 continue
-            group = h5.create_group(name)
-            for key, value in features.items():
-                group.create_dataset(key, data=value)
-    return {"written": len(listed) - len(skipped), "skipped": skipped}
+            writer.add(item.key, checked_features(features, path=item.path, what=item.key), content_digest(item.path))
+    return {"written": len(items) - len(skipped), "skipped": skipped, "images": found.description}

@@ -50,7 +50,7 @@ def test_export_features_from_a_folder(tiny_checkpoint, tmp_path):
     _write_images(tmp_path / "imgs")
     summary = export_features(tiny_checkpoint, tmp_path / "imgs", tmp_path / "f.h5", top_k=20, nms=2,
                               progress=False)
-    assert summary == {"written": 2, "skipped": []}
+    assert summary["written"] == 2 and summary["skipped"] == [] and "every image file under it" in summary["images"]
     with h5py.File(tmp_path / "f.h5") as h5:
         assert h5.attrs["format"] == "labelgen-features-1" and h5.attrs["top_k"] == 20
         assert set(h5) == {"a.png", "sub"} and "b.jpg" in h5["sub"]
