@@ -11,7 +11,8 @@ import numpy as np
 from ..errors import InputError
 from ..train.export import FORMAT as LABELGEN_FORMAT
 from .feature_layout import checked_features
-from .hloc_layout import DIGEST_ATTR, FORMAT as HLOC_FORMAT, from_hloc, is_hloc_shaped
+from .hloc_layout import DIGEST_ATTR, from_hloc, is_hloc_shaped
+from .hloc_layout import FORMAT as HLOC_FORMAT
 from .images import ImageItem, content_digest
 
 LAYOUTS = ("auto", "labelgen", "hloc")

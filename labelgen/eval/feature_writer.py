@@ -11,7 +11,8 @@ from pathlib import Path
 from ..errors import InputError
 from ..io.atomic import atomic_path
 from ..train.export import FORMAT as LABELGEN_FORMAT
-from .hloc_layout import DIGEST_ATTR, FORMAT as HLOC_FORMAT, hloc_group, matches0, names_to_pair
+from .hloc_layout import DIGEST_ATTR, hloc_group, matches0, names_to_pair
+from .hloc_layout import FORMAT as HLOC_FORMAT
 
 LAYOUT_FORMATS = {"labelgen": LABELGEN_FORMAT, "hloc": HLOC_FORMAT}
 LABELGEN_KEYS = ("keypoints", "scores", "descriptors", "image_size")
