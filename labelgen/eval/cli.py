@@ -26,6 +26,9 @@ def _common(parser) -> None:
                         help="GESS non-maximum suppression radius, px (default 4)")
     parser.add_argument("--device", default="auto", help="GESS inference device: auto, cpu or cuda[:N]")
     parser.add_argument("--batch-size", type=int, default=8, help="same-size images per GESS forward pass")
+    parser.add_argument("--export-features", choices=("labelgen", "hloc"), metavar="LAYOUT",
+                        help="also write each extractor's features of the evaluated images and their matches to "
+                             "OUT/features/ in labelgen's or hloc's layout (features.h5 + matches.h5)")
     parser.add_argument("--out", required=True, type=Path,
                         help="output folder (results, plots, feature cache); one eval at a time")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -69,4 +72,5 @@ def run_protocol(args) -> int:
     protocol = args.protocol.from_args(args)
     max_keypoints = max_keypoints_of(args, protocol)
     extractors = _extractors(args, protocol.resize, max_keypoints)
-    return protocol.run(extractors, args.out, {"max_keypoints": max_keypoints})
+    return protocol.run(extractors, args.out, {"max_keypoints": max_keypoints},
+                        export_layout=args.export_features)

@@ -112,12 +112,11 @@ def write_matches(path: Path, pairs: Iterable[tuple[str, str]], features_of: Cal
 
 
 
-def export_matches(features_path: Path, pairs_path: Path, out: Path, matcher) -> dict:
-    """hloc's matches.h5 at `out` for the pairs of hloc's pair list `pairs_path`, from a features file this
-    module wrote (either layout). -> write_matches' summary."""
+def export_matches(features_path: Path, pairs: list[tuple[str, str]], out: Path, matcher) -> dict:
+    """hloc's matches.h5 at `out` for `pairs` (image names), from a features file this module wrote (either
+    layout). -> write_matches' summary."""
     import h5py
 
-    pairs = read_pair_list(pairs_path)
     with h5py.File(features_path, "r") as h5:
         hloc = h5.attrs.get("format") == HLOC_FORMAT
 
@@ -130,3 +129,26 @@ def export_matches(features_path: Path, pairs_path: Path, out: Path, matcher) ->
 
         return write_matches(out, pairs, features_of, matcher,
                              {"features": str(features_path), "matcher": matcher.name})
+
+
+def export_evaluated(path: Path, source, pairs: list, layout: str, matcher) -> list[Path]:
+    """An evaluation's features as its FeatureSource `source` gives them (the eval cache) into `path`, a group
+    per image's stored_name (the name under --root), and hloc's matches of the pairs' images beside it
+    (PATH-matches.h5). Images that could not be described are left out (their pairs too). -> both paths."""
+    import json
+
+    from .images import content_digest
+
+    items = {item.stored_name: item for pair in pairs for item in pair.items}
+    attrs = {"extractor": source.extractor.name,
+             "fingerprint": json.dumps(source.extractor.fingerprint(), sort_keys=True, default=str)}
+    with feature_file(path, layout, attrs) as writer:
+        for name, item in items.items():
+            try:
+                features = source.get(item)
+            except InputError:
+                continue
+            writer.add(name, features, source.digests.get(item.key) or content_digest(item.path))
+    matches = path.with_name(f"{path.stem}-matches.h5")
+    export_matches(path, [tuple(item.stored_name for item in pair.items) for pair in pairs], matches, matcher)
+    return [path, matches]

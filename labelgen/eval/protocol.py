@@ -17,6 +17,7 @@ from .matching import Matcher
 from .results import combined, format_table, write_json
 
 CACHE_DIR = "cache"
+FEATURES_DIR = "features"  # --export-features: OUT/features/<extractor>-<settings hash>.h5 and -matches.h5
 RESULTS_FILE = "results.json"
 
 
@@ -110,17 +111,19 @@ class Protocol:
                 "features": extractor.fingerprint(), **extra, "matcher": self.matcher.name,
                 "estimator": self.estimator, "ransac_px": self.ransac_px, "labelgen": __version__}
 
-    def run(self, extractors: list, out: Path, extra_config: dict) -> int:
+    def run(self, extractors: list, out: Path, extra_config: dict, *, export_layout: str | None = None) -> int:
         """Evaluate every extractor into `out` (holding its lock), print the table and what was written; 1
-        when not a single pair could be evaluated."""
+        when not a single pair could be evaluated. export_layout (labelgen | hloc): also write each extracting
+        one's features and matches of the evaluated images to OUT/features/ (feature_writer.export_evaluated)."""
         from ..engine.output_folder import exclusive
         from ..errors import record_line
+        from .feature_writer import export_evaluated
         from .features import FeatureSource
 
         with exclusive(out, command="labelgen eval"):
             pairs = self.load_pairs()
             items = [item for pair in pairs if pair.failure is None for item in pair.items]
-            results, evaluated, first_failure = {}, False, None
+            results, evaluated, first_failure, exported = {}, False, None, []
             for extractor in extractors:
                 source = FeatureSource(extractor, items, out / CACHE_DIR, progress=self.progress)
                 rows = self.rows(pairs, source)
@@ -128,9 +131,13 @@ class Protocol:
                 first_failure = first_failure or next((row["failure"] for row in rows if row["failure"]), None)
                 results[extractor.name] = {**self.summarise(pairs, rows), "config": {
                     **self.config(extractor, extra_config), "images_extracted": source.extracted}}
+                if export_layout is not None and source.cache is not None:
+                    exported += export_evaluated(out / FEATURES_DIR / f"{source.cache.folder.name}.h5", source,
+                                                 [pair for pair in pairs if pair.failure is None], export_layout,
+                                                 self.matcher)
             table = self.table(results)
             write_json(out / RESULTS_FILE, combined(results, table))
-            written = [out / RESULTS_FILE, *self.write_outputs(out, results)]
+            written = [out / RESULTS_FILE, *self.write_outputs(out, results), *exported]
         print(format_table(table, self.columns))
         print("wrote " + ", ".join(str(path) for path in written))
         if not evaluated:

@@ -162,7 +162,7 @@ def run_plot(args) -> int:
 
 
 def run_export(args) -> int:
-    from ..eval.feature_writer import export_matches
+    from ..eval.feature_writer import export_matches, read_pair_list
     from ..eval.matching import Matcher
     from .export import export_features
 
@@ -171,13 +171,14 @@ def run_export(args) -> int:
     if (args.pairs is None) != (args.matches is None):
         raise ConfigError("--pairs and --matches go together: the pair list to match and the matches.h5 to write")
     matcher = Matcher(args.matcher) if args.pairs is not None else None
+    pairs = read_pair_list(args.pairs) if args.pairs is not None else None  # a bad list fails before extraction
     summary = export_features(args.checkpoint or args.extractor, args.images, args.out, top_k=args.top_k,
                               nms=args.nms, long_side=args.resize, batch_size=args.batch_size,
                               device=_device(args.device), progress=not args.no_progress, layout=args.layout,
                               root=args.root)
     report = {"out": str(args.out), "written": summary["written"], "skipped": len(summary["skipped"])}
-    if matcher is not None and summary["written"]:
-        matched = export_matches(args.out, args.pairs, args.matches, matcher)
+    if pairs is not None and summary["written"]:
+        matched = export_matches(args.out, pairs, args.matches, matcher)
         report.update(matches=str(args.matches), pairs_written=matched["written"],
                       pairs_skipped=len(matched["skipped"]))
         if matched["skipped"]:

@@ -1,4 +1,6 @@
 """hloc's features.h5 / matches.h5: written and read in hloc's pixel convention, proved against pycolmap's."""
+import json
+
 import cv2
 import h5py
 import numpy as np
@@ -144,3 +146,20 @@ def test_a_pair_list_line_that_is_not_two_names_is_one_line(hpatches, tmp_path, 
                  str(tmp_path / "m.h5"), "--no-progress"]) == 2
     assert "line 1: expected two image names, got 3" in capsys.readouterr().err
     assert not (tmp_path / "m.h5").exists()
+
+
+def test_an_eval_exports_its_cache_in_hlocs_layout_and_evaluating_that_file_gives_the_same_table(hpatches,
+                                                                                                tmp_path):
+    def results(extractor, out, *extra):
+        assert main(["eval", "homography", "--root", str(hpatches), "--extractor", extractor, "--max-keypoints",
+                     "500", "--out", str(out), "--no-progress", *extra]) == 0
+        return json.loads((out / "results.json").read_text())
+
+    direct = results("sift", tmp_path / "a", "--export-features", "hloc")
+    matches, = (tmp_path / "a" / "features").glob("sift-*-matches.h5")
+    features = matches.with_name(matches.name.replace("-matches", ""))
+    with h5py.File(features) as h5, h5py.File(matches) as m:
+        assert h5.attrs["format"] == "hloc" and "v_bird/1.ppm" in h5 and h5["v_bird/1.ppm/descriptors"].shape[0] == 128
+        assert names_to_pair("v_bird/1.ppm", "v_bird/2.ppm") in m
+    again = results(f"features:{features}", tmp_path / "b")
+    assert again["mma"] == direct["mma"] and again["auc@3"] == direct["auc@3"]
