@@ -63,8 +63,6 @@ def _extractors(args, long_side: int | None, max_keypoints: int | None = None) -
         max_keypoints = DEFAULT_MAX_KEYPOINTS if args.max_keypoints is None else args.max_keypoints
     specs = [ExtractorSpec(text, max_keypoints=max_keypoints, long_side=long_side, nms=args.nms,
                            device=args.device, batch_size=args.batch_size) for text in dict.fromkeys(args.extractor)]
-    for spec in specs:
-        spec.kind  # noqa: B018 - an unknown extractor fails before any is built (a checkpoint is loaded)
     return [build_extractor(spec) for spec in specs]
 
 

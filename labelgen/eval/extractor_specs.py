@@ -30,6 +30,7 @@ class ExtractorSpec:
         if self.max_keypoints < 1 or self.batch_size < 1 or self.nms < 0:
             raise ConfigError(f"extractor {self.text!r}: --max-keypoints and --batch-size must be >= 1, --nms >= 0 "
                               f"(got {self.max_keypoints}, {self.batch_size}, {self.nms})")
+        self.kind  # noqa: B018 - an unknown extractor fails when named, before any is built (loads a checkpoint)
 
     @property
     def kind(self) -> str:

@@ -93,4 +93,4 @@ def test_the_keypoint_cap_is_the_specs_and_defaults_to_the_protocols():
     with pytest.raises(ConfigError, match="--max-keypoints and --batch-size must be >= 1"):
         ExtractorSpec("orb", max_keypoints=0)
     with pytest.raises(ConfigError, match="unknown extractor 'surf'"):
-        ExtractorSpec("surf").kind  # noqa: B018
+        ExtractorSpec("surf")
