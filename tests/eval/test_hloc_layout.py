@@ -83,9 +83,15 @@ def test_an_hloc_file_is_read_on_the_stored_grid_labelgen_projects_onto(tmp_path
         h5["a.png/descriptors"] = np.random.default_rng(0).normal(size=(8, len(points))).astype(np.float32)
         h5["a.png/scores"] = np.ones(len(points), np.float32)
         h5["a.png/image_size"] = np.array([160, 120])
-    features = PrecomputedFeatures(tmp_path / "hloc.h5").load(ImageItem("a", tmp_path / "a.png", "a.png"))
+        for key in ("keypoints", "descriptors", "scores"):  # hloc's default as_half stores float16
+            h5[f"half.png/{key}"] = h5[f"a.png/{key}"][()].astype(np.float16)
+    reader = PrecomputedFeatures(tmp_path / "hloc.h5")
+    features = reader.load(ImageItem("a", tmp_path / "a.png", "a.png"))
     assert features["descriptors"].shape == (len(points), 8)
     assert np.abs(features["keypoints"] - _project(K, cam_from_world, points)).max() < 0.01
+    half = reader.load(ImageItem("half", tmp_path / "a.png", "half.png"))
+    assert half["keypoints"].dtype == half["descriptors"].dtype == np.float32
+    assert np.abs(half["keypoints"] - features["keypoints"]).max() <= 0.0625  # half float16's step in [128, 256)
 
 
 def test_a_features_file_labelgen_writes_in_hlocs_layout_reads_back_unchanged(hpatches, tmp_path):
