@@ -128,3 +128,22 @@ def test_a_list_names_missing_lines_and_opencv_stays_quiet(tiny_checkpoint, tmp_
     assert "line 2 of list.txt" in missing["message"] and "list's folder" in missing["hint"]
     assert missing["path"] == str(tmp_path / "lists" / "../imgs/gone.jpg")
     assert "WARN" not in capfd.readouterr().err
+
+
+def test_hloc_layout_is_the_labelgen_layout_carried_onto_the_stored_grid(tiny_checkpoint, tmp_path):
+    from labelgen.ops.camera import grid_points
+
+    _write_images(tmp_path / "imgs")
+    for layout in ("labelgen", "hloc"):
+        export_features(tiny_checkpoint, tmp_path / "imgs", tmp_path / f"{layout}.h5", top_k=20, long_side=20,
+                        layout=layout, progress=False)
+    with h5py.File(tmp_path / "labelgen.h5") as ours, h5py.File(tmp_path / "hloc.h5") as hloc:
+        assert ours.attrs["format"] == "labelgen-features-1" and hloc.attrs["format"] == "hloc"
+        for name, native_wh in (("a.png", [32, 24]), ("sub/b.jpg", [40, 16])):
+            grid_wh = ours[name]["image_size"][()]
+            np.testing.assert_array_equal(hloc[name]["image_size"][()], native_wh)
+            carried = grid_points(ours[name]["keypoints"][()], grid_wh[::-1], native_wh[::-1])
+            np.testing.assert_allclose(hloc[name]["keypoints"][()], carried, atol=1e-5)
+            np.testing.assert_array_equal(hloc[name]["descriptors"][()], ours[name]["descriptors"][()].T)
+            assert hloc[name]["keypoints"].attrs["uncertainty"] == pytest.approx(np.mean(np.divide(native_wh, grid_wh)))
+            assert ours[name].attrs["image_sha256"] == hloc[name].attrs["image_sha256"]
