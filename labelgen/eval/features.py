@@ -70,8 +70,9 @@ class FeatureSource:
     """get(item) -> features of one image, or raises the InputError that kept it from being described.
 
     Extractors run up front over the images whose content is not in the cache yet (progress bar); precomputed
-    features are checked against the images' sha256 up front (InputError on a mismatch) and read on demand. `extracted` counts the images described in this run (0 when everything came
-    from the cache). Every image handed out must have descriptors of the first one's kind and width."""
+    features are checked against the images' sha256 up front (InputError on a mismatch) and read on demand.
+    `extracted` counts the images described in this run (0 when everything came from the cache). Every image
+    handed out must have descriptors of the first one's kind and width."""
 
     def __init__(self, extractor, items: list[ImageItem], cache_base: Path, *, progress: bool = True,
                  lru_size: int = 64):
