@@ -137,7 +137,7 @@ class PrecomputedFeatures:
                              f"exported from; the first: {item.path} (group {name!r}) has sha256 {actual[:12]}..., "
                              f"the file recorded {stored[:12]}...", path=self.path, kind="features_mismatch",
                              hint="give the --root they were exported from, or export the features of these "
-                                  "images again (labelgen export-features)")
+                                  "images again with labelgen export-features")
         if unchecked:
             print(f"labelgen eval: note: {unchecked} image(s) have no sha256 in {self.path} (not written by "
                   "labelgen export-features, e.g. hloc's own files): nothing shows that its features describe "
