@@ -9,6 +9,7 @@ model:
   aux_heads: true         # semantic-normal and depth-stability heads (and their three losses)
   utcf: true              # Unified Triple-Cue Fusion (III.D)
   sdak: true              # Semantic-Depth Aware Keypoints (III.E)
+  sync_bn: false          # several GPUs: BatchNorm over every rank's batch (SyncBatchNorm; CUDA only)
   # ablations: baseline = {backbone: plain, utcf: false, sdak: false}; +MLSNet = {backbone: mlsnet, ...}
 loss:                     # total = sum of weight x term (paper eq. 15)
   det: 1.0
@@ -29,7 +30,8 @@ optim:
   step_gamma: 0.1
   grad_clip: 0.0          # global gradient norm limit; 0 = off (the norm is logged either way)
 train:
-  batch_size: 8
+  batch_size: 8           # global batch: split among data-parallel ranks, then into grad_accum micro-batches
+  grad_accum: 1           # micro-batches per rank and step
   steps: null             # total steps; null = epochs x (pairs // batch_size)
   epochs: 1
   num_workers: 2

@@ -15,6 +15,7 @@ from .train_recipe import ModelConfig
 
 REQUIRED = ("model", "optimizer", "step", "epoch", "position", "rng", "config")
 MAX_NAMED = 4
+NOT_ARCHITECTURE = ("sync_bn",)   # model settings a resumed run may change: the weights fit either way
 
 
 def save_checkpoint(path: Path, state: dict) -> None:
@@ -91,4 +92,4 @@ def load_weights(model: nn.Module, weights: dict, path: Path) -> None:
 def model_differences(saved: ModelConfig, current: ModelConfig) -> list[str]:
     """'key: checkpoint value -> current value' for every model setting that differs."""
     return [f"model.{f.name}: {getattr(saved, f.name)!r} -> {getattr(current, f.name)!r}" for f in fields(ModelConfig)
-            if getattr(saved, f.name) != getattr(current, f.name)]
+            if f.name not in NOT_ARCHITECTURE and getattr(saved, f.name) != getattr(current, f.name)]

@@ -1,19 +1,25 @@
 """`labelgen train` and `labelgen export-features`."""
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 from pathlib import Path
 
-from ..errors import ConfigError
+from ..errors import ConfigError, LabelgenError
 
 
-def _device(name: str):
+def _device(name: str, placement=None):
+    """The torch device of --device; data-parallel, rank LOCAL_RANK of a node takes its cuda:LOCAL_RANK."""
     import torch
 
     from ..device import resolve_device
 
-    return torch.device(resolve_device(name))
+    if placement is not None and placement.size > 1 and name.startswith("cuda:"):
+        raise ConfigError(f"--device {name} in a run of {placement.size} ranks would put every rank of a node on "
+                          "one GPU", hint="pass --device cuda (or auto): each rank takes cuda:LOCAL_RANK",
+                          kind="bad_value")
+    return torch.device(resolve_device(name, placement.local_rank if placement is not None else 0))
 
 
 def register(subparsers) -> None:
@@ -66,11 +72,34 @@ def _config(args):
     return load_config(base, overrides)
 
 
-def _describe_start(config, total_steps, device) -> str:
+def _describe_start(config, total_steps, device, ranks: int = 1, resumed_note: str = "") -> str:
     b, crop = config.train.batch_size, config.data.crop
     length = f"{total_steps} steps" if total_steps else f"{config.train.epochs} epoch(s)"
     small = " (CPU-sized: --set data.crop=256 --set train.batch_size=2)" if device.type == "cpu" else ""
-    return f"labelgen train: {length} of {b} pairs ({2 * b} crops of {crop} x {crop} px) on {device}{small}"
+    from .train_recipe import micro_batch
+
+    where = f"{ranks} ranks ({device.type}, {b // ranks} pairs each)" if ranks > 1 else str(device)
+    if config.train.grad_accum > 1:
+        where += f" in {config.train.grad_accum} micro-batches of {micro_batch(config.train, ranks)}"
+    return f"labelgen train: {length} of {b} pairs ({2 * b} crops of {crop} x {crop} px) on {where}{small}" \
+           f"{resumed_note}"
+
+
+def _resumed_note(run_dir: Path, config, ranks: int) -> str:
+    """What changed for BatchNorm since the checkpoint to resume: its per-rank batch, when the number of ranks
+    did ('' when it did not; a checkpoint from before data-parallel training had one rank)."""
+    from .checkpoint import load_checkpoint
+    from .loop import checkpoint_path
+
+    path = checkpoint_path(run_dir)
+    if not path.is_file():  # the trainer's resume says there is nothing to resume
+        return ""
+    before = int(load_checkpoint(path).get("ranks", 1))
+    if before == ranks:
+        return ""
+    b = config.train.batch_size
+    return (f"; resumed from {before} rank(s) to {ranks}: {b // before} -> {b // ranks} pairs per rank, so "
+            "BatchNorm's batch statistics now come from that many")
 
 
 def _validator(config, device):
@@ -90,55 +119,123 @@ def _validator(config, device):
 
 
 def run_train(args) -> int:
+    from .distributed import placement_from
     from .stopping import TrainingStopped, stop_requests
 
     if args.data is None or args.run_dir is None:
         raise ConfigError("--data and --run-dir are required to train", hint="see labelgen train --help")
+    placement = placement_from()
     with stop_requests() as stop:
         try:
-            return _train(args, stop)
+            return _train(args, stop, placement)
         except TrainingStopped as stopped:
-            print(f"labelgen train: {stopped.line()}", file=sys.stderr, flush=True)
+            if placement.is_main:
+                print(f"labelgen train: {stopped.line()}", file=sys.stderr, flush=True)
             return stopped.exit_code
+        except LabelgenError as err:
+            if placement.is_main:
+                raise
+            if _speaks(err, placement):
+                print(f"labelgen train: error: rank {placement.rank}: {err}", file=sys.stderr, flush=True)
+            return 2
 
 
-def _train(args, stop) -> int:
+def _speaks(err, placement) -> bool:
+    """Whether rank > 0 prints its error: not one every rank raises alike (rank 0 says it), and a lost rank
+    only from the lowest rank still there (rank 0 being gone)."""
+    from .distributed import RankLost
+
+    if getattr(err, "every_rank", False) or err.kind == "non_finite_loss":
+        return False
+    if isinstance(err, RankLost):
+        gone = {0} if err.lost is None else set(err.lost)  # None: the store's host, rank 0 under srun
+        return 0 in gone and placement.rank == min(set(range(placement.size)) - gone)
+    return True
+
+
+def _train(args, stop, placement) -> int:
+    from .distributed import check_sync_bn, join
+    from .loop import seed_everything
+    from .train_recipe import micro_batch
+
+    try:
+        config = _config(args)
+        micro_batch(config.train, placement.size)
+        seed_everything(config.train.seed)  # before the model is built: its initial weights come from the seed
+        device = _device(args.device, placement)
+        check_sync_bn(config, device)
+    except LabelgenError as err:
+        err.every_rank = True  # the same on every rank: rank 0 alone says it
+        raise
+    world = join(placement, device)
+    try:
+        return _train_joined(args, stop, config, device, world)
+    finally:
+        world.close()
+
+
+def _train_joined(args, stop, config, device, world) -> int:
     from ..errors import InputError
     from .data import PairDataset
-    from .files import locked_run_dir
-    from .loop import checkpoint_path, epoch_batches, run_files, seed_everything, train
+    from .loop import epoch_batches, run_files, train
     from .model import GESS
 
-    config = _config(args)
-    seed_everything(config.train.seed)  # before the model is built: its initial weights come from the seed
-    device = _device(args.device)
-    with locked_run_dir(args.run_dir):
-        if not args.resume and checkpoint_path(args.run_dir).exists():
-            raise ConfigError("the run directory already holds a checkpoint", path=args.run_dir,
-                              hint="pass --resume to continue it, or choose a new --run-dir")
+    with _run_dir_on_rank0(args, world):
         dataset = PairDataset.from_config(args.data, config.data, seed=config.train.seed)
         if len(dataset) < config.train.batch_size:
             raise InputError(f"{len(dataset)} pair(s) < batch size {config.train.batch_size}: no full batch",
                              path=args.data, kind="empty_dataset",
                              hint=f"--set train.batch_size={max(len(dataset), 1)} or fewer, or add pairs")
-        if dataset.has_semantic_labels is False:
+        if dataset.has_semantic_labels is False and world.is_main:
             print(f"labelgen train: warning: no sample of {dataset.describe()} has semantic labels (no "
                   "segmentation input): L_seg has nothing to learn from; normals, stability and the rest are "
                   "still supervised", file=sys.stderr)
         source, per_epoch = epoch_batches(dataset, config.train.batch_size, num_workers=config.train.num_workers,
-                                          seed=config.train.seed, pin_memory=device.type == "cuda")
-        print(_describe_start(config, config.train.steps, device), file=sys.stderr)
+                                          seed=config.train.seed, pin_memory=device.type == "cuda",
+                                          rank=world.rank, world=world.size)
+        if world.is_main:
+            note = _resumed_note(args.run_dir, config, world.size) if args.resume else ""
+            print(_describe_start(config, config.train.steps, device, world.size, note), file=sys.stderr)
         log = train(GESS(config.model), source, config, args.run_dir, device=device, steps_per_epoch=per_epoch,
-                    resume=args.resume, progress=not args.no_progress, validator=_validator(config, device),
-                    stop=stop)
+                    resume=args.resume, progress=not args.no_progress,
+                    validator=_validator(config, device) if world.is_main else None, stop=stop, world=world)
+    if not world.is_main:
+        return 0
     last = log.last or {}
     losses = ", ".join(f"{k} {v:.4g}" for k, v in last.items() if k not in ("step", "epoch", "lr", "grad_norm"))
-    print(f"labelgen train: {last.get('step', 0)} steps on {device}; last step: {losses}")
+    ranks = f" x {world.size} ranks" if world.size > 1 else ""
+    print(f"labelgen train: {last.get('step', 0)} steps on {device}{ranks}; last step: {losses}")
     for what, path in run_files(args.run_dir).items():
         print(f"  {what + ':':18} {path}")
     if (args.run_dir / "tb").is_dir():
         print(f"  watch it with: tensorboard --logdir {args.run_dir / 'tb'}")
     return 0
+
+
+@contextlib.contextmanager
+def _run_dir_on_rank0(args, world):
+    """Rank 0 holds RUN_DIR's lock for the whole run and checks it may start there; the other ranks learn
+    whether it did (and stop quietly when not: rank 0 says why)."""
+    from .files import locked_run_dir
+    from .loop import checkpoint_path
+
+    with contextlib.ExitStack() as stack:
+        refused = None
+        if world.is_main:
+            try:
+                stack.enter_context(locked_run_dir(args.run_dir))
+                if not args.resume and checkpoint_path(args.run_dir).exists():
+                    raise ConfigError("the run directory already holds a checkpoint", path=args.run_dir,
+                                      hint="pass --resume to continue it, or choose a new --run-dir")
+            except LabelgenError as err:
+                refused = err
+        if world.max(int(refused is not None)) and refused is None:
+            error = LabelgenError("rank 0 refused to start (its line says why)", kind="refused_by_rank0")
+            error.every_rank = True
+            raise error
+        if refused is not None:
+            raise refused
+        yield
 
 
 def run_plot(args) -> int:

@@ -20,12 +20,13 @@ from tqdm import tqdm
 from ..errors import ConfigError, InputError, LabelgenError
 from .board import TB_DIR, open_board, write_scalars
 from .checkpoint import load_checkpoint, load_weights, model_config_of, model_differences, save_checkpoint
+from .distributed import World, check_sync_bn, rank_lost
 from .files import replace_atomically
 from .log import PNG, RowLog, plot_run
 from .losses import GESSLoss
 from .schedule import lr_factor
 from .stopping import StopRequest, TrainingStopped, stop_requests
-from .train_recipe import Config
+from .train_recipe import Config, micro_batch
 
 # batches of one epoch, from batch `start` on: (epoch, start) -> iterable of pair batches
 EpochSource = Callable[[int, int], Iterable[dict]]
@@ -41,13 +42,14 @@ def best_path(run_dir: Path) -> Path:
 
 
 def epoch_batches(dataset, batch_size: int, *, num_workers: int = 0, seed: int = 0,
-                  pin_memory: bool = False) -> tuple[EpochSource, int]:
+                  pin_memory: bool = False, rank: int = 0, world: int = 1) -> tuple[EpochSource, int]:
     """An EpochSource over a map-style dataset through make_loader (persistent workers across epochs): a seeded
     permutation per epoch, full batches only, resumable at any batch without loading the skipped ones.
+    Data-parallel: batch_size is the global batch and each batch is this rank's 1/world of it.
     Returns (source, batches per epoch)."""
     from .data.loader import make_loader
 
-    loader = make_loader(dataset, batch_size, num_workers, seed, pin_memory=pin_memory)
+    loader = make_loader(dataset, batch_size, num_workers, seed, pin_memory=pin_memory, rank=rank, world=world)
 
     def source(epoch: int, start: int) -> Iterable[dict]:
         loader.batch_sampler.set_position(epoch, start)
@@ -84,6 +86,18 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
     np.random.seed(seed % 2**32)
     random.seed(seed)
+
+
+def micro_batches(batch, parts: int) -> list:
+    """`batch` (nested dicts of (B, ...) tensors and lists of B names) cut into `parts` equal consecutive
+    batches along B."""
+    if parts == 1:
+        return [batch]
+    if isinstance(batch, dict):
+        cut = {key: micro_batches(value, parts) for key, value in batch.items()}
+        return [{key: pieces[k] for key, pieces in cut.items()} for k in range(parts)]
+    size = len(batch) // parts
+    return [batch[k * size:(k + 1) * size] for k in range(parts)]
 
 
 def to_device(batch, device):
@@ -128,14 +142,32 @@ def _duration(seconds: float) -> str:
         else f"{seconds / 3600:.1f} h"
 
 
+def data_parallel(model: nn.Module, config: Config, device: torch.device, world: World) -> nn.Module:
+    """`model` on `device`, wrapped in DistributedDataParallel when `world` has several ranks (its BatchNorm
+    layers made SyncBatchNorm first when model.sync_bn, which torch runs on CUDA only)."""
+    model = model.to(device)
+    check_sync_bn(config, device)
+    if world.size == 1:
+        return model
+    if config.model.sync_bn:
+        model = nn.SyncBatchNorm.convert_sync_batchnorm(model)
+    ids = [device.index] if device.type == "cuda" else None
+    return nn.parallel.DistributedDataParallel(model, device_ids=ids)
+
+
 class _Trainer:
-    """The state of one training run; run() trains to the last step."""
+    """The state of one training run; run() trains to the last step. In a data-parallel run every rank has
+    one, and rank 0's alone writes files (checkpoints, logs, TensorBoard, validation)."""
 
     def __init__(self, model: nn.Module, config: Config, run_dir: Path, device: torch.device, total: int,
-                 validator, progress: bool):
-        self.model, self.config, self.run_dir, self.device = model.to(device), config, run_dir, device
-        self.total, self.validator, self.progress = total, validator, progress
-        self.optimizer = torch.optim.Adam(model.parameters(), lr=config.optim.lr,
+                 validator, progress: bool, world: World):
+        self.config, self.run_dir, self.device, self.world = config, run_dir, device, world
+        self.model = data_parallel(model, config, device, world)
+        self.module = self.model.module if world.size > 1 else self.model  # the GESS itself, as checkpointed
+        self.total, self.validator, self.progress = total, validator, progress and world.is_main
+        self.accum = config.train.grad_accum
+        micro_batch(config.train, world.size)
+        self.optimizer = torch.optim.Adam(self.module.parameters(), lr=config.optim.lr,
                                           weight_decay=config.optim.weight_decay)
         self.lr_at = lr_factor(config.optim, total)
         self.autocast = autocast_for(config.train.precision, device)
@@ -148,6 +180,8 @@ class _Trainer:
         self.terms: list[str] = []
         self.board = None
         self.flushed_at = time.perf_counter()
+        self.agreed_stop: int | None = None  # data-parallel: the signal every rank knows of, at a step's end
+        self.saved_at = 0
 
     def resume(self) -> None:
         path = checkpoint_path(self.run_dir)
@@ -160,11 +194,12 @@ class _Trainer:
             raise ConfigError(f"--resume with another model than the checkpoint's ({'; '.join(differences)})",
                               path=path, kind="checkpoint_mismatch",
                               hint="resume without --set model.*, or train the new model into a new --run-dir")
-        load_weights(self.model, state["model"], path)
+        load_weights(self.module, state["model"], path)
         self.optimizer.load_state_dict(state["optimizer"])
         if "scaler" in state:
             self.scaler.load_state_dict(state["scaler"])
         self.step, self.epoch, self.position = state["step"], state["epoch"], state["position"]
+        self.saved_at = self.step
         if self.step > self.total:
             raise ConfigError(f"the checkpoint is at step {self.step}, past the {self.total} steps asked for",
                               path=path, kind="bad_value", hint=f"resume with --steps {self.step} or more")
@@ -172,26 +207,42 @@ class _Trainer:
         _set_rng_state(state["rng"])
 
     def _state(self) -> dict:
-        state = {"model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(), "step": self.step,
+        state = {"model": self.module.state_dict(), "optimizer": self.optimizer.state_dict(), "step": self.step,
                  "epoch": self.epoch, "position": self.position, "rng": _rng_state(),
-                 "config": self.config.to_dict(), "best": self.best}
+                 "config": self.config.to_dict(), "best": self.best, "ranks": self.world.size}
         if self.scaler.is_enabled():
             state["scaler"] = self.scaler.state_dict()
         return state
 
-    def train_step(self, batch: dict) -> None:
+    def _forward_backward(self, batch: dict, sync: bool) -> dict[str, torch.Tensor]:
+        """The loss terms of one micro-batch; its gradient / grad_accum added to the parameters' (all-reduced
+        over the ranks when `sync`, on the step's last micro-batch)."""
         batch = to_device(batch, self.device)
+        images = torch.cat([batch["view0"]["image"], batch["view1"]["image"]], dim=0)
+        keep_local = self.model.no_sync if self.world.size > 1 and not sync else contextlib.nullcontext
+        with keep_local():
+            with self.autocast():
+                outputs = self.model(images)
+            terms = self.loss_fn({key: value.float() for key, value in outputs.items()}, batch)
+            total = terms["total"] / self.accum if self.accum > 1 else terms["total"]
+            self.scaler.scale(total).backward()
+        return terms
+
+    def train_step(self, batch: dict) -> None:
+        """One optimiser step on this rank's share of a global batch, in grad_accum micro-batches."""
         lr = self.config.optim.lr * self.lr_at(self.step)
         for group in self.optimizer.param_groups:
             group["lr"] = lr
-        images = torch.cat([batch["view0"]["image"], batch["view1"]["image"]], dim=0)
-        with self.autocast():
-            outputs = self.model(images)
-        terms = self.loss_fn({key: value.float() for key, value in outputs.items()}, batch)
         self.optimizer.zero_grad(set_to_none=True)
-        self.scaler.scale(terms["total"]).backward()
+        parts = micro_batches(batch, self.accum)
+        summed = None
+        for k, part in enumerate(parts):
+            terms = self._forward_backward(part, sync=k == len(parts) - 1)
+            values = torch.stack(list(terms.values())).detach()
+            summed = values if summed is None else summed + values
+        means = self.world.mean(summed / self.accum if self.accum > 1 else summed)
         self.scaler.unscale_(self.optimizer)
-        parameters = [p for p in self.model.parameters() if p.grad is not None]
+        parameters = [p for p in self.module.parameters() if p.grad is not None]
         clip = self.config.optim.grad_clip
         norm = (torch.nn.utils.clip_grad_norm_(parameters, clip) if clip > 0
                 else torch.nn.utils.get_total_norm([p.grad for p in parameters]))
@@ -201,7 +252,7 @@ class _Trainer:
         self.position += 1
         self.terms = list(terms)
         # kept on the device: one sync per flush, not one per term and step
-        self.pending.append((self.step, self.epoch, lr, torch.stack([*terms.values(), norm]).detach()))
+        self.pending.append((self.step, self.epoch, lr, torch.cat([means, norm.detach()[None]])))
 
     def flush(self, bar) -> None:
         """Sync the pending rows from the device, check them, append them to the log and TensorBoard."""
@@ -218,6 +269,8 @@ class _Trainer:
             raise LabelgenError(f"non-finite loss at step {bad['step']}: "
                                 f"{ {k: v for k, v in bad.items() if k in self.terms} }",
                                 hint="lower optim.lr, set optim.grad_clip, or check the labels", kind="non_finite_loss")
+        if not self.world.is_main:  # the rows are every rank's means: rank 0 logs them
+            return
         self.log.append(rows)
         last = rows[-1]
         bar.set_postfix({k: f"{last[k]:.3g}" for k in self.terms})
@@ -228,6 +281,9 @@ class _Trainer:
             write_scalars(self.board, last["step"], {"train/samples_per_s": samples_per_s})
 
     def save(self) -> None:
+        self.saved_at = self.step
+        if not self.world.is_main:
+            return
         save_checkpoint(checkpoint_path(self.run_dir), self._state())
         keep = self.config.train.keep_last
         if keep and self.step % self.config.train.checkpoint_every == 0:
@@ -237,7 +293,7 @@ class _Trainer:
                 old.unlink()
 
     def validate(self) -> None:
-        metrics, panel = self.validator(self.model, self.autocast)
+        metrics, panel = self.validator(self.module, self.autocast)
         self.val_log.append([{"step": self.step, **metrics}])
         if self.board is not None:
             write_scalars(self.board, self.step, {f"val/{k}": v for k, v in metrics.items()})
@@ -252,47 +308,58 @@ class _Trainer:
             self.best = value
             save_checkpoint(best_path(self.run_dir), self._state())
 
+    def stopping(self, stop: StopRequest) -> int | None:
+        """The signal that stops training: the one received, or in a data-parallel run the one agreed on at
+        the last step's end (a rank that stopped on its own would leave the others waiting for it)."""
+        return stop.signum if self.world.size == 1 else self.agreed_stop
+
     def run(self, source: EpochSource, resumed: bool, stop: StopRequest) -> None:
-        self.log.start(self.step if resumed else 0)
-        if self.validator is not None:
-            self.val_log.start(self.step if resumed else 0)
-        self.board = open_board(self.run_dir, self.config.train.tensorboard, self.step if resumed else None)
+        if self.world.is_main:
+            self.log.start(self.step if resumed else 0)
+            if self.validator is not None:
+                self.val_log.start(self.step if resumed else 0)
+            self.board = open_board(self.run_dir, self.config.train.tensorboard, self.step if resumed else None)
         self.model.train()
         bar = tqdm(total=self.total, initial=self.step, disable=not self.progress, desc="train", dynamic_ncols=True)
         try:
             self._steps(source, bar, stop)
-            if stop.signum is not None and self.step < self.total:
+            if self.stopping(stop) is not None and self.step < self.total:
                 self.flush(bar)
                 self.save()
-                raise TrainingStopped(stop.signum, self.step)
+                raise TrainingStopped(self.stopping(stop), self.step)
         finally:
             bar.close()
             if self.board is not None:
                 self.board.close()
-        plot_run(self.run_dir)
+        if self.world.is_main:
+            plot_run(self.run_dir)
 
     def _steps(self, source: EpochSource, bar, stop: StopRequest) -> None:
         """Train to the last step, or to the end of the step under way once a stop is requested."""
         first, started = self.step + 1, time.perf_counter()
         stepping = False
         try:
-            while self.step < self.total and stop.signum is None:
+            while self.step < self.total and self.stopping(stop) is None:
                 yielded = False
                 for batch in _named_data_errors(source(self.epoch, self.position)):
-                    if stop.signum is not None:
+                    if self.stopping(stop) is not None:
                         return
                     yielded = stepping = True
                     self.train_step(batch)
+                    self.agreed_stop = self.world.max(stop.signum or 0) or None
                     bar.update(1)
                     self._after_step(bar, first, started)
                     stepping = False
-                    if self.step >= self.total or stop.signum is not None:
+                    if self.step >= self.total or self.stopping(stop) is not None:
                         return
                 if not yielded and self.position == 0:
                     raise InputError(f"epoch {self.epoch} produced no batches", kind="empty_dataset",
                                      hint="check the dataset and train.batch_size")
                 self.epoch, self.position = self.epoch + 1, 0
-        except Exception:
+        except Exception as err:
+            lost = self.world.lost_ranks() if isinstance(err, RuntimeError) and self.world.size > 1 else []
+            if lost != []:  # a collective failed (gloo, NCCL): another rank is gone
+                raise rank_lost(self.world, lost, self.step, self.saved_at) from err
             if stop.signum is None:
                 raise
             if stepping:  # the signal's side effects (a DataLoader worker gone) cut the step short: not saved
@@ -304,7 +371,7 @@ class _Trainer:
         at_end = self.step == self.total
         if self.step % t.log_every == 0 or self.step == first or at_end:
             self.flush(bar)
-        if self.step == first:
+        if self.step == first and self.world.is_main:
             seconds = time.perf_counter() - started
             left = f"; about {_duration(seconds * (self.total - self.step))} for the {self.total - self.step} " \
                    "steps left" if self.step < self.total else ""
@@ -321,7 +388,7 @@ class _Trainer:
 
 def train(model: nn.Module, batches: Iterable[dict] | EpochSource, config: Config, run_dir: str | Path, *,
           device: str | torch.device = "cpu", steps_per_epoch: int | None = None, resume: bool = False,
-          progress: bool = True, validator=None, stop: StopRequest | None = None) -> RowLog:
+          progress: bool = True, validator=None, stop: StopRequest | None = None, world: World | None = None) -> RowLog:
     """Train `model` on pair batches (the PairDataset contract, collated) for config.train.steps steps, or
     config.train.epochs epochs of `steps_per_epoch` (default len(batches)). `batches` is a re-iterable
     (one pass = one epoch) or an EpochSource. Writes RUN/config.yaml, RUN/checkpoints/last.pt every
@@ -329,6 +396,8 @@ def train(model: nn.Module, batches: Iterable[dict] | EpochSource, config: Confi
     RUN/tb. validator (labelgen.train.validation.Validator): run every train.val_every steps and at the end
     into RUN/val.jsonl, keeping RUN/checkpoints/best.pt. A SIGINT or SIGTERM (stopping.stop_requests; `stop`:
     the caller's, else one for this call) ends the step under way, checkpoints it and raises TrainingStopped.
+    world (distributed.join): a data-parallel run, `batches` being this rank's share of every global batch
+    (epoch_batches' rank and world); rank 0 alone writes files, and a rank gone raises RankLost on the others.
     Returns the loss log.
     """
     run_dir, device = Path(run_dir), torch.device(device)
@@ -343,13 +412,14 @@ def train(model: nn.Module, batches: Iterable[dict] | EpochSource, config: Confi
         raise InputError("no training batches: the dataset is smaller than one batch",
                          hint=f"add pairs or lower train.batch_size (now {config.train.batch_size})",
                          kind="empty_dataset")
-    trainer = _Trainer(model, config, run_dir, device, total, validator, progress)
+    trainer = _Trainer(model, config, run_dir, device, total, validator, progress, world or World())
     if resume:
         trainer.resume()
     else:
         seed_everything(config.train.seed)
-    text = yaml.safe_dump(config.to_dict(), sort_keys=False).encode()
-    replace_atomically(run_dir / "config.yaml", lambda handle: handle.write(text), "writing config.yaml")
+    if trainer.world.is_main:
+        text = yaml.safe_dump(config.to_dict(), sort_keys=False).encode()
+        replace_atomically(run_dir / "config.yaml", lambda handle: handle.write(text), "writing config.yaml")
     with contextlib.nullcontext(stop) if stop is not None else stop_requests() as request:
         trainer.run(source, resume, request)
     return trainer.log

@@ -21,6 +21,7 @@ class ModelConfig:
     aux_heads: bool = True  # semantic-normal and stability heads (and their losses)
     utcf: bool = True  # needs aux_heads
     sdak: bool = True  # needs aux_heads
+    sync_bn: bool = False  # data-parallel: BatchNorm statistics over every rank's batch (SyncBatchNorm, CUDA only)
 
 
 @dataclass
@@ -68,7 +69,8 @@ class ValConfig:
 
 @dataclass
 class TrainConfig:
-    batch_size: int = 8
+    batch_size: int = 8  # the global batch: split among data-parallel ranks, then into grad_accum micro-batches
+    grad_accum: int = 1  # micro-batches per rank and step (their gradients add up to the step's)
     steps: int | None = None  # total optimiser steps; when null, epochs decides
     epochs: int = 1
     num_workers: int = 2
@@ -127,7 +129,7 @@ def validate(config: Config) -> None:
         raise ConfigError("model.utcf and model.sdak use the semantic-normal and stability heads",
                           hint="set model.aux_heads=true, or switch utcf and sdak off")
     t, o, v = config.train, config.optim, config.train.val
-    positive = {"train.batch_size": t.batch_size, "train.epochs": t.epochs,
+    positive = {"train.batch_size": t.batch_size, "train.grad_accum": t.grad_accum, "train.epochs": t.epochs,
                 "train.checkpoint_every": t.checkpoint_every, "train.log_every": t.log_every,
                 "train.val_every": t.val_every, "train.val.batches": v.batches,
                 "train.val.max_keypoints": v.max_keypoints, "optim.step_every": o.step_every,
@@ -159,6 +161,17 @@ def validate(config: Config) -> None:
         raise ConfigError("data.overlap and data.scale_range are [low, high] pairs")
     if config.data.crop % 8:
         raise ConfigError(f"data.crop must be a multiple of 8 (the backbone's 1/8 scale), got {config.data.crop}")
+
+
+def micro_batch(train: TrainConfig, ranks: int = 1) -> int:
+    """Pairs per forward pass: train.batch_size / (ranks x train.grad_accum); ConfigError naming them all when
+    that does not divide."""
+    parts = ranks * train.grad_accum
+    if train.batch_size % parts:
+        raise ConfigError(f"train.batch_size={train.batch_size} does not divide into {ranks} rank(s) x "
+                          f"train.grad_accum={train.grad_accum} equal micro-batches", kind="bad_value",
+                          hint=f"use a train.batch_size that is a multiple of {parts}, or change grad_accum")
+    return train.batch_size // parts
 
 
 def _value_at(config: Config, dotted: str):

@@ -67,13 +67,17 @@ class EpochItems(torch.utils.data.Dataset):
 class EpochBatchSampler(torch.utils.data.Sampler):
     """Batches of (epoch, index) keys for EpochItems over one pass: a permutation seeded by seed + epoch (or
     in order), full batches only when drop_last, starting at batch `start` (a resumed run loads none of the
-    skipped items). set_position(epoch, start) picks the pass; it also calls the dataset's set_epoch."""
+    skipped items). set_position(epoch, start) picks the pass; it also calls the dataset's set_epoch.
+    Data-parallel: batch_size is the global batch, and rank r of `world` ranks gets its r-th of `world` equal
+    slices of every batch (disjoint, the epoch covered once, whatever the world size)."""
 
-    def __init__(self, dataset, batch_size: int, seed: int, *, shuffle: bool, drop_last: bool):
+    def __init__(self, dataset, batch_size: int, seed: int, *, shuffle: bool, drop_last: bool, rank: int = 0,
+                 world: int = 1):
         super().__init__()
         self.dataset, self.batch_size, self.seed = dataset, batch_size, seed
         self.shuffle, self.drop_last = shuffle, drop_last
         self.epoch = self.start = 0
+        self.rank, self.world = rank, world
 
     def set_position(self, epoch: int, start: int = 0) -> None:
         self.epoch, self.start = epoch, start
@@ -92,18 +96,22 @@ class EpochBatchSampler(torch.utils.data.Sampler):
         order = (torch.randperm(n, generator=torch.Generator().manual_seed(self.seed + self.epoch))
                  if self.shuffle else torch.arange(n)).tolist()
         item_epoch = getattr(self.dataset, "epoch", None)  # the dataset's own (set_epoch), else none to pass on
+        share = self.batch_size // self.world
         for k in range(self.start, self.batches_per_epoch()):
-            yield [(item_epoch, index) for index in order[k * self.batch_size:(k + 1) * self.batch_size]]
+            first = k * self.batch_size + self.rank * share
+            yield [(item_epoch, index) for index in order[first:first + share]]
 
 
 def make_loader(dataset, batch_size: int = 8, num_workers: int = 0, seed: int = 0, *, shuffle: bool = True,
-                drop_last: bool = True, pin_memory: bool = False, **kwargs) -> DataLoader:
+                drop_last: bool = True, pin_memory: bool = False, rank: int = 0, world: int = 1,
+                **kwargs) -> DataLoader:
     """The DataLoader over ShardDataset / PairDataset (and any map-style dataset): a permutation per epoch
     seeded by seed + epoch, seed_worker, collate, and persistent workers across epochs (each keeps its own
     open HDF5 files; the epoch reaches their copy of the dataset with every index, see EpochItems).
-    `loader.batch_sampler.set_position(epoch, start)` chooses the pass the next iteration gives.
-    Extra kwargs go to DataLoader."""
-    sampler = EpochBatchSampler(dataset, batch_size, int(seed), shuffle=shuffle, drop_last=drop_last)
+    `loader.batch_sampler.set_position(epoch, start)` chooses the pass the next iteration gives. rank, world:
+    this rank's slices of global batches of batch_size (EpochBatchSampler). Extra kwargs go to DataLoader."""
+    sampler = EpochBatchSampler(dataset, batch_size, int(seed), shuffle=shuffle, drop_last=drop_last, rank=rank,
+                                world=world)
     return DataLoader(EpochItems(dataset), batch_sampler=sampler, num_workers=num_workers, collate_fn=collate,
                       worker_init_fn=seed_worker, generator=torch.Generator().manual_seed(int(seed)),
                       pin_memory=pin_memory, persistent_workers=num_workers > 0, **kwargs)
