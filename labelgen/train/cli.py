@@ -154,7 +154,7 @@ def _speaks(err, placement) -> bool:
 
 
 def _train(args, stop, placement) -> int:
-    from .distributed import check_sync_bn, join
+    from .distributed import check_sync_bn, join, raise_if_rank_lost
     from .loop import seed_everything
     from .train_recipe import micro_batch
 
@@ -170,6 +170,9 @@ def _train(args, stop, placement) -> int:
     world = join(placement, device)
     try:
         return _train_joined(args, stop, config, device, world)
+    except RuntimeError as err:  # a collective outside the steps (DDP's start, the run directory's check)
+        raise_if_rank_lost(world, err, "start-up", None)
+        raise
     finally:
         world.close()
 

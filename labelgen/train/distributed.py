@@ -194,14 +194,21 @@ def join(placement: Placement, device: torch.device) -> World:
     return World(placement, device, _Heartbeat(placement))
 
 
-def rank_lost(world: World, lost: list[int] | None, step: int, checkpointed: int) -> RankLost:
-    """The one-line error of a collective that failed because the ranks `lost` are gone (None: the store's
-    host); checkpointed: the step of the last checkpoint (0: none)."""
+def raise_if_rank_lost(world: World, err: BaseException, during: str, checkpointed: int | None) -> None:
+    """Raise RankLost (from err) when err is a collective (gloo, NCCL) that failed because another rank is gone;
+    return otherwise. during: what this rank was doing ("step 7"); checkpointed: the step of the last checkpoint
+    (0: none yet, None: not known here)."""
+    if world.size == 1 or not isinstance(err, RuntimeError):
+        return
+    lost = world.lost_ranks()
+    if lost == []:
+        return
     who = ("the rendezvous store's host (rank 0 under srun, torchrun's agent under torchrun)" if lost is None
-           else ", ".join(f"rank {rank}" for rank in lost) or "another rank")
-    resume = (f"--resume continues from checkpoints/last.pt (step {checkpointed})" if checkpointed
-              else "no checkpoint was written yet: start again without --resume")
-    error = RankLost(f"{who} of {world.size} stopped (killed, failed, or its node lost) during step {step + 1}; "
+           else ", ".join(f"rank {rank}" for rank in lost))
+    resume = ("--resume continues from the last checkpoint written, if any" if checkpointed is None else
+              f"--resume continues from checkpoints/last.pt (step {checkpointed})" if checkpointed else
+              "no checkpoint was written yet: start again without --resume")
+    error = RankLost(f"{who} of {world.size} stopped (killed, failed, or its node lost) during {during}; "
                      "every rank stops", hint=resume, kind="rank_lost")
     error.lost = lost
-    return error
+    raise error from err

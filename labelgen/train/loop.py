@@ -20,7 +20,7 @@ from tqdm import tqdm
 from ..errors import ConfigError, InputError, LabelgenError
 from .board import TB_DIR, open_board, write_scalars
 from .checkpoint import load_checkpoint, load_weights, model_config_of, model_differences, save_checkpoint
-from .distributed import World, check_sync_bn, rank_lost
+from .distributed import World, check_sync_bn, raise_if_rank_lost
 from .files import replace_atomically
 from .log import PNG, RowLog, plot_run
 from .losses import GESSLoss
@@ -357,9 +357,7 @@ class _Trainer:
                                      hint="check the dataset and train.batch_size")
                 self.epoch, self.position = self.epoch + 1, 0
         except Exception as err:
-            lost = self.world.lost_ranks() if isinstance(err, RuntimeError) and self.world.size > 1 else []
-            if lost != []:  # a collective failed (gloo, NCCL): another rank is gone
-                raise rank_lost(self.world, lost, self.step, self.saved_at) from err
+            raise_if_rank_lost(self.world, err, f"step {self.step + 1}", self.saved_at)
             if stop.signum is None:
                 raise
             if stepping:  # the signal's side effects (a DataLoader worker gone) cut the step short: not saved
