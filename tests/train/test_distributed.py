@@ -191,3 +191,24 @@ def test_a_killed_rank_is_named_and_resume_goes_on_with_one_rank(data, tmp_path)
     rows = _rows(run)
     assert [r["step"] for r in rows] == list(range(1, at + 3))
     assert [r["epoch"] for r in rows][at:] == [at // 2, at // 2]  # the data position carried over
+
+
+def test_a_sigterm_to_one_rank_stops_every_rank_after_the_same_step_with_a_checkpoint(data, tmp_path):
+    """The ranks agree on a signal at every step's end: a SIGTERM that reaches rank 1 alone stops both after
+    the same step (rank 0 checkpoints it); neither waits for the other."""
+    run = tmp_path / "run"
+    args = ["train", "--data", str(data), "--run-dir", str(run), "--steps", "400", *TINY,
+            "--set", "train.checkpoint_every=100"]
+    port = free_port()
+    ranks = [_rank(r, 2, port, args, tmp_path, run) for r in (0, 1)]
+    try:
+        wait_until(lambda: (run / "losses.jsonl").is_file() and len(_rows(run)) >= 2, 120, "2 steps")
+        ranks[1].send_signal(signal.SIGTERM)
+        outputs = [process.communicate(timeout=60) for process in ranks]
+    finally:
+        for process in ranks:
+            process.kill()
+    assert [process.returncode for process in ranks] == [128 + signal.SIGTERM] * 2, outputs
+    step = torch.load(run / "checkpoints" / "last.pt", weights_only=True)["step"]
+    assert f"stopped by SIGTERM after step {step}, checkpointed" in outputs[0][1]
+    assert "stopped by" not in outputs[1][1] and _rows(run)[-1]["step"] == step
