@@ -14,20 +14,16 @@ import torch
 
 from labelgen.cli import main
 from labelgen.errors import ConfigError
-from labelgen.shards.index import write_dataset
 from labelgen.train.data.loader import EpochBatchSampler
 from labelgen.train.distributed import Placement, first_host, placement_from
 from labelgen.train.train_recipe import TrainConfig, micro_batch
 
 from ..services import free_port, wait_until
-from .test_cli import _sample
 
 TINY = ["--set", "model.widths=[8, 16, 16, 32]", "--set", "model.depths=[1, 1, 1]", "--set", "model.fused=16",
         "--set", "model.descriptor_dim=16", "--set", "data.crop=16", "--set", "data.grid=4",
         "--set", "train.batch_size=4", "--set", "train.num_workers=0", "--set", "train.log_every=1",
         "--set", "train.tensorboard=false", "--device", "cpu", "--no-progress"]
-KEYS = ("name", "image", "depth", "K", "pose", "normal", "normal_valid", "semantic", "stability", "stability_valid",
-        "keypoints", "keypoint_scores")
 # every write a process makes under RUN_DIR (open for writing, rename, mkdir, remove) goes to $AUDIT_LOG
 AUDITED = """
 import os, sys
@@ -47,15 +43,6 @@ sys.addaudithook(hook)
 from labelgen.cli import main
 sys.exit(main(sys.argv[1:]))
 """
-
-
-@pytest.fixture(scope="module")
-def data(tmp_path_factory):
-    """A real labelgen output of 8 plane samples in 2 shards and 8 pairs (2 global batches of 4 per epoch)."""
-    out = tmp_path_factory.mktemp("ddp") / "out"
-    samples = [{k: v for k, v in _sample(f"s/{i}", i).items() if k in KEYS} for i in range(8)]
-    write_dataset(out, samples, shard_size=4, pairs=[(f"s/{i}", f"s/{(i + 1) % 8}", 0.9) for i in range(8)])
-    return out
 
 
 def _env(**extra) -> dict:
@@ -125,22 +112,22 @@ def test_a_batch_that_does_not_divide_is_refused_naming_both():
     assert micro_batch(TrainConfig(batch_size=8, grad_accum=2), ranks=2) == 2
 
 
-def test_sync_bn_on_the_cpu_is_refused_naming_it(data, tmp_path, capsys):
-    assert main(["train", "--data", str(data), "--run-dir", str(tmp_path / "r"), "--steps", "1", *TINY,
+def test_sync_bn_on_the_cpu_is_refused_naming_it(ddp_data, tmp_path, capsys):
+    assert main(["train", "--data", str(ddp_data), "--run-dir", str(tmp_path / "r"), "--steps", "1", *TINY,
                  "--set", "model.sync_bn=true"]) == 2
     err = capsys.readouterr().err
     assert "model.sync_bn needs CUDA" in err and "cpu" in err and "Traceback" not in err
 
 
 # ------------------------------------------------------------------------------------------- real runs
-def test_two_gloo_ranks_equal_one_rank_in_two_micro_batches(data, tmp_path):
+def test_two_gloo_ranks_equal_one_rank_in_two_micro_batches(ddp_data, tmp_path):
     """torchrun, 2 ranks x 2 pairs, BatchNorm per rank == 1 rank, grad_accum 2 micro-batches of 2, 5 steps."""
-    args = ["train", "--data", str(data), "--steps", "5", *TINY]
+    args = ["train", "--data", str(ddp_data), "--steps", "5", *TINY]
     two = subprocess.Popen([sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", "2",
                             "-m", "labelgen.cli", *args, "--run-dir", str(tmp_path / "two")], env=_env(),
                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     one = subprocess.run([sys.executable, "-m", "labelgen.cli", *args, "--run-dir", str(tmp_path / "one"),
-                          "--set", "train.grad_accum=2"], env=_env(), capture_output=True, text=True, timeout=240)
+                          "--set", "train.grad_accum=2"], env=_env(), capture_output=True, text=True, timeout=240, check=False)
     out, _ = two.communicate(timeout=240)
     assert one.returncode == 0 and two.returncode == 0, (one.stderr, out)
     assert "on 2 ranks (cpu, 2 pairs each)" in out and "in 2 micro-batches of 2" in one.stderr
@@ -155,13 +142,13 @@ def test_two_gloo_ranks_equal_one_rank_in_two_micro_batches(data, tmp_path):
         torch.testing.assert_close(weights_two[key], value, rtol=1e-5, atol=1e-5, msg=key)
 
 
-def test_a_killed_rank_is_named_and_resume_goes_on_with_one_rank(data, tmp_path):
+def test_a_killed_rank_is_named_and_resume_goes_on_with_one_rank(ddp_data, tmp_path):
     """Rank 1 SIGKILLed mid-run: rank 0 stops within a timeout with one line naming rank 1; neither rank had
     written anything but rank 0's files; --resume continues from the last checkpoint with 1 rank at the same
     global batch, and its first line says the per-rank batch changed."""
     run = tmp_path / "run"
     port = free_port()
-    args = ["train", "--data", str(data), "--run-dir", str(run), "--steps", "400", *TINY,
+    args = ["train", "--data", str(ddp_data), "--run-dir", str(run), "--steps", "400", *TINY,
             "--set", "train.checkpoint_every=2"]
     ranks = [_rank(r, 2, port, args, tmp_path, run) for r in (0, 1)]
     try:
@@ -182,9 +169,9 @@ def test_a_killed_rank_is_named_and_resume_goes_on_with_one_rank(data, tmp_path)
     checkpointed = torch.load(run / "checkpoints" / "last.pt", weights_only=True)
     assert checkpointed["ranks"] == 2 and checkpointed["step"] % 2 == 0 and checkpointed["step"] >= 2
     at = checkpointed["step"]
-    resumed = subprocess.run([sys.executable, "-m", "labelgen.cli", "train", "--data", str(data), "--run-dir",
+    resumed = subprocess.run([sys.executable, "-m", "labelgen.cli", "train", "--data", str(ddp_data), "--run-dir",
                               str(run), "--resume", "--steps", str(at + 2), "--device", "cpu", "--no-progress"],
-                             env=_env(), capture_output=True, text=True, timeout=120)
+                             env=_env(), capture_output=True, text=True, timeout=120, check=False)
     assert resumed.returncode == 0, resumed.stderr
     first = resumed.stderr.splitlines()[0]
     assert "resumed from 2 rank(s) to 1: 2 -> 4 pairs per rank" in first and "BatchNorm" in first
@@ -193,11 +180,11 @@ def test_a_killed_rank_is_named_and_resume_goes_on_with_one_rank(data, tmp_path)
     assert [r["epoch"] for r in rows][at:] == [at // 2, at // 2]  # the data position carried over
 
 
-def test_a_sigterm_to_one_rank_stops_every_rank_after_the_same_step_with_a_checkpoint(data, tmp_path):
+def test_a_sigterm_to_one_rank_stops_every_rank_after_the_same_step_with_a_checkpoint(ddp_data, tmp_path):
     """The ranks agree on a signal at every step's end: a SIGTERM that reaches rank 1 alone stops both after
     the same step (rank 0 checkpoints it); neither waits for the other."""
     run = tmp_path / "run"
-    args = ["train", "--data", str(data), "--run-dir", str(run), "--steps", "400", *TINY,
+    args = ["train", "--data", str(ddp_data), "--run-dir", str(run), "--steps", "400", *TINY,
             "--set", "train.checkpoint_every=100"]
     port = free_port()
     ranks = [_rank(r, 2, port, args, tmp_path, run) for r in (0, 1)]
