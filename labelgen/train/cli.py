@@ -19,7 +19,10 @@ def _device(name: str, placement=None):
         raise ConfigError(f"--device {name} in a run of {placement.size} ranks would put every rank of a node on "
                           "one GPU", hint="pass --device cuda (or auto): each rank takes cuda:LOCAL_RANK",
                           kind="bad_value")
-    return torch.device(resolve_device(name, placement.local_rank if placement is not None else 0))
+    device = torch.device(resolve_device(name, placement.local_rank if placement is not None else 0))
+    if placement is not None and placement.size > 1 and device.type == "cuda" and device.index is None:
+        device = torch.device("cuda", 0)  # the one GPU this task sees (srun --gpus-per-task): DDP needs its index
+    return device
 
 
 def register(subparsers) -> None:

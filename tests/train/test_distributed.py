@@ -199,3 +199,16 @@ def test_a_sigterm_to_one_rank_stops_every_rank_after_the_same_step_with_a_check
     step = torch.load(run / "checkpoints" / "last.pt", weights_only=True)["step"]
     assert f"stopped by SIGTERM after step {step}, checkpointed" in outputs[0][1]
     assert "stopped by" not in outputs[1][1] and _rows(run)[-1]["step"] == step
+    assert not (tmp_path / "writes-1.log").exists() and "last.pt" in (tmp_path / "writes-0.log").read_text()
+
+
+def test_each_rank_gets_an_indexed_gpu_and_a_shared_cuda_n_is_refused(monkeypatch):
+    """DDP needs the index: a task that sees one GPU (srun --gpus-per-task) gets cuda:0, not plain cuda."""
+    from labelgen import device as device_module
+    from labelgen.train.cli import _device
+
+    monkeypatch.setattr(device_module, "resolve_device", lambda name, rank=0: "cuda")
+    assert _device("auto", Placement(1, 2, 1)) == torch.device("cuda", 0)
+    assert _device("auto", Placement()) == torch.device("cuda")
+    with pytest.raises(ConfigError, match="every rank of a node on one GPU"):
+        _device("cuda:1", Placement(0, 2))
