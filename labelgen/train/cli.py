@@ -76,11 +76,11 @@ def _config(args):
 
 
 def _describe_start(config, total_steps, device, ranks: int = 1, resumed_note: str = "") -> str:
+    from .train_recipe import micro_batch
+
     b, crop = config.train.batch_size, config.data.crop
     length = f"{total_steps} steps" if total_steps else f"{config.train.epochs} epoch(s)"
     small = " (CPU-sized: --set data.crop=256 --set train.batch_size=2)" if device.type == "cpu" else ""
-    from .train_recipe import micro_batch
-
     where = f"{ranks} ranks ({device.type}, {b // ranks} pairs each)" if ranks > 1 else str(device)
     if config.train.grad_accum > 1:
         where += f" in {config.train.grad_accum} micro-batches of {micro_batch(config.train, ranks)}"

@@ -17,7 +17,7 @@ import yaml
 from torch import nn
 from tqdm import tqdm
 
-from ..errors import ConfigError, InputError, LabelgenError
+from ..errors import ConfigError, InputError, LabelgenError, ShapeError
 from .board import TB_DIR, open_board, write_scalars
 from .checkpoint import load_checkpoint, load_weights, model_config_of, model_differences, save_checkpoint
 from .distributed import World, check_sync_bn, raise_if_rank_lost
@@ -96,6 +96,9 @@ def micro_batches(batch, parts: int) -> list:
     if isinstance(batch, dict):
         cut = {key: micro_batches(value, parts) for key, value in batch.items()}
         return [{key: pieces[k] for key, pieces in cut.items()} for k in range(parts)]
+    if len(batch) % parts:
+        raise ShapeError(f"a batch of {len(batch)} does not cut into train.grad_accum={parts} equal micro-batches",
+                         hint="give batches of a multiple of train.grad_accum pairs")
     size = len(batch) // parts
     return [batch[k * size:(k + 1) * size] for k in range(parts)]
 

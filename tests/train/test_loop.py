@@ -165,3 +165,16 @@ def test_mixed_precision_trains_on_cuda(tmp_path, precision):
     assert len(rows) == 3 and all(math.isfinite(row["total"]) for row in rows)
     state = torch.load(checkpoint_path(tmp_path), weights_only=True)
     assert ("scaler" in state) == (precision == "fp16")
+
+
+def test_micro_batches_cut_every_field_and_refuse_a_batch_that_does_not_divide():
+    from labelgen.errors import ShapeError
+    from labelgen.train.loop import micro_batches
+
+    [batch] = synthetic_batches(1, 4, hw=(16, 16), n_points=8)
+    batch["names"] = ["a", "b", "c", "d"]
+    first, second = micro_batches(batch, 2)
+    assert first["names"] == ["a", "b"] and second["names"] == ["c", "d"]
+    assert torch.equal(torch.cat([first["view0"]["image"], second["view0"]["image"]]), batch["view0"]["image"])
+    with pytest.raises(ShapeError, match="grad_accum=3"):
+        micro_batches(batch, 3)
