@@ -363,7 +363,9 @@ class _Trainer:
             raise_if_rank_lost(self.world, err, f"step {self.step + 1}", self.saved_at)
             if stop.signum is None:
                 raise
-            if stepping:  # the signal's side effects (a DataLoader worker gone) cut the step short: not saved
+            # the signal's side effects (a DataLoader worker gone) cut the step short: not saved. Data-parallel,
+            # the other ranks may be inside this step's collectives already: no checkpoint without them either
+            if stepping or self.world.size > 1:
                 raise TrainingStopped(stop.signum) from None
             # else the signal stopped the DataLoader's workers while the next batch was awaited: the steps are whole
 

@@ -212,3 +212,38 @@ def test_each_rank_gets_an_indexed_gpu_and_a_shared_cuda_n_is_refused(monkeypatc
     assert _device("auto", Placement()) == torch.device("cuda")
     with pytest.raises(ConfigError, match="every rank of a node on one GPU"):
         _device("cuda:1", Placement(0, 2))
+
+
+@pytest.fixture
+def group_of_one():
+    """A real gloo process group (of one process) for a World that claims two ranks."""
+    torch.distributed.init_process_group("gloo", store=torch.distributed.HashStore(), rank=0, world_size=1)
+    yield
+    torch.distributed.destroy_process_group()
+
+
+def test_a_signal_while_a_rank_awaits_its_batch_stops_at_once(tmp_path, group_of_one):
+    """The signal killed the DataLoader's workers between steps: alone, a process checkpoints its whole steps;
+    a rank cannot (the others may be inside the next step's collectives), so it stops at once."""
+    from labelgen.testing.train_batches import synthetic_batches
+    from labelgen.train.distributed import World
+    from labelgen.train.loop import train
+    from labelgen.train.model import GESS
+    from labelgen.train.stopping import StopRequest, TrainingStopped
+
+    from .test_loop import tiny_config
+
+    [batch] = synthetic_batches(1, 2, hw=(16, 16), n_points=8)
+    stop = StopRequest()
+
+    def source(epoch, start):
+        yield batch
+        yield batch
+        stop.signum = signal.SIGTERM
+        raise RuntimeError("DataLoader worker (pid 1) is killed by signal: Terminated")
+
+    config = tiny_config(5, checkpoint_every=100, tensorboard=False)
+    with pytest.raises(TrainingStopped) as stopped:
+        train(GESS(config.model), source, config, tmp_path, steps_per_epoch=5, progress=False, stop=stop,
+              world=World(Placement(0, 2)))
+    assert stopped.value.step is None and not (tmp_path / "checkpoints" / "last.pt").exists()
