@@ -92,7 +92,8 @@ class World:
     """The process group of a data-parallel run (size 1: none; every collective is then a no-op)."""
 
     placement: Placement = field(default_factory=Placement)
-    device: torch.device = field(default_factory=lambda: torch.device("cpu"))  # where its collectives' tensors live (NCCL: the rank's GPU)
+    # where its collectives' tensors live (NCCL: the rank's GPU)
+    device: torch.device = field(default_factory=lambda: torch.device("cpu"))
     _heart: _Heartbeat | None = None
 
     rank = property(lambda self: self.placement.rank)
@@ -121,7 +122,7 @@ class World:
     def close(self) -> None:
         if self._heart is not None:
             self._heart.stop()
-        if torch.distributed.is_initialized():
+        if self.size > 1 and torch.distributed.is_initialized():
             torch.distributed.destroy_process_group()
 
 
