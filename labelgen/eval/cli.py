@@ -9,17 +9,22 @@ from .estimators import ESTIMATORS
 from .extractor_specs import SPEC_HELP
 from .homography import HomographyProtocol
 from .matching import MATCHER_HELP
+from .localization import LocalizationProtocol
 from .pose import PoseProtocol
+from .reconstruction import ReconstructionProtocol
 
-PROTOCOLS = (PoseProtocol, HomographyProtocol)
+PROTOCOLS = (PoseProtocol, HomographyProtocol, ReconstructionProtocol, LocalizationProtocol)
 
 
-def _common(parser) -> None:
+def _common(parser, estimators: tuple) -> None:
     parser.add_argument("--extractor", required=True, nargs="+", action="extend", metavar="SPEC",
                         help=f"{SPEC_HELP}; several give one table (repeatable)")
     parser.add_argument("--matcher", default="mnn", metavar="MATCHER", help=f"{MATCHER_HELP} (default mnn)")
-    parser.add_argument("--estimator", default="opencv", choices=ESTIMATORS,
-                        help="RANSAC of OpenCV (default) or PoseLib's LO-RANSAC (the eval extra)")
+    if estimators == ESTIMATORS:
+        parser.add_argument("--estimator", default="opencv", choices=ESTIMATORS,
+                            help="RANSAC of OpenCV (default) or PoseLib's LO-RANSAC (the eval extra)")
+    else:  # the protocol runs its own estimation (COLMAP's)
+        parser.set_defaults(estimator=estimators[0])
     parser.add_argument("--max-keypoints", type=int, default=2048, help="keypoints per image (default 2048)")
     parser.add_argument("--nms", type=int, default=4,
                         help="GESS non-maximum suppression radius, px (default 4)")
@@ -33,7 +38,8 @@ def _common(parser) -> None:
 def register(subparsers) -> None:
     import argparse
 
-    evaluate = subparsers.add_parser("eval", help="evaluate local features: relative pose, HPatches",
+    evaluate = subparsers.add_parser("eval", help="evaluate local features: relative pose, HPatches, "
+                                                           "reconstruction, localization",
                                      description="Evaluate GESS checkpoints, OpenCV baselines or precomputed "
                                                  "features with the paper's protocols.")
     kinds = evaluate.add_subparsers(dest="eval_kind", required=True)
@@ -41,7 +47,7 @@ def register(subparsers) -> None:
         parser = kinds.add_parser(protocol.name, help=protocol.summary, description=protocol.description,
                                   formatter_class=argparse.RawDescriptionHelpFormatter)
         protocol.add_arguments(parser)
-        _common(parser)
+        _common(parser, protocol.estimators)
         parser.set_defaults(func=run_protocol, protocol=protocol)
 
 

@@ -54,3 +54,41 @@ def mma_png(path: Path, results: dict[str, dict]) -> None:
     axes[0].legend(loc="lower right", fontsize=8)
     with atomic_open(path) as handle:
         fig.savefig(handle, format="png")
+
+
+def track_length_png(path: Path, histograms: dict[str, dict[int, int]]) -> None:
+    """Histogram of the 3D points' track lengths (images observing each point), one bar series per extractor;
+    histograms: name -> {track length: points}."""
+    fig = Figure(figsize=(6.0, 4.0), dpi=100, layout="constrained")
+    ax = fig.subplots()
+    lengths = sorted({length for counts in histograms.values() for length in counts}) or [2]
+    width = 0.8 / max(len(histograms), 1)
+    for k, (name, counts) in enumerate(histograms.items()):
+        ax.bar(np.array(lengths) + (k - (len(histograms) - 1) / 2) * width,
+               [counts.get(length, 0) for length in lengths], width=width, label=name)
+    ax.set_xticks(lengths)
+    ax.set_xlabel("track length (images observing the point)")
+    ax.set_ylabel("3D points")
+    ax.set_title("reconstruction: track lengths")
+    ax.legend(loc="upper right", fontsize=8)
+    with atomic_open(path) as handle:
+        fig.savefig(handle, format="png")
+
+
+def accuracy_bars_png(path: Path, shares: dict[str, dict[str, float]], title: str) -> None:
+    """Grouped bars of the localisation accuracy shares (percent); shares: name -> {threshold label: %}."""
+    fig = Figure(figsize=(6.0, 4.0), dpi=100, layout="constrained")
+    ax = fig.subplots()
+    labels = list(next(iter(shares.values()), {}))
+    width = 0.8 / max(len(shares), 1)
+    for k, (name, values) in enumerate(shares.items()):
+        ax.bar(np.arange(len(labels)) + (k - (len(shares) - 1) / 2) * width,
+               [values[label] for label in labels], width=width, label=name)
+    ax.set_xticks(np.arange(len(labels)), labels)
+    ax.set_ylim(0, 100)
+    ax.set_xlabel("threshold (position, rotation)")
+    ax.set_ylabel("queries localised within, %")
+    ax.set_title(title)
+    ax.legend(loc="lower right", fontsize=8)
+    with atomic_open(path) as handle:
+        fig.savefig(handle, format="png")

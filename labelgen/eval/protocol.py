@@ -1,8 +1,9 @@
-"""What every evaluation protocol shares, in the manner of glue-factory's EvalPipeline: load the pairs,
-describe their images through the feature cache, match, estimate, summarise, then write results.json, the
-table and the figures, all under the output folder's lock. A protocol is a subclass that says how its pairs
-load, what one pair's row holds, how rows sum up and what it draws (pose.py, homography.py); a new one is one
-such file plus its entry in cli.PROTOCOLS."""
+"""What every evaluation protocol shares, in the manner of glue-factory's EvalPipeline: load the task, describe
+its images through the feature cache, evaluate each extractor, then write results.json, the table and the
+figures, all under the output folder's lock. A protocol is a subclass plus its entry in cli.PROTOCOLS. A pair
+protocol (pose.py, homography.py) says how its pairs load, what one pair's row holds, how rows sum up and what
+it draws; a multi-image protocol (reconstruction.py, localization.py) overrides load, images and
+evaluate_extractor instead, since its result is not a sum over independent pairs."""
 from __future__ import annotations
 
 import math
@@ -11,7 +12,7 @@ from pathlib import Path
 from typing import ClassVar
 
 from ..errors import ConfigError, InputError
-from .estimators import check_estimator
+from .estimators import ESTIMATORS, check_estimator
 from .matching import Matcher
 from .results import combined, format_table, write_json
 
@@ -28,11 +29,15 @@ class Protocol:
     description = ""      # its --help text
     columns: tuple = ()   # (key, title) of the printed table
     default_px: ClassVar[dict[str, float]] = {}  # estimator -> default RANSAC threshold, px
+    estimators: tuple = ESTIMATORS  # --estimator choices, the first the default
+    unit = "pair"  # what one row of evaluate_extractor is, for messages
     resize: int | None = None  # long side the images are scaled down to (None: as stored)
 
     def __init__(self, *, estimator: str = "opencv", matcher: str = "mnn", ransac_px: float | None = None,
                  progress: bool = True):
-        self.estimator = check_estimator(estimator)
+        if estimator not in self.estimators:
+            raise ConfigError(f"unknown estimator {estimator!r}", hint=f"use one of {', '.join(self.estimators)}")
+        self.estimator = check_estimator(estimator) if estimator in ESTIMATORS else estimator
         self.matcher = Matcher(matcher)
         self.ransac_px = self.default_px[estimator] if ransac_px is None else float(ransac_px)
         if not (math.isfinite(self.ransac_px) and self.ransac_px > 0):
@@ -50,6 +55,20 @@ class Protocol:
 
     def load_pairs(self) -> list:
         raise NotImplementedError
+
+    def load(self):
+        """The task every extractor is evaluated on (a pair protocol: its pairs), read before any extraction."""
+        return self.load_pairs()
+
+    def images(self, task) -> list:
+        """The ImageItems of `task` to describe (a pair protocol: both images of every pair without failure)."""
+        return [item for pair in task if pair.failure is None for item in pair.items]
+
+    def evaluate_extractor(self, task, source, out: Path) -> tuple[dict, list[dict]]:
+        """One extractor's results (without config) and the rows whose `failure` records decide the exit code
+        (a pair protocol: one per pair); `out` is where a protocol writes what it builds per extractor."""
+        rows = self.rows(task, source)
+        return self.summarise(task, rows), rows
 
     def evaluate_pair(self, pair, features0: dict, features1: dict, matches) -> dict:
         """One pair's row from the two images' features and their matches (K,2); failure None."""
@@ -110,21 +129,21 @@ class Protocol:
 
     def run(self, extractors: list, out: Path, extra_config: dict) -> int:
         """Evaluate every extractor into `out` (holding its lock), print the table and what was written; 1
-        when not a single pair could be evaluated."""
+        when not a single row (pair, image, query) could be evaluated."""
         from ..engine.output_folder import exclusive
         from ..errors import record_line
         from .features import FeatureSource
 
         with exclusive(out, command="labelgen eval"):
-            pairs = self.load_pairs()
-            items = [item for pair in pairs if pair.failure is None for item in pair.items]
+            task = self.load()
+            items = self.images(task)
             results, evaluated, first_failure = {}, False, None
             for extractor in extractors:
                 source = FeatureSource(extractor, items, out / CACHE_DIR, progress=self.progress)
-                rows = self.rows(pairs, source)
+                summary, rows = self.evaluate_extractor(task, source, out)
                 evaluated = evaluated or any(row["failure"] is None for row in rows)
                 first_failure = first_failure or next((row["failure"] for row in rows if row["failure"]), None)
-                results[extractor.name] = {**self.summarise(pairs, rows), "config": {
+                results[extractor.name] = {**summary, "config": {
                     **self.config(extractor, extra_config), "images_extracted": source.extracted}}
             table = self.table(results)
             write_json(out / RESULTS_FILE, combined(results, table))
@@ -132,7 +151,7 @@ class Protocol:
         print(format_table(table, self.columns))
         print("wrote " + ", ".join(str(path) for path in written))
         if not evaluated:
-            why = f"the first failure: {record_line(first_failure)}" if first_failure else "there were no pairs"
-            print(f"labelgen eval: no pair could be evaluated; {why}; every failure is in {written[0]}",
+            why = f"the first failure: {record_line(first_failure)}" if first_failure else f"there were no {self.unit}s"
+            print(f"labelgen eval: no {self.unit} could be evaluated; {why}; every failure is in {written[0]}",
                   file=sys.stderr)
         return 0 if evaluated else 1

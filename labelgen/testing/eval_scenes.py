@@ -6,6 +6,9 @@
   a plane folded once (two planes meeting in a line): a single plane would leave the essential matrix with two
   equally valid solutions. Views are rendered exactly with cv2.warpPerspective through each half's
   plane-induced homography.
+- make_colmap_scene: views of the same folded surface from a ring of cameras around the reference one, written
+  as images/ and a posed COLMAP model sparse/ (cameras, images, no points) through pycolmap, the ground truth
+  of the reconstruction and localization protocols.
 - make_hpatches: hpatches-sequences-release folders (i_*/ and v_*/ with 1.ppm..6.ppm and H_1_2..H_1_6) made by
   warping a texture with known homographies; illumination sequences change brightness and contrast only.
 """
@@ -130,6 +133,62 @@ def make_pose_scene(root, *, scene: str = "0015", hw: tuple[int, int] = (240, 32
              intrinsics=_object_array([K.copy() for _ in images]), poses=_object_array(poses),
              pair_infos=_object_array([((i, j), 0.5, np.zeros((0, 2), np.float32)) for i, j in pairs]))
     return PoseScene(root=root, scene_info=info.as_posix(), images=images, K=K, poses=poses, pairs=pairs)
+
+
+@dataclass
+class ColmapScene:
+    """What make_colmap_scene wrote: root/images/<names>, root/sparse (the posed model); poses[k] is
+    world-to-camera (4, 4) of names[k], K (3, 3) their shared intrinsics (pixel centres at integers)."""
+
+    root: Path
+    names: list[str]
+    K: np.ndarray
+    poses: list[np.ndarray]
+
+    @property
+    def images(self) -> Path:
+        return self.root / "images"
+
+    @property
+    def sparse(self) -> Path:
+        return self.root / "sparse"
+
+
+def make_colmap_scene(root, *, n_views: int = 6, hw: tuple[int, int] = (240, 320), depth: float = 4.0,
+                      radius: float = 0.3, seed: int = 0) -> ColmapScene:
+    """Write n_views JPEG views of the folded surface: the reference camera, then cameras on an ellipse of
+    `radius` x depth around it, each looking at the fold's middle (rolled a few degrees), and the posed model
+    (one PINHOLE camera, COLMAP's principal point = K's + 0.5) under root/sparse."""
+    import pycolmap
+
+    root = Path(root)
+    rng = np.random.default_rng(seed)
+    h, w = hw
+    K = np.array([[0.9 * w, 0, (w - 1) / 2], [0, 0.9 * w, (h - 1) / 2], [0, 0, 1]])
+    K_ref = K.copy()
+    K_ref[:2, 2] += (w / 2, h / 2)
+    canvas = texture((2 * h, 2 * w), seed)
+    target = np.array([0.0, 0.0, depth])
+    poses = [np.eye(4)]
+    for k in range(1, n_views):
+        angle = 2 * np.pi * k / (n_views - 1)
+        centre = radius * depth * np.array([np.cos(angle), 0.7 * np.sin(angle), 0.3 * np.sin(2 * angle)])
+        poses.append(look_at(centre, target + rng.uniform(-0.05, 0.05, 3) * depth, rng.uniform(-4, 4)))
+    model = pycolmap.Reconstruction()
+    model.add_camera_with_trivial_rig(pycolmap.Camera(model="PINHOLE", width=w, height=h, camera_id=1,
+                                                      params=[K[0, 0], K[1, 1], K[0, 2] + 0.5, K[1, 2] + 0.5]))
+    (root / "images").mkdir(parents=True, exist_ok=True)
+    names = []
+    for k, pose in enumerate(poses):
+        name = f"view{k:03d}.jpg"
+        view = render_view(canvas, K_ref, K, pose, hw, depth)
+        cv2.imwrite(str(root / "images" / name), view[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 95])
+        model.add_image_with_trivial_frame(pycolmap.Image(name=name, camera_id=1, image_id=k + 1),
+                                           pycolmap.Rigid3d(pose[:3, :4]))
+        names.append(name)
+    (root / "sparse").mkdir(exist_ok=True)
+    model.write(str(root / "sparse"))
+    return ColmapScene(root=root, names=names, K=K, poses=poses)
 
 
 def random_homography(rng: np.random.Generator, hw: tuple[int, int], strength: float) -> np.ndarray:
