@@ -15,6 +15,7 @@ from ..ops.camera import grid_points
 from .feature_layout import grids
 
 DATABASE_FILE, PAIRS_FILE = "database.db", "pairs.txt"
+RANSAC_SEED = 0  # COLMAP's RANSAC seeded, so a rerun gives the same model (threading aside)
 
 
 @contextlib.contextmanager
@@ -119,6 +120,7 @@ def verify_matches(database: Path, pairs_file: Path, max_error_px: float) -> Non
 
     options = pycolmap.TwoViewGeometryOptions()
     options.ransac.max_error = max_error_px
+    options.ransac.random_seed = RANSAC_SEED
     pycolmap.verify_matches(str(database), str(pairs_file), options)
 
 

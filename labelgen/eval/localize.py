@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from .colmap_db import colmap_keypoints
+from .colmap_db import RANSAC_SEED, colmap_keypoints
 from .feature_layout import grids
 
 
@@ -90,6 +90,7 @@ class Localizer:
         if len(points2D) >= MIN_CORRESPONDENCES:
             options = pycolmap.AbsolutePoseEstimationOptions()
             options.ransac.max_error = self.ransac_px
+            options.ransac.random_seed = RANSAC_SEED
             estimate = pycolmap.estimate_and_refine_absolute_pose(points2D, points3D, camera, options)
         if estimate is None:
             kind = "too_few_matches" if len(points2D) < MIN_CORRESPONDENCES else "no_pose_found"

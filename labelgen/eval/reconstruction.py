@@ -18,6 +18,7 @@ from ..io.indexing import IMAGE_SUFFIXES
 from .colmap_db import (
     DATABASE_FILE,
     PAIRS_FILE,
+    RANSAC_SEED,
     colmap_keypoints,
     exhaustive_pairs,
     inlier_counts,
@@ -188,6 +189,7 @@ a similarity alignment. Writes OUT/results.json, OUT/track_length.png and the mo
         shutil.rmtree(target, ignore_errors=True)
         target.mkdir(parents=True)
         options = pycolmap.IncrementalPipelineOptions()
+        options.random_seed = RANSAC_SEED
         if self.triangulate:
             return pycolmap.triangulate_points(task.start, str(work / DATABASE_FILE), str(self.root), str(target),
                                                options=options)

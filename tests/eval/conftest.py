@@ -1,7 +1,7 @@
 import pytest
 
 from labelgen.io.megadepth import index_megadepth
-from labelgen.testing.eval_scenes import make_hpatches, make_pose_scene
+from labelgen.testing.eval_scenes import make_colmap_scene, make_hpatches, make_pose_scene
 
 HPATCHES_NAMES = ("i_lamp", "i_wall", "v_bird", "v_yard", "v_talent", "i_dc")  # the last two are excluded
 
@@ -35,3 +35,9 @@ def small_hpatches(tmp_path_factory):
     root = tmp_path_factory.mktemp("small_hpatches") / "hpatches"
     make_hpatches(root, ("i_lamp", "v_bird"), hw=(96, 128))
     return root
+
+
+@pytest.fixture(scope="session")
+def colmap_scene(tmp_path_factory):
+    """Six posed views of the folded surface as images/ and a COLMAP model sparse/ (no points)."""
+    return make_colmap_scene(tmp_path_factory.mktemp("colmap") / "scene")
