@@ -8,8 +8,8 @@ from ..errors import ConfigError
 from .estimators import ESTIMATORS
 from .extractor_specs import SPEC_HELP
 from .homography import HomographyProtocol
-from .matching import MATCHER_HELP
 from .localization import LocalizationProtocol
+from .matching import MATCHER_HELP
 from .pose import PoseProtocol
 from .reconstruction import ReconstructionProtocol
 

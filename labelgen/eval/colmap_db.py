@@ -15,6 +15,7 @@ from ..ops.camera import grid_points
 from .feature_layout import grids
 
 DATABASE_FILE, PAIRS_FILE = "database.db", "pairs.txt"
+VERIFY_PX = 4.0  # COLMAP's two-view verification threshold
 RANSAC_SEED = 0  # COLMAP's RANSAC seeded, so a rerun gives the same model (threading aside)
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
@@ -16,6 +17,7 @@ from ..errors import ConfigError, InputError
 from .colmap_db import (
     DATABASE_FILE,
     PAIRS_FILE,
+    VERIFY_PX,
     colmap_keypoints,
     quiet_colmap,
     verify_matches,
@@ -95,7 +97,7 @@ format)."""
                ("queries", "queries"), ("failed", "failed"), ("median_position_error", "median m"),
                ("median_rotation_error_deg", "median deg"))
     estimators = ("colmap",)
-    default_px = {"colmap": 12.0}
+    default_px: ClassVar[dict[str, float]] = {"colmap": 12.0}
 
     def __init__(self, reference: Path, images: Path, *, queries: Path | None = None,
                  retrieval: Path | None = None, gt: Path | None = None, conditions: list[str] = (),
@@ -188,7 +190,7 @@ format)."""
                            {(a, b): self.matcher(db_features[a]["descriptors"], db_features[b]["descriptors"])
                             for a, b in pairs})
             write_pair_list(work / PAIRS_FILE, pairs)
-            verify_matches(work / DATABASE_FILE, work / PAIRS_FILE, 4.0)
+            verify_matches(work / DATABASE_FILE, work / PAIRS_FILE, VERIFY_PX)
             localizer = Localizer(task.reference, work / DATABASE_FILE, self.root, db_features, self.matcher,
                                   self.ransac_px)
             rows, poses = [], {}
@@ -198,14 +200,14 @@ format)."""
                 if pose is not None:
                     poses[query.name] = pose
         write_poses(work / POSES_FILE, poses)
-        return self.summary(task, rows, work / POSES_FILE), rows
+        return self.scores(task, rows, work / POSES_FILE), rows
 
     def _progress(self, queries: list[Query], name: str):
         from tqdm import tqdm
 
         return tqdm(queries, desc=f"{self.name} {name}", disable=not self.progress)
 
-    def summary(self, task: LocalizationTask, rows: list[dict], poses_file: Path) -> dict:
+    def scores(self, task: LocalizationTask, rows: list[dict], poses_file: Path) -> dict:
         """{"queries", "localized", "shares": {condition: {threshold: %}}, medians, "per_query", "poses"}."""
         scored = [row for row in rows if row["failure"] is not None or row["position_error"] is not None]
         groups = {ALL: scored, **{name: [row for row in scored if row["name"] in members]

@@ -1,5 +1,6 @@
 """Evaluation figures as PNG files (matplotlib Figure, Agg): the cumulative pose error curve and MMA against
-the pixel threshold, one curve per extractor."""
+the pixel threshold, one curve per extractor; the reconstruction's track-length histogram and localization's
+accuracy shares, one bar series per extractor."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -29,9 +30,7 @@ def pose_curve_png(path: Path, errors: dict[str, list[float]], max_deg: float = 
     ax.set_xlabel("pose error (max of rotation and translation angle), degrees")
     ax.set_ylabel("pairs with smaller error, %")
     ax.set_title("relative pose: cumulative error")
-    ax.legend(loc="lower right", fontsize=8)
-    with atomic_open(path) as handle:
-        fig.savefig(handle, format="png")
+    _save(fig, ax, path, "lower right")
 
 
 def mma_png(path: Path, results: dict[str, dict]) -> None:
@@ -56,23 +55,33 @@ def mma_png(path: Path, results: dict[str, dict]) -> None:
         fig.savefig(handle, format="png")
 
 
+
+def _grouped_bars(ax, series: dict[str, list[float]], positions: np.ndarray) -> None:
+    """One bar per position and series, the series side by side around each position."""
+    width = 0.8 / max(len(series), 1)
+    for k, (name, values) in enumerate(series.items()):
+        ax.bar(positions + (k - (len(series) - 1) / 2) * width, values, width=width, label=name)
+
+
+def _save(fig, ax, path: Path, legend: str) -> None:
+    ax.legend(loc=legend, fontsize=8)
+    with atomic_open(path) as handle:
+        fig.savefig(handle, format="png")
+
+
 def track_length_png(path: Path, histograms: dict[str, dict[int, int]]) -> None:
     """Histogram of the 3D points' track lengths (images observing each point), one bar series per extractor;
     histograms: name -> {track length: points}."""
     fig = Figure(figsize=(6.0, 4.0), dpi=100, layout="constrained")
     ax = fig.subplots()
     lengths = sorted({length for counts in histograms.values() for length in counts}) or [2]
-    width = 0.8 / max(len(histograms), 1)
-    for k, (name, counts) in enumerate(histograms.items()):
-        ax.bar(np.array(lengths) + (k - (len(histograms) - 1) / 2) * width,
-               [counts.get(length, 0) for length in lengths], width=width, label=name)
+    _grouped_bars(ax, {name: [counts.get(length, 0) for length in lengths] for name, counts in histograms.items()},
+                  np.array(lengths, np.float64))
     ax.set_xticks(lengths)
     ax.set_xlabel("track length (images observing the point)")
     ax.set_ylabel("3D points")
     ax.set_title("reconstruction: track lengths")
-    ax.legend(loc="upper right", fontsize=8)
-    with atomic_open(path) as handle:
-        fig.savefig(handle, format="png")
+    _save(fig, ax, path, "upper right")
 
 
 def accuracy_bars_png(path: Path, shares: dict[str, dict[str, float]], title: str) -> None:
@@ -80,15 +89,11 @@ def accuracy_bars_png(path: Path, shares: dict[str, dict[str, float]], title: st
     fig = Figure(figsize=(6.0, 4.0), dpi=100, layout="constrained")
     ax = fig.subplots()
     labels = list(next(iter(shares.values()), {}))
-    width = 0.8 / max(len(shares), 1)
-    for k, (name, values) in enumerate(shares.items()):
-        ax.bar(np.arange(len(labels)) + (k - (len(shares) - 1) / 2) * width,
-               [values[label] for label in labels], width=width, label=name)
+    _grouped_bars(ax, {name: [values[label] for label in labels] for name, values in shares.items()},
+                  np.arange(len(labels), dtype=np.float64))
     ax.set_xticks(np.arange(len(labels)), labels)
     ax.set_ylim(0, 100)
     ax.set_xlabel("threshold (position, rotation)")
     ax.set_ylabel("queries localised within, %")
     ax.set_title(title)
-    ax.legend(loc="lower right", fontsize=8)
-    with atomic_open(path) as handle:
-        fig.savefig(handle, format="png")
+    _save(fig, ax, path, "lower right")

@@ -10,6 +10,7 @@ import shutil
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
@@ -19,6 +20,7 @@ from .colmap_db import (
     DATABASE_FILE,
     PAIRS_FILE,
     RANSAC_SEED,
+    VERIFY_PX,
     colmap_keypoints,
     exhaustive_pairs,
     inlier_counts,
@@ -103,7 +105,7 @@ a similarity alignment. Writes OUT/results.json, OUT/track_length.png and the mo
                ("mean_reprojection_error_px", "reproj px"), ("median_rotation_error_deg", "rot err deg"),
                ("max_rotation_error_deg", "max rot deg"))
     estimators = ("colmap",)
-    default_px = {"colmap": 4.0}
+    default_px: ClassVar[dict[str, float]] = {"colmap": VERIFY_PX}
 
     def __init__(self, images: Path, reference: Path | None = None, pairs_file: Path | None = None,
                  triangulate: bool = False, single_camera: bool = False, **common):

@@ -87,6 +87,15 @@ def _object_array(items) -> np.ndarray:
     return array
 
 
+def _surface(hw: tuple[int, int], seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(K of the views (3, 3), K of the reference camera that sees the whole (2H, 2W) texture, the texture)."""
+    h, w = hw
+    K = np.array([[0.9 * w, 0, (w - 1) / 2], [0, 0.9 * w, (h - 1) / 2], [0, 0, 1]])
+    K_ref = K.copy()
+    K_ref[:2, 2] += (w / 2, h / 2)
+    return K, K_ref, texture((2 * h, 2 * w), seed)
+
+
 @dataclass
 class PoseScene:
     """What make_pose_scene wrote; paths relative to root. poses[k] is world-to-camera of images[k]."""
@@ -106,11 +115,7 @@ def make_pose_scene(root, *, scene: str = "0015", hw: tuple[int, int] = (240, 32
     rolls a few degrees, so pairs differ by roughly 5-15 degrees of rotation."""
     root = Path(root)
     rng = np.random.default_rng(seed)
-    h, w = hw
-    K = np.array([[0.9 * w, 0, (w - 1) / 2], [0, 0.9 * w, (h - 1) / 2], [0, 0, 1]])
-    K_ref = K.copy()
-    K_ref[:2, 2] += (w / 2, h / 2)
-    canvas = texture((2 * h, 2 * w), seed)
+    K, K_ref, canvas = _surface(hw, seed)
     target = np.array([0.0, 0.0, depth])
     poses = [np.eye(4)]
     for _ in range(1, n_views):
@@ -164,10 +169,7 @@ def make_colmap_scene(root, *, n_views: int = 6, hw: tuple[int, int] = (240, 320
     root = Path(root)
     rng = np.random.default_rng(seed)
     h, w = hw
-    K = np.array([[0.9 * w, 0, (w - 1) / 2], [0, 0.9 * w, (h - 1) / 2], [0, 0, 1]])
-    K_ref = K.copy()
-    K_ref[:2, 2] += (w / 2, h / 2)
-    canvas = texture((2 * h, 2 * w), seed)
+    K, K_ref, canvas = _surface(hw, seed)
     target = np.array([0.0, 0.0, depth])
     poses = [np.eye(4)]
     for k in range(1, n_views):

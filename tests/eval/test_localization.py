@@ -73,7 +73,7 @@ def test_leave_one_out_sift_localises_every_view_within_the_finest_threshold(col
 
 def test_held_out_points_are_not_used_for_their_own_pose(colmap_scene, tmp_path, monkeypatch):
     """Each leave-one-out query is localised against a triangulation that does not contain it."""
-    import labelgen.eval.localize as localize
+    from labelgen.eval import localize
 
     seen = []
     original = localize.Localizer.triangulated
