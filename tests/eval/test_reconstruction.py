@@ -124,3 +124,20 @@ def test_a_locked_folder_and_bad_settings_fail_at_once(colmap_scene, tmp_path, c
     _one_error_line(capsys, "--triangulate keeps the poses of a reference model")
     with pytest.raises(SystemExit):
         _run(colmap_scene, tmp_path / "o3", "--estimator", "poselib")
+
+
+def test_a_gess_checkpoint_and_its_exported_features_give_the_same_database(colmap_scene, tiny_checkpoint,
+                                                                             tmp_path):
+    from labelgen.train.export import export_features
+
+    export_features(tiny_checkpoint, colmap_scene.images, tmp_path / "f.h5", top_k=256, nms=2, batch_size=3,
+                    progress=False)
+    out = tmp_path / "out"
+    main(["eval", "reconstruction", "--images", str(colmap_scene.images), "--reference", str(colmap_scene.sparse),
+          "--triangulate", "--extractor", str(tiny_checkpoint), f"features:{tmp_path / 'f.h5'}",
+          "--max-keypoints", "256", "--nms", "2", "--device", "cpu", "--out", str(out), "--no-progress"])
+    results = json.loads((out / "results.json").read_text())["extractors"]
+    direct, stored = results[str(tiny_checkpoint)], results[f"features:{tmp_path / 'f.h5'}"]
+    assert [row["matches"] for row in direct["per_pair"]] == [row["matches"] for row in stored["per_pair"]]
+    assert sum(row["matches"] for row in direct["per_pair"]) > 0
+    assert direct["points"] == pytest.approx(stored["points"], rel=0.02)
