@@ -184,15 +184,15 @@ format)."""
             except InputError:
                 continue  # a reference image that cannot be described adds no points; its queries say so
         pairs = [(a, b) for a, b in task.db_pairs if a in db_features and b in db_features]
+        matches = {(a, b): self.matcher(db_features[a]["descriptors"], db_features[b]["descriptors"])
+                   for a, b in pairs}
         with quiet_colmap():
             write_database(work / DATABASE_FILE, task.reference,
-                           {name: colmap_keypoints(f) for name, f in db_features.items()},
-                           {(a, b): self.matcher(db_features[a]["descriptors"], db_features[b]["descriptors"])
-                            for a, b in pairs})
+                           {name: colmap_keypoints(f) for name, f in db_features.items()}, matches)
             write_pair_list(work / PAIRS_FILE, pairs)
             verify_matches(work / DATABASE_FILE, work / PAIRS_FILE, VERIFY_PX)
-            localizer = Localizer(task.reference, work / DATABASE_FILE, self.root, db_features, self.matcher,
-                                  self.ransac_px)
+            localizer = Localizer(task.reference, work / DATABASE_FILE, self.root, db_features, matches,
+                                  self.matcher, self.ransac_px)
             rows, poses = [], {}
             for query in self._progress(task.queries, source.extractor.name):
                 row, pose = localizer.localize(query, source)

@@ -15,11 +15,14 @@ from .feature_layout import grids
 
 class Localizer:
     """Localises queries (localization.Query) against `reference` (posed, no points) whose images' keypoints and
-    verified matches are in `database`."""
+    verified matches are in `database`; `db_matches` ((name0, name1) -> (K, 2)) are the raw matches written
+    there, reused for a held-out query (its matches to the other reference images are the same)."""
 
-    def __init__(self, reference, database: Path, root: Path, db_features: dict, matcher, ransac_px: float):
+    def __init__(self, reference, database: Path, root: Path, db_features: dict, db_matches: dict, matcher,
+                 ransac_px: float):
         self.reference, self.database, self.root = reference, database, root
-        self.db_features, self.matcher, self.ransac_px = db_features, matcher, ransac_px
+        self.db_features, self.db_matches = db_features, db_matches
+        self.matcher, self.ransac_px = matcher, ransac_px
         self.fold, self.model, self.point_ids = (), None, {}
 
     def triangulated(self, held_out: str | None):
@@ -46,6 +49,14 @@ class Localizer:
             self.point_ids[name] = ids
         return self.point_ids[name]
 
+    def _matches(self, query, features: dict, name: str) -> np.ndarray:
+        """(K, 2) matches of the query's keypoints (column 0) to reference image `name`'s."""
+        if (query.held_out, name) in self.db_matches:
+            return self.db_matches[query.held_out, name]
+        if (name, query.held_out) in self.db_matches:
+            return self.db_matches[name, query.held_out][:, ::-1]
+        return self.matcher(features["descriptors"], self.db_features[name]["descriptors"])
+
     def correspondences(self, query, features: dict) -> tuple[np.ndarray, np.ndarray, int]:
         """(points2D (M, 2) COLMAP pixels, points3D (M, 3), matches) of the query against its retrieved images,
         each (query keypoint, 3D point) once."""
@@ -54,7 +65,7 @@ class Localizer:
         for name in query.retrieved:
             if name == query.held_out or name not in self.db_features:
                 continue
-            matches = self.matcher(features["descriptors"], self.db_features[name]["descriptors"])
+            matches = self._matches(query, features, name)
             matched += len(matches)
             ids = self._point_ids(name)[matches[:, 1]]
             found.update((int(i), int(p)) for i, p in zip(matches[:, 0], ids) if p >= 0)
