@@ -65,14 +65,16 @@ class LocalizationTask:
     conditions: dict[str, set[str]]
 
 
-def shares(rows: list[dict]) -> dict[str, float]:
-    """Percent of `rows` within each threshold (a failed query counts as outside every one)."""
+def shares(rows: list[dict]) -> dict[str, float | None]:
+    """Percent of `rows` within each threshold (a failed query counts as outside every one); None without rows."""
+    if not rows:
+        return dict.fromkeys(SHARE_KEYS)
     hits = {key: 0 for key in SHARE_KEYS}
     for row in rows:
         if row["failure"] is None:
             for key, (metres, degrees) in zip(SHARE_KEYS, THRESHOLDS):
                 hits[key] += row["position_error"] <= metres and row["rotation_error_deg"] <= degrees
-    return {key: 100.0 * n / len(rows) if rows else 0.0 for key, n in hits.items()}
+    return {key: 100.0 * n / len(rows) for key, n in hits.items()}
 
 
 class LocalizationProtocol(Protocol):
@@ -208,8 +210,10 @@ format)."""
         return tqdm(queries, desc=f"{self.name} {name}", disable=not self.progress)
 
     def scores(self, task: LocalizationTask, rows: list[dict], poses_file: Path) -> dict:
-        """{"queries", "localized", "shares": {condition: {threshold: %}}, medians, "per_query", "poses"}."""
-        scored = [row for row in rows if row["failure"] is not None or row["position_error"] is not None]
+        """{"queries", "localized", "shares": {condition: {threshold: %}}, medians, "per_query", "poses"}: the
+        shares over the queries with a true pose (None where there are none)."""
+        known = {query.name for query in task.queries if query.truth is not None}
+        scored = [row for row in rows if row["name"] in known]
         groups = {ALL: scored, **{name: [row for row in scored if row["name"] in members]
                                   for name, members in task.conditions.items()}}
         located = [row for row in scored if row["failure"] is None]
@@ -234,7 +238,8 @@ format)."""
         for name, result in results.items():
             failed = sum(row["failure"] is not None for row in result["per_query"])
             for condition, values in result["shares"].items():
-                rows.append({"extractor": name, "condition": condition, **values,
+                rows.append({"extractor": name, "condition": condition,
+                             **{key: _dash(value) for key, value in values.items()},
                              "queries": result["counts"][condition], "failed": failed,
                              "median_position_error": _dash(result["median_position_error"]),
                              "median_rotation_error_deg": _dash(result["median_rotation_error_deg"])})

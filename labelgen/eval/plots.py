@@ -85,11 +85,12 @@ def track_length_png(path: Path, histograms: dict[str, dict[int, int]]) -> None:
 
 
 def accuracy_bars_png(path: Path, shares: dict[str, dict[str, float]], title: str) -> None:
-    """Grouped bars of the localisation accuracy shares (percent); shares: name -> {threshold label: %}."""
+    """Grouped bars of the localisation accuracy shares (percent); shares: name -> {threshold label: % or None
+    (no truth: no bar)}."""
     fig = Figure(figsize=(6.0, 4.0), dpi=100, layout="constrained")
     ax = fig.subplots()
     labels = list(next(iter(shares.values()), {}))
-    _grouped_bars(ax, {name: [values[label] for label in labels] for name, values in shares.items()},
+    _grouped_bars(ax, {name: [values[label] or 0.0 for label in labels] for name, values in shares.items()},
                   np.arange(len(labels), dtype=np.float64))
     ax.set_xticks(np.arange(len(labels)), labels)
     ax.set_ylim(0, 100)

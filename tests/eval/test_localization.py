@@ -45,7 +45,7 @@ def query_setup(colmap_scene, tmp_path_factory):
     (base / "retrieval.txt").write_text("".join(f"{q} {d}\n" for q in (*QUERIES, "view003.jpg") for d in db_names))
     truth = {name: pose for name, pose in zip(colmap_scene.names, colmap_scene.poses)}
     lines = []
-    for name in QUERIES:
+    for name in (*QUERIES, "view003.jpg"):  # the query without intrinsics has a truth: its failure counts
         rotation = pycolmap.Rotation3d(truth[name][:3, :3])
         x, y, z, w = rotation.quat
         lines.append(" ".join(map(str, [name, w, x, y, z, *truth[name][:3, 3]])))
@@ -128,3 +128,17 @@ def test_bad_localization_inputs_are_one_line(colmap_scene, query_setup, tmp_pat
     _one_error_line(capsys, "1 registered image(s)")
     assert _run(colmap_scene, tmp_path / "d") == 2
     _one_error_line(capsys, "--leave-one-out")
+
+
+def test_without_truth_the_poses_are_written_and_no_share_is_claimed(colmap_scene, query_setup, tmp_path):
+    base, reference = query_setup
+    out = tmp_path / "q"
+    assert _run(colmap_scene, out, "--queries", str(base / "queries.txt"), "--retrieval",
+                str(base / "retrieval.txt"), reference=reference) == 0
+    result = json.loads((out / "results.json").read_text())
+    assert result["localized"] == 2 and result["scored"] == 0
+    assert result["shares"]["all"] == {"0.25m,2deg": None, "0.5m,5deg": None, "5m,10deg": None}
+    poses = read_poses(out / "colmap" / result["poses"].split("/colmap/")[1])
+    truth = dict(zip(colmap_scene.names, colmap_scene.poses))
+    assert sorted(poses) == sorted(QUERIES)
+    assert all(np.linalg.norm(_centre(poses[name]) - _centre(truth[name])) < 0.25 for name in QUERIES)
