@@ -4,7 +4,7 @@ labelgen.testing.eval_scenes.make_colmap_scene's posed views of the folded surfa
 (registered images, points, mean track length, reprojection error, rotation error against the true poses after a
 similarity alignment; the three accuracy shares) and its wall time, also as a ratio to pycolmap's pipeline.
 
-  python benchmarks/eval_colmap.py [--views 8] [--size 240x320] [--max-keypoints 2048] [--repeat 1]
+  python benchmarks/eval_colmap.py [--views 8] [--size 240x320] [--radius 0.3] [--max-keypoints 2048] [--repeat 1]
 """
 from __future__ import annotations
 
@@ -24,20 +24,20 @@ from labelgen.eval.reconstruction import ALIGN_SHARE
 from labelgen.testing.eval_scenes import make_colmap_scene
 
 
-def labelgen_eval(args: list[str], out: Path) -> tuple[float, dict]:
-    start = time.perf_counter()
+def labelgen_eval(args: list[str], out: Path) -> tuple[tuple[float, float], dict]:
+    start, cpu = time.perf_counter(), time.process_time()
     with contextlib.redirect_stdout(io.StringIO()):
         code = main([*args, "--out", str(out), "--no-progress"])
-    seconds = time.perf_counter() - start
+    seconds = time.perf_counter() - start, time.process_time() - cpu
     if code != 0:
         raise SystemExit(f"labelgen {' '.join(args)} exited {code}")
     return seconds, json.loads((out / "results.json").read_text())
 
 
-def pycolmap_sift(scene, work: Path, max_keypoints: int) -> tuple[float, dict]:
+def pycolmap_sift(scene, work: Path, max_keypoints: int) -> tuple[tuple[float, float], dict]:
     """pycolmap's SIFT pipeline with the true (shared PINHOLE) camera fixed, as labelgen's --reference run has."""
     database = work / "database.db"
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     reader = pycolmap.ImageReaderOptions()
     reader.camera_model = "PINHOLE"
     camera = pycolmap.Reconstruction(str(scene.sparse)).camera(1)
@@ -51,7 +51,7 @@ def pycolmap_sift(scene, work: Path, max_keypoints: int) -> tuple[float, dict]:
     options.ba_refine_focal_length = options.ba_refine_extra_params = options.ba_refine_principal_point = False
     (work / "sparse").mkdir()
     models = pycolmap.incremental_mapping(database, scene.images, work / "sparse", options)
-    seconds = time.perf_counter() - start
+    seconds = time.perf_counter() - start, time.process_time() - cpu
     model = max(models.values(), key=lambda m: m.num_reg_images())
     reference = pycolmap.Reconstruction(str(scene.sparse))
     errors = aligned_pose_errors(model, reference, ALIGN_SHARE * scene_scale(reference)) or {}
@@ -69,13 +69,14 @@ def main_(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--views", type=int, default=8)
     parser.add_argument("--size", default="240x320", help="HxW of the views")
+    parser.add_argument("--radius", type=float, default=0.3, help="camera ring radius, x the scene depth")
     parser.add_argument("--max-keypoints", type=int, default=2048)
     parser.add_argument("--repeat", type=int, default=1, help="runs of each, the fastest reported")
     args = parser.parse_args(argv)
     h, w = (int(v) for v in args.size.split("x"))
     pycolmap.logging.minloglevel = 2
     with tempfile.TemporaryDirectory() as tmp:
-        scene = make_colmap_scene(Path(tmp) / "scene", n_views=args.views, hw=(h, w))
+        scene = make_colmap_scene(Path(tmp) / "scene", n_views=args.views, hw=(h, w), radius=args.radius)
         common = ["--images", str(scene.images), "--reference", str(scene.sparse),
                   "--max-keypoints", str(args.max_keypoints)]
         runs = {}
@@ -90,11 +91,12 @@ def main_(argv=None) -> None:
                     ["eval", "localization", *common, "--leave-one-out", "--extractor", extractor],
                     Path(tmp) / f"l{extractor}{k}")
             for name, (seconds, result) in timings.items():
-                if name not in runs or seconds < runs[name][0]:
+                if name not in runs or seconds[0] < runs[name][0][0]:
                     runs[name] = (seconds, result)
     base = runs["pycolmap sift pipeline"][0]
-    print(f"{args.views} views {h}x{w}, max {args.max_keypoints} keypoints, fastest of {args.repeat}")
-    print(f"{'run':28s} {'s':>6s} {'x pycolmap':>10s}  figures")
+    print(f"{args.views} views {h}x{w}, ring radius {args.radius} x depth, max {args.max_keypoints} keypoints, "
+          f"fastest of {args.repeat} (wall s, process CPU s, each as a ratio to pycolmap's pipeline)")
+    print(f"{'run':28s} {'wall':>6s} {'x':>5s} {'cpu':>6s} {'x':>5s}  figures")
     for name, (seconds, result) in runs.items():
         if name.startswith("localization"):
             figures = " ".join(f"{key}={_fmt(value)}" for key, value in result["shares"]["all"].items())
@@ -103,7 +105,8 @@ def main_(argv=None) -> None:
             keys = ("registered", "points", "mean_track_length", "mean_reprojection_error_px",
                     "max_rotation_error_deg")
             figures = " ".join(f"{key}={_fmt(result[key])}" for key in keys)
-        print(f"{name:28s} {seconds:6.2f} {seconds / base:10.2f}  {figures}")
+        (wall, cpu) = seconds
+        print(f"{name:28s} {wall:6.2f} {wall / base[0]:5.2f} {cpu:6.2f} {cpu / base[1]:5.2f}  {figures}")
 
 
 if __name__ == "__main__":
