@@ -32,8 +32,14 @@ def read_reference(sparse_dir: Path, *, what: str = "--reference"):
 
 
 def image_items(root: Path, names: list[str]) -> list[ImageItem]:
-    """One ImageItem per image name (relative to root, the key and the stored name both)."""
-    return [ImageItem(name, Path(root) / name, name) for name in names]
+    """One ImageItem per image name (relative to root, the key and the stored name both). InputError when not
+    one of them is a file: a wrong root, not missing images (those become failure rows)."""
+    items = [ImageItem(name, Path(root) / name, name) for name in names]
+    if items and not any(item.path.is_file() for item in items):
+        raise InputError(f"none of the model's images is under the image folder (e.g. {names[0]})", path=root,
+                         kind="missing_image",
+                         hint="--images must be the folder the model's image names are relative to")
+    return items
 
 
 def posed_model(reference, names: list[str] | None = None):

@@ -141,11 +141,6 @@ a similarity alignment. Writes OUT/results.json, OUT/track_length.png and the mo
             names = sorted(image.name for image in reference.images.values() if image.has_pose)
             items = image_items(self.root, names)
             start, failures = posed_model(reference), {}
-            missing = [item for item in items if not item.path.is_file()]
-            if len(missing) == len(items):
-                raise InputError(f"none of the model's images is under the image folder (e.g. {names[0]})",
-                                 path=self.root, kind="missing_image",
-                                 hint="--images must be the folder the model's image names are relative to")
         else:
             reference, names = None, folder_images(self.root)
             items = image_items(self.root, names)

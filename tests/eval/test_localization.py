@@ -128,6 +128,9 @@ def test_bad_localization_inputs_are_one_line(colmap_scene, query_setup, tmp_pat
     _one_error_line(capsys, "1 registered image(s)")
     assert _run(colmap_scene, tmp_path / "d") == 2
     _one_error_line(capsys, "--leave-one-out")
+    main(["eval", "localization", "--images", str(tmp_path), "--reference", str(colmap_scene.sparse),
+          "--leave-one-out", "--extractor", "sift", "--out", str(tmp_path / "e"), "--no-progress"])
+    _one_error_line(capsys, "none of the model's images is under the image folder (e.g. view000.jpg)")
 
 
 def test_without_truth_the_poses_are_written_and_no_share_is_claimed(colmap_scene, query_setup, tmp_path):

@@ -75,6 +75,12 @@ def test_a_pair_naming_an_unknown_image_is_one_line(colmap_scene, tmp_path, caps
     pairs.write_text(f"{colmap_scene.names[0]} {colmap_scene.names[1]}\n{colmap_scene.names[0]} nowhere.jpg\n")
     assert _run(colmap_scene, tmp_path / "out", "--pairs", str(pairs)) == 2
     _one_error_line(capsys, "line 2: unknown image nowhere.jpg", str(pairs))
+    pairs.write_text(f"# nothing but a comment\n{colmap_scene.names[0]} {colmap_scene.names[0]}\n")
+    assert _run(colmap_scene, tmp_path / "out", "--pairs", str(pairs)) == 2
+    _one_error_line(capsys, "the pair list names no pair of two different images")
+    pairs.write_text(f"{colmap_scene.names[0]}\n")
+    assert _run(colmap_scene, tmp_path / "out", "--pairs", str(pairs)) == 2
+    _one_error_line(capsys, "line 1: expected `name0 name1`, got 1 field(s)")
 
 
 def test_a_truncated_or_single_image_reference_is_one_line(colmap_scene, tmp_path, capsys):
