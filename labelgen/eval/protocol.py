@@ -21,8 +21,10 @@ RESULTS_FILE = "results.json"
 
 
 class Protocol:
-    """One protocol's settings and parts. Subclasses set the class attributes and implement the methods that
-    raise NotImplementedError; pairs carry `items` (the two ImageItems) and `failure` (None or a record)."""
+    """One protocol's settings and parts. Subclasses set the class attributes; a pair protocol implements the
+    methods that raise NotImplementedError (its pairs carry `items`, the two ImageItems, and `failure`, None or
+    a record), a multi-image one add_arguments, from_args, settings, table, write_outputs and overrides load,
+    images and evaluate_extractor."""
 
     name = ""             # labelgen eval NAME
     summary = ""          # its one-line help
