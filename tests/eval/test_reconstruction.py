@@ -134,12 +134,20 @@ def test_a_locked_folder_and_bad_settings_fail_at_once(colmap_scene, tmp_path, c
 
 def test_a_gess_checkpoint_and_its_exported_features_give_the_same_database(colmap_scene, tiny_checkpoint,
                                                                              tmp_path):
+    import pycolmap
+
+    from labelgen.eval.colmap_models import posed_model
     from labelgen.train.export import export_features
 
-    export_features(tiny_checkpoint, colmap_scene.images, tmp_path / "f.h5", top_k=256, nms=2, batch_size=3,
-                    progress=False)
+    images, reference = tmp_path / "images", tmp_path / "reference"  # three views: GESS on CPU is the cost
+    images.mkdir()
+    reference.mkdir()
+    for name in colmap_scene.names[:3]:
+        (images / name).write_bytes((colmap_scene.images / name).read_bytes())
+    posed_model(pycolmap.Reconstruction(str(colmap_scene.sparse)), colmap_scene.names[:3]).write(str(reference))
+    export_features(tiny_checkpoint, images, tmp_path / "f.h5", top_k=256, nms=2, batch_size=3, progress=False)
     out = tmp_path / "out"
-    main(["eval", "reconstruction", "--images", str(colmap_scene.images), "--reference", str(colmap_scene.sparse),
+    main(["eval", "reconstruction", "--images", str(images), "--reference", str(reference),
           "--triangulate", "--extractor", str(tiny_checkpoint), f"features:{tmp_path / 'f.h5'}",
           "--max-keypoints", "256", "--nms", "2", "--device", "cpu", "--out", str(out), "--no-progress"])
     results = json.loads((out / "results.json").read_text())["extractors"]
