@@ -24,10 +24,11 @@ from .colmap_db import (
     write_database,
     write_pair_list,
 )
-from .colmap_models import image_items, posed_model, read_reference, rotation_error_deg
+from .colmap_models import image_items, posed_model, read_reference
 from .features import cache_folder
 from .images import ImageItem
 from .localization_io import read_condition, read_poses, read_queries, read_retrieval, write_poses
+from .localize import Localizer
 from .protocol import Protocol
 from .reference_pairs import covisible_neighbours, reference_pairs
 
@@ -36,7 +37,6 @@ SHARE_KEYS = tuple(f"{m:g}m,{d:g}deg" for m, d in THRESHOLDS)
 ALL = "all"
 POSES_FILE, SHARES_PNG = "poses.txt", "localization.png"
 COLMAP_DIR = "colmap"
-MIN_CORRESPONDENCES = 4
 
 
 @dataclass
@@ -176,8 +176,6 @@ format)."""
                                   if query.failure is None and query.held_out is None)]
 
     def evaluate_extractor(self, task: LocalizationTask, source, out: Path) -> tuple[dict, list[dict]]:
-        from .localize import Localizer
-
         work = cache_folder(out / COLMAP_DIR, source.extractor.name, source.extractor.fingerprint())
         db_features = {}
         for item in task.db_items:
@@ -267,10 +265,3 @@ def _median(values) -> float | None:
 def _dash(value):
     return "-" if value is None else value
 
-
-def pose_errors(truth: np.ndarray, estimate) -> tuple[float, float]:
-    """(camera centre distance, rotation angle in degrees) of a pycolmap.Rigid3d world-to-camera against the
-    true (4, 4)."""
-    R, t = estimate.rotation.matrix(), np.asarray(estimate.translation)
-    centre, true_centre = -R.T @ t, -truth[:3, :3].T @ truth[:3, 3]
-    return float(np.linalg.norm(centre - true_centre)), rotation_error_deg(R, truth[:3, :3])

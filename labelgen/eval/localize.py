@@ -10,7 +10,10 @@ import numpy as np
 
 from ..errors import InputError
 from .colmap_db import RANSAC_SEED, colmap_keypoints
+from .colmap_models import rotation_error_deg
 from .feature_layout import grids
+
+MIN_CORRESPONDENCES = 4  # a P3P sample and one to check it
 
 
 class Localizer:
@@ -78,8 +81,6 @@ class Localizer:
         """(the query's row, its pycolmap.Rigid3d cam_from_world or None)."""
         import pycolmap
 
-        from .localization import MIN_CORRESPONDENCES, pose_errors
-
         row = {"name": query.name, "matches": 0, "correspondences": 0, "inliers": 0, "position_error": None,
                "rotation_error_deg": None, "failure": query.failure}
         if query.failure is not None:
@@ -112,3 +113,11 @@ class Localizer:
         if query.truth is not None:
             row["position_error"], row["rotation_error_deg"] = pose_errors(query.truth, pose)
         return row, pose
+
+
+def pose_errors(truth: np.ndarray, estimate) -> tuple[float, float]:
+    """(camera centre distance, rotation angle in degrees) of a pycolmap.Rigid3d world-to-camera against the
+    true (4, 4)."""
+    R, t = estimate.rotation.matrix(), np.asarray(estimate.translation)
+    centre, true_centre = -R.T @ t, -truth[:3, :3].T @ truth[:3, 3]
+    return float(np.linalg.norm(centre - true_centre)), rotation_error_deg(R, truth[:3, :3])
