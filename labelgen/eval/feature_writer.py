@@ -131,15 +131,16 @@ def export_matches(features_path: Path, pairs: list[tuple[str, str]], out: Path,
                              {"features": str(features_path), "matcher": matcher.name})
 
 
-def export_evaluated(path: Path, source, pairs: list, layout: str, matcher) -> list[Path]:
-    """An evaluation's features as its FeatureSource `source` gives them (the eval cache) into `path`, a group
-    per image's stored_name (the name under --root), and hloc's matches of the pairs' images beside it
-    (PATH-matches.h5). Images that could not be described are left out (their pairs too). -> both paths."""
+def export_evaluated(path: Path, source, items: list, pairs: list[tuple], layout: str, matcher) -> list[Path]:
+    """An evaluation's features of `items` (ImageItems) as its FeatureSource `source` gives them (the eval
+    cache) into `path`, a group per image's stored_name (the name under --root), and hloc's matches of `pairs`
+    ((ImageItem, ImageItem) tuples) beside it (PATH-matches.h5). Images that could not be described are left
+    out (their pairs too). -> both paths."""
     import json
 
     from .images import content_digest
 
-    items = {item.stored_name: item for pair in pairs for item in pair.items}
+    items = {item.stored_name: item for item in items}
     attrs = {"extractor": source.extractor.name,
              "fingerprint": json.dumps(source.extractor.fingerprint(), sort_keys=True, default=str)}
     with feature_file(path, layout, attrs) as writer:
@@ -150,5 +151,5 @@ def export_evaluated(path: Path, source, pairs: list, layout: str, matcher) -> l
                 continue
             writer.add(name, features, source.digests.get(item.key) or content_digest(item.path))
     matches = path.with_name(f"{path.stem}-matches.h5")
-    export_matches(path, [tuple(item.stored_name for item in pair.items) for pair in pairs], matches, matcher)
+    export_matches(path, [tuple(item.stored_name for item in pair) for pair in pairs], matches, matcher)
     return [path, matches]
