@@ -33,6 +33,11 @@ class LabelgenError(Exception):
                 "path": self.path, "hint": self.hint}
 
 
+def one_line(err: BaseException) -> str:
+    """An exception's message as one line: its first non-empty line (torch's and transformers' run to many)."""
+    return next((line.strip() for line in str(err).splitlines() if line.strip()), type(err).__name__)
+
+
 def record_line(record: dict) -> str:
     """A to_record() dict (or a failure record with kind and message) as one line: [kind] path: message (hint)."""
     where = f"{record['path']}: " if record.get("path") else ""
@@ -73,6 +78,14 @@ class ConfigError(LabelgenError):
     """A recipe or command-line setting is unknown or invalid."""
 
     default_kind = "config"
+
+
+class TeacherError(ConfigError):
+    """A teacher of the run cannot be used at all (its checkpoint does not load, does not fit its architecture,
+    changed since the run started; its package is missing): no sample can get its outputs, so the run stops
+    with this one line instead of failing every sample with it."""
+
+    default_kind = "teacher_unusable"
 
 
 class OutputError(LabelgenError):

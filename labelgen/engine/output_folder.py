@@ -10,6 +10,7 @@ import json
 import os
 import re
 import shutil
+import tempfile
 from pathlib import Path
 
 from ..errors import ConfigError, OutputError
@@ -30,26 +31,39 @@ NOT_RECORDED = "(not recorded)"
 
 
 def output_error(err: OSError, out_dir, doing: str, option: str = "--out",
-                 rerun: str = "rerun (a rerun resumes)") -> OutputError:
+                 rerun: str = "rerun (a rerun resumes)", what: str = "the output folder") -> OutputError:
     """An OSError met while `doing` something in out_dir as one OutputError naming the file and what to do.
-    option: the command's folder option; rerun: how the command continues, for the hints."""
+    option: the command's folder option; rerun: how the command continues, for the hints; what: the folder
+    in words (the teacher cache is one of its own, --teacher-cache)."""
     if err.errno in (errno.ENOSPC, errno.EDQUOT):
         kind, hint = "disk_full", f"free space on the disk holding {out_dir}, then {rerun}"
     elif err.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
         kind, hint = "output_not_writable", f"make {out_dir} writable, or choose another {option}"
     else:
         kind, hint = "output_error", f"check {out_dir}, or choose another {option}"
-    return OutputError(f"cannot write the output folder while {doing}: {err.strerror or err}",
+    return OutputError(f"cannot write {what} while {doing}: {err.strerror or err}",
                        path=err.filename or out_dir, kind=kind, hint=hint)
 
 
 @contextlib.contextmanager
-def writing_into(out_dir, doing: str, option: str = "--out", rerun: str = "rerun (a rerun resumes)"):
-    """Turn an OSError raised inside the block into output_error(err, out_dir, doing, option, rerun)."""
+def writing_into(out_dir, doing: str, option: str = "--out", rerun: str = "rerun (a rerun resumes)",
+                 what: str = "the output folder"):
+    """Turn an OSError raised inside the block into output_error(err, out_dir, doing, option, rerun, what)."""
     try:
         yield
     except OSError as err:
-        raise output_error(err, out_dir, doing, option, rerun) from None
+        raise output_error(err, out_dir, doing, option, rerun, what) from None
+
+
+def check_teacher_cache(folder) -> None:
+    """A --teacher-cache (teachers.cache) must be a folder this process can write, created if absent: checked
+    with a temp file before any worker starts, so a read-only one or a file fails the run at once naming it."""
+    folder = Path(folder)
+    with writing_into(folder, "checking that it can be written", option="--teacher-cache", what="the teacher cache",
+                      rerun="rerun"):
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".labelgen-write-check-"):
+            pass
 
 
 @contextlib.contextmanager

@@ -20,7 +20,7 @@ from ..shards.index import SHARDS_DIR, dataset_meta
 from ..shards.schema import SCHEMA_VERSION
 from ..teachers.stage import TeacherStage, teacher_stage
 from .interrupts import RunInterrupted
-from .output_folder import exclusive, prepare_output, writing_into
+from .output_folder import check_teacher_cache, exclusive, prepare_output, writing_into
 from .ownership import claim, new_run_id, release, remove_temp_files
 from .run_log import LOG_FILE, logging_into
 from .run_recipe import RunConfig
@@ -215,6 +215,8 @@ def run(config: RunConfig, out_dir, *, overwrite: bool = False, progress: bool =
     provenance = {"taxonomy_hash": meta["taxonomy_hash"], "labelgen": __version__,
                   "spec_version": config.spec.version, "shard_schema": SCHEMA_VERSION}
     teachers = teacher_stage(config.teachers, out_dir)
+    if teachers.teachers and config.teachers.cache:   # OUT/teacher_cache is checked with OUT
+        check_teacher_cache(teachers.cache_dir)
     if teachers.teachers:  # another checkpoint or setting refuses resume like another spec
         meta["teachers"] = provenance["teachers"] = teachers.provenance()
     fingerprint = config.output_fingerprint(provenance)

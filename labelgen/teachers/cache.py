@@ -1,22 +1,27 @@
 """The teacher cache (--teacher-cache DIR, default OUT/teacher_cache): one npz per (teacher, image),
 DIR/<teacher fingerprint>/<digest[:2]>/<image digest>.npz, the digest being the decoded image's sha256.
 
-Entries are written atomically (temp file, fsync, rename) and hold a sha256 of their arrays; an entry that
-is unreadable or fails its checksum counts as damaged and is recomputed, never read as garbage.
+Entries are written atomically (temp file, fsync, rename) and hold the key they were written for
+("<fingerprint>/<digest>") and a sha256 of their arrays and that key. A read trusts an entry only for what it
+is, not for where it lies: one that cannot be read whatever the damage, or fails its checksum, is "damaged";
+one whose recorded key is not the key asked for (copied or renamed inside the cache, or written by a
+labelgen that recorded none) is "misfiled". Both are recomputed, never used.
 """
 from __future__ import annotations
 
 import hashlib
 import io
-import zipfile
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
+from ..errors import one_line
 from ..io.atomic import atomic_write
 
 DEFAULT_CACHE_DIR = "teacher_cache"
 CHECKSUM_KEY = "_sha256"
+KEY_KEY = "_key"
 
 
 def image_digest(image: np.ndarray) -> str:
@@ -36,6 +41,32 @@ def arrays_sha256(arrays: dict[str, np.ndarray]) -> str:
     return digest.hexdigest()
 
 
+def entry_key(fingerprint: str, digest: str) -> str:
+    """What an entry records of the key it was written for."""
+    return f"{fingerprint}/{digest}"
+
+
+class CacheRead(NamedTuple):
+    """A lookup's result: arrays (None unless a hit), status "hit" | "miss" | "damaged" | "misfiled", and for
+    the last two the problem in words."""
+
+    arrays: dict[str, np.ndarray] | None
+    status: str
+    problem: str | None = None
+
+
+def _read_checked(path: Path) -> tuple[dict[str, np.ndarray], str | None]:
+    """(arrays, the key they record) of an entry whose checksum holds; ValueError when it does not. Any
+    other exception: the file is not a readable npz."""
+    with np.load(path, allow_pickle=False) as data:
+        arrays = {name: data[name] for name in data.files}
+    stored = arrays.pop(CHECKSUM_KEY, None)
+    if stored is None or str(stored) != arrays_sha256(arrays):
+        raise ValueError("its arrays do not match their checksum")
+    key = arrays.pop(KEY_KEY, None)
+    return arrays, None if key is None else str(key)
+
+
 class TeacherCache:
     """Teacher outputs by (teacher fingerprint, image digest)."""
 
@@ -45,25 +76,27 @@ class TeacherCache:
     def path(self, fingerprint: str, digest: str) -> Path:
         return self.folder / fingerprint / digest[:2] / f"{digest}.npz"
 
-    def get(self, fingerprint: str, digest: str) -> tuple[dict[str, np.ndarray] | None, str]:
-        """(arrays, "hit") | (None, "miss") | (None, "damaged")."""
+    def get(self, fingerprint: str, digest: str) -> CacheRead:
+        """The entry of (fingerprint, digest) if it is whole and was written for that key."""
         path = self.path(fingerprint, digest)
         try:
-            with np.load(path, allow_pickle=False) as data:
-                arrays = {name: data[name] for name in data.files}
+            arrays, key = _read_checked(path)
         except FileNotFoundError:
-            return None, "miss"
-        except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile):
-            return None, "damaged"
-        stored = arrays.pop(CHECKSUM_KEY, None)
-        if stored is None or str(stored) != arrays_sha256(arrays):
-            return None, "damaged"
-        return arrays, "hit"
+            return CacheRead(None, "miss")
+        except Exception as err:  # noqa: BLE001 - whatever the damage (zlib.error, NotImplementedError, a
+            # RuntimeError, a header that fails to parse, MemoryError for a mangled shape): counted, redone
+            return CacheRead(None, "damaged", f"unreadable or damaged ({type(err).__name__}: {one_line(err)})")
+        if key != entry_key(fingerprint, digest):
+            recorded = "records no key (an older labelgen wrote it)" if key is None else f"was written for {key}"
+            return CacheRead(None, "misfiled", f"{recorded}, not {entry_key(fingerprint, digest)}")
+        return CacheRead(arrays, "hit")
 
     def put(self, fingerprint: str, digest: str, arrays: dict[str, np.ndarray]) -> None:
-        """Write one entry atomically (replacing a damaged one)."""
+        """Write one entry atomically (replacing a damaged or misfiled one), recording its key. OSErrors
+        (a read-only or full cache) are the caller's to report."""
         path = self.path(fingerprint, digest)
         path.parent.mkdir(parents=True, exist_ok=True)
+        keyed = {**arrays, KEY_KEY: np.array(entry_key(fingerprint, digest))}
         buffer = io.BytesIO()
-        np.savez_compressed(buffer, **arrays, **{CHECKSUM_KEY: np.array(arrays_sha256(arrays))})
+        np.savez_compressed(buffer, **keyed, **{CHECKSUM_KEY: np.array(arrays_sha256(keyed))})
         atomic_write(path, buffer.getvalue())

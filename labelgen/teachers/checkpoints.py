@@ -60,13 +60,14 @@ def checkpoint_sha256(path: Path | None) -> str | None:
     return digest.hexdigest()
 
 
-def key_mismatch(missing, unexpected, *, path, what: str) -> None:
-    """ConfigError naming missing and unexpected state-dict keys, when there are any."""
-    if not missing and not unexpected:
+def key_mismatch(missing, unexpected, *, path, what: str, mismatched=()) -> None:
+    """ConfigError naming missing, unexpected and mismatched (another shape) state-dict keys, when there are any."""
+    if not missing and not unexpected and not mismatched:
         return
     parts = [f"{len(keys)} {label} key(s): {', '.join(list(keys)[:MAX_LISTED_KEYS])}"
              + (", ..." if len(keys) > MAX_LISTED_KEYS else "")
-             for label, keys in (("missing", missing), ("unexpected", unexpected)) if keys]
+             for label, keys in (("missing", missing), ("unexpected", unexpected),
+                                 ("mismatched (another shape)", mismatched)) if keys]
     raise ConfigError(f"the {what} checkpoint does not fit its architecture: {'; '.join(parts)}", path=path,
                       kind="checkpoint_mismatch",
                       hint="the checkpoint belongs to another model or version; use the one made for it")

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConfigError
+from ..errors import ConfigError, one_line
 from .checkpoints import key_mismatch
 from .device import autocast, to_device
 from .panoptic import Panoptic, PanopticSettings, panoptic_segments
@@ -25,16 +25,21 @@ def load_mask2former(checkpoint: Path, device: str):
     from transformers.utils import logging as transformers_logging
 
     transformers_logging.disable_progress_bar()  # a "Loading weights" bar per worker would garble the run's
+    verbosity = transformers_logging.get_verbosity()
+    # its load report (a table per worker) is silenced: key_mismatch names what does not fit, in one line
+    transformers_logging.set_verbosity_error()
     try:
         model, info = Mask2FormerForUniversalSegmentation.from_pretrained(
-            checkpoint, output_loading_info=True, local_files_only=True)
+            checkpoint, output_loading_info=True, local_files_only=True, ignore_mismatched_sizes=True)
         processor = Mask2FormerImageProcessorPil.from_pretrained(checkpoint, local_files_only=True)
     except (OSError, ValueError, RuntimeError) as err:
-        raise ConfigError(f"not a Mask2Former checkpoint folder ({type(err).__name__}: {err})", path=checkpoint,
+        raise ConfigError(f"not a Mask2Former checkpoint folder ({type(err).__name__}: {one_line(err)})", path=checkpoint,
                           kind="bad_checkpoint", hint="give a folder written by save_pretrained (config.json, "
                           "model.safetensors, preprocessor_config.json) or a cached hub id") from None
-    key_mismatch(info.get("missing_keys", ()), [*info.get("unexpected_keys", ()), *info.get("mismatched_keys", ())],
-                 path=checkpoint, what="Mask2Former")
+    finally:
+        transformers_logging.set_verbosity(verbosity)
+    key_mismatch(info.get("missing_keys", ()), info.get("unexpected_keys", ()), path=checkpoint, what="Mask2Former",
+                 mismatched=[entry[0] if isinstance(entry, tuple) else entry for entry in info.get("mismatched_keys", ())])
     return model.to(device).eval(), processor
 
 

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConfigError
+from ..errors import ConfigError, one_line
 from ..io.moge import unit_normals
 from .checkpoints import key_mismatch
 from .device import on_cuda, to_device
@@ -52,7 +52,8 @@ def fov_x_degrees(K: np.ndarray, width: int) -> np.ndarray:
 
 def load_moge_model(checkpoint: Path, device: str):
     """MoGeModel from a model.pt (or a folder holding one) as MoGe's from_pretrained builds it, but strict:
-    missing or unexpected weights are a ConfigError naming them (from_pretrained loads with strict=False)."""
+    missing, unexpected or other-shaped weights are a ConfigError naming them (from_pretrained loads with
+    strict=False, and a shape that does not fit its own model_config is a RuntimeError there)."""
     import torch
     from moge.model.v2 import MoGeModel
 
@@ -61,13 +62,20 @@ def load_moge_model(checkpoint: Path, device: str):
         saved = torch.load(path, map_location="cpu", weights_only=True)
         model = MoGeModel(**saved["model_config"])
     except (OSError, RuntimeError, pickle.UnpicklingError, EOFError, KeyError, TypeError, AttributeError) as err:
-        raise ConfigError(f"not a MoGe-2 checkpoint ({type(err).__name__}: {err})", path=path,
+        # torch's UnpicklingError runs to a page on weights_only; what it means here is one clause
+        why = "torch.load reads no weights from it" if isinstance(err, pickle.UnpicklingError) else one_line(err)
+        raise ConfigError(f"not a MoGe-2 checkpoint ({type(err).__name__}: {why})", path=path,
                           kind="bad_checkpoint", hint="give a MoGe-2 model.pt, e.g. of Ruicheng/moge-2-vitl-normal") from None
     if not hasattr(model, "normal_head"):
         raise ConfigError("this MoGe checkpoint has no normal head", path=path, kind="bad_checkpoint",
                           hint="use a '-normal' MoGe-2 checkpoint, e.g. Ruicheng/moge-2-vitl-normal")
-    result = model.load_state_dict(saved["model"], strict=False)
-    key_mismatch(result.missing_keys, result.unexpected_keys, path=path, what="MoGe-2")
+    weights, own = saved["model"], model.state_dict()
+    if not isinstance(weights, dict):
+        raise ConfigError(f"not a MoGe-2 checkpoint (its 'model' is a {type(weights).__name__}, not weights)",
+                          path=path, kind="bad_checkpoint", hint="give a MoGe-2 model.pt, e.g. of Ruicheng/moge-2-vitl-normal")
+    key_mismatch([k for k in own if k not in weights], [k for k in weights if k not in own], path=path, what="MoGe-2",
+                 mismatched=[k for k in own if k in weights and getattr(weights[k], "shape", None) != own[k].shape])
+    model.load_state_dict(weights)
     return model.to(device).eval()
 
 

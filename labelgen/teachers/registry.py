@@ -9,7 +9,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import ConfigError, LabelgenError
+from ..errors import ConfigError, LabelgenError, TeacherError, one_line
 from .checkpoints import checkpoint_sha256, resolve_checkpoint
 from .teacher_section import TeachersConfig, settings
 
@@ -92,9 +92,10 @@ def _import_factory(role: str, path: str):
 
 def loaded_teacher(teacher: ResolvedTeacher, device: str):
     """The teacher's model on `device`, built once per process: factory(config, checkpoint Path | None, device).
-    A load that failed fails again at once (one worker does not reload a checkpoint that does not fit per batch)."""
+    TeacherError when it cannot be used; a load that failed fails again at once (a worker does not reload a
+    checkpoint that does not fit per batch)."""
     result = _load_once(teacher, device)
-    if isinstance(result, LabelgenError):
+    if isinstance(result, TeacherError):
         raise result
     return result
 
@@ -102,15 +103,27 @@ def loaded_teacher(teacher: ResolvedTeacher, device: str):
 def preload_teacher(teacher: ResolvedTeacher, device: str) -> bool:
     """Load the teacher's model now (a worker's start), kept for loaded_teacher; False when the load failed
     (the error is kept too, for the shard tasks to report)."""
-    return not isinstance(_load_once(teacher, device), LabelgenError)
+    return not isinstance(_load_once(teacher, device), TeacherError)
 
 
 @functools.lru_cache(maxsize=4)
 def _load_once(teacher: ResolvedTeacher, device: str):
     try:
         return _load(teacher, device)
-    except LabelgenError as err:
+    except Exception as err:  # noqa: BLE001 - whatever a factory raises, the teacher is unusable: one line
+        return unusable(teacher, err)
+
+
+def unusable(teacher: ResolvedTeacher, err: Exception) -> TeacherError:
+    """err, raised loading the teacher, as one TeacherError line naming it (its kind kept when labelgen's)."""
+    name = f"teachers.{teacher.role}.model={teacher.config.model!r}"
+    if isinstance(err, TeacherError):
         return err
+    if isinstance(err, LabelgenError):
+        named = err.message if err.message.startswith(f"teachers.{teacher.role}") else f"{name}: {err.message}"
+        return TeacherError(named, path=err.path, kind=err.kind, hint=err.hint)
+    return TeacherError(f"{name} failed to load ({type(err).__name__}: {one_line(err)})", path=teacher.checkpoint,
+                        kind="teacher_load_failed", hint="fix the teacher's factory or give it a checkpoint it takes")
 
 
 def _load(teacher: ResolvedTeacher, device: str):
@@ -123,4 +136,19 @@ def _load(teacher: ResolvedTeacher, device: str):
     if not callable(getattr(model, "predict", None)):
         raise ConfigError(f"teachers.{teacher.role}.model={teacher.config.model!r} gave {type(model).__name__}, "
                           "which has no predict(images) method", hint="see labelgen/teachers/__init__.py")
+    _verify_checkpoint(teacher)
     return model
+
+
+def _verify_checkpoint(teacher: ResolvedTeacher) -> None:
+    """Hash the checkpoint again, after it was loaded: one replaced (or being replaced) since the run hashed it
+    is refused, so no output of another model is recorded under the run's checksum and cache fingerprint."""
+    if teacher.checkpoint is None:
+        return
+    found = checkpoint_sha256(Path(teacher.checkpoint))
+    if found != teacher.checkpoint_sha256:
+        raise TeacherError(f"teachers.{teacher.role}.checkpoint changed since the run started: its sha256 is now "
+                           f"{found}, the run recorded {teacher.checkpoint_sha256}", path=teacher.checkpoint,
+                           kind="checkpoint_changed",
+                           hint="put the run's checkpoint back and rerun, or label with the new one into another "
+                                "--out (or --overwrite)")

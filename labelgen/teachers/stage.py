@@ -8,6 +8,8 @@ paths, so a sample labelled from the cache is bit for bit the one labelled from 
 from __future__ import annotations
 
 import hashlib
+import logging
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -16,15 +18,18 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConfigError, LabelgenError
+from ..errors import ConfigError, LabelgenError, one_line
 from ..io.depth import sanitize_depth
 from ..io.manifest import SampleRecord
-from ..io.moge import unit_normals
+from ..io.moge import MIN_NORMAL_NORM, unit_normals
 from ..io.sample import RawSample
-from .cache import DEFAULT_CACHE_DIR, TeacherCache, image_digest
+from .cache import DEFAULT_CACHE_DIR, CacheRead, TeacherCache, image_digest
 from .device import peak_memory
 from .registry import ResolvedTeacher, loaded_teacher, resolve_teachers
 from .teacher_section import TeachersConfig
+
+log = logging.getLogger("labelgen.teachers")
+INT32 = np.iinfo(np.int32)
 
 
 @dataclass(frozen=True)
@@ -60,16 +65,28 @@ class TeacherStage:
 DEPTH_FOR = {"every": "every image", "missing": "images without a depth file"}
 
 
-def _bad_output(teacher: ResolvedTeacher, message: str) -> ConfigError:
-    return ConfigError(f"teachers.{teacher.role}.model={teacher.config.model!r} returned {message}",
+def _bad_output(teacher: ResolvedTeacher, message: str, did: str = "returned") -> ConfigError:
+    return ConfigError(f"teachers.{teacher.role}.model={teacher.config.model!r} {did} {message}",
                        kind="bad_teacher_output", hint="see the teacher interface in labelgen/teachers/__init__.py")
 
 
 def _encode_normals(teacher, output: dict, hw) -> dict[str, np.ndarray]:
+    """The normals' cache form (float16 (H, W, 3)); bad_teacher_output when they are not float (H, W, 3), or
+    when that form leaves a pixel unusable (NaN, inf: above float16's range, or a non-zero vector too short to
+    be a direction) or no pixel with a normal: the sample would silently have none."""
     normals = np.asarray(output.get("normals"))
     if normals.shape != (*hw, 3) or normals.dtype.kind != "f":
         raise _bad_output(teacher, f"normals {normals.dtype} {normals.shape}, not float ({hw[0]}, {hw[1]}, 3)")
-    return {"normals": normals.astype(np.float16)}
+    with np.errstate(over="ignore", invalid="ignore"):
+        stored = normals.astype(np.float16)
+        norm = np.linalg.norm(stored.astype(np.float32), axis=-1)
+    none = ~stored.any(axis=-1)
+    unusable = ~none & ~(np.isfinite(norm) & (norm >= MIN_NORMAL_NORM))
+    if unusable.any() or none.all():
+        raise _bad_output(teacher, f"normals with {int(unusable.sum())} unusable pixel(s) (NaN, beyond float16's "
+                                   f"range or shorter than {MIN_NORMAL_NORM}) and {int((~none & ~unusable).sum())} "
+                                   f"usable of {none.size}: give unit normals, (0, 0, 0) where there is none")
+    return {"normals": stored}
 
 
 def _encode_depth(teacher, output: dict, hw) -> dict[str, np.ndarray]:
@@ -85,12 +102,25 @@ def _apply_normals(raw: RawSample, arrays: dict, context: dict) -> None:
         raw.depth = sanitize_depth(arrays["depth"], path=raw.sources.get("image"))
 
 
+def _in_int32(values) -> bool:
+    return len(values) == 0 or (INT32.min <= min(values) and max(values) <= INT32.max)
+
+
 def _encode_segments(teacher, output: dict, hw) -> dict[str, np.ndarray]:
+    """The segmentation's cache form: ids int32 (H, W), segment_ids int32 (S,), segment_names str (S,);
+    bad_teacher_output when ids are not integer (H, W), names not a dict of integer ids, or an id does not fit
+    int32 (it would alias another)."""
     ids, names = np.asarray(output.get("ids")), output.get("names")
     if ids.shape != tuple(hw) or ids.dtype.kind not in "iu" or not isinstance(names, dict):
         raise _bad_output(teacher, f"ids {ids.dtype} {ids.shape} and names {type(names).__name__}, not integer "
                                    f"({hw[0]}, {hw[1]}) and a dict")
-    keys = sorted(names)
+    if not all(isinstance(k, (int, np.integer)) and not isinstance(k, bool) for k in names):
+        raise _bad_output(teacher, "names whose keys are not all integer segment ids")
+    keys = sorted(int(k) for k in names)
+    if not (_in_int32(keys) and _in_int32([int(ids.min()), int(ids.max())] if ids.size else [])):
+        raise _bad_output(teacher, f"segment ids outside int32 ({INT32.min}..{INT32.max}), which would alias "
+                                   "other segments: number the segments within int32")
+    names = {int(k): v for k, v in names.items()}
     return {"ids": ids.astype(np.int32), "segment_ids": np.array(keys, np.int32).reshape(-1),
             "segment_names": np.array([str(names[k]) for k in keys], dtype=str).reshape(-1)}
 
@@ -113,33 +143,52 @@ class Role:
 
 
 PEAK = "peak_gpu_mib"
+REDONE = "entries_redone"   # [{"path", "problem"}]: the damaged or misfiled cache entries recomputed
+MAX_NAMED = 20              # of them named in a report (all are counted, and logged in run.log)
 ROLES = {"normals": Role(_encode_normals, _apply_normals), "segmentation": Role(_encode_segments, _apply_segments)}
 
 
 @dataclass
 class TeacherReport:
-    """Per role: outputs computed, read from the cache, and cache entries found damaged; on CUDA also
-    peak_gpu_mib, the highest peak GPU memory of one of its batches (torch.cuda.max_memory_allocated during
-    it); seconds spent."""
+    """Per role: outputs computed, read from the cache, and cache entries found damaged (or misfiled: written
+    for another key), the first of them named (entries_redone); on CUDA also peak_gpu_mib, the highest peak GPU
+    memory of one of its batches (torch.cuda.max_memory_allocated during it); seconds spent."""
 
     counts: dict = field(default_factory=dict)
     seconds: float = 0.0
 
+    def _role(self, role: str) -> dict:
+        return self.counts.setdefault(role, {"computed": 0, "cached": 0, "damaged": 0})
+
     def count(self, role: str, what: str, n: int = 1) -> None:
-        """Add n to one count: computed, cached, damaged, or depth (samples given the teacher's depth)."""
-        role_counts = self.counts.setdefault(role, {"computed": 0, "cached": 0, "damaged": 0})
+        """Add n to one count: computed, cached, damaged, misfiled (cache entries written for another key), or
+        depth (samples given the teacher's depth)."""
+        role_counts = self._role(role)
         role_counts[what] = role_counts.get(what, 0) + n
 
     def peak(self, role: str, mib: float | None) -> None:
         if mib is not None:
-            role_counts = self.counts.setdefault(role, {"computed": 0, "cached": 0, "damaged": 0})
+            role_counts = self._role(role)
             role_counts[PEAK] = max(role_counts.get(PEAK, 0.0), round(mib, 1))
+
+    def name_entries(self, role: str, entries: list[dict]) -> None:
+        named = self._role(role).setdefault(REDONE, [])
+        named.extend(entries[:max(0, MAX_NAMED - len(named))])
+
+    def redone(self, role: str, status: str, path, problem: str) -> None:
+        """A cache entry found damaged or misfiled (status), recomputed: counted, and named (the first
+        MAX_NAMED of a run) in the report and in run.log."""
+        log.warning("teacher cache entry %s %s; recomputed", path, problem)
+        self.count(role, status)
+        self.name_entries(role, [{"path": str(path), "problem": f"{status}: {problem}"}])
 
     def merge(self, other: TeacherReport) -> None:
         for role, counts in other.counts.items():
             for what, n in counts.items():
                 if what == PEAK:
                     self.peak(role, n)
+                elif what == REDONE:
+                    self.name_entries(role, n)
                 else:
                     self.count(role, what, n)
         self.seconds += other.seconds
@@ -157,17 +206,47 @@ def _batches(raws: list[RawSample], size: int, with_depth: dict[int, bool]):
             yield depth, [raws[i] for i in members[start:start + size]]
 
 
-def _forward(teacher: ResolvedTeacher, batch: list[RawSample], device: str, report: TeacherReport,
+def _call(model, teacher: ResolvedTeacher, images: np.ndarray, K: np.ndarray | None) -> list[dict]:
+    """model.predict(images[, K]) checked to be one dict per image; a teacher that raises or returns anything
+    else is bad_teacher_output naming it (its traceback in run.log). Running out of memory is not the
+    teacher's output: it propagates (a rerun may have the memory)."""
+    try:
+        outputs = model.predict(images) if K is None else model.predict(images, K=K)
+    except Exception as err:  # noqa: BLE001 - a teacher's own failure, recorded for its samples
+        torch = sys.modules.get("torch")
+        if isinstance(err, MemoryError) or (torch is not None and isinstance(err, torch.cuda.OutOfMemoryError)):
+            raise
+        log.info("teachers.%s.model=%r raised on %d image(s)", teacher.role, teacher.config.model, len(images),
+                 exc_info=True)
+        raise _bad_output(teacher, f"{type(err).__name__}: {one_line(err)}", did="raised") from None
+    if not isinstance(outputs, (list, tuple)):
+        raise _bad_output(teacher, f"{type(outputs).__name__} from predict(), not a list of one dict per image")
+    if len(outputs) != len(images):
+        raise _bad_output(teacher, f"{len(outputs)} outputs for {len(images)} images")
+    for output in outputs:
+        if not isinstance(output, dict):
+            raise _bad_output(teacher, f"a {type(output).__name__} for an image, not a dict")
+    return list(outputs)
+
+
+def _predict(model, teacher: ResolvedTeacher, images: np.ndarray, K: np.ndarray | None) -> list[dict]:
+    """The outputs of a same-size batch (B, H, W, 3), one forward per image unless the model declares
+    batch_invariant: a forward's float reductions depend on how many images it holds, and an image's outputs
+    must not depend on the batch it fell into (batch_size, a shard's last batch, a cache entry redone alone)."""
+    if getattr(model, "batch_invariant", False):
+        return _call(model, teacher, images, K)
+    return [output for k in range(len(images))
+            for output in _call(model, teacher, images[k:k + 1], None if K is None else K[k:k + 1])]
+
+
+def _forward(model, teacher: ResolvedTeacher, batch: list[RawSample], device: str, report: TeacherReport,
              with_depth: bool) -> list[dict]:
     """The teacher's encoded outputs of one same-size batch (with depth: predict(images, K) and its "depth");
     its peak GPU memory into the report."""
-    model = loaded_teacher(teacher, device)
     images = np.stack([raw.image for raw in batch])
     with peak_memory(device) as peak:
-        outputs = model.predict(images, K=np.stack([raw.K for raw in batch])) if with_depth else model.predict(images)
+        outputs = _predict(model, teacher, images, np.stack([raw.K for raw in batch]) if with_depth else None)
     report.peak(teacher.role, peak["mib"])
-    if len(outputs) != len(batch):
-        raise _bad_output(teacher, f"{len(outputs)} outputs for {len(batch)} images")
     encoded = []
     for raw, output in zip(batch, outputs):
         arrays = ROLES[teacher.role].encode(teacher, output, raw.image.shape[:2])
@@ -175,10 +254,10 @@ def _forward(teacher: ResolvedTeacher, batch: list[RawSample], device: str, repo
     return encoded
 
 
-def _forward_isolating(teacher, batch, device, fail, report, with_depth) -> list[tuple[RawSample, dict]]:
+def _forward_isolating(model, teacher, batch, device, fail, report, with_depth) -> list[tuple[RawSample, dict]]:
     """(sample, encoded output) of a batch; if the batch fails as a whole, one by one, failing only the bad."""
     try:
-        return list(zip(batch, _forward(teacher, batch, device, report, with_depth)))
+        return list(zip(batch, _forward(model, teacher, batch, device, report, with_depth)))
     except Exception as err:  # noqa: BLE001 - narrowed below, sample by sample
         if len(batch) == 1:
             fail(err, batch[0])
@@ -186,7 +265,7 @@ def _forward_isolating(teacher, batch, device, fail, report, with_depth) -> list
     done = []
     for raw in batch:
         try:
-            done.append((raw, _forward(teacher, [raw], device, report, with_depth)[0]))
+            done.append((raw, _forward(model, teacher, [raw], device, report, with_depth)[0]))
         except Exception as err:  # noqa: BLE001 - recorded in the report
             fail(err, raw)
     return done
@@ -223,16 +302,18 @@ def run_teachers(raws: list[RawSample], stage: TeacherStage, device: str, *, tax
         for raw in raws:
             if id(raw) in failed:
                 continue
-            arrays, status = cache.get(*keys[id(raw)]) if cache else (None, "miss")
-            if status == "damaged":
-                report.count(teacher.role, "damaged")
-            if arrays is None:
+            found = cache.get(*keys[id(raw)]) if cache else CacheRead(None, "miss")
+            if found.problem:
+                report.redone(teacher.role, found.status, cache.path(*keys[id(raw)]), found.problem)
+            if found.arrays is None:
                 todo.append(raw)
                 continue
-            _apply(role, raw, arrays, context, teacher, failing, report)
+            _apply(role, raw, found.arrays, context, teacher, failing, report)
             report.count(teacher.role, "cached")
+        # a teacher that cannot load (TeacherError) stops here, not sample by sample
+        model = loaded_teacher(teacher, device) if todo else None
         for with_depth, batch in _batches(todo, teacher.config.batch_size, wants):
-            for raw, arrays in _forward_isolating(teacher, batch, device, failing, report, with_depth):
+            for raw, arrays in _forward_isolating(model, teacher, batch, device, failing, report, with_depth):
                 if cache:
                     cache.put(*keys[id(raw)], arrays)
                 _apply(role, raw, arrays, context, teacher, failing, report)

@@ -11,7 +11,7 @@ import yaml
 
 import labelgen
 from labelgen.cli import main
-from labelgen.errors import ConfigError
+from labelgen.errors import ConfigError, TeacherError
 from labelgen.io.sample import RawSample
 from labelgen.shards.verify import verify_dataset
 from labelgen.taxonomy import default_taxonomy
@@ -169,11 +169,15 @@ def not_a_teacher(config, checkpoint, device):
     return object()
 
 class Recording(Planes):
-    """Planes, noting the size of each batch it is given."""
+    """Planes, noting the size of each batch it is given; it declares its outputs independent of the batch."""
     batches = []
+    batch_invariant = True
     def predict(self, images):
         Recording.batches.append(len(images))
         return super().predict(images)
+
+class OneByOne(Recording):
+    batch_invariant = False
 '''
 
 
@@ -233,20 +237,21 @@ def test_a_teacher_output_of_the_wrong_shape_fails_its_samples_with_a_typed_erro
     assert "not float (8, 10, 3)" in error.message
 
 
-def test_a_factory_that_gives_no_teacher_or_cannot_be_imported_is_a_config_error(user_teachers):
-    _, _, failures = teach(raws((0,)), stage(user_teachers, "not_a_teacher"))
-    assert "has no predict(images) method" in str(failures[0][1])
-    _, _, failures = teach(raws((0,)), stage("no_such_module_xyz", "Planes"))
-    assert "cannot be imported" in str(failures[0][1])
+def test_a_factory_that_gives_no_teacher_or_cannot_be_imported_is_a_teacher_error(user_teachers):
+    with pytest.raises(TeacherError, match=r"has no predict\(images\) method"):
+        teach(raws((0,)), stage(user_teachers, "not_a_teacher"))
+    with pytest.raises(TeacherError, match="cannot be imported"):
+        teach(raws((0,)), stage("no_such_module_xyz", "Planes"))
 
 
-def test_a_missing_package_is_a_config_error_with_the_install_line_and_is_not_retried(user_teachers, tmp_path,
-                                                                                      monkeypatch):
+def test_a_missing_package_is_a_teacher_error_with_the_install_line_and_is_not_retried(user_teachers, tmp_path,
+                                                                                       monkeypatch):
     (tmp_path / "needs_absent_mod.py").write_text(
         "calls = []\ndef Teacher(config, checkpoint, device):\n    calls.append(1)\n    import absent_package_xyz\n")
-    _, _, failures = teach(raws((0, 0, 0)), stage("needs_absent_mod", "Teacher"))
-    assert len(failures) == 3 and all(isinstance(err, ConfigError) for _, err in failures)
-    assert "labelgen[teachers]" in failures[0][1].hint
+    for _ in range(2):
+        with pytest.raises(TeacherError) as error:
+            teach(raws((0, 0, 0)), stage("needs_absent_mod", "Teacher"))
+        assert "labelgen[teachers]" in error.value.hint
     assert sys.modules["needs_absent_mod"].calls == [1]   # loaded once: the error is kept, not retried per batch
     sys.modules.pop("needs_absent_mod")
 
@@ -265,13 +270,16 @@ def test_rerunning_into_the_same_folder_with_another_spec_and_overwrite_keeps_th
     assert {role: c["computed"] for role, c in report(copy)["teachers"].items()} == {"normals": 0, "segmentation": 0}
 
 
-def test_a_shard_is_not_split_into_parts_smaller_than_the_teacher_s_batch(user_teachers, demo_tree, tmp_path):
+@pytest.mark.parametrize("teacher, calls", [("Recording", [2, 4]), ("OneByOne", [1] * 6)])
+def test_a_shard_is_not_split_into_parts_smaller_than_the_teacher_s_batch(user_teachers, demo_tree, tmp_path,
+                                                                         teacher, calls):
     """2 worker threads, shards of 4: the run would label each shard in 2 parts of 2; a teacher batch of 4
-    keeps the 4 together (the shard of the 2 samples left is one batch of 2)."""
+    keeps the 4 together (the shard of the 2 samples left is one batch of 2). predict() gets the whole batch
+    only from a teacher that declares batch_invariant; any other, one image per call."""
     path = tmp_path / "recipe.yaml"
     path.write_text(yaml.safe_dump({
         "input": {"kind": "manifest"}, "output": {"shard_size": 4}, "keypoints": {"enabled": False},
-        "teachers": {"normals": {"model": f"{user_teachers}:Recording", "batch_size": 4}},
+        "teachers": {"normals": {"model": f"{user_teachers}:{teacher}", "batch_size": 4}},
         "engine": {"scheduler": "threads", "workers": 2}}))
     assert labelgen_run(path, tmp_path / "out", demo_tree) == 0
-    assert sorted(sys.modules[user_teachers].Recording.batches) == [2, 4]
+    assert sorted(sys.modules[user_teachers].Recording.batches) == calls

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ...errors import RETRIED_KINDS, LabelgenError
+from ...errors import RETRIED_KINDS, LabelgenError, TeacherError
 from ...io.atomic import write_json_atomic
 from ...io.manifest import SampleRecord
 from ...io.policy import InputPolicy
@@ -170,10 +170,15 @@ def _load_batch(lines, task: ShardTask, taxonomy) -> tuple[list, list, float, Te
     load_s = time.perf_counter() - start
     if not task.teachers.teachers:
         return raws, failures, load_s, TeacherReport()
-    raws, report = run_teachers(
-        raws, task.teachers, task.labels.device, taxonomy=taxonomy, unknown_class=task.labels.spec.unknown_class,
-        fail=lambda err, raw: failures.append(_failure(err, {"name": raw.name, "image": raw.sources["image"]},
-                                                       task.shard_no)))
+    from ..output_folder import writing_into
+
+    with writing_into(task.teachers.cache_dir, "writing a teacher's outputs into it", option="--teacher-cache",
+                      what="the teacher cache"):
+        raws, report = run_teachers(
+            raws, task.teachers, task.labels.device, taxonomy=taxonomy,
+            unknown_class=task.labels.spec.unknown_class,
+            fail=lambda err, raw: failures.append(_failure(err, {"name": raw.name, "image": raw.sources["image"]},
+                                                           task.shard_no)))
     return raws, failures, load_s, report
 
 
@@ -224,7 +229,8 @@ FINAL_OUTPUT_KINDS = ("disk_full", "output_not_writable", "output_not_visible")
 
 def _output_errors_are_final(task_function):
     """Run a shard task; an OSError writing OUT becomes an OutputError naming the folder, and one of the
-    FINAL_OUTPUT_KINDS is returned as {"final": record} instead of raised (dask would retry it), and so is
+    FINAL_OUTPUT_KINDS or a TeacherError (no sample can get that teacher's outputs) is returned as
+    {"final": record} instead of raised (dask would retry it), and so is
     Superseded: an ended run's orphaned task writes nothing, and a live run whose folder another run took over
     stops with it."""
     import functools
@@ -240,7 +246,7 @@ def _output_errors_are_final(task_function):
             log.warning("%s", err)
             return {"final": err.to_record(), "resumed": False}
         except LabelgenError as err:
-            if err.kind in FINAL_OUTPUT_KINDS:
+            if err.kind in FINAL_OUTPUT_KINDS or isinstance(err, TeacherError):  # a teacher that cannot load
                 return {"final": err.to_record(), "resumed": False}
             raise
     return task_with_final_errors
