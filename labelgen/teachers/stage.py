@@ -212,7 +212,7 @@ def _call(model, teacher: ResolvedTeacher, images: np.ndarray, K: np.ndarray | N
     teacher's output: it propagates (a rerun may have the memory)."""
     try:
         outputs = model.predict(images) if K is None else model.predict(images, K=K)
-    except Exception as err:  # noqa: BLE001 - a teacher's own failure, recorded for its samples
+    except Exception as err:  # a teacher's own failure, recorded for its samples
         torch = sys.modules.get("torch")
         if isinstance(err, MemoryError) or (torch is not None and isinstance(err, torch.cuda.OutOfMemoryError)):
             raise

@@ -180,9 +180,12 @@ def zlib_damage(path: Path) -> None:
 
 def test_a_cache_entry_whose_decompression_fails_is_recomputed_and_named(user_teachers, demo_tree, tmp_path):
     recipe, cache, first = first_run_with_cache(user_teachers, demo_tree, tmp_path)
-    damaged = sorted(cache.rglob("*.npz"))[0]
+    damaged = min(cache.rglob("*.npz"))
     zlib_damage(damaged)
     assert labelgen_run(recipe, tmp_path / "second", demo_tree, "--teacher-cache", str(cache)) == 0
+    second = maps(tmp_path / "second", ("normal",))
+    for name in first:
+        np.testing.assert_array_equal(first[name]["normal"], second[name]["normal"], err_msg=name)
     done = report(tmp_path / "second")
     assert done["failures"] == [] and done["samples_written"] == 6
     counts = done["teachers"]["normals"]
