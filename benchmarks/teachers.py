@@ -9,7 +9,9 @@ m2f-swin-l), saved as checkpoints and loaded through labelgen's checkpoint path.
     timed before and after the run (the two bound the machine's drift during it);
   - run: `labelgen run` (threads scheduler, one worker, a fresh teacher cache) over a demo scene of the
     same images with only that teacher on: decode, batching, transfer, post-processing, labels (keypoints
-    with --homographies), shard writing around the same forwards;
+    with --homographies), shard writing around the same forwards, which take one image at a time (the
+    built-in teachers are not batch-invariant, teachers/stage.py): the bare batch of B against the run at
+    batch B is what that costs, the bare batch 1 against batch B (--batch 1 B) the same without the run;
 and prints s/image of both, the stage's own time (report timings.teacher_s), the model calls' time inside the
 run (timed around the same call), the overhead (run - forward in the run) / forward in the run (the machine's
 drift cancels: the goal's measure) and (run - bare) / bare against the mean bare and, on CUDA, the peak GPU memory per batch (torch.cuda.max_memory_allocated
