@@ -11,7 +11,8 @@
 #
 # Run (repository root):  bash benchmarks/device_teachers.sh   (OUT defaults to ./device-out)
 # Writes: preflight.txt, cuda_tests.txt, bench_megadepth.txt (ViT-S, Swin-T at 768x1024, batches 1/4/8),
-# bench_large.txt (ViT-L, Swin-L, batch 4),
+# bench_large.txt (ViT-L, Swin-L, batch 4), bench_batching.txt (one forward per image against a batch of 4: what
+# batch invariance costs on the GPU; only when time is left),
 # bench_confident.txt (Swin-T, every query kept, batch 4; only when time is left), summary.txt.
 # Overrides for a dry run elsewhere: DEVICE, SIZE ("H W"), IMAGES, BATCHES, TOKENS, BUDGET_S.
 set -uo pipefail
@@ -68,6 +69,9 @@ step bench_megadepth 220 "$PY" benchmarks/teachers.py --device "$DEVICE" --size 
 # shellcheck disable=SC2086
 step bench_large 120 "$PY" benchmarks/teachers.py --device "$DEVICE" --size $SIZE --tokens "$TOKENS" \
   --images "$IMAGES" --batch 4 --arch moge-vitl m2f-swin-l --homographies 8
+# shellcheck disable=SC2086  # what one forward per image (batch invariance) costs against a batch of 4
+step bench_batching 90 "$PY" benchmarks/teacher_batching.py --device "$DEVICE" --size $SIZE --tokens "$TOKENS" \
+  --batch 4 --arch moge-vits moge-vitl m2f-swin-t m2f-swin-l
 # shellcheck disable=SC2086
 step bench_confident 60 "$PY" benchmarks/teachers.py --device "$DEVICE" --size $SIZE --images "$IMAGES" --batch 4 \
   --arch m2f-swin-t --m2f-head confident --homographies 8
