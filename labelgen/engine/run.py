@@ -215,14 +215,14 @@ def run(config: RunConfig, out_dir, *, overwrite: bool = False, progress: bool =
     provenance = {"taxonomy_hash": meta["taxonomy_hash"], "labelgen": __version__,
                   "spec_version": config.spec.version, "shard_schema": SCHEMA_VERSION}
     teachers = teacher_stage(config.teachers, out_dir)
-    if teachers.teachers and config.teachers.cache:   # OUT/teacher_cache is checked with OUT
-        check_teacher_cache(teachers.cache_dir)
     if teachers.teachers:  # another checkpoint or setting refuses resume like another spec
         meta["teachers"] = provenance["teachers"] = teachers.provenance()
     fingerprint = config.output_fingerprint(provenance)
     run_id, done = new_run_id(), _Progress()
     with exclusive(out_dir), contextlib.ExitStack() as stack:
         prepare_output(out_dir, config, fingerprint, provenance, overwrite)
+        if teachers.teachers:   # before any worker: a cache that is a file or read-only is one line naming it
+            check_teacher_cache(teachers.cache_dir)
         with writing_into(out_dir, f"opening {LOG_FILE}"):
             route_dask_logs = stack.enter_context(logging_into(out_dir, verbose))
             stack.callback(_end_of_run, out_dir, run_id)

@@ -196,15 +196,19 @@ def test_a_cache_entry_whose_decompression_fails_is_recomputed_and_named(user_te
     assert report(tmp_path / "third")["teachers"]["normals"] == {"computed": 0, "cached": 6, "damaged": 0}
 
 
+@pytest.mark.parametrize("default", [False, True])
 def test_a_teacher_cache_that_is_a_file_is_named_before_any_worker_starts(user_teachers, demo_tree, tmp_path,
-                                                                          capfd):
+                                                                          capfd, default):
     recipe = write_recipe(tmp_path / "recipe.yaml", {"normals": {"model": f"{user_teachers}:ByImage"}})
-    (tmp_path / "cache").write_text("not a folder")
+    cache = tmp_path / "out" / "teacher_cache" if default else tmp_path / "cache"
+    cache.parent.mkdir(exist_ok=True)
+    cache.write_text("not a folder")
     capfd.readouterr()
-    assert labelgen_run(recipe, tmp_path / "out", demo_tree, "--teacher-cache", str(tmp_path / "cache")) == 2
+    flags = () if default else ("--teacher-cache", str(cache))
+    assert labelgen_run(recipe, tmp_path / "out", demo_tree, *flags) == 2
     line = one_error_line(capfd)
-    assert "the teacher cache" in line and str(tmp_path / "cache") in line and "--teacher-cache" in line
-    assert "--out" not in line and not (tmp_path / "out").exists()
+    assert "the teacher cache" in line and str(cache) in line and "--teacher-cache" in line
+    assert "--out" not in line and not list((tmp_path / "out" / "shards").glob("*"))
 
 
 @pytest.mark.parametrize("code, words", [(errno.ENOSPC, "free space on the disk holding {cache}, then rerun"),
