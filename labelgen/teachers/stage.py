@@ -82,10 +82,12 @@ def _encode_normals(teacher, output: dict, hw) -> dict[str, np.ndarray]:
         norm = np.linalg.norm(stored.astype(np.float32), axis=-1)
     none = ~stored.any(axis=-1)
     unusable = ~none & ~(np.isfinite(norm) & (norm >= MIN_NORMAL_NORM))
-    if unusable.any() or none.all():
-        raise _bad_output(teacher, f"normals with {int(unusable.sum())} unusable pixel(s) (NaN, beyond float16's "
-                                   f"range or shorter than {MIN_NORMAL_NORM}) and {int((~none & ~unusable).sum())} "
-                                   f"usable of {none.size}: give unit normals, (0, 0, 0) where there is none")
+    if unusable.any():
+        raise _bad_output(teacher, f"normals with {int(unusable.sum())} unusable pixel(s) of {none.size} (NaN, "
+                                   f"beyond float16's range or shorter than {MIN_NORMAL_NORM}): give unit normals, "
+                                   "(0, 0, 0) where there is none")
+    if none.all():
+        raise _bad_output(teacher, "no normal on any pixel (all (0, 0, 0)): the sample would have none")
     return {"normals": stored}
 
 

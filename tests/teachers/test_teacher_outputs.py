@@ -104,11 +104,13 @@ def test_segment_names_keyed_by_other_than_integer_ids_are_refused(bad_teacher):
     assert_bad_output(failures, 2, "keys are not all integer")
 
 
-@pytest.mark.parametrize("value", [np.nan, 1e6, 1e-6, 0.0, np.inf, 0.1])
-def test_normals_that_no_pixel_can_use_fail_the_sample_naming_the_teacher(bad_teacher, value, tmp_path):
+@pytest.mark.parametrize("value, words", [(np.nan, "80 unusable pixel(s) of 80"), (1e6, "beyond float16's range"),
+                                          (1e-6, "shorter than 0.5"), (np.inf, "unusable"), (0.1, "unusable"),
+                                          (0.0, "no normal on any pixel"), (1e-9, "no normal on any pixel")])
+def test_normals_that_no_pixel_can_use_fail_the_sample_naming_the_teacher(bad_teacher, value, words, tmp_path):
     kept, failures = failures_of(bad_teacher, "normals", bad_teacher.normals_of(value), tmp_path)
     assert kept == []
-    assert_bad_output(failures, 2, "unusable pixel", "give unit normals")
+    assert_bad_output(failures, 2, words)
     assert list(tmp_path.rglob("*.npz")) == []   # nothing unusable is cached
 
 
