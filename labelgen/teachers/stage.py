@@ -25,7 +25,7 @@ from ..io.moge import MIN_NORMAL_NORM, unit_normals
 from ..io.sample import RawSample
 from .cache import DEFAULT_CACHE_DIR, CacheRead, TeacherCache, image_digest
 from .device import peak_memory
-from .registry import ResolvedTeacher, loaded_teacher, resolve_teachers
+from .registry import BUILTIN_TEACHERS, ResolvedTeacher, loaded_teacher, resolve_teachers
 from .teacher_section import TeachersConfig
 
 log = logging.getLogger("labelgen.teachers")
@@ -209,14 +209,15 @@ def _batches(raws: list[RawSample], size: int, with_depth: dict[int, bool]):
 
 
 def _call(model, teacher: ResolvedTeacher, images: np.ndarray, K: np.ndarray | None) -> list[dict]:
-    """model.predict(images[, K]) checked to be one dict per image; a teacher that raises or returns anything
-    else is bad_teacher_output naming it (its traceback in run.log). Running out of memory is not the
-    teacher's output: it propagates (a rerun may have the memory)."""
+    """model.predict(images[, K]) checked to be one dict per image; a user teacher that raises or anything
+    that returns something else is bad_teacher_output naming it (its traceback in run.log). A built-in's raise
+    (labelgen's bug) and running out of memory (a rerun may have the memory) propagate: internal_error, retried."""
     try:
         outputs = model.predict(images) if K is None else model.predict(images, K=K)
-    except Exception as err:  # a teacher's own failure, recorded for its samples
+    except Exception as err:  # a user teacher's own failure, recorded for its samples
         torch = sys.modules.get("torch")
-        if isinstance(err, MemoryError) or (torch is not None and isinstance(err, torch.cuda.OutOfMemoryError)):
+        if (isinstance(err, MemoryError) or (torch is not None and isinstance(err, torch.cuda.OutOfMemoryError))
+                or teacher.config.model in BUILTIN_TEACHERS[teacher.role]):
             raise
         log.info("teachers.%s.model=%r raised on %d image(s)", teacher.role, teacher.config.model, len(images),
                  exc_info=True)

@@ -125,3 +125,20 @@ def test_the_image_digest_follows_content_and_shape_only():
     changed[0, 0, 0] += 1
     assert image_digest(image) != image_digest(changed)
     assert image_digest(np.asfortranarray(image)) == image_digest(image)
+
+
+def test_the_redone_entries_are_all_counted_and_the_first_twenty_named_across_shards():
+    from labelgen.teachers.stage import MAX_NAMED, TeacherReport
+
+    shards = [TeacherReport(), TeacherReport()]
+    for k in range(15):
+        shards[0].redone("normals", "damaged", f"/cache/a{k}.npz", "unreadable")
+        shards[1].redone("normals", "misfiled", f"/cache/b{k}.npz", "was written for x/y, not x/z")
+    run = TeacherReport()
+    for shard in shards:
+        run.merge(TeacherReport(shard.counts))
+    counts = run.counts["normals"]
+    assert (counts["damaged"], counts["misfiled"], counts["computed"]) == (15, 15, 0)
+    named = counts["entries_redone"]
+    assert len(named) == MAX_NAMED == 20 and named[0] == {"path": "/cache/a0.npz", "problem": "damaged: unreadable"}
+    assert named[-1]["path"] == "/cache/b4.npz"

@@ -130,3 +130,28 @@ def test_normals_with_some_unusable_pixels_fail_too_and_good_ones_pass(bad_teach
 
     kept, failures = failures_of(bad_teacher, "normals", half_without)
     assert failures == [] and len(kept) == 2
+
+
+def test_running_out_of_memory_is_not_blamed_on_the_teacher(bad_teacher):
+    def out_of_memory(images):
+        raise MemoryError("cannot allocate")
+
+    _, failures = failures_of(bad_teacher, "normals", out_of_memory)
+    assert [_failure(err, {"name": "s", "image": "s.jpg"}, 0)["kind"] for _, err in failures] == ["internal_error"] * 2
+
+
+def test_a_built_in_teacher_that_raises_is_labelgen_s_error_not_bad_output(moge_checkpoint, monkeypatch):
+    from labelgen.teachers.registry import loaded_teacher, resolve_teacher
+    from labelgen.teachers.stage import TeacherStage
+    from labelgen.teachers.teacher_section import NormalsTeacherConfig
+
+    teacher = resolve_teacher("normals", NormalsTeacherConfig(model="moge", checkpoint=str(moge_checkpoint[0]),
+                                                              num_tokens=64), allow_download=False)
+
+    def broken(images, K=None):
+        raise RuntimeError("a labelgen bug")
+
+    monkeypatch.setattr(loaded_teacher(teacher, "cpu"), "predict", broken)
+    _, _, failures = teach(raws((0, 0)), TeacherStage((teacher,)))
+    records = [_failure(err, {"name": "s", "image": "s.jpg"}, 0) for _, err in failures]
+    assert [(r["kind"], r["message"]) for r in records] == [("internal_error", "a labelgen bug")] * 2
