@@ -20,7 +20,7 @@ from ..shards.index import SHARDS_DIR, dataset_meta
 from ..shards.schema import SCHEMA_VERSION
 from ..teachers.stage import TeacherStage, teacher_stage
 from .interrupts import RunInterrupted
-from .output_folder import exclusive, prepare_output, writing_into
+from .output_folder import check_teacher_cache, exclusive, prepare_output, writing_into
 from .ownership import claim, new_run_id, release, remove_temp_files
 from .run_log import LOG_FILE, logging_into
 from .run_recipe import RunConfig
@@ -226,6 +226,8 @@ def run(config: RunConfig, out_dir, *, overwrite: bool = False, progress: bool =
     run_id, done = new_run_id(), _Progress()
     with exclusive(out_dir), contextlib.ExitStack() as stack:
         prepare_output(out_dir, config, fingerprint, provenance, overwrite)
+        if teachers.teachers:   # before any worker: a cache that is a file or read-only is one line naming it
+            check_teacher_cache(teachers.cache_dir)
         with writing_into(out_dir, f"opening {LOG_FILE}"):
             route_dask_logs = stack.enter_context(logging_into(out_dir, verbose))
             stack.callback(_end_of_run, out_dir, run_id)
