@@ -41,6 +41,12 @@ def test_eval_pose_one_extractor_writes_the_issue_schema_and_resumes(pose_manife
     second = json.loads((tmp_path / "results.json").read_text())
     assert second["config"]["images_extracted"] == 0  # every image from the cache
     assert second["auc@5"] == first["auc@5"] and second["per_pair"] == first["per_pair"]
+    assert second["config"]["cache_entries_damaged"] == 0
+    entry = min((tmp_path / "cache").rglob("*.npz"))
+    entry.write_bytes(entry.read_bytes()[:-100])  # cut short: counted, described again, same results
+    assert main(args) == 0
+    third = json.loads((tmp_path / "results.json").read_text())
+    assert third["config"]["cache_entries_damaged"] == 1 and third["per_pair"] == first["per_pair"]
 
 
 def test_eval_homography_schema_and_plot(hpatches, tmp_path, capsys):

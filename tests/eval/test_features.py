@@ -85,8 +85,10 @@ def test_a_cache_entry_outside_the_feature_layout_is_described_again(hpatches, t
     items = _items(hpatches)[:1]
     reference = FeatureSource(CountingSift(), items, tmp_path, progress=False).get(items[0])
     entry = _entry(tmp_path, items[0].path)
-    np.savez(entry, keypoints=np.zeros(3, np.float32), scores=np.zeros(3, np.float32),
-             descriptors=np.zeros((3, 128), np.float32), image_size=[240, 180], native_size=[240, 180])
+    cache = FeatureCache(entry.parent.parent, CountingSift().fingerprint())
+    cache.save(entry.stem, {"keypoints": np.zeros(3, np.float32), "scores": np.zeros(3, np.float32),
+                            "descriptors": np.zeros((3, 128), np.float32), "image_size": [240, 180],
+                            "native_size": [240, 180]})
     again = CountingSift()
     features = FeatureSource(again, items, tmp_path, progress=False).get(items[0])
     assert len(again.described) == 1 and "keypoints must be (N, 2)" in capsys.readouterr().err
@@ -126,3 +128,80 @@ def test_cache_entries_are_named_by_digest_only(tmp_path):
     with pytest.raises(ValueError, match="not a SHA-256"):
         cache.path("../../etc/passwd")
     assert (tmp_path / "c" / "fingerprint.json").is_file()
+
+
+def test_an_entry_copied_over_another_images_is_described_again(hpatches, tmp_path, capsys):
+    """`cp A.npz B.npz` in the cache gave image B image A's features, counted as cached."""
+    items = _items(hpatches)
+    first = FeatureSource(CountingSift(), items, tmp_path, progress=False)
+    reference = first.get(items[1])
+    entry = _entry(tmp_path, items[1].path)
+    shutil.copy(_entry(tmp_path, items[0].path), entry)
+    again = CountingSift()
+    source = FeatureSource(again, items, tmp_path, progress=False)
+    features = source.get(items[1])
+    np.testing.assert_array_equal(features["keypoints"], reference["keypoints"])
+    assert len(again.described) == 1 and source.damaged == 1
+    assert f"ignoring damaged cache file {entry} (written for another image or extractor)" in capsys.readouterr().err
+
+
+def test_an_entry_of_another_extractor_setting_is_not_read(hpatches, tmp_path, capsys):
+    """An entry moved into the folder of other settings is refused by the key it holds, not by where it lies."""
+    items = _items(hpatches)[:1]
+    FeatureSource(CountingSift(), items, tmp_path, progress=False)
+    entry = _entry(tmp_path, items[0].path)
+    other = OpenCVExtractor("sift", max_keypoints=50, long_side=None)
+    target = cache_folder(tmp_path, other.name, other.fingerprint()) / entry.parent.name / entry.name
+    target.parent.mkdir(parents=True)
+    shutil.copy(entry, target)
+    features = FeatureSource(other, items, tmp_path, progress=False).get(items[0])
+    assert len(features["keypoints"]) <= 50 and "written for another image or extractor" in capsys.readouterr().err
+
+
+def _mutations(data: bytes, rng: np.random.Generator, count: int):
+    """`count` damaged copies of `data`: flipped bytes, cuts, insertions, zeroed or random runs, anywhere."""
+    for k in range(count):
+        damaged = bytearray(data)
+        at = int(rng.integers(len(data)))
+        run = int(rng.integers(1, 64))
+        kind = k % 5
+        if kind == 0:
+            for where in rng.integers(len(data), size=int(rng.integers(1, 9))):
+                damaged[where] ^= int(rng.integers(1, 256))
+        elif kind == 1:
+            del damaged[at:]
+        elif kind == 2:
+            damaged[at:at] = rng.bytes(run)
+        elif kind == 3:
+            damaged[at:at + run] = bytes(len(damaged[at:at + run]))
+        else:
+            damaged[at:at + run] = rng.bytes(len(damaged[at:at + run]))
+        yield bytes(damaged)
+
+
+def test_a_damaged_entry_whatever_the_damage_is_counted_and_never_read_as_features(tmp_path, capsys):
+    """35k mutations of eval-cache entries escaped as tracebacks (NotImplementedError, RuntimeError,
+    tokenize.TokenError, ...). A small entry, so most mutations hit its zip and npy headers: each gives the
+    entry's own features (the damage hit nothing they depend on) or is counted and named as damaged; none
+    raises and none gives other features."""
+    cache = FeatureCache(tmp_path, {"extractor": "test"})
+    digest = "ab" * 32
+    rng = np.random.default_rng(5)
+    reference = {"keypoints": 9 * rng.random((3, 2), dtype=np.float32), "scores": rng.random(3, dtype=np.float32),
+                 "descriptors": rng.random((3, 4), dtype=np.float32), "image_size": np.array([9, 9]),
+                 "native_size": np.array([9, 9])}
+    cache.save(digest, reference)
+    entry = cache.path(digest)
+    pristine = entry.read_bytes()
+    for mutated in _mutations(pristine, np.random.default_rng(0), 600):
+        entry.write_bytes(mutated)
+        features = cache.load(digest, "image")
+        if features is None:
+            assert cache.damaged[-1] == entry
+        else:
+            for name, value in reference.items():
+                np.testing.assert_array_equal(features[name], value)
+    assert len(cache.damaged) > 500
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == len(cache.damaged)
+    assert all(line.startswith(f"labelgen eval: ignoring damaged cache file {entry} (") for line in lines)
