@@ -79,3 +79,56 @@ def test_best_by_loss_without_a_manifest(tmp_path, monkeypatch):
     rows = RowLog(run, "val").read()
     assert [row["step"] for row in rows] == [1, 2] and not any(k.startswith("pose/") for k in rows[0])
     assert (run / "checkpoints" / "best.pt").is_file() and not (run / "tb").exists()
+
+
+def _pose_args(tmp_path, manifest, root, *more):
+    return ["train", "--data", str(tmp_path / "out"), "--run-dir", str(tmp_path / "run"), *TINY,
+            "--set", "train.val_every=1", "--set", "train.tensorboard=false", "--set", f"train.val.manifest={manifest}",
+            "--set", f"train.val.root={root}", "--set", "train.val.resize=null",
+            "--set", "train.val.max_keypoints=64", *more]
+
+
+@pytest.mark.parametrize("damage, named", [
+    ("wrong_root", "images of train.val.manifest are not under train.val.root"),
+    ("no_manifest", "train.val.manifest not found"),
+    ("not_json", "line 2"),
+    ("unknown_sample", "can never be evaluated; the first: [unknown_sample]"),
+])
+def test_a_broken_validation_manifest_fails_at_start_not_at_the_first_validation(
+        tmp_path, monkeypatch, pose_manifest, capsys, damage, named):
+    """With val_every 500, a broken manifest was found at step 500, before any checkpoint: 500 steps lost."""
+    monkeypatch.setattr(labelgen, "open_dataset", lambda path: FakeOutput(), raising=False)
+    manifest, root = pose_manifest
+    if damage == "wrong_root":
+        root = tmp_path / "elsewhere"
+        root.mkdir()
+    elif damage == "no_manifest":
+        manifest = tmp_path / "gone.jsonl"
+    elif damage == "not_json":
+        lines = manifest.read_text().splitlines()
+        manifest.write_text("\n".join([lines[0], "{not json", *lines[2:]]) + "\n")
+    else:
+        pairs = manifest.with_name("md.pairs.jsonl")
+        pairs.write_text(pairs.read_text() + json.dumps({"i": "nobody", "j": "else", "overlap": 0.5}) + "\n")
+    assert main(_pose_args(tmp_path, manifest, root, "--steps", "3")) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) <= 2 and err[-1].startswith("labelgen train: error: ") and named in err[-1], err
+    assert not (tmp_path / "run" / "losses.jsonl").exists() or not RowLog(tmp_path / "run").read()
+
+
+def test_a_validation_that_evaluated_nothing_warns_and_never_picks_best(tmp_path, monkeypatch, pose_manifest,
+                                                                         capsys):
+    """Every image unreadable logged AUC 0.0 at every validation and chose best.pt from the zeros, silently."""
+    monkeypatch.setattr(labelgen, "open_dataset", lambda path: FakeOutput(), raising=False)
+    manifest, root = pose_manifest
+    images = sorted(path for path in root.rglob("*") if path.suffix.lower() in (".jpg", ".png"))
+    assert images
+    for image in images:
+        image.write_bytes(b"not an image")  # still there at start; unreadable at every validation
+    assert main(_pose_args(tmp_path, manifest, root, "--steps", "2")) == 0
+    err = capsys.readouterr().err
+    warnings = [line for line in err.splitlines() if "validation evaluated none of the" in line]
+    assert len(warnings) == 2 and "best.pt is not chosen" in warnings[0] and str(root) in warnings[0]
+    rows = RowLog(tmp_path / "run", "val").read()
+    assert [row["pose/pairs_evaluated"] for row in rows] == [0, 0] and "pose/auc@10" not in rows[0]
+    assert not (tmp_path / "run" / "checkpoints" / "best.pt").exists()
