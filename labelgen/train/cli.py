@@ -130,7 +130,7 @@ def _train(args, stop) -> int:
         print(_describe_start(config, config.train.steps, device), file=sys.stderr)
         log = train(GESS(config.model), source, config, args.run_dir, device=device, steps_per_epoch=per_epoch,
                     resume=args.resume, progress=not args.no_progress, validator=_validator(config, device),
-                    stop=stop)
+                    stop=stop, data=args.data)
     last = log.last or {}
     losses = ", ".join(f"{k} {v:.4g}" for k, v in last.items() if k not in ("step", "epoch", "lr", "grad_norm"))
     print(f"labelgen train: {last.get('step', 0)} steps on {device}; last step: {losses}")

@@ -51,3 +51,10 @@ def append_or_nothing(path: Path, data: bytes, doing: str) -> None:
         except OSError:
             handle.truncate(start)
             raise
+
+
+def remove_file(path: Path, doing: str) -> None:
+    """Unlink `path` (already gone is fine); a refused removal is one OutputError naming it."""
+    path = Path(path)
+    with _writing(path.parent, doing):
+        path.unlink(missing_ok=True)

@@ -13,17 +13,16 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import torch
-import yaml
 from torch import nn
 from tqdm import tqdm
 
 from ..errors import ConfigError, InputError, LabelgenError
 from .board import TB_DIR, open_board, write_scalars
 from .checkpoint import load_checkpoint, load_weights, model_config_of, model_differences, save_checkpoint
-from .files import replace_atomically
 from .log import PNG, RowLog, plot_run
 from .losses import GESSLoss
 from .schedule import lr_factor
+from .segments import record_settings
 from .stopping import StopRequest, TrainingStopped, stop_requests
 from .train_recipe import Config
 
@@ -144,6 +143,7 @@ class _Trainer:
         self.log, self.val_log = RowLog(run_dir), RowLog(run_dir, "val")
         self.step = self.epoch = self.position = 0
         self.best: float | None = None
+        self.checkpoint_config: dict | None = None  # the config of the checkpoint resumed from
         self.pending: list[tuple[int, int, float, torch.Tensor]] = []  # rows not yet synced from the device
         self.terms: list[str] = []
         self.board = None
@@ -155,6 +155,7 @@ class _Trainer:
             raise InputError("checkpoint not found: nothing to resume", path=path, kind="missing_checkpoint",
                              hint="start without --resume (a run killed before its first checkpoint left none)")
         state = load_checkpoint(path)  # on CPU: RNG states must stay CPU tensors
+        self.checkpoint_config = state["config"]
         differences = model_differences(model_config_of(state, path), self.config.model)
         if differences:
             raise ConfigError(f"--resume with another model than the checkpoint's ({'; '.join(differences)})",
@@ -321,15 +322,17 @@ class _Trainer:
 
 def train(model: nn.Module, batches: Iterable[dict] | EpochSource, config: Config, run_dir: str | Path, *,
           device: str | torch.device = "cpu", steps_per_epoch: int | None = None, resume: bool = False,
-          progress: bool = True, validator=None, stop: StopRequest | None = None) -> RowLog:
+          progress: bool = True, validator=None, stop: StopRequest | None = None, data: Path | None = None) -> RowLog:
     """Train `model` on pair batches (the PairDataset contract, collated) for config.train.steps steps, or
     config.train.epochs epochs of `steps_per_epoch` (default len(batches)). `batches` is a re-iterable
-    (one pass = one epoch) or an EpochSource. Writes RUN/config.yaml, RUN/checkpoints/last.pt every
+    (one pass = one epoch) or an EpochSource. Writes RUN/config.yaml (and RUN/configs/, the settings of each
+    segment of steps), RUN/checkpoints/last.pt every
     train.checkpoint_every steps and at the end, the loss log (RUN/losses.jsonl, .csv, .png at the end) and
     RUN/tb. validator (labelgen.train.validation.Validator): run every train.val_every steps and at the end
     into RUN/val.jsonl, keeping RUN/checkpoints/best.pt. A SIGINT or SIGTERM (stopping.stop_requests; `stop`:
     the caller's, else one for this call) ends the step under way, checkpoints it and raises TrainingStopped.
-    Returns the loss log.
+    data: the --data folder, recorded with the settings of each segment of steps (segments.py). Returns the
+    loss log.
     """
     run_dir, device = Path(run_dir), torch.device(device)
     source = batches if callable(batches) else (lambda epoch, start: itertools.islice(batches, start, None))
@@ -348,8 +351,7 @@ def train(model: nn.Module, batches: Iterable[dict] | EpochSource, config: Confi
         trainer.resume()
     else:
         seed_everything(config.train.seed)
-    text = yaml.safe_dump(config.to_dict(), sort_keys=False).encode()
-    replace_atomically(run_dir / "config.yaml", lambda handle: handle.write(text), "writing config.yaml")
+    record_settings(run_dir, trainer.step, config.to_dict(), data, trainer.checkpoint_config)
     with contextlib.nullcontext(stop) if stop is not None else stop_requests() as request:
         trainer.run(source, resume, request)
     return trainer.log
