@@ -27,6 +27,7 @@ OUTPUTS = (SHARDS_DIR, INDEX_FILE, PAIRS_FILE, REPORT_FILE, REPORT_HTML_FILE)   
 SHARD_OR_MARKER = re.compile(r"shard-\d+\.(h5|json)")   # not a part file or a temp file
 MAX_LISTED = 8
 NOT_RECORDED = "(not recorded)"
+HOLDER = re.compile(r"labelgen [a-z-]+ \(pid \d+\)")   # what a lock holder writes into OUT/.lock
 
 
 def output_error(err: OSError, out_dir, doing: str, option: str = "--out",
@@ -60,13 +61,27 @@ def exclusive(out_dir: Path, command: str = "labelgen run", option: str = "--out
     with contextlib.ExitStack() as stack:
         with writing_into(out_dir, "creating it and its lock file", option):
             out_dir.mkdir(parents=True, exist_ok=True)
-            handle = stack.enter_context(open(out_dir / LOCK_FILE, "w"))
+            handle = stack.enter_context(open(out_dir / LOCK_FILE, "a+"))  # not "w": it names the holder
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            raise ConfigError(f"another {command} is writing into this folder", path=out_dir,
+            raise ConfigError(f"another {_holder(handle)} is writing into this folder", path=out_dir,
                               hint=f"wait for it to finish, or choose another {option}") from None
+        with writing_into(out_dir, "writing its lock file", option):
+            handle.truncate(0)
+            handle.write(f"{command} (pid {os.getpid()})\n")
+            handle.flush()
         yield
+
+
+def _holder(handle) -> str:
+    """The command holding a lock file, as it wrote there ("labelgen run (pid 123)"), else "labelgen command"."""
+    try:
+        handle.seek(0)
+        text = handle.read(100).strip()
+    except (OSError, ValueError):  # unreadable or not text: the holder is then named generically
+        text = ""
+    return text if HOLDER.fullmatch(text) else "labelgen command"
 
 
 def _read_previous(run_file: Path) -> tuple[dict | None, str | None]:

@@ -210,7 +210,7 @@ def test_second_run_into_the_same_folder_is_refused(demo_tree, tmp_path):
     out.mkdir()
     with open(out / ".lock", "w") as handle:
         fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        with pytest.raises(ConfigError, match="another labelgen run"):
+        with pytest.raises(ConfigError, match="another labelgen command"):  # a holder that named nothing
             run(config(manifest, root), out, progress=False)
 
 

@@ -1,5 +1,6 @@
 import csv
 import json
+import os
 
 import pytest
 
@@ -153,8 +154,19 @@ def test_a_second_eval_into_a_locked_folder_fails_at_once(hpatches, tmp_path, ca
         assert main(["eval", "homography", "--root", str(hpatches), "--extractor", "sift",
                      "--out", str(tmp_path / "out"), "--no-progress"]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("labelgen eval: error: ") and "another labelgen eval is writing" in err
+    assert err.startswith("labelgen eval: error: ") and f"another labelgen eval (pid {os.getpid()}) is writing" in err
     assert err.count("\n") == 1 and not (tmp_path / "out" / "results.json").exists()
+
+
+def test_an_eval_into_a_folder_a_run_holds_names_the_run(hpatches, tmp_path, capsys):
+    """It said "another labelgen eval is writing" whoever held the folder."""
+    from labelgen.engine.output_folder import exclusive
+
+    with exclusive(tmp_path / "out"):  # as `labelgen run` holds its --out
+        assert main(["eval", "homography", "--root", str(hpatches), "--extractor", "sift",
+                     "--out", str(tmp_path / "out"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert f"another labelgen run (pid {os.getpid()}) is writing into this folder" in err and "eval is" not in err
 
 
 def test_estimator_and_matcher_choices(hpatches, tmp_path, capsys):
