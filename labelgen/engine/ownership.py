@@ -66,6 +66,21 @@ def check_owner(out_dir, run_id: str) -> None:
                                             "one that does; if that is not this run, rerun once it has ended")
 
 
+def taken_over(out_dir: Path, run_id: str) -> OutputError:
+    """The error of a live run whose tasks found OUT/.run-id naming another run (Superseded from the run's side:
+    this run has not ended, its folder was taken over)."""
+    owner_file = Path(out_dir) / OWNER_FILE
+    try:
+        owner = owner_file.read_text()[:40] or "nothing"
+    except OSError:
+        owner = "nothing (it is gone)"
+    return OutputError(f"{OWNER_FILE} was overwritten while this run ({run_id}) was writing the folder; it names "
+                       f"{owner}, so this run stops: only one `labelgen run` may write a folder", path=owner_file,
+                       kind="folder_taken_over",
+                       hint="another run that does not see this one's lock (another machine), or a person, wrote "
+                            "it; rerun once that run has ended (a rerun resumes)")
+
+
 def temp_files(out_dir: Path) -> list[Path]:
     """Every temp file labelgen writes in OUT and OUT/shards."""
     from ..shards.index import SHARDS_DIR

@@ -21,7 +21,7 @@ from ..shards.schema import SCHEMA_VERSION
 from ..teachers.stage import TeacherStage, teacher_stage
 from .interrupts import RunInterrupted
 from .output_folder import exclusive, prepare_output, writing_into
-from .ownership import claim, new_run_id, release, remove_temp_files
+from .ownership import Superseded, claim, new_run_id, release, remove_temp_files, taken_over
 from .run_log import LOG_FILE, logging_into
 from .run_recipe import RunConfig
 from .scheduler import (
@@ -150,7 +150,10 @@ class _Progress:
     complete: set = field(default_factory=set)
 
 
-def _final_error(record: dict) -> OutputError:
+def _final_error(record: dict, task: ShardTask) -> OutputError:
+    """The run's error from a task's final record; a task superseded under this live run: its folder taken over."""
+    if record["kind"] == Superseded.default_kind:
+        return taken_over(Path(task.out_dir), task.run_id)
     return OutputError(record["message"], path=record.get("path"), kind=record["kind"], hint=record.get("hint"))
 
 
@@ -181,7 +184,7 @@ def _schedule(client, tasks: list[ShardTask], config: RunConfig, gpu: bool, prog
                 continue
             if "final" in result:
                 client.cancel(list(futures))
-                raise _final_error(result["final"])
+                raise _final_error(result["final"], task)
             if kind == "shard":
                 markers[task.shard_no] = result
                 done.complete.add(task.shard_no)

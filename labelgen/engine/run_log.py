@@ -80,5 +80,10 @@ def logging_into(out_dir: Path, verbose: bool = False):
 
 
 def worker_logs_into(path: str) -> None:
-    """On a local worker process (whose stderr is the run's console): its dask log lines into OUT/run.log."""
+    """On a local worker process (whose stderr is the run's console): its dask log lines into OUT/run.log, and
+    labelgen's, as in the run's own process (Python's last-resort handler printed its warnings on the console,
+    once per task)."""
     route_dask_logs(_file_handler(path))
+    labelgen = logging.getLogger("labelgen")
+    labelgen.addHandler(_file_handler(path))
+    labelgen.setLevel(logging.INFO)

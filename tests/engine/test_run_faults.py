@@ -148,3 +148,18 @@ def test_a_worker_that_cannot_see_the_output_folder_stops_the_run_naming_the_cau
     assert "output_not_visible" in one_line(err) or "does not see the run's output folder" in one_line(err)
     assert "shared by all nodes" in err
     assert not (out / "index.json").exists()
+
+
+def test_run_id_overwritten_mid_run_is_one_line_once_naming_the_take_over(tree, tmp_path):
+    """OUT/.run-id overwritten under a live run printed a multi-line error 8 times that called the live run
+    ended."""
+    out = tmp_path / "out"
+    proc = start(command(tree, out, SLOW, "--set", "engine.workers=2"), tmp_path)
+    wait_until(lambda: markers(out) >= 2, 120, "two shards")
+    ours = (out / OWNER_FILE).read_text()
+    (out / OWNER_FILE).write_text("intruder0000")
+    code, _, err = finish(proc)
+    assert code == 2
+    line = one_line(err)
+    assert "intruder0000" in line and ours in line and f"run {ours} has ended" not in line, line
+    assert "rerun" in line and str(out / OWNER_FILE) in line
