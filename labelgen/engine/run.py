@@ -37,6 +37,7 @@ from .stages.index import index_inputs
 from .stages.labels import LabelStageConfig
 from .stages.pack import PackConfig, ShardTask, merge_parts, pack_part, pack_shard, part_records
 from .startup import loading_for_good
+from .worker_watch import noting_missing_workers
 
 log = logging.getLogger("labelgen.engine")
 
@@ -162,13 +163,18 @@ def _schedule(client, tasks: list[ShardTask], config: RunConfig, gpu: bool, prog
 
     The labelling time runs from the first submission to the last result; the bar shows the same
     samples/s as the summary and the report: samples written by this run (not resumed) per second of it.
-    An output error no retry can fix (pack.FINAL_OUTPUT_KINDS) cancels the rest and is raised."""
+    An output error no retry can fix (pack.FINAL_OUTPUT_KINDS) cancels the rest and is raised. On an external
+    scheduler, a time without any worker is noted once a minute (worker_watch.py)."""
     from distributed import as_completed
 
     markers, errors, written = {}, [], 0
     total = sum(len(t.records) for t in tasks)
     bar_format = "{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}<{remaining}{postfix}]"
-    with tqdm(total=total, unit="sample", desc="labelgen run", disable=not progress, bar_format=bar_format) as bar:
+    address = config.engine.scheduler
+    watch = noting_missing_workers(client, address, lambda: len(tasks) - len(markers)) \
+        if address.startswith("tcp://") else contextlib.nullcontext()
+    with tqdm(total=total, unit="sample", desc="labelgen run", disable=not progress, bar_format=bar_format) as bar, \
+            watch:
         start = time.perf_counter()
         futures = _submit(client, tasks, config, gpu)
         for future in as_completed(futures):

@@ -1,0 +1,58 @@
+"""While a run's shard tasks wait on an external dask scheduler (`--scheduler tcp://...`): when no worker is
+connected there, say so once a minute. The scheduler keeps the tasks and runs them when workers come back (the
+run resumes by itself), so without a word the run would only seem to hang."""
+from __future__ import annotations
+
+import contextlib
+import logging
+import sys
+import threading
+import time
+from collections.abc import Callable
+
+from tqdm import tqdm
+
+log = logging.getLogger("labelgen.engine")
+
+NO_WORKER_NOTE_S = 60.0   # a note per this many seconds without a connected worker
+POLL_S = 2.0              # how often the scheduler is asked
+
+
+def _say(line: str) -> None:
+    log.warning("%s", line)
+    tqdm.write(line, file=sys.stderr)
+
+
+@contextlib.contextmanager
+def noting_missing_workers(client, address: str, shards_left: Callable[[], int]):
+    """Watch `client`'s workers (in a thread of its own) for the duration of the block."""
+    stop = threading.Event()
+    thread = threading.Thread(target=_watch, args=(client, address, shards_left, stop), daemon=True,
+                              name="labelgen-worker-watch")
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join()
+
+
+def _watch(client, address: str, shards_left: Callable[[], int], stop: threading.Event) -> None:
+    gone_since, notes = None, 0
+    while not stop.wait(POLL_S):
+        try:
+            connected = len(client.nthreads())
+        except Exception as err:  # noqa: BLE001 - the scheduler unreachable for a moment: the run reports that
+            log.info("could not ask the scheduler for its workers: %r", err)
+            continue
+        now = time.monotonic()
+        if connected:
+            if notes:
+                _say(f"labelgen run: {connected} dask worker(s) connected to {address} again; the run goes on")
+            gone_since, notes = None, 0
+        elif gone_since is None:
+            gone_since = now
+        elif now - gone_since >= (notes + 1) * NO_WORKER_NOTE_S:
+            notes += 1
+            _say(f"labelgen run: no dask worker connected to {address} for {(now - gone_since) / 60:.0f} min; "
+                 f"{shards_left()} shard(s) wait for one (start workers with `dask worker {address}`)")

@@ -1,0 +1,43 @@
+"""`--scheduler tcp://` with every worker gone: the run says so once a minute (here once a second) and goes on
+when workers come back."""
+import subprocess
+import threading
+import time
+
+from labelgen.cli import main
+from labelgen.engine import worker_watch
+from labelgen.shards.verify import verify_dataset
+
+from ..services import _dask_command, dask_cluster, wait_until
+from .runs import Run, command, markers
+
+# 12 one-sample shards, each slow enough that the run is still under way once two are complete
+TWELVE = Run(("keypoints.num_homographies=24", "output.shard_size=1"))
+
+
+def test_a_run_whose_workers_are_all_gone_says_so_and_resumes_when_one_comes_back(tree, tmp_path, monkeypatch,
+                                                                                  capfd):
+    monkeypatch.setattr(worker_watch, "NO_WORKER_NOTE_S", 1.0)
+    monkeypatch.setattr(worker_watch, "POLL_S", 0.2)
+    out = tmp_path / "out"
+    with dask_cluster(tmp_path / "logs", n_workers=1) as cluster:
+        def take_the_worker_away_a_while():
+            wait_until(lambda: markers(out) >= 2 if (out / "shards").is_dir() else False, 120, "two shards")
+            cluster.kill_worker(0)
+            time.sleep(3.5)
+            log = open(tmp_path / "logs" / "worker-back.log", "w")  # noqa: SIM115 - the process keeps it
+            cluster.workers.append(subprocess.Popen(
+                _dask_command("worker", cluster.address, "--host", "127.0.0.1", "--nthreads", "1", "--name", "back",
+                              "--dashboard-address", ":0"), stdout=log, stderr=subprocess.STDOUT,
+                start_new_session=True))
+
+        helper = threading.Thread(target=take_the_worker_away_a_while)
+        helper.start()
+        code = main(command(tree, out, TWELVE, "--scheduler", cluster.address)[3:])
+        helper.join()
+    assert code == 0
+    err = capfd.readouterr().err
+    notes = [line for line in err.splitlines() if "no dask worker connected to" in line]
+    assert len(notes) >= 2 and all(cluster.address in line and "shard(s) wait for one" in line for line in notes)
+    assert "dask worker(s) connected to" in err and "again; the run goes on" in err
+    assert verify_dataset(out) == []
