@@ -37,7 +37,7 @@ from .stages.index import index_inputs
 from .stages.labels import LabelStageConfig
 from .stages.pack import PackConfig, ShardTask, merge_parts, pack_part, pack_shard, part_records
 from .startup import loading_for_good
-from .worker_watch import noting_missing_workers
+from .worker_watch import MissingWorkers, noting_missing_workers
 
 log = logging.getLogger("labelgen.engine")
 
@@ -296,20 +296,26 @@ class _Workers:
         from .worker_setup import WorkerSetup
 
         client = self._open(config, gpu)
-        self._wait_for_a_worker(client)
+        self._wait_for_a_worker(client, config.engine.scheduler)
         log.info("first worker ready: %s", next(iter(client.scheduler_info()["workers"].values()))["name"])
         client.register_plugin(WorkerSetup(config.keypoints.enabled, log_file, **setup))  # teachers loaded too
         return client, time.perf_counter() - start
 
-    def _wait_for_a_worker(self, client) -> None:
+    def _wait_for_a_worker(self, client, scheduler: str) -> None:
         """Until the first worker is up: a SLURM job may wait in the queue for hours. A run stopped meanwhile
-        (Ctrl-C, a failed index) stops waiting, so its jobs are cancelled at once rather than never."""
+        (Ctrl-C, a failed index) stops waiting, so its jobs are cancelled at once rather than never. An external
+        scheduler without workers is noted once a minute."""
+        missing = MissingWorkers(scheduler) if scheduler.startswith("tcp://") else None
         while not self._stopping.is_set():
             try:
                 client.wait_for_workers(1, timeout=WORKER_POLL_S)
-                return
             except TimeoutError:
+                if missing is not None:
+                    missing.update(0, "the run starts when one connects")
                 continue
+            if missing is not None:
+                missing.update(1, "")
+            return
         raise _StoppedBeforeWorkers()
 
     def _open(self, config: RunConfig, gpu: bool):

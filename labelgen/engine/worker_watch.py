@@ -23,6 +23,27 @@ def _say(line: str) -> None:
     tqdm.write(line, file=sys.stderr)
 
 
+class MissingWorkers:
+    """update(connected, waiting) with the count of connected workers, as often as it is known: says once a
+    minute while it is 0 (`waiting`: what waits for a worker) and once when a worker is back."""
+
+    def __init__(self, address: str):
+        self.address, self.gone_since, self.notes = address, None, 0
+
+    def update(self, connected: int, waiting: str) -> None:
+        now = time.monotonic()
+        if connected:
+            if self.notes:
+                _say(f"labelgen run: {connected} dask worker(s) connected to {self.address} now; the run goes on")
+            self.gone_since, self.notes = None, 0
+        elif self.gone_since is None:
+            self.gone_since = now
+        elif now - self.gone_since >= (self.notes + 1) * NO_WORKER_NOTE_S:
+            self.notes += 1
+            _say(f"labelgen run: no dask worker connected to {self.address} for "
+                 f"{(now - self.gone_since) / 60:.0f} min; {waiting} (start workers with `dask worker {self.address}`)")
+
+
 @contextlib.contextmanager
 def noting_missing_workers(client, address: str, shards_left: Callable[[], int]):
     """Watch `client`'s workers (in a thread of its own) for the duration of the block."""
@@ -38,21 +59,11 @@ def noting_missing_workers(client, address: str, shards_left: Callable[[], int])
 
 
 def _watch(client, address: str, shards_left: Callable[[], int], stop: threading.Event) -> None:
-    gone_since, notes = None, 0
+    missing = MissingWorkers(address)
     while not stop.wait(POLL_S):
         try:
             connected = len(client.nthreads())
         except Exception as err:  # noqa: BLE001 - the scheduler unreachable for a moment: the run reports that
             log.info("could not ask the scheduler for its workers: %r", err)
             continue
-        now = time.monotonic()
-        if connected:
-            if notes:
-                _say(f"labelgen run: {connected} dask worker(s) connected to {address} again; the run goes on")
-            gone_since, notes = None, 0
-        elif gone_since is None:
-            gone_since = now
-        elif now - gone_since >= (notes + 1) * NO_WORKER_NOTE_S:
-            notes += 1
-            _say(f"labelgen run: no dask worker connected to {address} for {(now - gone_since) / 60:.0f} min; "
-                 f"{shards_left()} shard(s) wait for one (start workers with `dask worker {address}`)")
+        missing.update(connected, f"{shards_left()} shard(s) wait for one")

@@ -9,10 +9,17 @@ from labelgen.engine import worker_watch
 from labelgen.shards.verify import verify_dataset
 
 from ..services import _dask_command, dask_cluster, wait_until
-from .runs import Run, command, markers
+from .runs import FAST, Run, command, markers
 
 # 12 one-sample shards, each slow enough that the run is still under way once two are complete
 TWELVE = Run(("keypoints.num_homographies=24", "output.shard_size=1"))
+
+
+def _start_worker(cluster, log_path) -> None:
+    log = open(log_path, "w")  # noqa: SIM115 - the process keeps it
+    cluster.workers.append(subprocess.Popen(
+        _dask_command("worker", cluster.address, "--host", "127.0.0.1", "--nthreads", "1", "--name", log_path.stem,
+                      "--dashboard-address", ":0"), stdout=log, stderr=subprocess.STDOUT, start_new_session=True))
 
 
 def test_a_run_whose_workers_are_all_gone_says_so_and_resumes_when_one_comes_back(tree, tmp_path, monkeypatch,
@@ -25,11 +32,7 @@ def test_a_run_whose_workers_are_all_gone_says_so_and_resumes_when_one_comes_bac
             wait_until(lambda: markers(out) >= 2 if (out / "shards").is_dir() else False, 120, "two shards")
             cluster.kill_worker(0)
             time.sleep(3.5)
-            log = open(tmp_path / "logs" / "worker-back.log", "w")  # noqa: SIM115 - the process keeps it
-            cluster.workers.append(subprocess.Popen(
-                _dask_command("worker", cluster.address, "--host", "127.0.0.1", "--nthreads", "1", "--name", "back",
-                              "--dashboard-address", ":0"), stdout=log, stderr=subprocess.STDOUT,
-                start_new_session=True))
+            _start_worker(cluster, tmp_path / "logs" / "worker-back.log")
 
         helper = threading.Thread(target=take_the_worker_away_a_while)
         helper.start()
@@ -39,5 +42,20 @@ def test_a_run_whose_workers_are_all_gone_says_so_and_resumes_when_one_comes_bac
     err = capfd.readouterr().err
     notes = [line for line in err.splitlines() if "no dask worker connected to" in line]
     assert len(notes) >= 2 and all(cluster.address in line and "shard(s) wait for one" in line for line in notes)
-    assert "dask worker(s) connected to" in err and "again; the run goes on" in err
+    assert "dask worker(s) connected to" in err and "now; the run goes on" in err
     assert verify_dataset(out) == []
+
+
+def test_a_run_on_a_scheduler_without_workers_says_so_until_one_connects(tree, tmp_path, monkeypatch, capfd):
+    monkeypatch.setattr(worker_watch, "NO_WORKER_NOTE_S", 1.0)
+    out = tmp_path / "out"
+    with dask_cluster(tmp_path / "logs", n_workers=0) as cluster:
+        helper = threading.Timer(3.5, _start_worker, (cluster, tmp_path / "logs" / "late.log"))
+        helper.start()
+        code = main(command(tree, out, FAST, "--scheduler", cluster.address)[3:])
+        helper.join()
+    assert code == 0
+    err = capfd.readouterr().err
+    notes = [line for line in err.splitlines() if "no dask worker connected to" in line]
+    assert notes and all("the run starts when one connects" in line for line in notes)
+    assert "now; the run goes on" in err and verify_dataset(out) == []
