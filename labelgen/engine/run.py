@@ -21,7 +21,7 @@ from ..shards.schema import SCHEMA_VERSION
 from ..teachers.stage import TeacherStage, teacher_stage
 from .interrupts import RunInterrupted
 from .output_folder import check_teacher_cache, exclusive, prepare_output, writing_into
-from .ownership import claim, new_run_id, release, remove_temp_files
+from .ownership import Superseded, claim, new_run_id, release, remove_temp_files, taken_over
 from .run_log import LOG_FILE, logging_into
 from .run_recipe import RunConfig
 from .scheduler import (
@@ -37,6 +37,7 @@ from .stages.index import index_inputs
 from .stages.labels import LabelStageConfig
 from .stages.pack import PackConfig, ShardTask, merge_parts, pack_part, pack_shard, part_records
 from .startup import loading_for_good
+from .worker_watch import MissingWorkers, noting_missing_workers
 
 log = logging.getLogger("labelgen.engine")
 
@@ -154,7 +155,10 @@ class _Progress:
     complete: set = field(default_factory=set)
 
 
-def _final_error(record: dict) -> OutputError:
+def _final_error(record: dict, task: ShardTask) -> OutputError:
+    """The run's error from a task's final record; a task superseded under this live run: its folder taken over."""
+    if record["kind"] == Superseded.default_kind:
+        return taken_over(Path(task.out_dir), task.run_id)
     return OutputError(record["message"], path=record.get("path"), kind=record["kind"], hint=record.get("hint"))
 
 
@@ -163,14 +167,18 @@ def _schedule(client, tasks: list[ShardTask], config: RunConfig, gpu: bool, prog
 
     The labelling time runs from the first submission to the last result; the bar shows the same
     samples/s as the summary and the report: samples written by this run (not resumed) per second of it.
-    An output error no retry can fix (pack.FINAL_OUTPUT_KINDS) cancels the rest and is raised."""
+    An output error no retry can fix (pack.FINAL_OUTPUT_KINDS) cancels the rest and is raised. On an external
+    scheduler, a time without any worker is noted once a minute (worker_watch.py)."""
     from distributed import as_completed
 
     markers, errors, written = {}, [], 0
     total = sum(len(t.records) for t in tasks)
     bar_format = "{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}<{remaining}{postfix}]"
+    address = config.engine.scheduler
+    watch = noting_missing_workers(client, address, lambda: len(tasks) - len(markers)) \
+        if address.startswith("tcp://") else contextlib.nullcontext()
     with progress_bar(total=total, unit="sample", desc="labelgen run", disable=not progress,
-                      bar_format=bar_format) as bar:
+                      bar_format=bar_format) as bar, watch:
         start = time.perf_counter()
         futures = _submit(client, tasks, config, gpu)
         for future in as_completed(futures):
@@ -186,7 +194,7 @@ def _schedule(client, tasks: list[ShardTask], config: RunConfig, gpu: bool, prog
                 continue
             if "final" in result:
                 client.cancel(list(futures))
-                raise _final_error(result["final"])
+                raise _final_error(result["final"], task)
             if kind == "shard":
                 markers[task.shard_no] = result
                 done.complete.add(task.shard_no)
@@ -294,20 +302,26 @@ class _Workers:
         from .worker_setup import WorkerSetup
 
         client = self._open(config, gpu)
-        self._wait_for_a_worker(client)
+        self._wait_for_a_worker(client, config.engine.scheduler)
         log.info("first worker ready: %s", next(iter(client.scheduler_info()["workers"].values()))["name"])
         client.register_plugin(WorkerSetup(config.keypoints.enabled, log_file, **setup))  # teachers loaded too
         return client, time.perf_counter() - start
 
-    def _wait_for_a_worker(self, client) -> None:
+    def _wait_for_a_worker(self, client, scheduler: str) -> None:
         """Until the first worker is up: a SLURM job may wait in the queue for hours. A run stopped meanwhile
-        (Ctrl-C, a failed index) stops waiting, so its jobs are cancelled at once rather than never."""
+        (Ctrl-C, a failed index) stops waiting, so its jobs are cancelled at once rather than never. An external
+        scheduler without workers is noted once a minute."""
+        missing = MissingWorkers(scheduler) if scheduler.startswith("tcp://") else None
         while not self._stopping.is_set():
             try:
                 client.wait_for_workers(1, timeout=WORKER_POLL_S)
-                return
             except TimeoutError:
+                if missing is not None:
+                    missing.update(0, "the run starts when one connects")
                 continue
+            if missing is not None:
+                missing.update(1, "")
+            return
         raise _StoppedBeforeWorkers()
 
     def _open(self, config: RunConfig, gpu: bool):

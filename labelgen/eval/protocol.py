@@ -156,7 +156,8 @@ class Protocol:
                 evaluated = evaluated or any(row["failure"] is None for row in rows)
                 first_failure = first_failure or next((row["failure"] for row in rows if row["failure"]), None)
                 results[extractor.name] = {**summary, "config": {
-                    **self.config(extractor, extra_config), "images_extracted": source.extracted}}
+                    **self.config(extractor, extra_config), "images_extracted": source.extracted,
+                    "cache_entries_damaged": source.damaged}}
                 if export_layout is not None and source.cache is not None:
                     exported += export_evaluated(out / FEATURES_DIR / f"{source.cache.folder.name}.h5", source,
                                                  items, self.matched_pairs(task), export_layout, self.matcher)

@@ -217,7 +217,8 @@ def _train_joined(args, stop, config, device, world) -> int:
             print(_describe_start(config, config.train.steps, device, world.size, note), file=sys.stderr)
         log = train(GESS(config.model), source, config, args.run_dir, device=device, steps_per_epoch=per_epoch,
                     resume=args.resume, progress=not args.no_progress,
-                    validator=_validator(config, device) if world.is_main else None, stop=stop, world=world)
+                    validator=_validator(config, device) if world.is_main else None, stop=stop, world=world,
+                    data=args.data)
     if not world.is_main:
         return 0
     last = log.last or {}

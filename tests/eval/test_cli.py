@@ -1,5 +1,6 @@
 import csv
 import json
+import os
 
 import pytest
 
@@ -43,6 +44,12 @@ def test_eval_pose_one_extractor_writes_the_issue_schema_and_resumes(pose_manife
     second = json.loads((tmp_path / "results.json").read_text())
     assert second["config"]["images_extracted"] == 0  # every image from the cache
     assert second["auc@5"] == first["auc@5"] and second["per_pair"] == first["per_pair"]
+    assert second["config"]["cache_entries_damaged"] == 0
+    entry = min((tmp_path / "cache").rglob("*.npz"))
+    entry.write_bytes(entry.read_bytes()[:-100])  # cut short: counted, described again, same results
+    assert main(args) == 0
+    third = json.loads((tmp_path / "results.json").read_text())
+    assert third["config"]["cache_entries_damaged"] == 1 and third["per_pair"] == first["per_pair"]
 
 
 def test_eval_homography_schema_and_plot(hpatches, tmp_path, capsys):
@@ -149,8 +156,19 @@ def test_a_second_eval_into_a_locked_folder_fails_at_once(hpatches, tmp_path, ca
         assert main(["eval", "homography", "--root", str(hpatches), "--extractor", "sift",
                      "--out", str(tmp_path / "out"), "--no-progress"]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("labelgen eval: error: ") and "another labelgen eval is writing" in err
+    assert err.startswith("labelgen eval: error: ") and f"another labelgen eval (pid {os.getpid()}) is writing" in err
     assert err.count("\n") == 1 and not (tmp_path / "out" / "results.json").exists()
+
+
+def test_an_eval_into_a_folder_a_run_holds_names_the_run(hpatches, tmp_path, capsys):
+    """It said "another labelgen eval is writing" whoever held the folder."""
+    from labelgen.engine.output_folder import exclusive
+
+    with exclusive(tmp_path / "out"):  # as `labelgen run` holds its --out
+        assert main(["eval", "homography", "--root", str(hpatches), "--extractor", "sift",
+                     "--out", str(tmp_path / "out"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert f"another labelgen run (pid {os.getpid()}) is writing into this folder" in err and "eval is" not in err
 
 
 @POSELIB
