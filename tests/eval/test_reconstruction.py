@@ -125,7 +125,7 @@ def test_a_locked_folder_and_bad_settings_fail_at_once(colmap_scene, tmp_path, c
 
     with exclusive(tmp_path / "out", command="labelgen eval"):
         assert _run(colmap_scene, tmp_path / "out") == 2
-    _one_error_line(capsys, "another labelgen eval is writing")
+    _one_error_line(capsys, "is writing into this folder")
     assert _run(colmap_scene, tmp_path / "o2", "--triangulate") == 2
     _one_error_line(capsys, "--triangulate keeps the poses of a reference model")
     with pytest.raises(SystemExit):
