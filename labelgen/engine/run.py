@@ -58,10 +58,14 @@ class RunStart:
     workers: str        # e.g. "2 worker processes", "the dask cluster at tcp://..."
     device: str
     out_dir: Path
+    pairs: int = 0
+    duplicate_pairs: int = 0   # entries of the input's pair list dropped as repeats
 
     def line(self) -> str:
-        return (f"labelgen run: starting {self.samples} samples in {self.shards} shard(s) on {self.workers}, "
-                f"device {self.device} -> {self.out_dir}")
+        duplicates = (f" and {self.pairs} pairs ({self.duplicate_pairs} duplicates dropped)"
+                      if self.duplicate_pairs else "")
+        return (f"labelgen run: starting {self.samples} samples{duplicates} in {self.shards} shard(s) on "
+                f"{self.workers}, device {self.device} -> {self.out_dir}")
 
 
 def _workers(engine, gpu: bool) -> str:
@@ -374,7 +378,8 @@ def _run(config: RunConfig, out_dir: Path, meta: dict, fingerprint: str, run_id:
         plan_s = time.perf_counter() - start - index_s
         done.total = len(tasks)
         plan = RunStart(samples=sum(len(t.records) for t in tasks), shards=len(tasks),
-                        workers=_workers(config.engine, gpu), device=device, out_dir=out_dir)
+                        workers=_workers(config.engine, gpu), device=device, out_dir=out_dir,
+                        pairs=len(indexed.result.pairs), duplicate_pairs=indexed.duplicate_pairs)
         log.info(plan.line())
         if on_start is not None:
             on_start(plan)

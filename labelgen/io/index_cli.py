@@ -13,8 +13,10 @@ from .policy import DEFAULT_MAX_PIXELS, InputPolicy
 MEGADEPTH_HELP = """\
 Layout: ROOT/phoenix/S6/zl548/MegaDepth_v1/<scene>/dense*/{imgs/<stem>.jpg, depths/<stem>.h5}.
 Intrinsics, poses and pairs come from --scene-info: D2-Net scene_info/<scene>.npz or LoFTR
-scene_info_0.1_0.7/<scene>_<k>.npz files (detected by their keys). They need pickle, hence --trust-pickle;
-the manifest written is plain JSON and is read later without pickle."""
+scene_info_0.1_0.7/<scene>_<k>.npz files (detected by their keys), npz archives or LoFTR's pickled dicts.
+They need pickle, hence --trust-pickle; the manifest written is plain JSON and is read later without pickle.
+Pairs are written as listed, a pair listed twice included (an evaluation counts each entry); a labelgen run
+dataset keeps each pair once."""
 
 FOLDER_HELP = """\
 Layout (matched by file stem): ROOT/images/<stem>.jpg|png; ROOT/depth/<stem>.h5|npy|npz|exr|png (16-bit mm);
@@ -51,7 +53,8 @@ def register(subparsers) -> None:
     which.add_argument("--exclude-test", action="store_true",
                        help=f"leave out the MegaDepth-1500 test scenes {', '.join(MEGADEPTH1500_TEST_SCENES)}")
     megadepth.add_argument("--trust-pickle", action="store_true",
-                           help="allow unpickling the scene_info npz object arrays (only for trusted files)")
+                           help="allow unpickling scene_info files (npz object arrays, LoFTR's pickled dicts; trusted "
+                                "files only)")
     megadepth.add_argument("--moge", help="folder of MoGe-2 outputs <scene>/<stem>/ used as normals")
     megadepth.add_argument("--segmentation", help="folder of per-scene segmentation folders <scene>/")
     megadepth.add_argument("--seg-index-base", type=int, choices=(0, 1),
@@ -124,7 +127,7 @@ def _report(result: IndexResult, out) -> int:
     written = result.write(out)
     counts = result.problem_counts()
     by_kind = ", ".join(f"{kind} {count}" for kind, count in counts.items()) or "none"
-    print(f"samples: {len(result.records)}  pairs: {len(result.pairs)}  problems: {len(result.problems)} ({by_kind})")
+    print(f"samples: {len(result.records)}  pairs: {result.pairs_summary()}  problems: {len(result.problems)} ({by_kind})")
     print("wrote " + ", ".join(str(path) for path in written))
     if not result.records:
         why = f"the first problem: {record_line(result.problems[0])}" if result.problems else "the input names none"

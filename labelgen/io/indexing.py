@@ -41,18 +41,42 @@ class IndexResult:
         return dict(sorted(Counter(problem["kind"] for problem in self.problems).items()))
 
     def keep_pairs_between_records(self) -> None:
-        """Drop pairs that name a sample which is not a record, and repeated pairs (either order); a pair
-        whose overlap is not a fraction in [0, 1] (NaN, negative, above 1) is dropped as a "bad_pair" problem."""
-        names, seen, kept = {record.name for record in self.records}, set(), []
+        """Drop pairs that name a sample which is not a record (or one sample twice); a pair whose overlap is
+        not a fraction in [0, 1] (NaN, negative, above 1) is dropped as a "bad_pair" problem. Repeated pairs
+        are kept as listed (an evaluation counts each entry; drop_duplicate_pairs is for training)."""
+        names, kept = {record.name for record in self.records}, []
         for i, j, overlap in self.pairs:
-            key = frozenset((i, j))
             if not valid_overlap(overlap):
                 self.add_problem(InputError(f"pair {i} - {j} has overlap {overlap}, not a fraction in [0, 1]",
                                             kind="bad_pair", hint="fix the pair list's overlap values"))
-            elif i in names and j in names and i != j and key not in seen:
-                seen.add(key)
+            elif i in names and j in names and i != j:
                 kept.append((i, j, overlap))
         self.pairs = kept
+
+    def repeated_pairs(self) -> Counter:
+        """{frozenset({name_i, name_j}): times listed} of the pairs listed more than once (either order)."""
+        counts = Counter(frozenset((i, j)) for i, j, _ in self.pairs)
+        return Counter({key: count for key, count in counts.items() if count > 1})
+
+    def drop_duplicate_pairs(self) -> int:
+        """Keep the first entry of each pair (either order), as a training pair index wants; returns how many
+        entries were dropped."""
+        seen, kept = set(), []
+        for i, j, overlap in self.pairs:
+            if frozenset((i, j)) not in seen:
+                seen.add(frozenset((i, j)))
+                kept.append((i, j, overlap))
+        dropped, self.pairs = len(self.pairs) - len(kept), kept
+        return dropped
+
+    def pairs_summary(self) -> str:
+        """How many pairs, and whether some image pair is listed more than once: "1500 as listed (12 listed
+        twice)"."""
+        repeated = self.repeated_pairs()
+        if not repeated:
+            return str(len(self.pairs))
+        times = "twice" if max(repeated.values()) == 2 else "more than once"
+        return f"{len(self.pairs)} as listed ({len(repeated)} listed {times})"
 
     def write(self, manifest_path) -> list[Path]:
         """Write FILE.jsonl, FILE.pairs.jsonl and FILE.problems.json; return the three paths."""

@@ -25,6 +25,7 @@ from .segmentation import SEGMENTATION_FORMATS
 REQUIRED_KEYS = ("name", "image", "K")
 RUN_MANIFEST = "manifest.jsonl"     # the manifest `labelgen run` indexes into its output folder
 ZIP_MAGIC = b"PK\x03\x04"          # an npz: a scene_info / MegaDepth-1500 index handed in as a manifest
+PICKLE_MAGIC = b"\x80"              # a pickle (protocol 2+): LoFTR's scene_info files are pickled dicts
 NPZ_HINT = ("index it first: labelgen index megadepth --root ROOT --scene-info FILE --trust-pickle --out M.jsonl, "
             "adding --allow-missing-depth for an evaluation set such as MegaDepth-1500; then pass M.jsonl")
 OPTIONAL_KEYS = ("depth", "depth_format", "pose", "normals", "segmentation", "source")
@@ -133,6 +134,9 @@ def _read_lines(path: Path, what: str):
     except (OSError, UnicodeDecodeError) as err:
         if isinstance(err, UnicodeDecodeError) and _starts_with(path, ZIP_MAGIC):
             raise InputError(f"a zip archive (an npz scene index?), not a {what} of JSON lines", path=path,
+                             kind="bad_manifest", hint=NPZ_HINT) from None
+        if isinstance(err, UnicodeDecodeError) and _starts_with(path, PICKLE_MAGIC):
+            raise InputError(f"a pickle (a LoFTR scene_info?), not a {what} of JSON lines", path=path,
                              kind="bad_manifest", hint=NPZ_HINT) from None
         raise InputError(f"cannot read: {err}", path=path, kind="bad_manifest") from None
     for number, line in enumerate(text.splitlines(), start=1):

@@ -1,7 +1,9 @@
 """Scene indices with intrinsics, poses and pairs: D2-Net `scene_info/<scene>.npz` and LoFTR
-`scene_info_0.1_0.7/<scene>_<k>.npz`. Both hold object arrays, so reading them needs pickle."""
+`scene_info_0.1_0.7/<scene>_<k>.npz`, `megadepth_test_1500_scene_info/*.npz`. A file is either an npz archive
+of object arrays or (LoFTR's) a pickled dict under a .npz name; reading either needs pickle."""
 from __future__ import annotations
 
+import pickle
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,13 +17,17 @@ from .policy import regular_file
 COMMON_KEYS = ("image_paths", "depth_paths", "intrinsics", "poses")
 PICKLE_RISK = ("scene_info npz files store object arrays, which numpy can only load by unpickling, and a pickle "
                "can run arbitrary code")
+PICKLED_DICT_RISK = ("this scene_info is a pickled dict (as LoFTR's files are), and unpickling a file can run "
+                     "arbitrary code")
+PICKLE_PROTO = 0x80  # the PROTO opcode that starts a pickle of protocol 2 and above
 
 
 @dataclass
 class SceneInfo:
     """One scene index. Lists are indexed like the npz arrays; entries may be None.
 
-    pairs: (i, j, overlap) with i < j indices into image_paths.
+    pairs: (i, j, overlap), indices into image_paths: i < j from a D2-Net overlap matrix; from LoFTR's
+    pair_infos as listed (order and repeated entries kept).
     """
 
     path: Path
@@ -38,11 +44,29 @@ def scene_of(path) -> str:
     return Path(path).stem.split("_")[0]
 
 
-def _open(path: Path, trust_pickle: bool):
+def _open(path: Path, trust_pickle: bool) -> dict:
+    """The scene_info's arrays by key, from an npz (zip) archive or a pickled dict (LoFTR's files)."""
     regular_file(path, what="scene_info file", missing_kind="missing_scene_info")
-    if not zipfile.is_zipfile(path):  # else np.load would take any other file for a pickle
-        kind = "unreadable_scene_info" if path.is_file() else "missing_scene_info"
-        raise InputError("not an npz (zip) file", path=path, kind=kind)
+    with open(path, "rb") as handle:
+        head = handle.read(2)
+    if zipfile.is_zipfile(path):
+        return _open_npz(path, trust_pickle)
+    if len(head) == 2 and head[0] == PICKLE_PROTO and 2 <= head[1] <= pickle.HIGHEST_PROTOCOL:
+        return _open_pickled_dict(path, trust_pickle)
+    # else np.load(allow_pickle=True) would take any other file for a pickle
+    raise InputError("neither an npz (zip) archive nor a pickled dict (the two forms of a scene_info file)",
+                     path=path, kind="unreadable_scene_info")
+
+
+def _refuse_pickle(path: Path, risk: str) -> InputError:
+    return InputError(
+        f"{risk}; refusing to load it", path=path, kind="untrusted_pickle",
+        hint="only for files from a source you trust: labelgen run: --set input.trust_pickle=true; labelgen "
+             "index megadepth: --trust-pickle; the manifest either writes is plain JSON, so later runs read it "
+             "without pickle and can share it")
+
+
+def _open_npz(path: Path, trust_pickle: bool) -> dict:
     try:
         with np.load(path, allow_pickle=False) as probe:
             probe["image_paths"]  # object arrays refuse to load here
@@ -54,16 +78,31 @@ def _open(path: Path, trust_pickle: bool):
     except (OSError, zipfile.BadZipFile, EOFError) as err:
         raise InputError(f"cannot read scene_info npz: {err}", path=path, kind="unreadable_scene_info") from None
     if needs_pickle and not trust_pickle:
-        raise InputError(
-            f"{PICKLE_RISK}; refusing to load it", path=path, kind="untrusted_pickle",
-            hint="only for files from a source you trust: labelgen run: --set input.trust_pickle=true; labelgen "
-                 "index megadepth: --trust-pickle; the manifest either writes is plain JSON, so later runs read it "
-                 "without pickle and can share it")
+        raise _refuse_pickle(path, PICKLE_RISK)
     try:
         with np.load(path, allow_pickle=needs_pickle) as data:
             return {key: data[key] for key in data.files}
     except (ValueError, OSError, zipfile.BadZipFile, EOFError) as err:
         raise InputError(f"cannot read scene_info npz: {err}", path=path, kind="unreadable_scene_info") from None
+
+
+def _open_pickled_dict(path: Path, trust_pickle: bool) -> dict:
+    """A scene_info written with pickle.dump(dict, f) into a .npz-named file, as LoFTR's are (numpy's
+    np.load(allow_pickle=True) unpickles a file that is neither zip nor .npy)."""
+    if not trust_pickle:
+        raise _refuse_pickle(path, PICKLED_DICT_RISK)
+    try:
+        with open(path, "rb") as handle:
+            data = pickle.load(handle)
+    except Exception as err:  # noqa: BLE001 - unpickling raises anything a truncated or foreign pickle gives
+        raise InputError(f"cannot unpickle scene_info: {type(err).__name__}: {err}", path=path,
+                         kind="unreadable_scene_info") from None
+    if not isinstance(data, dict):
+        raise InputError(f"a pickled {type(data).__name__}, not the dict of arrays a scene_info is", path=path,
+                         kind="bad_scene_info")
+    if "image_paths" not in data:
+        raise InputError("scene_info has no 'image_paths' entry", path=path, kind="bad_scene_info")
+    return data
 
 
 def _d2net_pairs(overlap_matrix: np.ndarray, min_overlap: float) -> list[tuple[int, int, float]]:
@@ -76,6 +115,8 @@ def _d2net_pairs(overlap_matrix: np.ndarray, min_overlap: float) -> list[tuple[i
 
 
 def _loftr_pairs(pair_infos, min_overlap: float, path: Path) -> list[tuple[int, int, float]]:
+    """LoFTR's pair_infos rows ((i, j), overlap, central_matches) as listed: order and repeats kept, since
+    an evaluation (MegaDepth-1500) counts every listed entry with image i as the first of the pair."""
     pairs = []
     for row in pair_infos:
         try:
@@ -84,8 +125,7 @@ def _loftr_pairs(pair_infos, min_overlap: float, path: Path) -> list[tuple[int, 
             raise InputError("pair_infos rows must be ((i, j), overlap, central_matches)", path=path,
                              kind="bad_scene_info") from None
         if overlap > min_overlap:
-            i, j = sorted((int(i), int(j)))
-            pairs.append((i, j, overlap))
+            pairs.append((int(i), int(j), overlap))
     return pairs
 
 

@@ -3,6 +3,7 @@ from pathlib import Path
 
 import pytest
 
+import labelgen
 from labelgen.cli import main
 from labelgen.engine import run_recipe
 from labelgen.errors import ConfigError
@@ -204,7 +205,8 @@ def test_a_scene_index_refused_whole_is_counted_and_listed_by_run_and_inspect(de
     out = tmp_path / "out"
     assert main(["run", str(RECIPE.with_name("megadepth_gt.yaml")), "--root", str(root), "--out", str(out),
                  *MEGADEPTH_RUN]) == 0
-    line = f"index problem: [unreadable_scene_info] not an npz (zip) file ({bad})"
+    line = (f"index problem: [unreadable_scene_info] neither an npz (zip) archive nor a pickled dict (the two forms "
+            f"of a scene_info file) ({bad})")
     printed = capsys.readouterr().out
     assert "0 failure(s) (0 left out at indexing), 1 index problem(s) of whole files or pairs" in printed
     assert f"  {line}\n" in printed
@@ -236,3 +238,30 @@ def test_a_tree_symlinked_in_from_outside_the_root_prints_its_fix_once(demo_copy
     fixes = [line for line in printed.splitlines() if line.startswith("  fix ")]
     assert fixes == ["  fix [outside_root]: " + OUTSIDE_ROOT_HINT]
     assert "--set input.allow_outside_root=true" in OUTSIDE_ROOT_HINT
+
+
+@pytest.mark.parametrize("recipe, flags", [("megadepth_gt.yaml", []),
+                                           ("megadepth_moge_odise.yaml", ["--set", "input.segmentation=segmentation"])])
+def test_the_megadepth_recipes_label_a_tree_whose_scene_info_are_loftrs_pickled_dicts(demo_copy, tmp_path, capsys,
+                                                                                       recipe, flags):
+    """LoFTR's megadepth_indices/scene_info_0.1_0.7/*.npz are pickled dicts, not npz archives; here one of
+    them lists a pair twice, which the dataset's pair index keeps once."""
+    import pickle
+
+    from labelgen.testing.loftr_files import pickle_scene_infos
+
+    root, _ = demo_copy
+    first, _ = pickle_scene_infos(root / "scene_info_0.1_0.7")
+    with open(first, "rb") as handle:
+        info = pickle.load(handle)
+    info["pair_infos"].append(info["pair_infos"][0])
+    with open(first, "wb") as out:
+        pickle.dump(info, out, protocol=4)
+    out = tmp_path / "out"
+    assert main(["run", str(RECIPE.with_name(recipe)), "--root", str(root), "--out", str(out), *MEGADEPTH_RUN,
+                 "--set", "input.exclude_test=false", *flags]) == 0
+    printed = capsys.readouterr().out
+    assert "(1 duplicates dropped)" in printed and "6/6 samples" in printed
+    assert main(["verify", str(out)]) == 0
+    pairs = [(i, j) for i, j, _ in labelgen.open_dataset(out).pairs]
+    assert len(pairs) == len({frozenset(pair) for pair in pairs}) > 0

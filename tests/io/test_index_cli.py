@@ -1,5 +1,7 @@
 import json
+import pickle
 
+import numpy as np
 import pytest
 
 from labelgen.cli import main
@@ -63,3 +65,49 @@ def test_pixel_limit_and_outside_root_flags(megadepth_root, tmp_path_factory, ca
     assert main(args) == 0 and "outside_root 1" in capsys.readouterr().out
     assert main([*args, "--allow-outside-root"]) == 0 and "outside_root" not in capsys.readouterr().out
     assert main([*args, "--max-pixels", "0"]) == 2 and "--max-pixels must be >= 1" in capsys.readouterr().err
+
+
+@pytest.fixture
+def megadepth1500_like(tmp_path):
+    """A MegaDepth-1500-style download: Undistorted_SfM images, no depth maps, and its scene_info as LoFTR's
+    megadepth_test_1500_scene_info files are (pickled dicts), one of them listing pair (0, 1) twice, the second
+    time with another overlap."""
+    from labelgen.testing.eval_scenes import make_pose_scene
+    from labelgen.testing.loftr_files import pickle_scene_infos
+
+    make_pose_scene(tmp_path, n_views=3, hw=(60, 80))
+    info, = pickle_scene_infos(tmp_path / "scene_info")
+    with open(info, "rb") as handle:
+        data = pickle.load(handle)
+    data["pair_infos"].append(((0, 1), 0.4, np.zeros((0, 2))))
+    with open(info, "wb") as out:
+        pickle.dump(data, out, protocol=4)
+    return tmp_path
+
+
+def test_an_evaluation_index_keeps_every_listed_pair_of_loftrs_pickled_files(megadepth1500_like, capsys):
+    from labelgen.eval.pose import load_pose_pairs
+
+    root, out = megadepth1500_like, megadepth1500_like / "md1500.jsonl"
+    args = ["index", "megadepth", "--root", str(root), "--scene-info", "scene_info", "--allow-missing-depth",
+            "--out", str(out)]
+    assert main(args) == 2
+    assert "pickled dict" in capsys.readouterr().err
+    assert main([*args, "--trust-pickle"]) == 0
+    assert "samples: 3  pairs: 4 as listed (1 listed twice)  problems: 0" in capsys.readouterr().out
+    assert [pair[:2] for pair in read_pairs(out.with_name("md1500.pairs.jsonl"))] == [
+        ("0015/view000", "0015/view001"), ("0015/view000", "0015/view002"), ("0015/view001", "0015/view002"),
+        ("0015/view000", "0015/view001")]
+    assert len(load_pose_pairs(out, root)) == 4    # the evaluation scores every listed entry
+
+
+def test_a_training_pair_index_drops_the_repeats_and_says_so(megadepth1500_like, tmp_path):
+    from labelgen.engine.stages.index import index_inputs
+    from labelgen.io.megadepth import MegaDepthInput
+
+    cfg = MegaDepthInput(root=str(megadepth1500_like), scene_info="scene_info", trust_pickle=True,
+                         allow_missing_depth=True, min_overlap=0.0)
+    indexed = index_inputs(cfg, tmp_path / "out")
+    assert indexed.duplicate_pairs == 1 and len(indexed.result.pairs) == 3
+    assert indexed.result.pairs[0] == ("0015/view000", "0015/view001", 0.5)   # the first entry is kept
+    assert len(read_pairs(tmp_path / "out" / "manifest.pairs.jsonl")) == 3

@@ -98,6 +98,17 @@ def test_an_npz_scene_index_given_as_a_manifest_says_to_index_it_first(tmp_path)
         assert "labelgen index megadepth --root ROOT --scene-info FILE --trust-pickle" in err.value.hint
 
 
+def test_loftrs_pickled_scene_info_given_as_a_manifest_says_to_index_it_first(tmp_path):
+    from labelgen.testing.loftr_files import write_pickled_scene_info
+
+    info = write_pickled_scene_info(tmp_path / "0015_0.1_0.3.npz", image_paths=["a.jpg"], depth_paths=[None],
+                                    intrinsics=[np.eye(3)], poses=[np.eye(4)], pair_infos=[])
+    with pytest.raises(InputError) as err:
+        read_manifest(info)
+    assert err.value.kind == "bad_manifest" and "a pickle (a LoFTR scene_info?)" in str(err.value)
+    assert "--trust-pickle" in err.value.hint
+
+
 def test_bad_pairs_line(tmp_path):
     (tmp_path / "p.jsonl").write_text('{"i": "a", "j": "b", "overlap": 0.1}\n{"i": "a"}\n')
     with pytest.raises(InputError, match="line 2"):

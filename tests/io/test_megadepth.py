@@ -28,7 +28,7 @@ def test_d2net_index_maps_undistorted_paths_and_finds_bare_depths(megadepth_root
 def test_loftr_index_merges_files_of_a_scene(megadepth_root):
     result = index_megadepth(megadepth_root, scene_info="scene_info_0.1_0.7", trust_pickle=True)
     assert [r.name for r in result.records] == ["0015/a", "0015/b", "0015/c"]
-    assert result.pairs == [("0015/a", "0015/b", 0.3), ("0015/b", "0015/c", pytest.approx(0.4))]
+    assert result.pairs == [("0015/a", "0015/b", 0.3), ("0015/c", "0015/b", pytest.approx(0.4))]  # as listed
     assert result.problems == []
     assert index_megadepth(megadepth_root, scene_info="scene_info_0.1_0.7", trust_pickle=True,
                            exclude_test=True).records == []

@@ -275,3 +275,21 @@ def test_a_shard_is_not_split_into_parts_smaller_than_the_teacher_s_batch(user_t
         "engine": {"scheduler": "threads", "workers": 2}}))
     assert labelgen_run(path, tmp_path / "out", demo_tree) == 0
     assert sorted(sys.modules[user_teachers].Recording.batches) == [2, 4]
+
+
+def test_the_teachers_recipe_labels_a_tree_whose_scene_info_are_loftrs_pickled_dicts(demo_copy, moge_checkpoint,
+                                                                                      mask2former_checkpoint,
+                                                                                      tmp_path):
+    from labelgen.testing.loftr_files import pickle_scene_infos
+
+    root, _ = demo_copy
+    pickle_scene_infos(root / "scene_info_0.1_0.7")
+    out = tmp_path / "out"
+    settings = ["input.trust_pickle=true", "input.exclude_test=false", "keypoints.enabled=false",
+                f"teachers.normals.checkpoint={moge_checkpoint[0]}", "teachers.normals.num_tokens=64",
+                "teachers.normals.precision=fp32", f"teachers.segmentation.checkpoint={mask2former_checkpoint[0]}",
+                "teachers.segmentation.precision=fp32", "engine.batch_size=2"]
+    recipe_path = Path(__file__).resolve().parents[2] / "pipelines" / "megadepth_teachers.yaml"
+    assert main(["run", str(recipe_path), "--root", str(root), "--out", str(out), "--scheduler", "threads",
+                 "--workers", "1", "--no-progress", *[arg for key in settings for arg in ("--set", key)]]) == 0
+    assert verify_dataset(out) == [] and report(out)["samples_written"] == 6
