@@ -49,6 +49,11 @@ def summary_line(result) -> str:
     written = f"{report['samples_written']}/{report['samples_total']} samples"
     failed = failures_words(report)
     resumed = report.get("shards_resumed", 0)
+    if result.beyond_limit:
+        samples, shards = result.beyond_limit
+        limit = report["config"]["engine"]["limit"]
+        failed += (f"; --limit {limit} selected the first {limit} samples, and the index also keeps the {samples} "
+                   f"samples of {shards} shard(s) an earlier run wrote in full, which the limit cuts or leaves out")
     if result.complete and resumed and resumed == report["num_shards"]:
         return (f"labelgen run: all {resumed} shard(s) already complete; nothing to do ({written}, {failed}) "
                 f"-> {result.out_dir}")

@@ -7,7 +7,7 @@ import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from tqdm import tqdm
@@ -35,7 +35,15 @@ from .scheduler import (
 from .stages.finalize import REPORT_FILE, build_report, finalize, misplaced_shards, samples_per_second
 from .stages.index import index_inputs
 from .stages.labels import LabelStageConfig
-from .stages.pack import PackConfig, ShardTask, merge_parts, pack_part, pack_shard, part_records
+from .stages.pack import (
+    PackConfig,
+    ShardTask,
+    merge_parts,
+    pack_part,
+    pack_shard,
+    part_records,
+    written_marker,
+)
 from .startup import loading_for_good
 
 log = logging.getLogger("labelgen.engine")
@@ -47,6 +55,7 @@ class RunResult:
     report: dict
     complete: bool      # every shard written and index.json in place
     finalize_s: float = 0.0  # index.json, report.json, report.html and the workers' shutdown (after wall_s)
+    beyond_limit: tuple[int, int] | None = None   # (samples, shards) of earlier shards a --limit run kept
 
 
 @dataclass(frozen=True)
@@ -78,9 +87,8 @@ def _workers(engine, gpu: bool) -> str:
 
 def _tasks(config: RunConfig, indexed, out_dir: Path, meta: dict, device: str, fingerprint: str, run_id: str,
            teachers: TeacherStage):
+    """The shard tasks of every indexed record (see limited_plan for --limit)."""
     records = [r.to_json() for r in indexed.result.records]
-    if config.engine.limit:
-        records = records[:config.engine.limit]
     labels = LabelStageConfig(spec=config.spec, long_side=config.output.long_side, keypoints=config.keypoints,
                               device=device, batch_size=config.engine.batch_size)
     # every path a task carries is absolute: a worker of an external scheduler has another working directory
@@ -91,6 +99,27 @@ def _tasks(config: RunConfig, indexed, out_dir: Path, meta: dict, device: str, f
                       out_dir=str(out_dir.absolute()), meta=shard_meta(meta), fingerprint=fingerprint, labels=labels,
                       pack=pack, policy=config.input.policy(), run_id=run_id, teachers=teachers)
             for k, start in enumerate(range(0, len(records), size))]
+
+
+def limited_plan(tasks: list[ShardTask], limit: int | None) -> tuple[list[ShardTask], list[dict]]:
+    """--limit N: (the tasks to run, markers kept). The tasks cover the first N samples, the last one cut at N;
+    a shard beyond the limit (or the one it cuts) that an earlier run wrote in full is kept as it is, its marker
+    marked resumed, so a limited rerun never shrinks a dataset's index nor rewrites a shard smaller."""
+    if not limit:
+        return tasks, []
+    planned, kept, start = [], [], 0
+    for task in tasks:
+        take = max(0, min(len(task.records), limit - start))
+        start += len(task.records)
+        if take == len(task.records):
+            planned.append(task)
+            continue
+        written = written_marker(task)
+        if written is not None:
+            kept.append({**written, "resumed": True})
+        elif take:
+            planned.append(replace(task, records=task.records[:take]))
+    return planned, kept
 
 
 def shard_meta(meta: dict) -> dict:
@@ -374,7 +403,8 @@ def _run(config: RunConfig, out_dir: Path, meta: dict, fingerprint: str, run_id:
                  len(indexed.result.pairs), len(indexed.result.problems))
         # the records live to the end of the run: collections walking them again and again made the plan superlinear
         with loading_for_good():
-            tasks = _tasks(config, indexed, out_dir, meta, device, fingerprint, run_id, teachers)
+            tasks, kept = limited_plan(_tasks(config, indexed, out_dir, meta, device, fingerprint, run_id, teachers),
+                                       config.engine.limit)
         plan_s = time.perf_counter() - start - index_s
         done.total = len(tasks)
         plan = RunStart(samples=sum(len(t.records) for t in tasks), shards=len(tasks),
@@ -385,6 +415,8 @@ def _run(config: RunConfig, out_dir: Path, meta: dict, fingerprint: str, run_id:
             on_start(plan)
         client, start_up_s = workers.ready()
         markers, shard_errors, labelling_s = _schedule(client, tasks, config, gpu, progress, done)
+        markers = sorted(markers + kept, key=lambda marker: marker["shard"])
+        kept_samples = sum(len(marker["samples"]) + len(marker["failures"]) for marker in kept)
 
         def rows_on_the_workers(indices: list[int]) -> list:
             """The report's preview rows, drawn where the reader's kernels are loaded; then the workers go."""
@@ -406,7 +438,8 @@ def _run(config: RunConfig, out_dir: Path, meta: dict, fingerprint: str, run_id:
         shard_errors += missing
         timings = {"index_s": index_s, "plan_s": plan_s, "start_up_s": start_up_s, "labelling_s": labelling_s,
                    "wall_s": time.perf_counter() - start}
-        report = build_report(markers, indexed.result.problems, samples_total=plan.samples, timings=timings,
+        report = build_report(markers, indexed.result.problems, samples_total=plan.samples + kept_samples,
+                              timings=timings,
                               meta=meta, scheduler=config.engine.scheduler, shard_errors=shard_errors,
                               data_root=str(indexed.root))
         finishing = time.perf_counter()
@@ -419,4 +452,5 @@ def _run(config: RunConfig, out_dir: Path, meta: dict, fingerprint: str, run_id:
                 write_report(out_dir)
             else:
                 finalize(out_dir, markers, indexed.result.pairs, meta, report, row_reader=rows_on_the_workers)
-    return RunResult(out_dir, report, complete=not shard_errors, finalize_s=time.perf_counter() - finishing)
+    return RunResult(out_dir, report, complete=not shard_errors, finalize_s=time.perf_counter() - finishing,
+                     beyond_limit=(kept_samples, len(kept)) if kept else None)

@@ -117,6 +117,33 @@ def test_a_rerun_says_what_it_resumed_and_a_finished_one_that_there_is_nothing_t
                            "earlier run), 0 failure(s)")
 
 
+def test_a_limited_rerun_keeps_the_finished_dataset_whole_and_says_what_the_limit_selected(demo_tree, tmp_path,
+                                                                                            capsys):
+    """A --limit rerun of a finished run rewrote index.json with only the limited samples (inspect: 4 of 12)."""
+    root, manifest = demo_tree
+    out = tmp_path / "out"
+    args = ["run", str(RECIPE), "--manifest", str(manifest), "--root", str(root), "--out", str(out),
+            "--scheduler", "threads", "--workers", "1", "--shard-size", "2", "--no-progress",
+            "--set", "keypoints.enabled=false"]
+    assert main(args) == 0
+    shards = {path.name: path.read_bytes() for path in (out / "shards").glob("*.h5")}
+    capsys.readouterr()
+    for limit in ("2", "3"):   # 2 leaves shards 1 and 2 out; 3 cuts shard 1 in two
+        assert main([*args, "--limit", limit]) == 0
+        last = capsys.readouterr().out.splitlines()[-1]
+        assert last.startswith("labelgen run: all 3 shard(s) already complete; nothing to do (6/6 samples")
+        assert f"--limit {limit} selected the first {limit} samples, and the index also keeps the 4 samples " \
+               "of 2 shard(s) an earlier run wrote in full" in last
+        dataset = labelgen.open_dataset(out)
+        assert len(dataset) == 6 and len(dataset.pairs) > 0
+        assert {path.name: path.read_bytes() for path in (out / "shards").glob("*.h5")} == shards
+    assert main(["verify", str(out)]) == 0
+    fresh = tmp_path / "fresh"
+    assert main([*args[:7], str(fresh), *args[8:], "--limit", "3"]) == 0   # a first limited run: 3 samples
+    assert "3/3 samples in 2 shard(s)" in capsys.readouterr().out
+    assert len(labelgen.open_dataset(fresh)) == 3
+
+
 def test_when_nothing_is_found_the_paths_tried_and_the_root_are_printed(demo_tree, tmp_path, capsys):
     _, manifest = demo_tree
     elsewhere = tmp_path / "elsewhere"

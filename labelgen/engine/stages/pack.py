@@ -60,18 +60,29 @@ def marker_path(out_dir, shard_no: int) -> Path:
     return Path(out_dir) / shard_filename(shard_no).replace(".h5", ".json")
 
 
+def written_marker(task: ShardTask) -> dict | None:
+    """The marker of a shard an earlier run wrote for this task: it records the task's configuration and sample
+    names, and its file is in place with the recorded size (not checksummed: a --limit run keeps such shards
+    beyond its limit without reading them). None when absent, damaged or of another plan."""
+    try:
+        marker = json.loads(marker_path(task.out_dir, task.shard_no).read_text())
+    except (OSError, ValueError, RecursionError):  # absent or damaged: the shard is built again
+        return None
+    if not isinstance(marker, dict):
+        return None
+    shard_file = Path(task.out_dir) / str(marker.get("file", ""))
+    names = [r["name"] for r in task.records]
+    if (marker.get("fingerprint") != task.fingerprint or marker.get("names") != names or not shard_file.is_file()
+            or shard_file.stat().st_size != marker.get("bytes")):
+        return None
+    return marker
+
+
 def completed_marker(task: ShardTask) -> dict | None:
     """The shard's marker if its file is in place with the recorded checksum and configuration, and no
     sample of it failed for a reason other than its input (those shards are redone by a rerun)."""
-    path = marker_path(task.out_dir, task.shard_no)
-    try:
-        marker = json.loads(path.read_text())
-    except (OSError, ValueError, RecursionError):  # absent or damaged: the shard is built again
-        return None
-    shard_file = Path(task.out_dir) / marker.get("file", "")
-    names = [r["name"] for r in task.records]
-    if (marker.get("fingerprint") != task.fingerprint or marker.get("names") != names or marker.get("retry")
-            or not shard_file.is_file() or file_sha256(shard_file) != marker.get("sha256")):
+    marker = written_marker(task)
+    if marker is None or marker.get("retry") or file_sha256(Path(task.out_dir) / marker["file"]) != marker.get("sha256"):
         return None
     return marker
 
