@@ -23,13 +23,15 @@ from .io.megadepth import MegaDepthInput, index_megadepth_input
 class InputKind:
     """One input kind: its typed config and its indexer, (config, out_dir) -> (data root, IndexResult).
     needs_root: the kind indexes a data root (--root), unless a manifest is given.
-    reads_manifest: the kind reads an existing manifest, so input.manifest must be given."""
+    reads_manifest: the kind reads an existing manifest, so input.manifest must be given.
+    makes_data: the kind writes its own data under OUT and reads no data root (a --root would go unused)."""
 
     name: str
     config: type
     index: Callable[[InputConfig, Path], tuple[Path, IndexResult]]
     needs_root: bool = True
     reads_manifest: bool = False
+    makes_data: bool = False
 
 
 def read_manifest_input(cfg: InputConfig, out_dir: Path) -> tuple[Path, IndexResult]:
@@ -45,7 +47,7 @@ INPUT_KINDS = {
     "folder": InputKind("folder", FolderInput, index_folder_input),
     "colmap": InputKind("colmap", ColmapInput, index_colmap_input),
     "manifest": InputKind("manifest", InputConfig, read_manifest_input, needs_root=False, reads_manifest=True),
-    "demo": InputKind("demo", DemoInput, index_demo_input, needs_root=False),
+    "demo": InputKind("demo", DemoInput, index_demo_input, needs_root=False, makes_data=True),
 }
 
 

@@ -84,6 +84,11 @@ def validate(config: RunConfig) -> RunConfig:
     kind = input_kind(config.input.kind)
     if kind.needs_root and not (config.input.root or config.input.manifest):
         raise ConfigError(f"input.kind={kind.name} needs a data root", hint="pass --root DIR")
+    if kind.makes_data and config.input.root and not config.input.manifest:
+        raise ConfigError(f"input.kind={kind.name} generates its own data under OUT/ and reads no data root, so "
+                          f"input.root (--root) {config.input.root} would go unused",
+                          hint="drop --root; to label your data use its kind's recipe (pipelines/megadepth_gt.yaml, "
+                               "folder.yaml, colmap.yaml) with --root")
     if kind.reads_manifest and not config.input.manifest:
         raise ConfigError(f"input.kind={kind.name} needs input.manifest", hint="pass --manifest FILE.jsonl")
     return config

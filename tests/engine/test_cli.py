@@ -76,6 +76,16 @@ def test_a_root_without_the_scene_info_says_what_was_looked_for(demo_tree, tmp_p
     assert "labelgen run: --set input.scene_info=PATH" in err and "\n" not in err
 
 
+def test_a_root_given_to_the_demo_which_reads_none_is_refused(tmp_path, capsys):
+    """`labelgen run pipelines/demo.yaml --root DIR` exited 0 having labelled OUT/demo_data, DIR unread."""
+    out = tmp_path / "out"
+    assert main(["run", str(RECIPE), "--root", str(tmp_path), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("labelgen run: error: input.kind=demo generates its own data under OUT/ and reads no data "
+                          f"root, so input.root (--root) {tmp_path} would go unused") and "\n" not in err
+    assert "drop --root" in err and not out.exists()
+
+
 def test_a_set_typo_is_blamed_on_set_not_the_recipe(tmp_path, capsys):
     assert main(["run", str(RECIPE), "--out", str(tmp_path / "out"), "--set", "spec.epss=0.3"]) == 2
     err = capsys.readouterr().err.strip()
