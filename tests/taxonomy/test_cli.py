@@ -1,3 +1,5 @@
+import re
+
 from labelgen.cli import main
 
 
@@ -33,3 +35,16 @@ def test_show(capsys):
     out = capsys.readouterr().out
     assert "ade20k150" in out and "coco_panoptic133" in out and "conflict 'ground'" in out
     assert "hash: " in out
+
+
+def test_check_names_the_config_key_that_unmapped_entries_follow(tmp_path, capsys):
+    """It said `semantics.unknown`, a key `labelgen run --set` refuses; the key is spec.unknown."""
+    from labelgen.engine.run_recipe import load_run_config
+
+    vocab = tmp_path / "vocab.txt"
+    vocab.write_text("flux capacitor\n")
+    assert main(["taxonomy", "check", str(vocab)]) == 0
+    line = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("unmapped ("))
+    key = re.search(r"--set ([\w.]+)=", line).group(1)
+    assert load_run_config(None, [f"{key}=stable", "input.root=/data"]).spec.unknown == "stable"
+    assert "default ignore" in line
