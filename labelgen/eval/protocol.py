@@ -38,6 +38,7 @@ class Protocol:
         if not (math.isfinite(self.ransac_px) and self.ransac_px > 0):
             raise ConfigError(f"--ransac-px {ransac_px}: the RANSAC threshold must be a finite positive number")
         self.progress = progress
+        self.command = f"labelgen eval {self.name}"   # who reports the failed pairs (labelgen train validates too)
 
     @staticmethod
     def add_arguments(parser) -> None:
@@ -92,9 +93,11 @@ class Protocol:
         name = source.extractor.name
         rows = [self.row(pair, source) for pair in tqdm(pairs, desc=f"{self.name} {name}",
                                                         disable=not self.progress)]
-        failed = sum(row["failure"] is not None for row in rows)
-        if failed:
-            print(f"labelgen eval {self.name}: {name}: {failed} of {len(rows)} pairs failed", file=sys.stderr)
+        failures = [row for row in rows if row["failure"] is not None]
+        if failures:
+            first = failures[0]["failure"]
+            print(f"{self.command}: {name}: {len(failures)} of {len(rows)} pairs failed, the first: "
+                  f"[{first['kind']}] {first['message']}", file=sys.stderr)
         return rows
 
     def evaluate(self, pairs: list, source) -> dict:

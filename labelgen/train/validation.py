@@ -57,6 +57,7 @@ def pose_auc(model, val: ValConfig) -> dict[str, float]:
 
     protocol = PoseProtocol(Path(val.manifest), Path(val.root), Path(val.pairs) if val.pairs else None,
                             ransac_px=val.ransac_px, progress=False)
+    protocol.command = "labelgen train"
     result = protocol.evaluate(protocol.load_pairs(), _ModelFeatures(model, val.resize, val.max_keypoints))
     return {key: value for key, value in result.items() if key.startswith("auc@")}
 

@@ -79,3 +79,20 @@ def test_best_by_loss_without_a_manifest(tmp_path, monkeypatch):
     rows = RowLog(run, "val").read()
     assert [row["step"] for row in rows] == [1, 2] and not any(k.startswith("pose/") for k in rows[0])
     assert (run / "checkpoints" / "best.pt").is_file() and not (run / "tb").exists()
+
+
+def test_failed_validation_pairs_are_reported_by_labelgen_train_with_the_first_failure(tmp_path, pose_manifest,
+                                                                                      capsys):
+    """It printed `labelgen eval pose: validation: 3 of 30 pairs failed`: the wrong command and no reason."""
+    from labelgen.io.manifest import write_pairs
+    from labelgen.train.train_recipe import ValConfig
+    from labelgen.train.validation import pose_auc
+
+    manifest, root = pose_manifest
+    pairs = tmp_path / "gone.pairs.jsonl"
+    write_pairs(pairs, [("0015/view000", "0015/nowhere", 0.5), ("0015/elsewhere", "0015/view001", 0.5)])
+    aucs = pose_auc(None, ValConfig(manifest=str(manifest), root=str(root), pairs=str(pairs)))  # no pair reaches it
+    assert aucs == {"auc@5": 0.0, "auc@10": 0.0, "auc@20": 0.0}
+    err = capsys.readouterr().err.strip()
+    assert err == "labelgen train: validation: 2 of 2 pairs failed, the first: [unknown_sample] unknown sample " \
+                  "0015/nowhere"
