@@ -52,11 +52,22 @@ def writing_into(out_dir, doing: str, option: str = "--out", rerun: str = "rerun
         raise output_error(err, out_dir, doing, option, rerun) from None
 
 
+def _refuse_a_file(out_dir: Path, option: str) -> None:
+    """OutputError when out_dir, or the nearest of its folders that exists, is a file (mkdir would say only
+    "File exists" or "Not a directory")."""
+    existing = next((path for path in (out_dir, *out_dir.parents) if os.path.lexists(path)), None)
+    if existing is not None and not existing.is_dir():
+        where = "is a file" if existing == out_dir else f"lies under {existing}, which is a file"
+        raise OutputError(f"the output folder {where}, not a folder", path=out_dir, kind="output_not_a_folder",
+                          hint=f"give {option} a folder (new or one labelgen wrote), not a file")
+
+
 @contextlib.contextmanager
 def exclusive(out_dir: Path, command: str = "labelgen run", option: str = "--out"):
     """Hold OUT/.lock: a second `command` (labelgen run, eval, train) into the same folder fails at once
     instead of deleting or overwriting our temp files. The kernel drops the lock when the process dies, kill -9
     included. option: the command's folder option, for the message."""
+    _refuse_a_file(out_dir, option)
     with contextlib.ExitStack() as stack:
         with writing_into(out_dir, "creating it and its lock file", option):
             out_dir.mkdir(parents=True, exist_ok=True)

@@ -26,7 +26,7 @@ def prepare(out, *overrides, overwrite=False, provenance=PROVENANCE):
 
 def test_a_refused_rerun_names_the_keys_that_differ(tmp_path):
     prepare(tmp_path)
-    prepare(tmp_path, "engine.workers=7", "input.root=/elsewhere")  # neither decides the shards' content
+    prepare(tmp_path, "engine.workers=7", "input.root=/elsewhere", "input.manifest=/elsewhere/m.jsonl")  # no content
     (tmp_path / "shards" / "shard-00000.h5").write_bytes(b"x")
     with pytest.raises(ConfigError) as err:
         prepare(tmp_path, "spec.eps=0.3", "output.shard_size=5", provenance={**PROVENANCE, "taxonomy_hash": "u"})
@@ -112,6 +112,18 @@ def test_os_errors_become_output_errors_naming_the_file(tmp_path, code, kind):
 
 
 def test_an_unwritable_lock_is_an_output_error(tmp_path):
-    (tmp_path / "out").write_text("a file, not a folder")
+    (tmp_path / "out" / ".lock").mkdir(parents=True)
     with pytest.raises(OutputError, match="creating it and its lock file"), exclusive(tmp_path / "out"):
+        pass
+
+
+def test_an_output_folder_that_is_a_file_says_so(tmp_path):
+    """It said `cannot write the output folder while creating it and its lock file: File exists`."""
+    (tmp_path / "out").write_text("a file, not a folder")
+    with pytest.raises(OutputError) as err, exclusive(tmp_path / "out", option="--run-dir"):
+        pass
+    assert err.value.kind == "output_not_a_folder" and err.value.path == str(tmp_path / "out")
+    assert err.value.message == "the output folder is a file, not a folder" and "give --run-dir a folder" in err.value.hint
+    with pytest.raises(OutputError, match=f"lies under {tmp_path / 'out'}, which is a file"), \
+            exclusive(tmp_path / "out" / "sub"):
         pass
