@@ -229,3 +229,22 @@ def test_the_flag_walk_finds_a_flag_the_command_lacks():
     assert found == [("--trust-pickle", None), ("--trust-pickle", "index megadepth"), ("--maps", "other"),
                      ("--max-pixels", "index")]
     assert "--trust-pickle" not in parsers["run"] and "--set" in parsers["run"]
+
+
+@pytest.mark.parametrize("argv, said", [
+    (["run", "demo.yaml", "--output", "out"], "unknown option(s): --output (did you mean --out?)"),
+    (["index", "megadepth", "--rot", "r", "--out", "m.jsonl"], "unknown option(s): --rot (did you mean --root?)"),
+])
+def test_a_mistyped_required_option_is_named_beside_the_one_missing(capsys, argv, said):
+    """`--output` for `--out` printed the usage and "required: --out" only, never saying --output is unknown."""
+    with pytest.raises(SystemExit) as stop:
+        cli.main(argv)
+    assert stop.value.code == 2
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "the following arguments are required" in last and last.endswith(said)
+
+
+def test_an_abbreviated_option_is_not_called_unknown(capsys):
+    with pytest.raises(SystemExit):
+        cli.main(["run", "demo.yaml", "--no-prog"])   # --no-progress, abbreviated; --out is missing
+    assert "unknown option" not in capsys.readouterr().err
