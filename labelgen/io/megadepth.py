@@ -96,13 +96,24 @@ def _scene_info_files(root: Path, scene_info) -> list[Path]:
     if path.is_file():
         return [path]
     if not path.is_dir():
-        layout = "" if (root / MEGADEPTH_DIR).is_dir() else f", and {root} holds no {MEGADEPTH_DIR} either"
-        raise ConfigError(f"no scene_info file or folder here: the scene_info {str(scene_info)!r} is looked "
-                          f"for relative to the data root {root}{layout}", path=path, kind="missing_scene_info",
-                          hint="give the --root that holds phoenix/ and the scene_info folder, or the scene_info "
-                               "path: labelgen run: --set input.scene_info=PATH; labelgen index megadepth: "
-                               "--scene-info PATH")
+        raise _no_scene_info(root, path)
     return sorted(path.glob("*.npz"))
+
+
+def _no_scene_info(root: Path, path: Path) -> ConfigError:
+    """The error for a scene_info that is not there: which scene_info folders the root does hold (LoFTR's
+    scene_info_0.1_0.7/, megadepth_test_1500_scene_info/, one level down too), else whether it is a MegaDepth
+    root at all."""
+    found = sorted(folder.relative_to(root).as_posix() for pattern in ("*scene_info*", "*/*scene_info*")
+                   for folder in root.glob(pattern) if folder.is_dir() and folder != path)
+    if found:
+        hint = (f"{root} holds {', '.join(f + '/' for f in found[:3])}: labelgen run: --set input.scene_info="
+                f"{found[0]}; labelgen index megadepth: --scene-info {found[0]}")
+    elif not (root / MEGADEPTH_DIR).is_dir():
+        hint = f"{root} holds no {MEGADEPTH_DIR} either: is --root the folder that holds phoenix/?"
+    else:
+        hint = "labelgen run: --set input.scene_info=PATH; labelgen index megadepth: --scene-info PATH"
+    return ConfigError("no such scene_info folder or file", path=path, kind="missing_scene_info", hint=hint)
 
 
 def _records_from_scene_info(info: SceneInfo, tree: _Tree, scene: str, rel_info: str):

@@ -71,9 +71,25 @@ def test_a_root_without_the_scene_info_says_what_was_looked_for(demo_tree, tmp_p
     wrong = root / "phoenix"
     assert main(["run", str(MEGADEPTH_GT), "--root", str(wrong), "--out", str(tmp_path / "out"), *QUICK]) == 2
     err = capsys.readouterr().err.strip()
-    assert err.startswith(f"labelgen run: error: {wrong}/scene_info_0.1_0.7: no scene_info file or folder here")
-    assert f"relative to the data root {wrong}, and {wrong} holds no phoenix/S6/zl548/MegaDepth_v1" in err
-    assert "labelgen run: --set input.scene_info=PATH" in err and "\n" not in err
+    assert err == (f"labelgen run: error: {wrong}/scene_info_0.1_0.7: no such scene_info folder or file ({wrong} "
+                   "holds no phoenix/S6/zl548/MegaDepth_v1 either: is --root the folder that holds phoenix/?)")
+
+
+def test_a_root_without_the_recipes_scene_info_names_the_scene_info_folder_it_holds(demo_copy, tmp_path, capsys):
+    """The recipe's default scene_info/ missing printed a 350-character line naming two commands' flags, and did
+    not notice the LoFTR scene_info_0.1_0.7/ beside it."""
+    root, _ = demo_copy
+    args = ["run", str(MEGADEPTH_GT), "--root", str(root), "--out", str(tmp_path / "out"), "--no-progress"]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (f"labelgen run: error: {root}/scene_info: no such scene_info folder or file ({root} holds "
+                   "scene_info_0.1_0.7/: labelgen run: --set input.scene_info=scene_info_0.1_0.7; labelgen index "
+                   "megadepth: --scene-info scene_info_0.1_0.7)")
+    (root / "scene_info_0.1_0.7").rename(root / "scene_info")
+    assert main([*args, "--set", "input.scene_info=elsewhere"]) == 2
+    assert capsys.readouterr().err.strip().endswith(f"({root} holds scene_info/: labelgen run: --set "
+                                                    "input.scene_info=scene_info; labelgen index megadepth: "
+                                                    "--scene-info scene_info)")
 
 
 def test_a_root_given_to_the_demo_which_reads_none_is_refused(tmp_path, capsys):
