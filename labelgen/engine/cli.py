@@ -78,7 +78,7 @@ def _cmd_run(args) -> int:
 
 def _run_command(args) -> int:
     from .engine_section import peek_engine
-    from .scheduler import prestart_workers
+    from .scheduler import prestart_workers, startup_wait
     from .startup import loading_for_good
 
     recipe = Path(args.pipeline)
@@ -96,6 +96,9 @@ def _run_command(args) -> int:
     if _compiles_kernels(config):
         print("labelgen run: compiling labelgen's kernels for this machine, once (a minute or so; later runs "
               "load them in a second)", flush=True)
+    waits = startup_wait(config.engine)
+    if waits:
+        print(f"labelgen run: {waits}", flush=True)
     result = run(config, args.out, overwrite=args.overwrite, progress=not args.no_progress, verbose=args.verbose,
                  on_start=lambda plan: print(plan.line(), flush=True))
     report = result.report

@@ -73,6 +73,19 @@ def import_cluster_backend(engine: EngineConfig) -> None:
 
 
 SBATCH_CHECK_S = 30   # sbatch retries an unreachable controller for 60 s before it gives up
+SCHEDULER_CONNECT_S = 30   # how long a run waits for an external dask scheduler to answer
+
+
+def startup_wait(engine: EngineConfig) -> str | None:
+    """What the run's start waits on that may not be there, and for how long (the CLI says it at once: an
+    absent scheduler or controller is otherwise seconds of silence); None for an embedded cluster."""
+    if engine.scheduler.startswith("tcp://"):
+        return (f"connecting to the dask scheduler at {engine.scheduler} (waits up to {SCHEDULER_CONNECT_S} s for "
+                "it to answer)")
+    if engine.cluster.kind == "slurm":
+        return (f"asking the SLURM controller to accept the worker job (`sbatch --test-only`, up to {SBATCH_CHECK_S} "
+                "s), then waiting for the first job to start (as long as the queue holds it; Ctrl-C cancels)")
+    return None
 
 
 def slurm_keywords(cluster: ClusterConfig, *, gpu: bool) -> dict:
@@ -159,7 +172,7 @@ def open_client(engine: EngineConfig, *, gpu: bool):
 
     if engine.scheduler.startswith("tcp://"):
         try:
-            client = Client(engine.scheduler, timeout="30s")
+            client = Client(engine.scheduler, timeout=f"{SCHEDULER_CONNECT_S}s")
         except OSError as err:
             raise ConfigError(f"cannot reach the dask scheduler at {engine.scheduler}: {err}",
                               hint="start it with `dask scheduler` and workers with `dask worker ADDRESS`, on a GPU "

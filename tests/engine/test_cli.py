@@ -102,6 +102,23 @@ def test_a_root_given_to_the_demo_which_reads_none_is_refused(tmp_path, capsys):
     assert "drop --root" in err and not out.exists()
 
 
+@pytest.mark.parametrize("flags, waits", [
+    (["--scheduler", "tcp://127.0.0.1:9"], "connecting to the dask scheduler at tcp://127.0.0.1:9 (waits up to 30 s"),
+    (["--cluster", "slurm"], "asking the SLURM controller to accept the worker job (`sbatch --test-only`, up to 30 s)"),
+])
+def test_a_run_on_workers_it_does_not_start_says_what_it_waits_for_before_waiting(monkeypatch, tmp_path, capsys,
+                                                                                 flags, waits):
+    """A tcp:// scheduler that is not there took 30 s to fail, --cluster slurm with no controller 20 s, silent."""
+    from labelgen.engine import run as engine_run
+
+    def run(*args, **kwargs):   # where the run would connect: the line must be out already
+        assert capsys.readouterr().out.startswith(f"labelgen run: {waits}")
+        raise ConfigError("stopped where the waiting starts")
+    monkeypatch.setattr(engine_run, "run", run)
+    assert main(["run", str(RECIPE), "--out", str(tmp_path / "out"), *flags]) == 2
+    assert "stopped where the waiting starts" in capsys.readouterr().err
+
+
 def test_a_set_typo_is_blamed_on_set_not_the_recipe(tmp_path, capsys):
     assert main(["run", str(RECIPE), "--out", str(tmp_path / "out"), "--set", "spec.epss=0.3"]) == 2
     err = capsys.readouterr().err.strip()
