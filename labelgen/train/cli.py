@@ -2,10 +2,11 @@
 from __future__ import annotations
 
 import json
+import os
 import sys
 from pathlib import Path
 
-from ..errors import ConfigError
+from ..errors import ConfigError, SchemaError
 
 
 def _device(name: str):
@@ -83,7 +84,15 @@ def _validator(config, device):
         return None
     loader = None
     if val.data is not None:
-        held_out = PairDataset.from_config(Path(val.data), config.data, seed=config.train.seed)
+        try:
+            held_out = PairDataset.from_config(Path(val.data), config.data, seed=config.train.seed)
+        except SchemaError:
+            if os.path.lexists(val.data):
+                raise
+            # the reader's hint (finish `labelgen run`) misleads when the folder was never made
+            raise ConfigError("train.val.data: no such folder", path=val.data, kind="missing_val_data",
+                              hint="give the --out folder of a labelgen run over held-out scenes (--set "
+                                   "train.val.data=DIR), or --set train.val.data=null to validate without it") from None
         loader = make_loader(held_out, min(config.train.batch_size, len(held_out)), 0, config.train.seed,
                              shuffle=False)
     return Validator(config, device, loader)
@@ -112,15 +121,17 @@ def _train(args, stop) -> int:
     config = _config(args)
     seed_everything(config.train.seed)  # before the model is built: its initial weights come from the seed
     device = _device(args.device)
+    # what can refuse the start is read before RUN_DIR is created and locked: a refused start leaves nothing
+    dataset = PairDataset.from_config(args.data, config.data, seed=config.train.seed)
+    if len(dataset) < config.train.batch_size:
+        raise InputError(f"{len(dataset)} pair(s) < batch size {config.train.batch_size}: no full batch",
+                         path=args.data, kind="empty_dataset",
+                         hint=f"--set train.batch_size={max(len(dataset), 1)} or fewer, or add pairs")
+    validator = _validator(config, device)
     with locked_run_dir(args.run_dir):
         if not args.resume and checkpoint_path(args.run_dir).exists():
             raise ConfigError("the run directory already holds a checkpoint", path=args.run_dir,
                               hint="pass --resume to continue it, or choose a new --run-dir")
-        dataset = PairDataset.from_config(args.data, config.data, seed=config.train.seed)
-        if len(dataset) < config.train.batch_size:
-            raise InputError(f"{len(dataset)} pair(s) < batch size {config.train.batch_size}: no full batch",
-                             path=args.data, kind="empty_dataset",
-                             hint=f"--set train.batch_size={max(len(dataset), 1)} or fewer, or add pairs")
         if dataset.has_semantic_labels is False:
             print(f"labelgen train: warning: no sample of {dataset.describe()} has semantic labels (no "
                   "segmentation input): L_seg has nothing to learn from; normals, stability and the rest are "
@@ -129,7 +140,7 @@ def _train(args, stop) -> int:
                                           seed=config.train.seed, pin_memory=device.type == "cuda")
         print(_describe_start(config, config.train.steps, device), file=sys.stderr)
         log = train(GESS(config.model), source, config, args.run_dir, device=device, steps_per_epoch=per_epoch,
-                    resume=args.resume, progress=not args.no_progress, validator=_validator(config, device),
+                    resume=args.resume, progress=not args.no_progress, validator=validator,
                     stop=stop)
     last = log.last or {}
     losses = ", ".join(f"{k} {v:.4g}" for k, v in last.items() if k not in ("step", "epoch", "lr", "grad_norm"))

@@ -168,3 +168,21 @@ def test_fewer_pairs_than_a_batch_says_so(data_dir, tmp_path, capsys):
     assert "4 pair(s) < batch size 8" in err and "train.batch_size=4" in err and len(err.splitlines()) == 1
     assert main(["train", "--run-dir", str(tmp_path / "r")]) == 2
     assert "--data and --run-dir are required" in capsys.readouterr().err
+
+
+def test_held_out_data_that_does_not_exist_is_named_by_its_key_and_the_refused_start_leaves_no_run_dir(
+        data_dir, tmp_path, monkeypatch, capsys):
+    """train.val.data naming no folder said "run `labelgen run` to completion" and left RUN_DIR/.lock behind."""
+    from labelgen.shards.reader import open_dataset
+
+    monkeypatch.setattr(labelgen, "open_dataset", lambda path: FakeOutput() if path == data_dir else open_dataset(path))
+    run, held = tmp_path / "run", tmp_path / "demo_val"
+    args = ["train", "--data", str(data_dir), "--run-dir", str(run), "--steps", "1", *TINY]
+    assert main([*args, "--set", f"train.val.data={held}", "--set", "train.val.best=loss"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (f"labelgen train: error: {held}: train.val.data: no such folder (give the --out folder of a "
+                   "labelgen run over held-out scenes (--set train.val.data=DIR), or --set train.val.data=null to "
+                   "validate without it)")
+    assert not run.exists()
+    assert main([*args, "--set", "train.batch_size=8"]) == 2 and not run.exists()   # too few pairs: refused too
+    assert "4 pair(s) < batch size 8" in capsys.readouterr().err
