@@ -141,12 +141,17 @@ def test_another_recipe_into_a_labelled_folder_leads_with_the_input_kind(demo_tr
     assert "not recorded" not in err
 
 
-def test_a_rerun_says_what_it_resumed_and_a_finished_one_that_there_is_nothing_to_do(demo_tree, tmp_path, capsys):
+def demo_run_args(demo_tree, out) -> list[str]:
+    """`labelgen run` of the demo recipe over the session's demo manifest: 6 samples in 3 shards of 2, threads."""
     root, manifest = demo_tree
-    out = tmp_path / "out"
-    args = ["run", str(RECIPE), "--manifest", str(manifest), "--root", str(root), "--out", str(out),
+    return ["run", str(RECIPE), "--manifest", str(manifest), "--root", str(root), "--out", str(out),
             "--scheduler", "threads", "--workers", "1", "--shard-size", "2", "--no-progress",
             "--set", "keypoints.enabled=false"]
+
+
+def test_a_rerun_says_what_it_resumed_and_a_finished_one_that_there_is_nothing_to_do(demo_tree, tmp_path, capsys):
+    out = tmp_path / "out"
+    args = demo_run_args(demo_tree, out)
     assert main(args) == 0
     assert ") resumed" not in capsys.readouterr().out
     assert main(args) == 0
@@ -163,11 +168,8 @@ def test_a_rerun_says_what_it_resumed_and_a_finished_one_that_there_is_nothing_t
 def test_a_limited_rerun_keeps_the_finished_dataset_whole_and_says_what_the_limit_selected(demo_tree, tmp_path,
                                                                                             capsys):
     """A --limit rerun of a finished run rewrote index.json with only the limited samples (inspect: 4 of 12)."""
-    root, manifest = demo_tree
     out = tmp_path / "out"
-    args = ["run", str(RECIPE), "--manifest", str(manifest), "--root", str(root), "--out", str(out),
-            "--scheduler", "threads", "--workers", "1", "--shard-size", "2", "--no-progress",
-            "--set", "keypoints.enabled=false"]
+    args = demo_run_args(demo_tree, out)
     assert main(args) == 0
     shards = {path.name: path.read_bytes() for path in (out / "shards").glob("*.h5")}
     capsys.readouterr()
@@ -182,7 +184,7 @@ def test_a_limited_rerun_keeps_the_finished_dataset_whole_and_says_what_the_limi
         assert {path.name: path.read_bytes() for path in (out / "shards").glob("*.h5")} == shards
     assert main(["verify", str(out)]) == 0
     fresh = tmp_path / "fresh"
-    assert main([*args[:7], str(fresh), *args[8:], "--limit", "3"]) == 0   # a first limited run: 3 samples
+    assert main([*demo_run_args(demo_tree, fresh), "--limit", "3"]) == 0   # a first limited run: 3 samples
     assert "3/3 samples in 2 shard(s)" in capsys.readouterr().out
     assert len(labelgen.open_dataset(fresh)) == 3
 
