@@ -8,6 +8,7 @@ import hashlib
 import json
 import re
 import sys
+import zipfile
 from collections import OrderedDict
 from pathlib import Path
 
@@ -15,14 +16,11 @@ import numpy as np
 
 from ..errors import InputError
 from ..io.atomic import atomic_open, atomic_write
-from ..teachers.cache import arrays_sha256
 from .feature_layout import FEATURE_KEYS, checked_features, descriptor_kind
 from .images import ImageItem, content_digest
 
 DIGEST = re.compile(r"[0-9a-f]{64}")
 SHOWN_SKIPS = 3  # images an extractor could not describe printed by name; the rest are counted
-ENTRY_KEY, CHECKSUM = "_key", "_sha256"  # what an entry was written for, and the sha256 of its arrays and key
-ENTRY_FILES = {*FEATURE_KEYS, ENTRY_KEY, CHECKSUM}
 
 
 def cache_folder(base: Path, name: str, fingerprint: dict) -> Path:
@@ -32,21 +30,12 @@ def cache_folder(base: Path, name: str, fingerprint: dict) -> Path:
     return base / f"{slug}-{digest}"
 
 
-class DamagedEntry(Exception):
-    """A cache entry that is not what its name says (why in the message)."""
-
-
 class FeatureCache:
     """One npz per image content digest (folder/<2 hex>/<64 hex>.npz), written atomically, with the extractor's
-    fingerprint in folder/fingerprint.json. Every entry holds the key it was written for (the image's digest
-    and the extractor's fingerprint, its settings included) and a sha256 of its arrays and key: a read checks
-    both, so an entry copied over another, one of another extractor or a damaged one is never read as
-    features. `damaged` lists the entries found damaged (each is described again)."""
+    fingerprint in folder/fingerprint.json."""
 
     def __init__(self, folder: Path, fingerprint: dict):
         self.folder = folder
-        self.fingerprint = json.loads(json.dumps(fingerprint, sort_keys=True, default=str))
-        self.damaged: list[Path] = []
         folder.mkdir(parents=True, exist_ok=True)
         text = json.dumps(fingerprint, indent=1, sort_keys=True, default=str) + "\n"
         atomic_write(folder / "fingerprint.json", text)
@@ -56,45 +45,25 @@ class FeatureCache:
             raise ValueError(f"not a SHA-256 hex digest: {digest!r}")
         return self.folder / digest[:2] / f"{digest}.npz"
 
-    def entry_key(self, digest: str) -> str:
-        """What the entry of this image digest is for, as stored in it."""
-        return json.dumps({"image_sha256": digest, "extractor": self.fingerprint, "arrays": FEATURE_KEYS},
-                          sort_keys=True)
-
     def load(self, digest: str, key: str) -> dict[str, np.ndarray] | None:
         """The cached features of the image with this digest (named `key` in messages), or None when absent.
-        A damaged entry, whatever the damage, is named on stderr, counted in `damaged` and ignored."""
+        A damaged entry or one not in the feature layout is reported and ignored."""
         path = self.path(digest)
         if not path.is_file():
             return None
         try:
-            return self._read(path, digest, key)
-        except Exception as err:  # noqa: BLE001 - numpy, zipfile, zlib, ast, tokenize: mangled bytes fail many ways
-            self.damaged.append(path)
-            why = str(err).splitlines()[0] if str(err).strip() else type(err).__name__
-            print(f"labelgen eval: ignoring damaged cache file {path} ({why[:200]}); extracting again",
+            with np.load(path, allow_pickle=False) as data:
+                return checked_features({name: data[name] for name in FEATURE_KEYS}, path=path, what=key)
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, InputError) as err:
+            print(f"labelgen eval: ignoring damaged cache file {path} ({err}); extracting again",
                   file=sys.stderr)
             return None
-
-    def _read(self, path: Path, digest: str, key: str) -> dict[str, np.ndarray]:
-        with np.load(path, allow_pickle=False) as data:
-            if set(data.files) != ENTRY_FILES:
-                raise DamagedEntry(f"holds {sorted(data.files)}, not {sorted(ENTRY_FILES)}")
-            arrays = {name: data[name] for name in (*FEATURE_KEYS, ENTRY_KEY)}
-            stored = data[CHECKSUM]
-        if arrays[ENTRY_KEY].shape != () or str(arrays[ENTRY_KEY]) != self.entry_key(digest):
-            raise DamagedEntry("written for another image or extractor")
-        if stored.shape != () or str(stored) != arrays_sha256(arrays):
-            raise DamagedEntry("its arrays do not match their checksum")
-        return checked_features({name: arrays[name] for name in FEATURE_KEYS}, path=path, what=key)
 
     def save(self, digest: str, features: dict[str, np.ndarray]) -> None:
         path = self.path(digest)
         path.parent.mkdir(parents=True, exist_ok=True)
-        arrays = {name: np.asarray(features[name]) for name in FEATURE_KEYS}
-        arrays[ENTRY_KEY] = np.array(self.entry_key(digest))
         with atomic_open(path) as handle:
-            np.savez(handle, **arrays, **{CHECKSUM: np.array(arrays_sha256(arrays))})
+            np.savez(handle, **{name: features[name] for name in FEATURE_KEYS})
 
 
 class FeatureSource:
@@ -170,11 +139,6 @@ class FeatureSource:
                 raise InputError("cached features cannot be read back", path=self.cache.path(digest),
                                  kind="bad_cache", hint="check the disk; delete the file to extract it again")
         return features
-
-    @property
-    def damaged(self) -> int:
-        """Cache entries found damaged (and described again) in this run."""
-        return 0 if self.cache is None else len(self.cache.damaged)
 
     def _check_layout(self, item: ImageItem, features: dict) -> None:
         kind = descriptor_kind(features)

@@ -128,8 +128,7 @@ class Protocol:
                 evaluated = evaluated or any(row["failure"] is None for row in rows)
                 first_failure = first_failure or next((row["failure"] for row in rows if row["failure"]), None)
                 results[extractor.name] = {**self.summarise(pairs, rows), "config": {
-                    **self.config(extractor, extra_config), "images_extracted": source.extracted,
-                    "cache_entries_damaged": source.damaged}}
+                    **self.config(extractor, extra_config), "images_extracted": source.extracted}}
             table = self.table(results)
             write_json(out / RESULTS_FILE, combined(results, table))
             written = [out / RESULTS_FILE, *self.write_outputs(out, results)]

@@ -2,8 +2,9 @@
 from __future__ import annotations
 
 from collections import Counter
+from typing import get_args
 
-from ..spec import CLASS_NAMES
+from ..spec import CLASS_NAMES, LabelSpec, Unknown
 from .taxonomy import load_taxonomy
 from .vocabulary import read_vocabulary
 
@@ -46,7 +47,9 @@ def run_check(args) -> int:
             print(f"{index:>4}  {entry:<{width}}  {found.category_name:<10}  {found.rule:<11}  {matched}")
     print(f"{len(entries)} entries, {len(entries) - len(unmapped)} mapped, {len(unmapped)} unmapped")
     if unmapped:
-        print("unmapped (these get semantics.unknown):")
+        default = LabelSpec().unknown
+        print(f"unmapped (these get the class spec.unknown names, default {default}; labelgen run: "
+              f"--set spec.unknown={'|'.join(get_args(Unknown))}):")
         for index, entry in unmapped:
             print(f"{index:>4}  {entry}")
     return 0
