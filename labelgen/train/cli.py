@@ -91,8 +91,8 @@ def _validator(config, device):
                 raise
             # the reader's hint (finish `labelgen run`) misleads when the folder was never made
             raise ConfigError("train.val.data: no such folder", path=val.data, kind="missing_val_data",
-                              hint="give the --out folder of a labelgen run over held-out scenes (--set "
-                                   "train.val.data=DIR), or --set train.val.data=null to validate without it") from None
+                              hint="give the folder a `labelgen run --out DIR` over held-out scenes wrote: --set "
+                                   "train.val.data=DIR; or --set train.val.data=null to validate without it") from None
         loader = make_loader(held_out, min(config.train.batch_size, len(held_out)), 0, config.train.seed,
                              shuffle=False)
     return Validator(config, device, loader)

@@ -180,8 +180,8 @@ def test_held_out_data_that_does_not_exist_is_named_by_its_key_and_the_refused_s
     args = ["train", "--data", str(data_dir), "--run-dir", str(run), "--steps", "1", *TINY]
     assert main([*args, "--set", f"train.val.data={held}", "--set", "train.val.best=loss"]) == 2
     err = capsys.readouterr().err.strip()
-    assert err == (f"labelgen train: error: {held}: train.val.data: no such folder (give the --out folder of a "
-                   "labelgen run over held-out scenes (--set train.val.data=DIR), or --set train.val.data=null to "
+    assert err == (f"labelgen train: error: {held}: train.val.data: no such folder (give the folder a `labelgen run "
+                   "--out DIR` over held-out scenes wrote: --set train.val.data=DIR; or --set train.val.data=null to "
                    "validate without it)")
     assert not run.exists()
     assert main([*args, "--set", "train.batch_size=8"]) == 2 and not run.exists()   # too few pairs: refused too
