@@ -71,8 +71,8 @@ class RunStart:
     duplicate_pairs: int = 0   # entries of the input's pair list dropped as repeats
 
     def line(self) -> str:
-        duplicates = (f" and {self.pairs} pairs ({self.duplicate_pairs} duplicates dropped)"
-                      if self.duplicate_pairs else "")
+        n = self.duplicate_pairs
+        duplicates = f" and {self.pairs} pairs ({n} duplicate{'s' * (n != 1)} dropped)" if n else ""
         return (f"labelgen run: starting {self.samples} samples{duplicates} in {self.shards} shard(s) on "
                 f"{self.workers}, device {self.device} -> {self.out_dir}")
 

@@ -333,7 +333,7 @@ def test_the_megadepth_recipes_label_a_tree_whose_scene_info_are_loftrs_pickled_
     assert main(["run", str(RECIPE.with_name(recipe)), "--root", str(root), "--out", str(out), *MEGADEPTH_RUN,
                  "--set", "input.exclude_test=false", *flags]) == 0
     printed = capsys.readouterr().out
-    assert "(1 duplicates dropped)" in printed and "6/6 samples" in printed
+    assert " and 6 pairs (1 duplicate dropped) in " in printed and "6/6 samples" in printed
     assert main(["verify", str(out)]) == 0
     pairs = [(i, j) for i, j, _ in labelgen.open_dataset(out).pairs]
     assert len(pairs) == len({frozenset(pair) for pair in pairs}) > 0
