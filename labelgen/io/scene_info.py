@@ -47,8 +47,12 @@ def scene_of(path) -> str:
 def _open(path: Path, trust_pickle: bool) -> dict:
     """The scene_info's arrays by key, from an npz (zip) archive or a pickled dict (LoFTR's files)."""
     regular_file(path, what="scene_info file", missing_kind="missing_scene_info")
-    with open(path, "rb") as handle:
-        head = handle.read(2)
+    try:
+        with open(path, "rb") as handle:
+            head = handle.read(2)
+    except OSError as err:
+        raise InputError(f"cannot read scene_info: {err.strerror or err}", path=path,
+                         kind="unreadable_scene_info") from None
     if zipfile.is_zipfile(path):
         return _open_npz(path, trust_pickle)
     if len(head) == 2 and head[0] == PICKLE_PROTO and 2 <= head[1] <= pickle.HIGHEST_PROTOCOL:
@@ -146,7 +150,11 @@ def load_scene_info(path, *, trust_pickle: bool = False, min_overlap: float = 0.
     if missing:
         raise InputError(f"scene_info lacks {missing}", path=path, kind="bad_scene_info",
                          hint="expected a D2-Net scene_info or LoFTR scene_info_0.1_0.7 npz")
-    lists = {key: list(data[key]) for key in COMMON_KEYS}
+    try:
+        lists = {key: list(data[key]) for key in COMMON_KEYS}
+    except TypeError:   # a pickled dict may hold anything under a key
+        raise InputError(f"scene_info's {', '.join(COMMON_KEYS)} must each be a list or 1-d array", path=path,
+                         kind="bad_scene_info") from None
     n = len(lists["image_paths"])
     if any(len(values) != n for values in lists.values()):
         raise InputError("image_paths, depth_paths, intrinsics and poses differ in length", path=path,

@@ -106,6 +106,11 @@ def test_broken_or_foreign_pickles_are_typed_errors(tmp_path):
     path.write_bytes(pickle.dumps({"pair_infos": []}, protocol=4))
     with pytest.raises(InputError, match="no 'image_paths'"):
         load_scene_info(path, trust_pickle=True)
+    path.write_bytes(pickle.dumps({"image_paths": None, "depth_paths": [], "intrinsics": [], "poses": [],
+                                   "pair_infos": []}, protocol=4))
+    with pytest.raises(InputError, match="must each be a list or 1-d array") as err:
+        load_scene_info(path, trust_pickle=True)
+    assert err.value.kind == "bad_scene_info"
     path.write_bytes(b"just text")
     with pytest.raises(InputError, match="neither an npz") as err:
         load_scene_info(path, trust_pickle=True)
