@@ -49,6 +49,11 @@ def summary_line(result) -> str:
     written = f"{report['samples_written']}/{report['samples_total']} samples"
     failed = failures_words(report)
     resumed = report.get("shards_resumed", 0)
+    if result.beyond_limit:
+        samples, shards = result.beyond_limit
+        limit = report["config"]["engine"]["limit"]
+        failed += (f"; --limit {limit} selected the first {limit} samples, and the index also keeps the {samples} "
+                   f"samples of {shards} shard(s) an earlier run wrote in full, which the limit cuts or leaves out")
     if result.complete and resumed and resumed == report["num_shards"]:
         return (f"labelgen run: all {resumed} shard(s) already complete; nothing to do ({written}, {failed}) "
                 f"-> {result.out_dir}")
@@ -73,7 +78,7 @@ def _cmd_run(args) -> int:
 
 def _run_command(args) -> int:
     from .engine_section import peek_engine
-    from .scheduler import prestart_workers
+    from .scheduler import prestart_workers, startup_wait
     from .startup import loading_for_good
 
     recipe = Path(args.pipeline)
@@ -91,6 +96,9 @@ def _run_command(args) -> int:
     if _compiles_kernels(config):
         print("labelgen run: compiling labelgen's kernels for this machine, once (a minute or so; later runs "
               "load them in a second)", flush=True)
+    waits = startup_wait(config.engine)
+    if waits:
+        print(f"labelgen run: {waits}", flush=True)
     result = run(config, args.out, overwrite=args.overwrite, progress=not args.no_progress, verbose=args.verbose,
                  on_start=lambda plan: print(plan.line(), flush=True))
     report = result.report

@@ -3,10 +3,11 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import sys
 from pathlib import Path
 
-from ..errors import ConfigError, LabelgenError
+from ..errors import ConfigError, LabelgenError, SchemaError
 
 
 def _device(name: str, placement=None):
@@ -128,7 +129,15 @@ def _validator(config, device):
         return None
     loader = None
     if val.data is not None:
-        held_out = PairDataset.from_config(Path(val.data), config.data, seed=config.train.seed)
+        try:
+            held_out = PairDataset.from_config(Path(val.data), config.data, seed=config.train.seed)
+        except SchemaError:
+            if os.path.lexists(val.data):
+                raise
+            # the reader's hint (finish `labelgen run`) misleads when the folder was never made
+            raise ConfigError("train.val.data: no such folder", path=val.data, kind="missing_val_data",
+                              hint="give the folder a `labelgen run --out DIR` over held-out scenes wrote: --set "
+                                   "train.val.data=DIR; or --set train.val.data=null to validate without it") from None
         loader = make_loader(held_out, min(config.train.batch_size, len(held_out)), 0, config.train.seed,
                              shuffle=False)
     return Validator(config, device, loader)
@@ -199,12 +208,14 @@ def _train_joined(args, stop, config, device, world) -> int:
     from .loop import epoch_batches, run_files, train
     from .model import GESS
 
+    # what can refuse the start is read before RUN_DIR is created and locked: a refused start leaves nothing
+    dataset = PairDataset.from_config(args.data, config.data, seed=config.train.seed)
+    if len(dataset) < config.train.batch_size:
+        raise InputError(f"{len(dataset)} pair(s) < batch size {config.train.batch_size}: no full batch",
+                         path=args.data, kind="empty_dataset",
+                         hint=f"--set train.batch_size={max(len(dataset), 1)} or fewer, or add pairs")
+    validator = _validator(config, device) if world.is_main else None
     with _run_dir_on_rank0(args, world):
-        dataset = PairDataset.from_config(args.data, config.data, seed=config.train.seed)
-        if len(dataset) < config.train.batch_size:
-            raise InputError(f"{len(dataset)} pair(s) < batch size {config.train.batch_size}: no full batch",
-                             path=args.data, kind="empty_dataset",
-                             hint=f"--set train.batch_size={max(len(dataset), 1)} or fewer, or add pairs")
         if dataset.has_semantic_labels is False and world.is_main:
             print(f"labelgen train: warning: no sample of {dataset.describe()} has semantic labels (no "
                   "segmentation input): L_seg has nothing to learn from; normals, stability and the rest are "
@@ -217,7 +228,7 @@ def _train_joined(args, stop, config, device, world) -> int:
             print(_describe_start(config, config.train.steps, device, world.size, note), file=sys.stderr)
         log = train(GESS(config.model), source, config, args.run_dir, device=device, steps_per_epoch=per_epoch,
                     resume=args.resume, progress=not args.no_progress,
-                    validator=_validator(config, device) if world.is_main else None, stop=stop, world=world,
+                    validator=validator, stop=stop, world=world,
                     data=args.data)
     if not world.is_main:
         return 0

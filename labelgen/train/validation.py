@@ -84,6 +84,7 @@ class PoseValidation:
             raise InputError("train.val.root is not a folder", path=root, kind="missing_input", hint=ROOT_HINT)
         self.protocol = PoseProtocol(manifest, root, Path(val.pairs) if val.pairs else None,
                                      ransac_px=val.ransac_px, progress=False)
+        self.protocol.command = "labelgen train: validation"  # the protocol's failed-pairs line names the trainer
         self.pairs = self.protocol.load_pairs()
         self._check()
 

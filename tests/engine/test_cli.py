@@ -3,6 +3,7 @@ from pathlib import Path
 
 import pytest
 
+import labelgen
 from labelgen.cli import main
 from labelgen.engine import run_recipe
 from labelgen.errors import ConfigError
@@ -70,9 +71,52 @@ def test_a_root_without_the_scene_info_says_what_was_looked_for(demo_tree, tmp_p
     wrong = root / "phoenix"
     assert main(["run", str(MEGADEPTH_GT), "--root", str(wrong), "--out", str(tmp_path / "out"), *QUICK]) == 2
     err = capsys.readouterr().err.strip()
-    assert err.startswith(f"labelgen run: error: {wrong}/scene_info_0.1_0.7: no scene_info file or folder here")
-    assert f"relative to the data root {wrong}, and {wrong} holds no phoenix/S6/zl548/MegaDepth_v1" in err
-    assert "labelgen run: --set input.scene_info=PATH" in err and "\n" not in err
+    assert err == (f"labelgen run: error: {wrong}/scene_info_0.1_0.7: no such scene_info folder or file ({wrong} "
+                   "holds no phoenix/S6/zl548/MegaDepth_v1 either: is --root the folder that holds phoenix/?)")
+
+
+def test_a_root_without_the_recipes_scene_info_names_the_scene_info_folder_it_holds(demo_copy, tmp_path, capsys):
+    """The recipe's default scene_info/ missing printed a 350-character line naming two commands' flags, and did
+    not notice the LoFTR scene_info_0.1_0.7/ beside it."""
+    root, _ = demo_copy
+    args = ["run", str(MEGADEPTH_GT), "--root", str(root), "--out", str(tmp_path / "out"), "--no-progress"]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (f"labelgen run: error: {root}/scene_info: no such scene_info folder or file ({root} holds "
+                   "scene_info_0.1_0.7/: labelgen run: --set input.scene_info=scene_info_0.1_0.7; labelgen index "
+                   "megadepth: --scene-info scene_info_0.1_0.7)")
+    (root / "scene_info_0.1_0.7").rename(root / "scene_info")
+    assert main([*args, "--set", "input.scene_info=elsewhere"]) == 2
+    assert capsys.readouterr().err.strip().endswith(f"({root} holds scene_info/: labelgen run: --set "
+                                                    "input.scene_info=scene_info; labelgen index megadepth: "
+                                                    "--scene-info scene_info)")
+
+
+def test_a_root_given_to_the_demo_which_reads_none_is_refused(tmp_path, capsys):
+    """`labelgen run pipelines/demo.yaml --root DIR` exited 0 having labelled OUT/demo_data, DIR unread."""
+    out = tmp_path / "out"
+    assert main(["run", str(RECIPE), "--root", str(tmp_path), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("labelgen run: error: input.kind=demo generates its own data under OUT/ and reads no data "
+                          f"root, so input.root (--root) {tmp_path} would go unused") and "\n" not in err
+    assert "drop --root" in err and not out.exists()
+
+
+@pytest.mark.parametrize("flags, waits", [
+    (["--scheduler", "tcp://127.0.0.1:9"], "connecting to the dask scheduler at tcp://127.0.0.1:9 (waits up to 30 s"),
+    (["--cluster", "slurm"], "asking the SLURM controller to accept the worker job (`sbatch --test-only`, up to 30 s)"),
+])
+def test_a_run_on_workers_it_does_not_start_says_what_it_waits_for_before_waiting(monkeypatch, tmp_path, capsys,
+                                                                                 flags, waits):
+    """A tcp:// scheduler that is not there took 30 s to fail, --cluster slurm with no controller 20 s, silent."""
+    from labelgen.engine import run as engine_run
+
+    def run(*args, **kwargs):   # where the run would connect: the line must be out already
+        assert capsys.readouterr().out.startswith(f"labelgen run: {waits}")
+        raise ConfigError("stopped where the waiting starts")
+    monkeypatch.setattr(engine_run, "run", run)
+    assert main(["run", str(RECIPE), "--out", str(tmp_path / "out"), *flags]) == 2
+    assert "stopped where the waiting starts" in capsys.readouterr().err
 
 
 def test_a_set_typo_is_blamed_on_set_not_the_recipe(tmp_path, capsys):
@@ -97,12 +141,17 @@ def test_another_recipe_into_a_labelled_folder_leads_with_the_input_kind(demo_tr
     assert "not recorded" not in err
 
 
-def test_a_rerun_says_what_it_resumed_and_a_finished_one_that_there_is_nothing_to_do(demo_tree, tmp_path, capsys):
+def demo_run_args(demo_tree, out) -> list[str]:
+    """`labelgen run` of the demo recipe over the session's demo manifest: 6 samples in 3 shards of 2, threads."""
     root, manifest = demo_tree
-    out = tmp_path / "out"
-    args = ["run", str(RECIPE), "--manifest", str(manifest), "--root", str(root), "--out", str(out),
+    return ["run", str(RECIPE), "--manifest", str(manifest), "--root", str(root), "--out", str(out),
             "--scheduler", "threads", "--workers", "1", "--shard-size", "2", "--no-progress",
             "--set", "keypoints.enabled=false"]
+
+
+def test_a_rerun_says_what_it_resumed_and_a_finished_one_that_there_is_nothing_to_do(demo_tree, tmp_path, capsys):
+    out = tmp_path / "out"
+    args = demo_run_args(demo_tree, out)
     assert main(args) == 0
     assert ") resumed" not in capsys.readouterr().out
     assert main(args) == 0
@@ -114,6 +163,30 @@ def test_a_rerun_says_what_it_resumed_and_a_finished_one_that_there_is_nothing_t
     last = capsys.readouterr().out.splitlines()[-1]
     assert last.startswith("labelgen run: 6/6 samples in 3 shard(s) (4 samples in 2 of them resumed from an "
                            "earlier run), 0 failure(s)")
+
+
+def test_a_limited_rerun_keeps_the_finished_dataset_whole_and_says_what_the_limit_selected(demo_tree, tmp_path,
+                                                                                            capsys):
+    """A --limit rerun of a finished run rewrote index.json with only the limited samples (inspect: 4 of 12)."""
+    out = tmp_path / "out"
+    args = demo_run_args(demo_tree, out)
+    assert main(args) == 0
+    shards = {path.name: path.read_bytes() for path in (out / "shards").glob("*.h5")}
+    capsys.readouterr()
+    for limit in ("2", "3"):   # 2 leaves shards 1 and 2 out; 3 cuts shard 1 in two
+        assert main([*args, "--limit", limit]) == 0
+        last = capsys.readouterr().out.splitlines()[-1]
+        assert last.startswith("labelgen run: all 3 shard(s) already complete; nothing to do (6/6 samples")
+        assert f"--limit {limit} selected the first {limit} samples, and the index also keeps the 4 samples " \
+               "of 2 shard(s) an earlier run wrote in full" in last
+        dataset = labelgen.open_dataset(out)
+        assert len(dataset) == 6 and len(dataset.pairs) > 0
+        assert {path.name: path.read_bytes() for path in (out / "shards").glob("*.h5")} == shards
+    assert main(["verify", str(out)]) == 0
+    fresh = tmp_path / "fresh"
+    assert main([*demo_run_args(demo_tree, fresh), "--limit", "3"]) == 0   # a first limited run: 3 samples
+    assert "3/3 samples in 2 shard(s)" in capsys.readouterr().out
+    assert len(labelgen.open_dataset(fresh)) == 3
 
 
 def test_when_nothing_is_found_the_paths_tried_and_the_root_are_printed(demo_tree, tmp_path, capsys):
@@ -204,7 +277,8 @@ def test_a_scene_index_refused_whole_is_counted_and_listed_by_run_and_inspect(de
     out = tmp_path / "out"
     assert main(["run", str(RECIPE.with_name("megadepth_gt.yaml")), "--root", str(root), "--out", str(out),
                  *MEGADEPTH_RUN]) == 0
-    line = f"index problem: [unreadable_scene_info] not an npz (zip) file ({bad})"
+    line = (f"index problem: [unreadable_scene_info] neither an npz (zip) archive nor a pickled dict (the two forms "
+            f"of a scene_info file) ({bad})")
     printed = capsys.readouterr().out
     assert "0 failure(s) (0 left out at indexing), 1 index problem(s) of whole files or pairs" in printed
     assert f"  {line}\n" in printed
@@ -236,3 +310,30 @@ def test_a_tree_symlinked_in_from_outside_the_root_prints_its_fix_once(demo_copy
     fixes = [line for line in printed.splitlines() if line.startswith("  fix ")]
     assert fixes == ["  fix [outside_root]: " + OUTSIDE_ROOT_HINT]
     assert "--set input.allow_outside_root=true" in OUTSIDE_ROOT_HINT
+
+
+@pytest.mark.parametrize("recipe, flags", [("megadepth_gt.yaml", []),
+                                           ("megadepth_moge_odise.yaml", ["--set", "input.segmentation=segmentation"])])
+def test_the_megadepth_recipes_label_a_tree_whose_scene_info_are_loftrs_pickled_dicts(demo_copy, tmp_path, capsys,
+                                                                                       recipe, flags):
+    """LoFTR's megadepth_indices/scene_info_0.1_0.7/*.npz are pickled dicts, not npz archives; here one of
+    them lists a pair twice, which the dataset's pair index keeps once."""
+    import pickle
+
+    from labelgen.testing.loftr_files import pickle_scene_infos
+
+    root, _ = demo_copy
+    first, _ = pickle_scene_infos(root / "scene_info_0.1_0.7")
+    with open(first, "rb") as handle:
+        info = pickle.load(handle)
+    info["pair_infos"].append(info["pair_infos"][0])
+    with open(first, "wb") as out:
+        pickle.dump(info, out, protocol=4)
+    out = tmp_path / "out"
+    assert main(["run", str(RECIPE.with_name(recipe)), "--root", str(root), "--out", str(out), *MEGADEPTH_RUN,
+                 "--set", "input.exclude_test=false", *flags]) == 0
+    printed = capsys.readouterr().out
+    assert " and 6 pairs (1 duplicate dropped) in " in printed and "6/6 samples" in printed
+    assert main(["verify", str(out)]) == 0
+    pairs = [(i, j) for i, j, _ in labelgen.open_dataset(out).pairs]
+    assert len(pairs) == len({frozenset(pair) for pair in pairs}) > 0

@@ -132,3 +132,17 @@ def test_a_validation_that_evaluated_nothing_warns_and_never_picks_best(tmp_path
     rows = RowLog(tmp_path / "run", "val").read()
     assert [row["pose/pairs_evaluated"] for row in rows] == [0, 0] and "pose/auc@10" not in rows[0]
     assert not (tmp_path / "run" / "checkpoints" / "best.pt").exists()
+
+
+def test_failed_validation_pairs_are_reported_by_labelgen_train_with_the_first_failure(tmp_path, monkeypatch,
+                                                                                      pose_manifest, capsys):
+    """It printed `labelgen eval pose: validation: 3 of 30 pairs failed`: the wrong command and no reason."""
+    monkeypatch.setattr(labelgen, "open_dataset", lambda path: FakeOutput(), raising=False)
+    manifest, root = pose_manifest
+    image = sorted(path for path in root.rglob("*") if path.suffix.lower() in (".jpg", ".png"))[0]
+    image.write_bytes(b"not an image")  # there at start, unreadable at the validation: its pairs fail
+    assert main(_pose_args(tmp_path, manifest, root, "--steps", "1")) == 0
+    err = capsys.readouterr().err
+    failed = [line for line in err.splitlines() if "pairs failed, the first: [" in line]
+    assert failed and all(line.startswith("labelgen train: validation: ") for line in failed), err
+    assert "labelgen eval" not in err
