@@ -139,7 +139,7 @@ def test_failed_validation_pairs_are_reported_by_labelgen_train_with_the_first_f
     """It printed `labelgen eval pose: validation: 3 of 30 pairs failed`: the wrong command and no reason."""
     monkeypatch.setattr(labelgen, "open_dataset", lambda path: FakeOutput(), raising=False)
     manifest, root = pose_manifest
-    image = sorted(path for path in root.rglob("*") if path.suffix.lower() in (".jpg", ".png"))[0]
+    image = min(path for path in root.rglob("*") if path.suffix.lower() in (".jpg", ".png"))
     image.write_bytes(b"not an image")  # there at start, unreadable at the validation: its pairs fail
     assert main(_pose_args(tmp_path, manifest, root, "--steps", "1")) == 0
     err = capsys.readouterr().err
