@@ -15,9 +15,9 @@ pycolmap = pytest.importorskip("pycolmap")
 
 @pytest.fixture(scope="module")
 def colmap_scene(tmp_path_factory):
-    from labelgen.testing.colmap_scene import make_colmap_scene
+    from labelgen.testing.sparse_scene import make_sparse_scene
 
-    return make_colmap_scene(tmp_path_factory.mktemp("colmap") / "root")
+    return make_sparse_scene(tmp_path_factory.mktemp("colmap") / "root")
 
 
 def index(scene, out, *flags) -> int:

@@ -1,6 +1,6 @@
-"""A COLMAP reconstruction without dense depth, of make_pose_scene's views (needs pycolmap).
+"""A COLMAP reconstruction without dense depth (sparse points only), of make_pose_scene's views (needs pycolmap).
 
-make_colmap_scene writes make_pose_scene's rendered views and, in root/sparse, the model COLMAP's sparse
+make_sparse_scene writes make_pose_scene's rendered views and, in root/sparse, the model COLMAP's sparse
 reconstruction of them would hold: one PINHOLE camera with the views' K, each view's world-to-camera pose, and
 3D points on the folded surface, each observed (exact projection) by every view that sees it inside the image.
 No stereo/ folder: a model without MVS depth, as `colmap mapper` + `image_undistorter` give on a machine
@@ -17,7 +17,7 @@ from .eval_scenes import FOLD_SLOPE, PoseScene, make_pose_scene
 
 
 @dataclass
-class ColmapScene:
+class SparseScene:
     """root: the data root; images: the image folder relative to it; sparse: the model folder relative to
     it; points: 3D point id -> xyz (world); scene: the pose scene the views come from."""
 
@@ -35,8 +35,8 @@ def surface_points(rng: np.random.Generator, count: int, depth: float) -> np.nda
     return np.column_stack([x, y, depth - FOLD_SLOPE * np.abs(x)])
 
 
-def make_colmap_scene(root, *, n_views: int = 4, hw: tuple[int, int] = (120, 160), n_points: int = 200,
-                      depth: float = 4.0, seed: int = 0) -> ColmapScene:
+def make_sparse_scene(root, *, n_views: int = 4, hw: tuple[int, int] = (120, 160), n_points: int = 200,
+                      depth: float = 4.0, seed: int = 0) -> SparseScene:
     """Write the views (root/Undistorted_SfM/0015/images/view00k.jpg) and their model (root/sparse, binary)."""
     import pycolmap
 
@@ -68,5 +68,5 @@ def make_colmap_scene(root, *, n_views: int = 4, hw: tuple[int, int] = (120, 160
         model.add_point3D_with_id(point_id, pycolmap.Point3D(xyz=xyz[point_id - 1], track=track))
     (root / "sparse").mkdir(parents=True, exist_ok=True)
     model.write(str(root / "sparse"))
-    return ColmapScene(root=root, images=str(Path(scene.images[0]).parent), sparse="sparse", points=points,
+    return SparseScene(root=root, images=str(Path(scene.images[0]).parent), sparse="sparse", points=points,
                        scene=scene)
