@@ -5,7 +5,7 @@ import torch
 
 from labelgen.engine.output_folder import exclusive
 from labelgen.errors import ConfigError, InputError, OutputError
-from labelgen.train.checkpoint import load_checkpoint, save_checkpoint
+from labelgen.train.checkpoint import CHECKSUM, load_checkpoint, save_checkpoint
 from labelgen.train.export import load_model
 from labelgen.train.files import locked_run_dir
 
@@ -25,7 +25,7 @@ def test_a_full_disk_mid_checkpoint_keeps_the_old_one_and_leaves_no_temp(tmp_pat
     assert caught.value.kind == "disk_full" and "last.pt" in str(caught.value)
     monkeypatch.setattr(torch, "save", real_save)
     assert [p.name for p in path.parent.iterdir()] == ["last.pt"]
-    assert torch.load(path, weights_only=True) == {"step": 1}
+    assert torch.load(path, weights_only=True)["step"] == 1
 
 
 
@@ -65,7 +65,7 @@ def test_a_real_torch_save_onto_a_full_disk_is_one_disk_full_error(tmp_path, mon
         save_checkpoint(path, {"step": 2, "weights": torch.zeros(100_000)})
     assert caught.value.kind == "disk_full" and "--resume" in caught.value.hint
     assert [p.name for p in path.parent.iterdir()] == ["last.pt"]
-    assert torch.load(path, weights_only=True) == {"step": 1}
+    assert torch.load(path, weights_only=True)["step"] == 1
 
 def test_the_run_dir_lock_refuses_a_second_trainer(tmp_path):
     second = pytest.raises(ConfigError, match="another labelgen train.*--run-dir")
@@ -77,10 +77,12 @@ def test_the_run_dir_lock_refuses_a_second_trainer(tmp_path):
 
 
 def _altered(tiny_checkpoint, tmp_path, change) -> str:
+    """A checkpoint changed by `change` and saved with a checksum of its new content (a consistent file of
+    another version or model, not a damaged one)."""
     state = torch.load(tiny_checkpoint, weights_only=True)
     change(state)
     path = tmp_path / "altered.pt"
-    torch.save(state, path)
+    save_checkpoint(path, state)
     return path
 
 
@@ -108,6 +110,64 @@ def test_an_older_checkpoint_with_a_scheduler_entry_still_loads(tiny_checkpoint,
     assert load_checkpoint(path)["step"] == 1 and load_model(path).config.descriptor_dim == 16
 
 
+def _flip_bytes_in_a_tensor(path, tmp_path, name="flipped.pt"):
+    """A copy of a checkpoint with 4 bytes of one stored weight tensor flipped (the zip's CRCs are not checked
+    by torch.load, so it loads)."""
+    import zipfile
+
+    data = bytearray(path.read_bytes())
+    with zipfile.ZipFile(path) as archive:
+        entry = max((info for info in archive.infolist() if "/data/" in info.filename), key=lambda i: i.file_size)
+    name_length, extra_length = (int.from_bytes(data[entry.header_offset + k:entry.header_offset + k + 2], "little")
+                                 for k in (26, 28))  # of the local header: torch pads it for alignment
+    start = entry.header_offset + 30 + name_length + extra_length
+    for k in range(start + 8, start + 12):
+        data[k] ^= 0xFF
+    flipped = tmp_path / name
+    flipped.write_bytes(bytes(data))
+    return flipped
+
+
+def _tensors(value):
+    if isinstance(value, torch.Tensor):
+        yield value
+    elif isinstance(value, dict):
+        for key in sorted(value, key=repr):
+            yield from _tensors(value[key])
+    elif isinstance(value, (list, tuple)):
+        for item in value:
+            yield from _tensors(item)
+
+
+def test_a_checkpoint_with_flipped_bytes_is_refused_naming_it_wherever_loaded(tiny_checkpoint, tmp_path):
+    flipped = _flip_bytes_in_a_tensor(tiny_checkpoint, tmp_path)
+    loaded, original = (torch.load(p, weights_only=True) for p in (flipped, tiny_checkpoint))  # torch: no error
+    assert any(not torch.equal(a, b) for a, b in zip(_tensors(loaded), _tensors(original)))
+    for load in (load_checkpoint, load_model):
+        with pytest.raises(InputError, match="checkpoint damaged") as caught:
+            load(flipped)
+        assert caught.value.kind == "bad_checkpoint" and str(flipped) in str(caught.value)
+
+
+def test_a_changed_value_outside_the_tensors_is_refused_too(tiny_checkpoint, tmp_path):
+    state = torch.load(tiny_checkpoint, weights_only=True)
+    state["step"] = 2  # the checksum written with the state stays
+    torch.save(state, tmp_path / "edited.pt")
+    with pytest.raises(InputError, match="checkpoint damaged"):
+        load_checkpoint(tmp_path / "edited.pt")
+
+
+def test_a_checkpoint_without_a_checksum_loads_with_a_warning_naming_it(tiny_checkpoint, tmp_path, capsys):
+    state = torch.load(tiny_checkpoint, weights_only=True)
+    del state[CHECKSUM]
+    torch.save(state, tmp_path / "old.pt")
+    assert load_model(tmp_path / "old.pt").config.descriptor_dim == 16
+    err = capsys.readouterr().err
+    assert "warning" in err and "old.pt" in err and "without a checksum" in err
+    load_checkpoint(tiny_checkpoint)
+    assert capsys.readouterr().err == ""
+
+
 def test_taking_the_lock_removes_a_killed_runs_temp_files(tmp_path):
     (tmp_path / "checkpoints").mkdir()
     stale = [tmp_path / "checkpoints" / "last.pt.tmp-0123456789ab", tmp_path / "losses.jsonl.tmp-ba9876543210"]
@@ -124,3 +184,22 @@ def test_a_run_dir_that_cannot_be_made_names_the_option_of_train(tmp_path):
     with pytest.raises(OutputError) as caught, locked_run_dir(tmp_path / "a-file" / "run"):
         pass
     assert "another --run-dir" in caught.value.hint and "--out" not in caught.value.hint
+
+
+def test_resume_from_a_last_pt_with_flipped_bytes_is_refused_naming_it(tmp_path):
+    import shutil
+
+    from labelgen.testing.train_batches import synthetic_batches
+    from labelgen.train.loop import checkpoint_path, train
+    from labelgen.train.model import GESS
+
+    from .test_loop import tiny_config
+
+    config = tiny_config(1)
+    batches = synthetic_batches(1, 2, hw=(16, 16))
+    train(GESS(config.model), batches, config, tmp_path / "run", progress=False)
+    last = checkpoint_path(tmp_path / "run")
+    shutil.move(_flip_bytes_in_a_tensor(last, tmp_path), last)
+    with pytest.raises(InputError, match="checkpoint damaged") as caught:
+        train(GESS(config.model), batches, tiny_config(2), tmp_path / "run", resume=True, progress=False)
+    assert str(last) in str(caught.value)
