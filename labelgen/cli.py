@@ -17,7 +17,7 @@ from .errors import LabelgenError
 COMMAND_MODULES = {
     "labelgen.engine.cli": ("run", "verify", "inspect"),
     "labelgen.taxonomy.cli": ("taxonomy",),
-    "labelgen.train.cli": ("train", "export-features"),
+    "labelgen.train.cli": ("train", "export-features", "export-model"),
     "labelgen.io.index_cli": ("index",),
     "labelgen.report.cli": ("preview", "report"),
     "labelgen.eval.cli": ("eval",),

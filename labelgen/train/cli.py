@@ -1,4 +1,4 @@
-"""`labelgen train` and `labelgen export-features`."""
+"""`labelgen train`, `labelgen export-features` and `labelgen export-model`."""
 from __future__ import annotations
 
 import json
@@ -51,6 +51,19 @@ def register(subparsers) -> None:
     export.add_argument("--device", default="auto")
     export.add_argument("--no-progress", action="store_true")
     export.set_defaults(func=run_export)
+
+    ship = subparsers.add_parser("export-model", help="a GESS checkpoint as ONNX or TorchScript (no labelgen needed)",
+                                 description="Write a GESS checkpoint with its keypoint selection (pad to 8, NMS, "
+                                             "top-k) as one ONNX or TorchScript file: image (B,3,H,W) RGB in [0,1] "
+                                             "-> keypoints (B,K,2), scores (B,K) (-1: padding), descriptors (B,K,D).")
+    ship.add_argument("checkpoint", type=Path, metavar="CKPT")
+    ship.add_argument("--format", required=True, choices=("onnx", "torchscript"), dest="model_format")
+    ship.add_argument("--out", required=True, type=Path, help="output file (.onnx, .pt)")
+    ship.add_argument("--size", type=int, nargs=2, metavar=("H", "W"),
+                      help="a fixed image size (default: any size, the batch too)")
+    ship.add_argument("--top-k", type=int, default=2048, help="keypoints per image, K (default 2048)")
+    ship.add_argument("--nms", type=int, default=4, help="non-maximum suppression radius in px (default 4)")
+    ship.set_defaults(func=run_export_model)
 
 
 def _config(args):
@@ -158,3 +171,13 @@ def run_export(args) -> int:
                               device=_device(args.device), progress=not args.no_progress)
     print(json.dumps({"out": str(args.out), "written": summary["written"], "skipped": len(summary["skipped"])}))
     return 0 if summary["written"] else 2
+
+
+def run_export_model(args) -> int:
+    from .export_model import export_model
+
+    metadata = export_model(args.checkpoint, args.model_format, args.out, size=args.size, top_k=args.top_k,
+                            nms=args.nms)
+    print(json.dumps({"out": str(args.out), **{key: metadata[key] for key in ("format", "opset", "image_size",
+                                                                            "top_k", "nms", "descriptor_dim")}}))
+    return 0

@@ -7,12 +7,11 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from ..errors import InputError
 from .checkpoint import load_checkpoint, load_weights, model_config_of
-from .losses import sample_at
 from .model import GESS
+from .shipped import ShippedGESS, select_keypoints
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".ppm", ".bmp", ".tif", ".tiff", ".webp")
 FORMAT = "labelgen-features-1"
@@ -88,12 +87,9 @@ def read_image(path: Path, long_side: int | None = None) -> torch.Tensor:
 def nms_top_k(heatmap: torch.Tensor, radius: int, top_k: int) -> tuple[torch.Tensor, torch.Tensor]:
     """Local maxima of a (H,W) score map within (2 radius + 1)^2 windows, best `top_k` first.
     -> keypoints (N,2) f32 xy pixels, scores (N,) f32."""
-    pooled = F.max_pool2d(heatmap[None, None], 2 * radius + 1, stride=1, padding=radius)[0, 0]
-    keep = (heatmap == pooled) & (heatmap > 0)
-    ys, xs = torch.nonzero(keep, as_tuple=True)
-    scores = heatmap[ys, xs]
-    order = torch.argsort(scores, descending=True)[:top_k]
-    return torch.stack([xs[order], ys[order]], dim=1).float(), scores[order]
+    keypoints, scores = select_keypoints(heatmap[None], heatmap.shape[0], heatmap.shape[1], radius, top_k)
+    found = int((scores[0] > 0).sum())
+    return keypoints[0, :found], scores[0, :found]
 
 
 @torch.no_grad()
@@ -101,19 +97,17 @@ def extract_batch(model: GESS, images: torch.Tensor, *, top_k: int = 2048,
                   nms: int = 4) -> list[dict[str, np.ndarray]]:
     """Features of a batch of same-size images (B,3,H,W), one dict per image: keypoints (N,2) xy, scores (N,),
     descriptors (N,D) unit-norm, image_size [W,H]. The batch is padded (replicate) to a multiple of 8 and the
-    padding is never detected in."""
+    padding is never detected in. This is the graph `labelgen export-model` ships (shipped.ShippedGESS), its
+    padding rows dropped."""
     device = next(model.parameters()).device
     h, w = images.shape[-2:]
-    padded = F.pad(images.to(device), (0, -w % 8, 0, -h % 8), mode="replicate")
-    out = model(padded)
+    keypoints, scores, descriptors = (value.cpu().numpy() for value in
+                                      ShippedGESS(model, top_k, nms)(images.to(device)))
     features = []
     for k in range(len(images)):
-        keypoints, scores = nms_top_k(out["heatmap"][k, 0, :h, :w], nms, top_k)
-        sampled = sample_at(out["descriptors"][k:k + 1], keypoints[None], padded.shape[-2:])[0]
-        descriptors = F.normalize(sampled, dim=-1)
-        features.append({"keypoints": keypoints.cpu().numpy(), "scores": scores.cpu().numpy(),
-                         "descriptors": descriptors.cpu().numpy(),
-                         "image_size": np.array([w, h], dtype=np.int64)})
+        found = int((scores[k] > 0).sum())
+        features.append({"keypoints": keypoints[k, :found], "scores": scores[k, :found],
+                         "descriptors": descriptors[k, :found], "image_size": np.array([w, h], dtype=np.int64)})
     return features
 
 
