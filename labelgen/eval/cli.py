@@ -17,6 +17,13 @@ PROTOCOLS = (PoseProtocol, HomographyProtocol)
 def _common(parser) -> None:
     parser.add_argument("--extractor", required=True, nargs="+", action="extend", metavar="SPEC",
                         help=f"{SPEC_HELP}; several give one table (repeatable)")
+    _shared(parser)
+    parser.add_argument("--out", required=True, type=Path,
+                        help="output folder (results, plots, feature cache); one eval at a time")
+
+
+def _shared(parser) -> None:
+    """The matcher, estimator and GESS options of every protocol and of `eval watch`."""
     parser.add_argument("--matcher", default="mnn", metavar="MATCHER", help=f"{MATCHER_HELP} (default mnn)")
     parser.add_argument("--estimator", default="opencv", choices=ESTIMATORS,
                         help="RANSAC of OpenCV (default) or PoseLib's LO-RANSAC (the eval extra)")
@@ -25,8 +32,6 @@ def _common(parser) -> None:
                         help="GESS non-maximum suppression radius, px (default 4)")
     parser.add_argument("--device", default="auto", help="GESS inference device: auto, cpu or cuda[:N]")
     parser.add_argument("--batch-size", type=int, default=8, help="same-size images per GESS forward pass")
-    parser.add_argument("--out", required=True, type=Path,
-                        help="output folder (results, plots, feature cache); one eval at a time")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
@@ -43,14 +48,41 @@ def register(subparsers) -> None:
         protocol.add_arguments(parser)
         _common(parser)
         parser.set_defaults(func=run_protocol, protocol=protocol)
+    watch = kinds.add_parser("watch", help="evaluate a training run's checkpoints as they appear",
+                             description=WATCH_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
+    watch.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="the --run-dir of labelgen train")
+    watch.add_argument("--pose", type=Path, metavar="MANIFEST", help="relative pose on this manifest's pairs")
+    watch.add_argument("--root", type=Path, help="data root of the --pose manifest (default: its folder)")
+    watch.add_argument("--pairs", type=Path, help="pose pairs (default: MANIFEST.pairs.jsonl)")
+    watch.add_argument("--resize", type=int, metavar="LONG_SIDE", help="pose: scale images down to this long side")
+    watch.add_argument("--homography", type=Path, metavar="ROOT", help="HPatches on this hpatches-sequences-release")
+    watch.add_argument("--best", help="metric best.pt is chosen by, higher is better (default pose/auc@10, or "
+                                      "homography/auc@3 without --pose)")
+    watch.add_argument("--once", action="store_true", help="evaluate what is there now, then exit")
+    watch.add_argument("--poll", type=float, default=30.0, metavar="SECONDS", help="look for checkpoints this often")
+    _shared(watch)
+    watch.set_defaults(func=run_watch)
+
+
+WATCH_HELP = """\
+Follow a labelgen train run directory (local or on a shared filesystem) and evaluate every checkpoint that
+appears (checkpoints/step-NNNNNNN.pt, kept with train.keep_last, and last.pt) once per step: copied, verified
+by its checksum, evaluated by --pose and/or --homography into RUN_DIR/eval/step-NNNNNNN/<protocol>/ (the
+protocols of `labelgen eval`), logged to RUN_DIR/tb as eval/<protocol>/<metric>; RUN_DIR/eval/best.pt (and
+best.json) is the checkpoint of the best --best. Stops once the run's final step (train.steps) is evaluated,
+or after one pass with --once; a restart evaluates no step twice (RUN_DIR/eval/step-*/metrics.json)."""
+
+
+def _check_shared(args) -> None:
+    if args.max_keypoints < 1 or args.batch_size < 1 or args.nms < 0:
+        raise ConfigError("--max-keypoints and --batch-size must be >= 1, --nms >= 0")
 
 
 def _extractors(args, long_side: int | None) -> list:
     """Every --extractor built before any work starts, so a missing checkpoint fails at once."""
     from .extractors import build_extractor
 
-    if args.max_keypoints < 1 or args.batch_size < 1 or args.nms < 0:
-        raise ConfigError("--max-keypoints and --batch-size must be >= 1, --nms >= 0")
+    _check_shared(args)
     specs = list(dict.fromkeys(args.extractor))
     return [build_extractor(spec, max_keypoints=args.max_keypoints, long_side=long_side, nms=args.nms,
                             device_name=args.device, batch_size=args.batch_size) for spec in specs]
@@ -60,3 +92,21 @@ def run_protocol(args) -> int:
     protocol = args.protocol.from_args(args)
     extractors = _extractors(args, protocol.resize)
     return protocol.run(extractors, args.out, {"max_keypoints": args.max_keypoints})
+
+
+def run_watch(args) -> int:
+    from ..device import resolve_device
+    from .watch import watch
+
+    _check_shared(args)
+    common = {"estimator": args.estimator, "matcher": args.matcher, "progress": not args.no_progress}
+    protocols = []
+    if args.pose is not None:
+        protocols.append(PoseProtocol(args.pose, args.root or args.pose.parent, args.pairs, args.resize, **common))
+    if args.homography is not None:
+        protocols.append(HomographyProtocol(args.homography, **common))
+    if not protocols:
+        raise ConfigError("eval watch needs --pose MANIFEST and/or --homography ROOT")
+    options = {"max_keypoints": args.max_keypoints, "nms": args.nms, "device": resolve_device(args.device), "batch_size": args.batch_size}
+    best = args.best or ("pose/auc@10" if args.pose is not None else "homography/auc@3")
+    return watch(args.run_dir, protocols, best=best, extractor_options=options, once=args.once, poll_s=args.poll)
