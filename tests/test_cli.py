@@ -99,6 +99,8 @@ MESSAGES_REACH = {
     "labelgen/engine/": ("run",),
     "labelgen/eval/": ("eval pose", "eval homography"),
     "labelgen/eval/pose.py": ("eval pose",),
+    "labelgen/eval/watch.py": ("eval watch",),
+    "labelgen/eval/cli.py:run_watch": ("eval watch",),
     "labelgen/io/": ("run", "index"),
     "labelgen/io/scene_info.py": ("run", "index megadepth"),
     "labelgen/io/index_cli.py": ("index",),
@@ -106,6 +108,7 @@ MESSAGES_REACH = {
     "labelgen/train/": ("train",),
     "labelgen/train/cli.py:run_train": ("train",),
     "labelgen/train/cli.py:run_export": ("export-features",),
+    "labelgen/train/export_model.py": ("export-model",),
 }
 FLAG = r"(?<![\w-])--[a-z][a-z0-9-]*"
 # a program named in a message: its flags are checked against it (other programs' flags are not labelgen's)

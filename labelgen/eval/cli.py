@@ -48,6 +48,8 @@ def register(subparsers) -> None:
         protocol.add_arguments(parser)
         _common(parser)
         parser.set_defaults(func=run_protocol, protocol=protocol)
+    from .watch import WATCH_HELP
+
     watch = kinds.add_parser("watch", help="evaluate a training run's checkpoints as they appear",
                              description=WATCH_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     watch.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="the --run-dir of labelgen train")
@@ -62,15 +64,6 @@ def register(subparsers) -> None:
     watch.add_argument("--poll", type=float, default=30.0, metavar="SECONDS", help="look for checkpoints this often")
     _shared(watch)
     watch.set_defaults(func=run_watch)
-
-
-WATCH_HELP = """\
-Follow a labelgen train run directory (local or on a shared filesystem) and evaluate every checkpoint that
-appears (checkpoints/step-NNNNNNN.pt, kept with train.keep_last, and last.pt) once per step: copied, verified
-by its checksum, evaluated by --pose and/or --homography into RUN_DIR/eval/step-NNNNNNN/<protocol>/ (the
-protocols of `labelgen eval`), logged to RUN_DIR/tb as eval/<protocol>/<metric>; RUN_DIR/eval/best.pt (and
-best.json) is the checkpoint of the best --best. Stops once the run's final step (train.steps) is evaluated,
-or after one pass with --once; a restart evaluates no step twice (RUN_DIR/eval/step-*/metrics.json)."""
 
 
 def _check_shared(args) -> None:

@@ -15,12 +15,19 @@ from pathlib import Path
 
 from ..errors import ConfigError, InputError
 from ..io.atomic import atomic_write
-from ..train.checkpoint import CHECKSUM
 from .protocol import CACHE_DIR, RESULTS_FILE
 
 EVAL_DIR, METRICS_FILE, BEST, BEST_JSON = "eval", "metrics.json", "best.pt", "best.json"
 STEP_NAME = re.compile(r"step-(\d+)\.pt")
 INCOMING = ".incoming.pt"  # the copy being verified; no io.atomic temp name: `labelgen train` removes those
+
+WATCH_HELP = """\
+Follow a labelgen train run directory (local or on a shared filesystem) and evaluate every checkpoint that
+appears (checkpoints/step-NNNNNNN.pt, kept with train.keep_last, and last.pt) once per step: copied, verified
+by its checksum, evaluated by --pose and/or --homography into RUN_DIR/eval/step-NNNNNNN/<protocol>/ (the
+protocols of `labelgen eval`), logged to RUN_DIR/tb as eval/<protocol>/<metric>; RUN_DIR/eval/best.pt (and
+best.json) is the checkpoint of the best --best. Stops once the run's final step (train.steps) is evaluated,
+or after one pass with --once; a restart evaluates no step twice (RUN_DIR/eval/step-*/metrics.json)."""
 
 
 def step_dir(eval_dir: Path, step: int) -> Path:
@@ -125,6 +132,7 @@ class Watcher:
 
     def evaluate(self, checkpoint: Path, state: dict) -> dict:
         """Run every protocol on the checkpoint copy; its record (metrics.json) once all are written."""
+        from ..train.checkpoint import CHECKSUM
         from .extractors import GessExtractor
 
         metrics, evaluated = {}, True
@@ -195,7 +203,7 @@ def watch(run_dir: Path, protocols: list, *, best: str, extractor_options: dict,
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise InputError("no such training run directory", path=run_dir, kind="missing_input",
-                         hint="pass the --run-dir of labelgen train (it exists once training has started)")
+                         hint="pass the folder given to labelgen train --run-dir (it exists once training has started)")
     watcher = Watcher(run_dir, protocols, best=best, extractor_options=extractor_options)
     for protocol in protocols:
         protocol.load_pairs()  # a missing manifest or image root fails now, not at the first checkpoint

@@ -80,7 +80,7 @@ def test_the_torchscript_file_without_labelgen_gives_the_extractors_features(exp
     torch.save(images, tmp_path / "images.pt")
     site = sysconfig.get_paths()["purelib"]
     done = subprocess.run([sys.executable, "-I", "-S", "-c", RUN_WITHOUT_LABELGEN, site, str(exported / "gess.pt"),
-                           str(tmp_path / "images.pt"), str(tmp_path / "out.pt")], cwd=tmp_path,
+                           str(tmp_path / "images.pt"), str(tmp_path / "out.pt")], check=False, cwd=tmp_path,
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert done.stdout.split() == [str(TOP_K), "False"]
