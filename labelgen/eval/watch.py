@@ -121,6 +121,8 @@ class Watcher:
             incoming.unlink()
             print(f"labelgen eval watch: skipped {path}: {err.message}", file=sys.stderr)
             return None
+        final = state["config"].get("train", {}).get("steps") if isinstance(state["config"], dict) else None
+        self.final_done |= final is not None and state["step"] >= final  # evaluated in this poll or before
         if state["step"] in self.done:
             incoming.unlink()
             return None
@@ -149,7 +151,7 @@ class Watcher:
         atomic_write(checkpoint.parent / METRICS_FILE, json.dumps(record, indent=1) + "\n")
         return record
 
-    def record(self, record: dict, checkpoint: Path, final_step: int | None) -> None:
+    def record(self, record: dict, checkpoint: Path) -> None:
         """Log a step's metrics, keep its checkpoint as best.pt when it is the best so far, else drop the copy."""
         previous = self.best()
         self.done[record["step"]] = record
@@ -167,7 +169,6 @@ class Watcher:
         if not record["evaluated"]:
             print(f"labelgen eval watch: step {record['step']}: no pair could be evaluated; not a best.pt "
                   "candidate", file=sys.stderr)
-        self.final_done |= final_step is not None and record["step"] >= final_step
 
     def _log(self, record: dict) -> None:
         if self.board is None:
@@ -188,8 +189,7 @@ class Watcher:
             if taken is None:
                 continue
             checkpoint, state = taken
-            final = state["config"].get("train", {}).get("steps") if isinstance(state["config"], dict) else None
-            self.record(self.evaluate(checkpoint, state), checkpoint, final)
+            self.record(self.evaluate(checkpoint, state), checkpoint)
             evaluated += 1
         return evaluated
 

@@ -57,7 +57,7 @@ def test_every_checkpoint_is_evaluated_once_and_the_best_kept(tmp_path, pose_man
     assert _scalars(run) == {f"eval/pose/auc@{t}": [1, 2, 3] for t in (5, 10, 20)}
 
     before = {step: (run / "eval" / f"step-{step:07d}" / "metrics.json").stat().st_mtime_ns for step in records}
-    assert _watch(run, pose_manifest, pose_scene, "--once") == 0  # a restart evaluates nothing twice
+    assert _watch(run, pose_manifest, pose_scene) == 0  # a restart evaluates nothing twice, and stops: step 3 is done
     assert "3 step(s) already evaluated" in capsys.readouterr().err
     assert before == {step: (run / "eval" / f"step-{step:07d}" / "metrics.json").stat().st_mtime_ns
                       for step in records}

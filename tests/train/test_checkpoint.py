@@ -203,3 +203,18 @@ def test_resume_from_a_last_pt_with_flipped_bytes_is_refused_naming_it(tmp_path)
     with pytest.raises(InputError, match="checkpoint damaged") as caught:
         train(GESS(config.model), batches, tiny_config(2), tmp_path / "run", resume=True, progress=False)
     assert str(last) in str(caught.value)
+
+
+@pytest.mark.parametrize("command", [
+    ["export-features", "--checkpoint", "{ckpt}", "--images", "{tmp}", "--out", "{tmp}/f.h5"],
+    ["export-model", "{ckpt}", "--format", "torchscript", "--out", "{tmp}/m.pt"],
+    ["eval", "homography", "--root", "{tmp}", "--extractor", "{ckpt}", "--out", "{tmp}/eval"],
+])
+def test_every_command_loading_a_checkpoint_refuses_a_damaged_one_in_one_line(tiny_checkpoint, tmp_path, capsys,
+                                                                            command):
+    from labelgen.cli import main
+
+    flipped = _flip_bytes_in_a_tensor(tiny_checkpoint, tmp_path)
+    assert main([word.format(ckpt=flipped, tmp=tmp_path) for word in command]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and f"{flipped}: checkpoint damaged" in err
