@@ -19,7 +19,8 @@ from .protocol import CACHE_DIR, RESULTS_FILE
 
 EVAL_DIR, METRICS_FILE, BEST, BEST_JSON = "eval", "metrics.json", "best.pt", "best.json"
 STEP_NAME = re.compile(r"step-(\d+)\.pt")
-INCOMING = ".incoming.pt"  # the copy being verified; no io.atomic temp name: `labelgen train` removes those
+INCOMING = ".incoming-"  # + the checkpoint's name: the copy being verified (not an io.atomic temp name, which
+# `labelgen train` removes at its start)
 
 WATCH_HELP = """\
 Follow a labelgen train run directory (local or on a shared filesystem) and evaluate every checkpoint that
@@ -108,7 +109,7 @@ class Watcher:
         train.keep_last), is damaged (said once) or its step is done."""
         from ..train.checkpoint import load_checkpoint
 
-        incoming = self.eval_dir / INCOMING
+        incoming = self.eval_dir / f"{INCOMING}{path.name}"
         try:
             shutil.copyfile(path, incoming)
         except FileNotFoundError:
@@ -208,7 +209,8 @@ def watch(run_dir: Path, protocols: list, *, best: str, extractor_options: dict,
     for protocol in protocols:
         protocol.load_pairs()  # a missing manifest or image root fails now, not at the first checkpoint
     with exclusive(watcher.eval_dir, command="labelgen eval watch", option="RUN_DIR"):
-        (watcher.eval_dir / INCOMING).unlink(missing_ok=True)
+        for stale in watcher.eval_dir.glob(f"{INCOMING}*"):  # a killed watcher's copy
+            stale.unlink()
         watcher.load_done()
         if watcher.done:
             print(f"labelgen eval watch: {len(watcher.done)} step(s) already evaluated in {watcher.eval_dir}",

@@ -82,7 +82,7 @@ def test_new_checkpoints_are_followed_and_damaged_or_partial_ones_never_evaluate
     assert watcher.poll() == 1 and sorted(watcher.done) == [1, 2]
     err = capsys.readouterr().err
     assert "step-0000009.pt: checkpoint damaged" in err and "step-0000010.pt: cannot read checkpoint" in err
-    assert not any((run / "eval").glob("step-000001*")) and not (run / "eval" / ".incoming.pt").exists()
+    assert not any((run / "eval").glob("step-000001*")) and not any((run / "eval").glob(".incoming-*"))
     assert watcher.poll() == 0 and capsys.readouterr().err == ""  # a damaged file is reported once
 
 
