@@ -3,7 +3,8 @@ autocast), TorchScript and onnxruntime, against OpenCV SIFT on the same images, 
 
     python benchmarks/gess_inference.py                           # CPU: 480x640 and 768x1024, batch 1 and 8
     python benchmarks/gess_inference.py --device cuda             # torch on the GPU, onnxruntime's CUDA provider
-    python benchmarks/gess_inference.py --sizes 480x640 --batches 1 --runs 2 --skip onnx
+    python benchmarks/gess_inference.py --sizes 480x640 --batches 1 --runs 2 --skip torch-bf16 \
+        --work-dir /tmp/gess-bench                                # reuses its exports (ONNX: minutes) next time
 
 The model is the default GESS (pipelines/train_gess.yaml's model), randomly initialised: speed does not depend
 on the weights. TorchScript and ONNX files are written by labelgen's own export (labelgen.train.export_model)
@@ -78,7 +79,8 @@ def _runners(variants, checkpoint: Path, folder: Path, device: torch.device, top
     if "torch-bf16" in variants:
         runners["torch-bf16"] = torch_runner(lambda: torch.autocast(device.type, dtype=torch.bfloat16))
     if "torchscript" in variants:
-        export_model(checkpoint, "torchscript", folder / "gess.ts", top_k=top_k)
+        if not (folder / "gess.ts").is_file():
+            export_model(checkpoint, "torchscript", folder / "gess.ts", top_k=top_k)
         traced = torch.jit.load(str(folder / "gess.ts"), map_location=device)
 
         @torch.no_grad()
@@ -89,9 +91,10 @@ def _runners(variants, checkpoint: Path, folder: Path, device: torch.device, top
     if "onnxruntime" in variants:
         import onnxruntime
 
-        started = time.perf_counter()
-        export_model(checkpoint, "onnx", folder / "gess.onnx", top_k=top_k)
-        print(json.dumps({"onnx_export_s": round(time.perf_counter() - started, 1)}), flush=True)
+        if not (folder / "gess.onnx").is_file():
+            started = time.perf_counter()
+            export_model(checkpoint, "onnx", folder / "gess.onnx", top_k=top_k)
+            print(json.dumps({"onnx_export_s": round(time.perf_counter() - started, 1)}), flush=True)
         providers = (["CUDAExecutionProvider"] if device.type == "cuda" else []) + ["CPUExecutionProvider"]
         session = onnxruntime.InferenceSession(str(folder / "gess.onnx"), providers=providers)
         runners["onnxruntime"] = lambda images: session.run(None, {"image": images.numpy()})
@@ -117,14 +120,18 @@ def main() -> None:
     parser.add_argument("--top-k", type=int, default=2048)
     parser.add_argument("--skip", nargs="*", default=[], choices=VARIANTS, help="variants left out")
     parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch default)")
+    parser.add_argument("--work-dir", type=Path, help="keep the checkpoint and exported files here and reuse "
+                                                      "them in a later run (default: a temporary folder)")
     args = parser.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
     device = torch.device(args.device)
     variants = [v for v in VARIANTS if v not in args.skip]
-    with tempfile.TemporaryDirectory() as folder:
-        checkpoint = _checkpoint(Path(folder))
-        runners = _runners(variants, checkpoint, Path(folder), device, args.top_k)
+    with contextlib.ExitStack() as stack:
+        folder = args.work_dir or Path(stack.enter_context(tempfile.TemporaryDirectory()))
+        folder.mkdir(parents=True, exist_ok=True)
+        checkpoint = folder / "gess.pt" if (folder / "gess.pt").is_file() else _checkpoint(folder)
+        runners = _runners(variants, checkpoint, folder, device, args.top_k)
         for size in args.sizes:
             h, w = (int(v) for v in size.split("x"))
             for batch in args.batches:
