@@ -138,10 +138,10 @@ def main() -> None:
                 images = torch.rand(batch, 3, h, w, generator=torch.Generator().manual_seed(0))
                 rates = {name: _median_rate(run, images, args.runs) for name, run in runners.items()}
                 base = rates.get("torch-fp32")
-                ratios = {k: round(v / base, 2) for k, v in rates.items()} if base else None
+                ratios = {k: float(f"{v / base:.3g}") for k, v in rates.items()} if base else None
                 print(json.dumps({"device": str(device), "size": size, "batch": batch,
                                   "threads": torch.get_num_threads(),
-                                  "images_per_s": {k: round(v, 2) for k, v in rates.items()},
+                                  "images_per_s": {k: float(f"{v:.3g}") for k, v in rates.items()},
                                   "vs_torch_fp32": ratios}), flush=True)
 
 
