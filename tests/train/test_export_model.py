@@ -25,14 +25,18 @@ def _expected(checkpoint, images):
 
 
 def _assert_same_features(keypoints, scores, descriptors, expected):
-    """One image's graph outputs (K,2), (K,), (K,D) against labelgen's extractor: the same keypoints in the same
-    order, descriptors within 1e-4, every other row padding."""
+    """One image's graph outputs (K,2), (K,), (K,D) against labelgen's extractor: the same keypoints, best first,
+    each with its score (within 1e-5) and descriptor (within 1e-4), every other row padding. Keypoints whose
+    scores differ by float rounding may swap places between runtimes, so they are compared by position."""
     found = len(expected["keypoints"])
     assert 0 < found < TOP_K and keypoints.shape == (TOP_K, 2) and descriptors.shape == (TOP_K, 16)
-    np.testing.assert_array_equal(keypoints[:found], expected["keypoints"])
-    np.testing.assert_allclose(scores[:found], expected["scores"], atol=1e-5)
-    np.testing.assert_allclose(descriptors[:found], expected["descriptors"], atol=1e-4)
-    assert (scores[found:] == -1).all()
+    assert (scores[found:] == -1).all() and (scores[:found] > 0).all() and np.all(np.diff(scores[:found]) <= 0)
+    mine, theirs = (np.lexsort((points[:, 1], points[:, 0])) for points in (keypoints[:found], expected["keypoints"]))
+    np.testing.assert_array_equal(keypoints[:found][mine], expected["keypoints"][theirs])
+    np.testing.assert_allclose(scores[:found][mine], expected["scores"][theirs], atol=1e-5)
+    np.testing.assert_allclose(descriptors[:found][mine], expected["descriptors"][theirs], atol=1e-4)
+    swapped = np.flatnonzero(np.any(keypoints[:found] != expected["keypoints"], axis=1))
+    assert np.all(np.abs(scores[swapped] - expected["scores"][swapped]) < 1e-5)  # only near-ties move
 
 
 @pytest.fixture(scope="module")
