@@ -37,7 +37,8 @@ def test_the_readme_tour_runs_as_written(tmp_path):
     run_blocks([quick_start, *blocks], tmp_path)
     assert (tmp_path / "preview.png").is_file() and (tmp_path / "out/demo_val/manifest.jsonl").is_file()
     assert (tmp_path / "runs/demo/checkpoints/last.pt").is_file()
-    assert (tmp_path / "eval/demo/results.json").is_file()
+    assert (tmp_path / "eval/demo/results.json").is_file() and (tmp_path / "out/gess.ts").is_file()
+    assert len(list((tmp_path / "runs/demo/eval").glob("step-*/metrics.json"))) >= 2
 
 
 def test_the_example_manifest_regenerates_as_shipped(tmp_path):
