@@ -183,7 +183,7 @@ def test_a_run_dir_that_cannot_be_made_names_the_option_of_train(tmp_path):
     (tmp_path / "a-file").write_text("")
     with pytest.raises(OutputError) as caught, locked_run_dir(tmp_path / "a-file" / "run"):
         pass
-    assert "another --run-dir" in caught.value.hint and "--out" not in caught.value.hint
+    assert "give --run-dir a folder" in caught.value.hint and "--out" not in caught.value.hint
 
 
 def test_resume_from_a_last_pt_with_flipped_bytes_is_refused_naming_it(tmp_path):
