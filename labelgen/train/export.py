@@ -163,14 +163,14 @@ def export_features(checkpoint: str | Path, images: str | Path, out: str | Path,
     from ..eval.images import ImageItem, content_digest
     from .image_sets import image_set
 
+    extractor = _export_extractor(checkpoint, top_k=top_k, nms=nms, long_side=long_side, batch_size=batch_size,
+                                  device=device)  # first: a damaged checkpoint is the one line said
     found = image_set(Path(images), None if root is None else Path(root))
     print(f"labelgen export-features: {images}: {found.description}", file=sys.stderr)
     first: dict[str, tuple[Path, str | None]] = {}
     for name, path, place in found.listed:  # a name listed twice (a manifest's shared image): described once
         first.setdefault(name, (path, place))
     items = [ImageItem(name, path, name) for name, (path, _) in first.items()]
-    extractor = _export_extractor(checkpoint, top_k=top_k, nms=nms, long_side=long_side, batch_size=batch_size,
-                                  device=device)
     attrs = {"extractor": extractor.name, "top_k": top_k, "nms": nms, "long_side": long_side or 0}
     if str(checkpoint) not in ("sift", "orb"):
         attrs["checkpoint"] = str(checkpoint)

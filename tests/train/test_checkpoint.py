@@ -206,7 +206,7 @@ def test_resume_from_a_last_pt_with_flipped_bytes_is_refused_naming_it(tmp_path)
 
 
 @pytest.mark.parametrize("command", [
-    ["export-features", "--checkpoint", "{ckpt}", "--images", "{tmp}", "--out", "{tmp}/f.h5"],
+    ["export-features", "--checkpoint", "{ckpt}", "--images", "{tmp}/images", "--out", "{tmp}/f.h5"],
     ["export-model", "{ckpt}", "--format", "torchscript", "--out", "{tmp}/m.pt"],
     ["eval", "homography", "--root", "{tmp}", "--extractor", "{ckpt}", "--out", "{tmp}/eval"],
 ])
@@ -214,7 +214,12 @@ def test_every_command_loading_a_checkpoint_refuses_a_damaged_one_in_one_line(ti
                                                                             command):
     from labelgen.cli import main
 
+    import cv2
+    import numpy as np
+
     flipped = _flip_bytes_in_a_tensor(tiny_checkpoint, tmp_path)
+    (tmp_path / "images").mkdir()
+    cv2.imwrite(str(tmp_path / "images" / "a.png"), np.full((32, 32, 3), 128, np.uint8))  # something to describe
     assert main([word.format(ckpt=flipped, tmp=tmp_path) for word in command]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and f"{flipped}: checkpoint damaged" in err
