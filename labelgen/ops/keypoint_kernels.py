@@ -164,17 +164,19 @@ def zero_outside(array, region):
 def _sample_positions(H, y, lo, n, ww, wh, index, ax, ay):
     """Bilinear sample positions of the n pixels lo, lo + 1, ... of row y under H, clamped to the
     (wh, ww) image: flat index of the top-left neighbour and the two weights. In f32 with one division
-    per pixel (vectorised; positions are good to ~1e-4 px)."""
+    per pixel (positions are good to ~1e-4 px). Vectorised because every integer in the loop is int32: AVX2 has
+    no int64 <-> f32 conversion, and with int64 ones the loop ran scalar, ~8x slower (images are < 2^31 px)."""
     m00, m10, m20 = np.float32(H[0, 0]), np.float32(H[1, 0]), np.float32(H[2, 0])
     bx, by, bw = np.float32(H[0, 1] * y + H[0, 2]), np.float32(H[1, 1] * y + H[1, 2]), np.float32(H[2, 1] * y + H[2, 2])
     right, bottom = np.float32(ww - 1), np.float32(wh - 1)
+    first, last_i, last_j, width = np.int32(lo), np.int32(ww - 2), np.int32(wh - 2), np.int32(ww)
     for t in range(n):
-        x = np.float32(lo + t)
+        x = np.float32(first + np.int32(t))  # exact: columns are < 2^24
         inverse = np.float32(1.0) / (m20 * x + bw)
         sx = min(max((m00 * x + bx) * inverse, np.float32(0.0)), right)
         sy = min(max((m10 * x + by) * inverse, np.float32(0.0)), bottom)
-        i, j = min(np.int32(sx), ww - 2), min(np.int32(sy), wh - 2)  # sx, sy >= 0: the cast is floor
-        index[t] = j * ww + i
+        i, j = min(np.int32(sx), last_i), min(np.int32(sy), last_j)  # sx, sy >= 0: the cast is floor
+        index[t] = j * width + i
         ax[t], ay[t] = sx - np.float32(i), sy - np.float32(j)
 
 
