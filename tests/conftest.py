@@ -54,6 +54,7 @@ def tiny_checkpoint(tmp_path_factory):
     config = Config()
     config.model = ModelConfig(widths=[8, 16, 16, 32], depths=[1, 1, 1], fused=16, descriptor_dim=16)
     config.train.steps = 1
+    torch.manual_seed(0)  # the same weights whatever ran before in this process
     train(GESS(config.model), synthetic_batches(1, 1, hw=(16, 16)), config, run, progress=False)
     return checkpoint_path(run)
 

@@ -26,17 +26,30 @@ def _expected(checkpoint, images):
 
 def _assert_same_features(keypoints, scores, descriptors, expected):
     """One image's graph outputs (K,2), (K,), (K,D) against labelgen's extractor: the same keypoints, best first,
-    each with its score (within 1e-5) and descriptor (within 1e-4), every other row padding. Keypoints whose
-    scores differ by float rounding may swap places between runtimes, so they are compared by position."""
-    found = len(expected["keypoints"])
+    each with its score (within 1e-5) and descriptor (within 1e-4), every other row padding (score -1).
+
+    A random tiny model has plateaus: equal maxima side by side, each a local maximum in torch. Another runtime's
+    last float bit can make one of them the only maximum, so a keypoint may be missing on either side only where
+    the other side keeps a tie of it (within the NMS window, score within 1e-5); and keypoints whose scores differ
+    by float rounding may swap places, so they are compared by position."""
+    found = int((scores > 0).sum())
     assert 0 < found < TOP_K and keypoints.shape == (TOP_K, 2) and descriptors.shape == (TOP_K, 16)
-    assert (scores[found:] == -1).all() and (scores[:found] > 0).all() and np.all(np.diff(scores[:found]) <= 0)
-    mine, theirs = (np.lexsort((points[:, 1], points[:, 0])) for points in (keypoints[:found], expected["keypoints"]))
-    np.testing.assert_array_equal(keypoints[:found][mine], expected["keypoints"][theirs])
-    np.testing.assert_allclose(scores[:found][mine], expected["scores"][theirs], atol=1e-5)
-    np.testing.assert_allclose(descriptors[:found][mine], expected["descriptors"][theirs], atol=1e-4)
-    swapped = np.flatnonzero(np.any(keypoints[:found] != expected["keypoints"], axis=1))
-    assert np.all(np.abs(scores[swapped] - expected["scores"][swapped]) < 1e-5)  # only near-ties move
+    assert (scores[found:] == -1).all() and np.all(np.diff(scores[:found]) <= 0)
+    mine = {tuple(point): k for k, point in enumerate(keypoints[:found].tolist())}
+    theirs = {tuple(point): k for k, point in enumerate(expected["keypoints"].tolist())}
+    for only, one, other, other_scores, one_scores in ((mine.keys() - theirs.keys(), mine, theirs,
+                                                         expected["scores"], scores),
+                                                        (theirs.keys() - mine.keys(), theirs, mine, scores,
+                                                         expected["scores"])):
+        for point in only:
+            ties = [q for q in other if max(abs(q[0] - point[0]), abs(q[1] - point[1])) <= NMS
+                    and abs(other_scores[other[q]] - one_scores[one[point]]) < 1e-5]
+            assert ties, f"keypoint {point} (score {one_scores[one[point]]}) has no tie on the other side"
+    common = sorted(mine.keys() & theirs.keys())
+    assert len(common) >= 0.95 * len(theirs)
+    rows, expected_rows = [mine[p] for p in common], [theirs[p] for p in common]
+    np.testing.assert_allclose(scores[rows], expected["scores"][expected_rows], atol=1e-5)
+    np.testing.assert_allclose(descriptors[rows], expected["descriptors"][expected_rows], atol=1e-4)
 
 
 @pytest.fixture(scope="module")
