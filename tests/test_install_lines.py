@@ -10,9 +10,18 @@ MOGE_LINE = re.compile(r"pip install --no-deps dlr-moge==\S+ dlr-utils3d==\S+")
 
 
 def _readme_commands() -> list[str]:
-    """The README's indented one-line commands (4 spaces, a shell command)."""
+    """The README's indented one-line pip commands (4 spaces, a shell command)."""
     text = (REPO / "README.md").read_text(encoding="utf-8")
     return [line.strip() for line in text.splitlines() if line.startswith("    pip install")]
+
+
+def test_the_readme_installs_the_debian_packages_ci_installs():
+    ci = (REPO / ".ci" / "run").read_text(encoding="utf-8")
+    wanted = {name for names in re.findall(r"wanted\+=\(([^)]*)\)", ci) for name in names.split()}
+    assert wanted >= {"slurmctld", "munge", "chromium"}
+    readme = (REPO / "README.md").read_text(encoding="utf-8")
+    line = next(line for line in readme.splitlines() if "apt-get install" in line and line.startswith("    "))
+    assert wanted <= set(line.split()) and "policy-rc.d" in line
 
 
 def _extras() -> dict[str, list[str]]:
