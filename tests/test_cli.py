@@ -5,6 +5,8 @@ import pytest
 from labelgen import cli
 from labelgen.errors import InputError
 
+from .fresh import loaded_after
+
 
 @pytest.fixture
 def command(monkeypatch):
@@ -62,14 +64,9 @@ def test_each_module_registers_the_words_it_is_listed_with():
 
 
 def test_a_command_imports_its_module_only(tmp_path):
-    import subprocess
-    import sys
-
-    code = ("import sys; from labelgen.cli import build_parser; build_parser('run'); "
-            "print(sorted(m for m in ('numpy', 'cv2', 'h5py', 'numba', 'distributed', 'labelgen.taxonomy.cli', "
-            "'labelgen.io.index_cli') if m in sys.modules))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=tmp_path)
-    assert out.stdout.strip() == "[]"
+    imports = "from labelgen.cli import build_parser; build_parser('run')"
+    assert loaded_after(imports, ('numpy', 'cv2', 'h5py', 'numba', 'distributed', 'labelgen.taxonomy.cli',
+                                  'labelgen.io.index_cli'), cwd=tmp_path) == []
 
 
 def test_options_before_the_command_see_every_command(capsys):

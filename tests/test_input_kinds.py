@@ -1,7 +1,4 @@
 """The input-kind registry sits above io/ and demo/: neither imports it, and ops/ imports nothing above it."""
-import subprocess
-import sys
-
 import pytest
 
 from labelgen.engine.run_recipe import RunConfig, load_run_config
@@ -10,25 +7,19 @@ from labelgen.input_kinds import INPUT_KINDS, default_input, input_config_class,
 from labelgen.io.input_section import InputConfig
 from labelgen.structured import build
 
-
-def _loaded_after(imports: str, prefixes: tuple[str, ...]) -> list[str]:
-    """Modules starting with one of `prefixes` that a fresh interpreter has loaded after `imports`."""
-    code = (f"import sys\n{imports}\n"
-            f"print(' '.join(sorted(m for m in sys.modules if m.startswith({prefixes!r}))))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    return out.stdout.split()
+from .fresh import loaded_after
 
 
 def test_io_loads_without_the_demo_or_the_registry():
     imports = "import pkgutil, importlib, labelgen.io as io\n" \
               "for m in pkgutil.iter_modules(io.__path__): importlib.import_module('labelgen.io.' + m.name)"
-    assert _loaded_after(imports, ("labelgen.demo", "labelgen.input_kinds")) == []
+    assert loaded_after(imports, ("labelgen.demo", "labelgen.input_kinds")) == []
 
 
 def test_ops_is_a_leaf_package():
     imports = "import pkgutil, importlib, labelgen.ops as ops\n" \
               "for m in pkgutil.iter_modules(ops.__path__): importlib.import_module('labelgen.ops.' + m.name)"
-    loaded = _loaded_after(imports, ("labelgen.",))
+    loaded = loaded_after(imports, ("labelgen.",))
     above = [m for m in loaded if not m.startswith("labelgen.ops") and m not in
              ("labelgen._version", "labelgen.errors", "labelgen.spec")]
     assert above == []

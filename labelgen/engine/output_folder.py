@@ -1,11 +1,8 @@
-"""The output folder of `labelgen run`: its lock, the check that old outputs there were made the same way
-(naming the config keys that differ), the start-up writes, and OSErrors on the way turned into an
-OutputError naming the folder (read-only, full disk) instead of a traceback."""
+"""The output folder of `labelgen run`: the check that old outputs there were made the same way (naming the
+config keys that differ), the start-up writes and the teacher cache's write check, OSErrors on the way turned
+into an OutputError naming the folder (labelgen.files.writing). Its lock is labelgen.files.lock's."""
 from __future__ import annotations
 
-import contextlib
-import errno
-import fcntl
 import json
 import os
 import re
@@ -14,7 +11,8 @@ import tempfile
 from pathlib import Path
 
 from ..errors import ConfigError, OutputError
-from ..io.atomic import write_json_atomic
+from ..files.atomic import write_json_atomic
+from ..files.writing import writing_into
 from ..report.run_report import REPORT_HTML_FILE
 from ..shards.index import PAIRS_FILE, SHARDS_DIR
 from ..shards.reader import INDEX_FILE
@@ -23,37 +21,10 @@ from .ownership import RUN_FILE, remove_temp_files
 from .run_recipe import RunConfig, fingerprinted
 from .stages.finalize import REPORT_FILE
 
-LOCK_FILE = ".lock"
 OUTPUTS = (SHARDS_DIR, INDEX_FILE, PAIRS_FILE, REPORT_FILE, REPORT_HTML_FILE)   # what a changed config clears
 SHARD_OR_MARKER = re.compile(r"shard-\d+\.(h5|json)")   # not a part file or a temp file
 MAX_LISTED = 8
 NOT_RECORDED = "(not recorded)"
-HOLDER = re.compile(r"labelgen [a-z-]+ \(pid \d+\)")   # what a lock holder writes into OUT/.lock
-
-
-def output_error(err: OSError, out_dir, doing: str, option: str = "--out",
-                 rerun: str = "rerun (a rerun resumes)", what: str = "the output folder") -> OutputError:
-    """An OSError met while `doing` something in out_dir as one OutputError naming the file and what to do.
-    option: the command's folder option; rerun: how the command continues, for the hints; what: the folder
-    in words (the teacher cache is one of its own, --teacher-cache)."""
-    if err.errno in (errno.ENOSPC, errno.EDQUOT):
-        kind, hint = "disk_full", f"free space on the disk holding {out_dir}, then {rerun}"
-    elif err.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
-        kind, hint = "output_not_writable", f"make {out_dir} writable, or choose another {option}"
-    else:
-        kind, hint = "output_error", f"check {out_dir}, or choose another {option}"
-    return OutputError(f"cannot write {what} while {doing}: {err.strerror or err}",
-                       path=err.filename or out_dir, kind=kind, hint=hint)
-
-
-@contextlib.contextmanager
-def writing_into(out_dir, doing: str, option: str = "--out", rerun: str = "rerun (a rerun resumes)",
-                 what: str = "the output folder"):
-    """Turn an OSError raised inside the block into output_error(err, out_dir, doing, option, rerun, what)."""
-    try:
-        yield
-    except OSError as err:
-        raise output_error(err, out_dir, doing, option, rerun, what) from None
 
 
 def check_teacher_cache(folder) -> None:
@@ -65,48 +36,6 @@ def check_teacher_cache(folder) -> None:
         folder.mkdir(parents=True, exist_ok=True)
         with tempfile.NamedTemporaryFile(dir=folder, prefix=".labelgen-write-check-"):
             pass
-
-
-def _refuse_a_file(out_dir: Path, option: str) -> None:
-    """OutputError when out_dir, or the nearest of its folders that exists, is a file (mkdir would say only
-    "File exists" or "Not a directory")."""
-    existing = next((path for path in (out_dir, *out_dir.parents) if os.path.lexists(path)), None)
-    if existing is not None and not existing.is_dir():
-        where = "is a file" if existing == out_dir else f"lies under {existing}, which is a file"
-        raise OutputError(f"the output folder {where}, not a folder", path=out_dir, kind="output_not_a_folder",
-                          hint=f"give {option} a folder (new or one labelgen wrote), not a file")
-
-
-@contextlib.contextmanager
-def exclusive(out_dir: Path, command: str = "labelgen run", option: str = "--out"):
-    """Hold OUT/.lock: a second `command` (labelgen run, eval, train) into the same folder fails at once
-    instead of deleting or overwriting our temp files. The kernel drops the lock when the process dies, kill -9
-    included. option: the command's folder option, for the message."""
-    _refuse_a_file(out_dir, option)
-    with contextlib.ExitStack() as stack:
-        with writing_into(out_dir, "creating it and its lock file", option):
-            out_dir.mkdir(parents=True, exist_ok=True)
-            handle = stack.enter_context(open(out_dir / LOCK_FILE, "a+"))  # not "w": it names the holder
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise ConfigError(f"another {_holder(handle)} is writing into this folder", path=out_dir,
-                              hint=f"wait for it to finish, or choose another {option}") from None
-        with writing_into(out_dir, "writing its lock file", option):
-            handle.truncate(0)
-            handle.write(f"{command} (pid {os.getpid()})\n")
-            handle.flush()
-        yield
-
-
-def _holder(handle) -> str:
-    """The command holding a lock file, as it wrote there ("labelgen run (pid 123)"), else "labelgen command"."""
-    try:
-        handle.seek(0)
-        text = handle.read(100).strip()
-    except (OSError, ValueError):  # unreadable or not text: the holder is then named generically
-        text = ""
-    return text if HOLDER.fullmatch(text) else "labelgen command"
 
 
 def _read_previous(run_file: Path) -> tuple[dict | None, str | None]:

@@ -13,7 +13,7 @@ import uuid
 from pathlib import Path
 
 from ..errors import OutputError
-from ..io.atomic import TMP_MARK, atomic_write
+from ..files.atomic import TMP_MARK, atomic_write
 
 RUN_FILE = "run.json"
 OWNER_FILE = ".run-id"

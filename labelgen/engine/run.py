@@ -13,14 +13,16 @@ from pathlib import Path
 from .._version import __version__
 from ..device import resolve_device
 from ..errors import LabelgenError, OutputError
-from ..io.atomic import write_json_atomic
+from ..files.atomic import write_json_atomic
+from ..files.lock import exclusive
+from ..files.writing import writing_into
 from ..io.sfm_scale import model_points
 from ..progress import progress_bar
 from ..shards.index import SHARDS_DIR, dataset_meta
 from ..shards.schema import SCHEMA_VERSION
 from ..teachers.stage import TeacherStage, teacher_stage
 from .interrupts import RunInterrupted
-from .output_folder import check_teacher_cache, exclusive, prepare_output, writing_into
+from .output_folder import check_teacher_cache, prepare_output
 from .ownership import Superseded, claim, new_run_id, release, remove_temp_files, taken_over
 from .run_log import LOG_FILE, logging_into
 from .run_recipe import RunConfig

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..io.atomic import atomic_write
+from ..files.atomic import atomic_write
 from ..ops.camera import grid_points
 from .feature_layout import grids
 

@@ -9,7 +9,7 @@ from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
 from ..errors import InputError
-from ..io.atomic import atomic_path
+from ..files.atomic import atomic_path
 from ..train.export import FORMAT as LABELGEN_FORMAT
 from .hloc_layout import DIGEST_ATTR, hloc_group, matches0, names_to_pair
 from .hloc_layout import FORMAT as HLOC_FORMAT

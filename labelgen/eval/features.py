@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..io.atomic import atomic_open, atomic_write
+from ..files.atomic import atomic_open, atomic_write
 from ..teachers.cache import arrays_sha256
 from .feature_layout import FEATURE_KEYS, checked_features, descriptor_kind
 from .images import ImageItem, content_digest

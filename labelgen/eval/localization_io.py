@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..io.atomic import atomic_write
+from ..files.atomic import atomic_write
 from .colmap_db import pair_lines, unknown_image
 
 QUERIES_HINT = "hloc's queries_with_intrinsics.txt: `name MODEL WIDTH HEIGHT params...` a line"

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from ..io.atomic import atomic_open
+from ..files.atomic import atomic_open
 from .homography import MMA_THRESHOLDS, SPLITS
 from .pose import AUC_THRESHOLDS
 

@@ -144,8 +144,8 @@ class Protocol:
         when not a single row (pair, image, query) could be evaluated. export_layout (labelgen | hloc): also
         write each extractor's features of the task's images and the matches of its `matched_pairs` to
         OUT/features/ (feature_writer.export_evaluated)."""
-        from ..engine.output_folder import exclusive
         from ..errors import record_line
+        from ..files.lock import exclusive
         from .feature_writer import export_evaluated
         from .features import FeatureSource
 

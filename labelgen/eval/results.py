@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..io.atomic import atomic_write
+from ..files.atomic import atomic_write
 
 PAIR_CSV_COLUMNS = ("extractor", "name0", "name1", "error_deg", "error_R_deg", "error_t_deg", "matches",
                     "inliers", "failure")

@@ -14,12 +14,12 @@ import time
 from pathlib import Path
 
 from ..errors import ConfigError, InputError
-from ..io.atomic import atomic_write
+from ..files.atomic import atomic_write
 from .protocol import CACHE_DIR, RESULTS_FILE
 
 EVAL_DIR, METRICS_FILE, BEST, BEST_JSON = "eval", "metrics.json", "best.pt", "best.json"
 STEP_NAME = re.compile(r"step-(\d+)\.pt")
-INCOMING = ".incoming-"  # + the checkpoint's name: the copy being verified (not an io.atomic temp name, which
+INCOMING = ".incoming-"  # + the checkpoint's name: the copy being verified (not a files.atomic temp name, which
 # `labelgen train` removes at its start)
 
 WATCH_HELP = """\
@@ -199,7 +199,7 @@ def watch(run_dir: Path, protocols: list, *, best: str, extractor_options: dict,
           poll_s: float = 30.0) -> int:
     """Follow RUN_DIR until its final checkpoint (step = its config's train.steps) is evaluated, or one pass with
     `once`; one watcher per run (RUN_DIR/eval/.lock)."""
-    from ..engine.output_folder import exclusive
+    from ..files.lock import exclusive
 
     run_dir = Path(run_dir)
     if not run_dir.is_dir():

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from .atomic import write_json_atomic
+from ..files.atomic import write_json_atomic
 from .depth import depth_size
 from .grid import check_aspect, intrinsics_file, validate_K, validate_pose
 from .images import image_size

@@ -14,12 +14,12 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from .atomic import atomic_open
+from ..files.atomic import atomic_open
+from ..files.regular import regular_file
 from .depth import DEPTH_FORMATS
 from .grid import validate_K, validate_pose
 from .jsonfile import parse_json
 from .normals import NORMAL_FORMATS
-from .policy import regular_file
 from .segmentation import SEGMENTATION_FORMATS
 
 REQUIRED_KEYS = ("name", "image", "K")
@@ -183,7 +183,7 @@ def read_pairs(path) -> list[tuple[str, str, float]]:
 
 
 def _write_lines(path: Path, rows) -> None:
-    """Write JSON lines to `path` atomically (labelgen.io.atomic)."""
+    """Write JSON lines to `path` atomically (labelgen.files.atomic)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_open(path, "w") as out:
         for row in rows:

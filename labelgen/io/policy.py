@@ -12,11 +12,11 @@ import contextlib
 import contextvars
 import math
 import os
-import stat
 from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import ConfigError, InputError
+from ..files.regular import regular_file
 
 DEFAULT_MAX_PIXELS = 64_000_000    # 64 MP: MegaDepth's largest images are about 1600 x 1600
 OUTSIDE_ROOT_HINT = ("labelgen reads only files inside the data root; for data symlinked in on purpose: "
@@ -51,14 +51,6 @@ def active_policy() -> InputPolicy:
     return _ACTIVE.get()[0]
 
 
-def _kind_of(mode: int) -> str:
-    for test, name in ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
-                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"), (stat.S_ISDIR, "a folder")):
-        if test(mode):
-            return name
-    return "not a regular file"
-
-
 def check_inside_root(path) -> None:
     """InputError kind "outside_root" when `path`, symlinks followed, leaves the data root in force."""
     policy, root = _ACTIVE.get()
@@ -68,26 +60,6 @@ def check_inside_root(path) -> None:
     if not resolved.is_relative_to(root):
         raise InputError(f"resolves to {resolved}, outside the data root {root}", path=path, kind="outside_root",
                          hint=OUTSIDE_ROOT_HINT)
-
-
-def regular_file(path, *, what: str, missing_kind: str, hint: str | None = None, folder: bool = False) -> Path:
-    """`path` as a Path once it is known to be a regular file (a folder with folder=True), wherever it lies.
-
-    InputError kinds: `missing_kind` ("{what} not found"), "not_a_file" (FIFO, device, socket, folder: opening
-    a FIFO would block forever).
-    """
-    path = Path(path)
-    try:
-        mode = path.stat().st_mode
-    except FileNotFoundError:
-        raise InputError(f"{what} not found", path=path, kind=missing_kind, hint=hint) from None
-    except OSError as err:
-        raise InputError(f"cannot access {what}: {err.strerror}", path=path, kind="not_a_file") from None
-    if not (stat.S_ISDIR(mode) if folder else stat.S_ISREG(mode)):
-        wanted = "a folder" if folder else "a regular file"
-        raise InputError(f"{what} is {_kind_of(mode)}, not {wanted}", path=path, kind="not_a_file",
-                         hint="replace it with the real file")
-    return path
 
 
 def input_file(path, *, what: str, missing_kind: str, hint: str | None = None, folder: bool = False) -> Path:

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..files.regular import regular_file
 from .manifest import valid_overlap
-from .policy import regular_file
 
 COMMON_KEYS = ("image_paths", "depth_paths", "intrinsics", "poses")
 PICKLE_RISK = ("scene_info npz files store object arrays, which numpy can only load by unpickling, and a pickle "

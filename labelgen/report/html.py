@@ -12,7 +12,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from ..errors import InputError, LabelgenError
-from ..io.atomic import atomic_write
+from ..files.atomic import atomic_write
 from ..io.sfm_scale import scale_line
 from ..shards.reader import INDEX_FILE, open_dataset
 from .plots import CLASS_ORDER, class_fraction_svg, stability_histogram_svg

@@ -6,12 +6,13 @@ from pathlib import Path
 import numpy as np
 
 from .._version import __version__
-from ..io.atomic import atomic_open, write_json_atomic
+from ..files.atomic import atomic_open, write_json_atomic
+from ..files.digest import file_sha256
 from ..spec import LabelSpec
 from ..structured import to_plain
 from .reader import INDEX_FILE
 from .schema import SCHEMA_VERSION
-from .writer import ShardWriter, file_sha256
+from .writer import ShardWriter
 
 SHARDS_DIR = "shards"
 PAIRS_FILE = "pairs.npz"

@@ -6,11 +6,11 @@ from pathlib import Path
 import h5py
 
 from ..fields import FIELDS
+from ..files.digest import file_sha256
 from .codecs import stored_groups
 from .integrity import attrs_crc32
 from .reader import read_index
 from .schema import SAMPLES_GROUP, SCHEMA_VERSION
-from .writer import file_sha256
 
 
 def verify_dataset(out_dir, *, deep: bool = False) -> list[str]:

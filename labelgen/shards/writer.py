@@ -12,20 +12,11 @@ import numpy as np
 
 from ..errors import LabelgenError
 from ..fields import FIELDS, contract
-from ..io.atomic import atomic_write, temp_name
+from ..files.atomic import atomic_write, temp_name
 from ..spec import IGNORE_CLASS
 from .codecs import map_chunks, stored_groups
 from .integrity import attrs_crc32
 from .schema import SAMPLES_GROUP, SCHEMA_VERSION, filter_kwargs
-
-
-def file_sha256(path) -> str:
-    """Hex sha256 of a file's bytes."""
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 22), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 class ShardWriter:

@@ -12,7 +12,7 @@ from importlib import resources
 from pathlib import Path
 
 from ..errors import InputError
-from ..io.policy import regular_file
+from ..files.regular import regular_file
 from ..spec import CLASS_NAMES
 
 PACKAGE_TABLES = ("ade20k150", "coco_panoptic133")   # lower priority last

@@ -7,7 +7,7 @@ Trailing blank lines are ignored; a blank line between entries is an error (it w
 from __future__ import annotations
 
 from ..errors import InputError
-from ..io.policy import regular_file
+from ..files.regular import regular_file
 from .names import strip_id_prefix
 
 

@@ -17,7 +17,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..errors import one_line
-from ..io.atomic import atomic_write
+from ..files.atomic import atomic_write
 
 DEFAULT_CACHE_DIR = "teacher_cache"
 CHECKSUM_KEY = "_sha256"

@@ -7,7 +7,7 @@ import os
 from pathlib import Path
 
 from ..errors import ConfigError
-from ..shards.writer import file_sha256
+from ..files.digest import file_sha256
 
 MAX_LISTED_KEYS = 6
 

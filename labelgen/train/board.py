@@ -15,8 +15,8 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from ..engine.output_folder import output_error
 from ..errors import OutputError
+from ..files.writing import output_error
 
 TB_DIR = "tb"
 NO_BOARD = "--run-dir, or set train.tensorboard=false"

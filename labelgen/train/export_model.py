@@ -10,9 +10,9 @@ from pathlib import Path
 import torch
 
 from .. import __version__
-from ..engine.output_folder import writing_into
 from ..errors import ConfigError, LabelgenError
-from ..io.atomic import atomic_open
+from ..files.atomic import atomic_open
+from ..files.writing import writing_into
 from .shipped import PADDING_SCORE, ShippedGESS
 
 FORMATS = ("onnx", "torchscript")

@@ -6,8 +6,9 @@ import contextlib
 from collections.abc import Callable
 from pathlib import Path
 
-from ..engine.output_folder import exclusive, writing_into
-from ..io.atomic import TMP_MARK, atomic_open
+from ..files.atomic import TMP_MARK, atomic_open
+from ..files.lock import exclusive
+from ..files.writing import writing_into
 
 OPTION, RERUN = "--run-dir", "rerun (with --resume once checkpoints/last.pt exists)"   # hints of a refused write
 
@@ -30,7 +31,7 @@ def locked_run_dir(run_dir: Path):
 
 
 def replace_atomically(path: Path, write: Callable[[object], None], doing: str) -> None:
-    """Call write(binary file) on a temp file beside `path`, then rename it over `path` (io.atomic).
+    """Call write(binary file) on a temp file beside `path`, then rename it over `path` (files.atomic).
     On any failure (a full disk: OutputError kind disk_full naming the file) the temp file is removed and
     `path` keeps its previous content."""
     path = Path(path)

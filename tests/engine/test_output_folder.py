@@ -4,17 +4,10 @@ import os
 
 import pytest
 
-from labelgen.engine.output_folder import (
-    RUN_FILE,
-    config_differences,
-    exclusive,
-    output_error,
-    prepare_output,
-    writing_into,
-)
+from labelgen.engine.output_folder import RUN_FILE, config_differences, prepare_output
 from labelgen.engine.run_recipe import load_run_config
 from labelgen.errors import ConfigError, OutputError
-from labelgen.io.atomic import write_json_atomic
+from labelgen.files.atomic import write_json_atomic
 
 PROVENANCE = {"taxonomy_hash": "t", "labelgen": "1", "spec_version": 2}
 
@@ -100,30 +93,3 @@ def test_a_full_disk_leaves_no_temp_file(tmp_path, monkeypatch):
     with pytest.raises(OSError):
         write_json_atomic(tmp_path / "x.json", {})
     assert sorted(os.listdir(tmp_path)) == ["shards"]
-
-
-@pytest.mark.parametrize("code, kind", [(errno.EROFS, "output_not_writable"), (errno.EACCES, "output_not_writable"),
-                                        (errno.EDQUOT, "disk_full"), (errno.EIO, "output_error")])
-def test_os_errors_become_output_errors_naming_the_file(tmp_path, code, kind):
-    with pytest.raises(OutputError) as err, writing_into(tmp_path, "testing"):
-        raise OSError(code, os.strerror(code), str(tmp_path / "run.log"))
-    assert err.value.kind == kind and err.value.path == str(tmp_path / "run.log")
-    assert output_error(OSError(code, "x"), tmp_path, "testing").path == str(tmp_path)  # no file name: the folder
-
-
-def test_an_unwritable_lock_is_an_output_error(tmp_path):
-    (tmp_path / "out" / ".lock").mkdir(parents=True)
-    with pytest.raises(OutputError, match="creating it and its lock file"), exclusive(tmp_path / "out"):
-        pass
-
-
-def test_an_output_folder_that_is_a_file_says_so(tmp_path):
-    """It said `cannot write the output folder while creating it and its lock file: File exists`."""
-    (tmp_path / "out").write_text("a file, not a folder")
-    with pytest.raises(OutputError) as err, exclusive(tmp_path / "out", option="--run-dir"):
-        pass
-    assert err.value.kind == "output_not_a_folder" and err.value.path == str(tmp_path / "out")
-    assert err.value.message == "the output folder is a file, not a folder" and "give --run-dir a folder" in err.value.hint
-    with pytest.raises(OutputError, match=f"lies under {tmp_path / 'out'}, which is a file"), \
-            exclusive(tmp_path / "out" / "sub"):
-        pass

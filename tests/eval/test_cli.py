@@ -150,7 +150,7 @@ def test_scene_b_into_scene_a_s_folder_is_evaluated_as_into_a_fresh_one(pose_man
 
 
 def test_a_second_eval_into_a_locked_folder_fails_at_once(hpatches, tmp_path, capsys):
-    from labelgen.engine.output_folder import exclusive
+    from labelgen.files.lock import exclusive
 
     with exclusive(tmp_path / "out", command="labelgen eval"):
         assert main(["eval", "homography", "--root", str(hpatches), "--extractor", "sift",
@@ -162,7 +162,7 @@ def test_a_second_eval_into_a_locked_folder_fails_at_once(hpatches, tmp_path, ca
 
 def test_an_eval_into_a_folder_a_run_holds_names_the_run(hpatches, tmp_path, capsys):
     """It said "another labelgen eval is writing" whoever held the folder."""
-    from labelgen.engine.output_folder import exclusive
+    from labelgen.files.lock import exclusive
 
     with exclusive(tmp_path / "out"):  # as `labelgen run` holds its --out
         assert main(["eval", "homography", "--root", str(hpatches), "--extractor", "sift",

@@ -121,7 +121,7 @@ def test_images_without_matches_register_nothing_and_exit_1(tmp_path, capsys):
 
 
 def test_a_locked_folder_and_bad_settings_fail_at_once(colmap_scene, tmp_path, capsys):
-    from labelgen.engine.output_folder import exclusive
+    from labelgen.files.lock import exclusive
 
     with exclusive(tmp_path / "out", command="labelgen eval"):
         assert _run(colmap_scene, tmp_path / "out") == 2

@@ -9,6 +9,7 @@ import pytest
 
 import labelgen
 from labelgen.errors import SchemaError
+from labelgen.files.digest import file_sha256
 from labelgen.shards.index import write_dataset
 from labelgen.shards.verify import verify_dataset
 
@@ -42,8 +43,8 @@ def test_deep_verify_names_the_sample_of_a_bad_chunk(tmp_path, samples):
     index = write_dataset(tmp_path, samples[:2], shard_size=2)
     shard = tmp_path / "shards/shard-00000.h5"
     _flip_byte_in_chunk(shard, "samples/00000/depth")
-    index["shards"][0]["sha256"] = labelgen.shards.writer.file_sha256(shard)   # checksum updated: only chunks tell
-    from labelgen.io.atomic import write_json_atomic
+    index["shards"][0]["sha256"] = file_sha256(shard)   # checksum updated: only chunks tell
+    from labelgen.files.atomic import write_json_atomic
 
     write_json_atomic(tmp_path / "index.json", index)
     problems = verify_dataset(tmp_path, deep=True)

@@ -9,8 +9,9 @@ import pytest
 
 from labelgen.errors import LabelgenError
 from labelgen.fields import FIELDS
+from labelgen.files.digest import file_sha256
 from labelgen.shards.schema import SCHEMA_VERSION
-from labelgen.shards.writer import ShardWriter, file_sha256
+from labelgen.shards.writer import ShardWriter
 
 
 def _write(path, samples, **kwargs) -> str:

@@ -76,7 +76,7 @@ def test_a_run_computes_the_teachers_into_verified_shards_with_their_provenance(
         samples = shard["samples"]
         group = samples[next(iter(samples.keys()))]
         sources = json.loads(group.attrs["sources"])
-    from labelgen.shards.writer import file_sha256
+    from labelgen.files.digest import file_sha256
 
     assert provenance["normals"]["model"] == "moge"
     assert provenance["normals"]["checkpoint_sha256"] == file_sha256(moge_checkpoint[0])

@@ -3,8 +3,8 @@ import errno
 import pytest
 import torch
 
-from labelgen.engine.output_folder import exclusive
 from labelgen.errors import ConfigError, InputError, OutputError
+from labelgen.files.lock import exclusive
 from labelgen.train.checkpoint import CHECKSUM, load_checkpoint, save_checkpoint
 from labelgen.train.export import load_model
 from labelgen.train.files import locked_run_dir
@@ -212,10 +212,10 @@ def test_resume_from_a_last_pt_with_flipped_bytes_is_refused_naming_it(tmp_path)
 ])
 def test_every_command_loading_a_checkpoint_refuses_a_damaged_one_in_one_line(tiny_checkpoint, tmp_path, capsys,
                                                                             command):
-    from labelgen.cli import main
-
     import cv2
     import numpy as np
+
+    from labelgen.cli import main
 
     flipped = _flip_bytes_in_a_tensor(tiny_checkpoint, tmp_path)
     (tmp_path / "images").mkdir()

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ...io.atomic import write_json_atomic
+from ...files.atomic import write_json_atomic
 from ...io.sfm_scale import scale_summary
 from ...shards.index import write_index
 from ...spec import CLASS_KEYS

@@ -4,11 +4,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from ...files.writing import writing_into
 from ...input_kinds import input_kind, read_manifest_input
 from ...io.indexing import IndexResult
 from ...io.input_section import InputConfig
 from ...io.manifest import RUN_MANIFEST as MANIFEST_FILE
-from ..output_folder import writing_into
 
 
 @dataclass

@@ -18,12 +18,13 @@ from pathlib import Path
 import numpy as np
 
 from ...errors import RETRIED_KINDS, LabelgenError, TeacherError
-from ...io.atomic import write_json_atomic
+from ...files.atomic import write_json_atomic
+from ...files.digest import file_sha256
 from ...io.manifest import SampleRecord
 from ...io.policy import InputPolicy
 from ...io.sample import load_sample
 from ...shards.index import shard_filename
-from ...shards.writer import ShardWriter, file_sha256
+from ...shards.writer import ShardWriter
 from ...teachers.stage import TeacherReport, TeacherStage, run_teachers
 from ..ownership import Superseded, check_owner
 from ..stats import ShardStats
@@ -185,7 +186,7 @@ def _load_batch(lines, task: ShardTask, taxonomy) -> tuple[list, list, float, Te
     load_s = time.perf_counter() - start
     if not task.teachers.teachers:
         return raws, failures, load_s, TeacherReport(), {}
-    from ..output_folder import writing_into
+    from ...files.writing import writing_into
 
     given_depth = {raw.name for raw in raws if raw.depth is None}  # the teacher's depth, or none
     with writing_into(task.teachers.cache_dir, "writing a teacher's outputs into it", option="--teacher-cache",
@@ -266,7 +267,7 @@ def _output_errors_are_final(task_function):
 
     @functools.wraps(task_function)
     def task_with_final_errors(task: ShardTask, *args):
-        from ..output_folder import writing_into
+        from ...files.writing import writing_into
 
         try:
             with writing_into(task.out_dir, f"writing shard {task.shard_no}"):
