@@ -11,11 +11,11 @@ import tempfile
 import time
 from pathlib import Path
 
+from labelgen.eval.export_features import export_features
 from labelgen.eval.extractors import build_extractor
 from labelgen.eval.features import FeatureSource
 from labelgen.eval.homography import HomographyProtocol
 from labelgen.testing.eval_scenes import make_hpatches
-from labelgen.train.export import export_features
 
 NAMES = ("i_lamp", "i_wall", "v_bird", "v_yard", "i_dome", "v_tower")
 

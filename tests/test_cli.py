@@ -114,6 +114,8 @@ MESSAGES_REACH = {
     "labelgen/train/cli.py:run_export": ("export-features",),
     "labelgen/train/export.py": ("export-features",),
     "labelgen/train/image_sets.py": ("export-features",),
+    "labelgen/eval/export_features.py": ("export-features",),
+    "labelgen/eval/pose_validation.py": ("train",),
     "labelgen/eval/feature_writer.py": ("export-features",),
     "labelgen/train/export_model.py": ("export-model",),
 }

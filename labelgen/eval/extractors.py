@@ -13,10 +13,11 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..files.digest import content_digest
 from ..train.export import extract_images, load_model, read_rgb, to_tensor
 from .extractor_specs import DEFAULT_MAX_KEYPOINTS, ExtractorSpec
 from .feature_files import PrecomputedFeatures, size_wh
-from .images import ImageItem, content_digest
+from .images import ImageItem
 
 
 class OpenCVExtractor:

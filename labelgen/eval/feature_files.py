@@ -9,11 +9,12 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..train.export import FORMAT as LABELGEN_FORMAT
+from ..files.digest import content_digest
+from .feature_layout import FORMAT as LABELGEN_FORMAT
 from .feature_layout import checked_features
 from .hloc_layout import DIGEST_ATTR, from_hloc, is_hloc_shaped
 from .hloc_layout import FORMAT as HLOC_FORMAT
-from .images import ImageItem, content_digest
+from .images import ImageItem
 
 LAYOUTS = ("auto", "labelgen", "hloc")
 LAYOUT_HINT = "name the layout: hloc:FILE.h5 for hloc's (descriptors D x N), features:FILE.h5 otherwise"

@@ -9,6 +9,7 @@ from ..errors import InputError
 from ..ops.camera import Camera
 
 FEATURE_KEYS = ("keypoints", "scores", "descriptors", "image_size", "native_size")
+FORMAT = "labelgen-features-1"   # the file attribute of a features.h5 in labelgen's layout (hloc_layout: hloc's)
 
 
 def _size(value, name: str) -> np.ndarray:

@@ -10,7 +10,8 @@ from pathlib import Path
 
 from ..errors import InputError
 from ..files.atomic import atomic_path
-from ..train.export import FORMAT as LABELGEN_FORMAT
+from ..files.digest import content_digest
+from .feature_layout import FORMAT as LABELGEN_FORMAT
 from .hloc_layout import DIGEST_ATTR, hloc_group, matches0, names_to_pair
 from .hloc_layout import FORMAT as HLOC_FORMAT
 
@@ -137,8 +138,6 @@ def export_evaluated(path: Path, source, items: list, pairs: list[tuple], layout
     ((ImageItem, ImageItem) tuples) beside it (PATH-matches.h5). Images that could not be described are left
     out (their pairs too). -> both paths."""
     import json
-
-    from .images import content_digest
 
     items = {item.stored_name: item for item in items}
     attrs = {"extractor": source.extractor.name,

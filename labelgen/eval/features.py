@@ -15,9 +15,10 @@ import numpy as np
 
 from ..errors import InputError
 from ..files.atomic import atomic_open, atomic_write
+from ..files.digest import content_digest
 from ..teachers.cache import arrays_sha256
 from .feature_layout import FEATURE_KEYS, checked_features, descriptor_kind
-from .images import ImageItem, content_digest
+from .images import ImageItem
 
 DIGEST = re.compile(r"[0-9a-f]{64}")
 SHOWN_SKIPS = 3  # images an extractor could not describe printed by name; the rest are counted

@@ -17,15 +17,21 @@ from ..ops.camera import grid_points
 from .estimators import DEFAULT_HOMOGRAPHY_PX, HOMOGRAPHY, MIN_HOMOGRAPHY_MATCHES
 from .feature_layout import grids
 from .images import ImageItem
-from .metrics import apply_homography, corner_error, error_auc, match_accuracy, mean_accuracy
+from .metrics import (
+    MMA_THRESHOLDS,
+    SPLITS,
+    apply_homography,
+    corner_error,
+    error_auc,
+    match_accuracy,
+    mean_accuracy,
+)
 from .protocol import Protocol
 
 # high-resolution sequences D2-Net (Dusmanu et al., CVPR 2019) leaves out: 108 remain, 52 i_ + 56 v_
 EXCLUDED_SEQUENCES = ("i_contruction", "i_crownnight", "i_dc", "i_pencils", "i_whitebuilding",
                       "v_artisans", "v_astronautis", "v_talent")
-MMA_THRESHOLDS = tuple(range(1, 11))
 MMA_KEYS = tuple(str(t) for t in MMA_THRESHOLDS)
-SPLITS = {"i": "illumination", "v": "viewpoint"}
 IMAGE_SUFFIXES = (".ppm", ".png")  # the release's; .png: a lossless copy, as some mirrors ship it
 IMAGES_HINT = "each HPatches sequence holds 1.ppm .. 6.ppm (or the same images as .png)"
 MMA_PNG = "mma.png"

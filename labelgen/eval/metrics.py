@@ -5,6 +5,10 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 
+AUC_THRESHOLDS = (5, 10, 20)            # the pose protocol's error AUCs, degrees
+MMA_THRESHOLDS = tuple(range(1, 11))    # the homography protocol's mean matching accuracies, pixels
+SPLITS = {"i": "illumination", "v": "viewpoint"}   # HPatches' splits, by a sequence name's first letter
+
 
 def error_auc(errors: Iterable[float], thresholds: Sequence[float]) -> dict[float, float]:
     """Area under the cumulative error curve up to each threshold, normalised to [0, 1].

@@ -9,8 +9,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ..files.atomic import atomic_open
-from .homography import MMA_THRESHOLDS, SPLITS
-from .pose import AUC_THRESHOLDS
+from .metrics import AUC_THRESHOLDS, MMA_THRESHOLDS, SPLITS
 
 
 def pose_curve_png(path: Path, errors: dict[str, list[float]], max_deg: float = 30.0) -> None:

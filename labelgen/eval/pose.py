@@ -22,10 +22,9 @@ from .estimators import (
 )
 from .feature_layout import detection_camera
 from .images import ImageItem
-from .metrics import error_auc, pose_error_deg, relative_pose
+from .metrics import AUC_THRESHOLDS, error_auc, pose_error_deg, relative_pose
 from .protocol import Protocol
 
-AUC_THRESHOLDS = (5, 10, 20)
 PAIRS_CSV, CURVE_PNG = "pairs.csv", "pose_error.png"
 
 

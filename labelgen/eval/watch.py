@@ -48,7 +48,7 @@ def protocol_metrics(protocol, results: dict) -> dict[str, float]:
 def metric_names(protocols: list) -> list[str]:
     """Every metric the protocols give (what --best may name)."""
     from .homography import MMA_KEYS
-    from .pose import AUC_THRESHOLDS
+    from .metrics import AUC_THRESHOLDS
 
     names = []
     for protocol in protocols:

@@ -11,3 +11,11 @@ def file_sha256(path) -> str:
         for block in iter(lambda: handle.read(1 << 22), b""):
             digest.update(block)
     return digest.hexdigest()
+
+
+def content_digest(path) -> str | None:
+    """file_sha256 of `path`, or None when it cannot be read (the caller then reports why)."""
+    try:
+        return file_sha256(path)
+    except OSError:
+        return None

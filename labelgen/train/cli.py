@@ -153,7 +153,12 @@ def _validator(config, device):
                                    "train.val.data=DIR; or --set train.val.data=null to validate without it") from None
         loader = make_loader(held_out, min(config.train.batch_size, len(held_out)), 0, config.train.seed,
                              shuffle=False)
-    return Validator(config, device, loader)
+    pose = None
+    if val.manifest is not None:
+        from ..eval.pose_validation import PoseValidation
+
+        pose = PoseValidation(val)
+    return Validator(config, device, loader, pose)
 
 
 def run_train(args) -> int:
@@ -290,9 +295,9 @@ def run_plot(args) -> int:
 
 
 def run_export(args) -> int:
+    from ..eval.export_features import export_features
     from ..eval.feature_writer import export_matches, read_pair_list
     from ..eval.matching import Matcher
-    from .export import export_features
 
     if args.top_k < 1 or args.nms < 0 or args.batch_size < 1 or (args.resize is not None and args.resize < 8):
         raise ConfigError("--top-k and --batch-size must be >= 1, --nms >= 0, --resize >= 8")

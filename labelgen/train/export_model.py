@@ -12,6 +12,7 @@ import torch
 from .. import __version__
 from ..errors import ConfigError, LabelgenError
 from ..files.atomic import atomic_open
+from ..files.digest import content_digest
 from ..files.writing import writing_into
 from .shipped import PADDING_SCORE, ShippedGESS
 
@@ -23,8 +24,6 @@ METADATA_FILE = "labelgen.json"  # TorchScript extra file holding the metadata
 
 
 def _metadata(checkpoint: Path, shipped: ShippedGESS, fmt: str, size) -> dict:
-    from ..eval.images import content_digest
-
     return {"format": fmt, "labelgen": __version__, "checkpoint": str(checkpoint),
             "checkpoint_sha256": content_digest(checkpoint), "top_k": shipped.top_k, "nms": shipped.nms,
             "descriptor_dim": shipped.model.config.descriptor_dim, "padding_score": PADDING_SCORE,

@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from labelgen.errors import ConfigError, InputError
+from labelgen.eval.export_features import export_features
 from labelgen.eval.extractors import (
     GessExtractor,
     OpenCVExtractor,
@@ -12,7 +13,6 @@ from labelgen.eval.features import FeatureSource
 from labelgen.eval.homography import HomographyProtocol
 from labelgen.eval.images import ImageItem
 from labelgen.testing.eval_scenes import texture
-from labelgen.train.export import export_features
 
 
 def _items(hpatches, names=("v_bird/1", "v_bird/2")):

@@ -10,12 +10,12 @@ import pytest
 from labelgen.cli import main
 from labelgen.errors import ConfigError
 from labelgen.eval.cli import max_keypoints_of
+from labelgen.eval.export_features import export_features
 from labelgen.eval.extractor_specs import ExtractorSpec
 from labelgen.eval.extractors import build_extractor
 from labelgen.eval.hloc_layout import DIGEST_ATTR
 from labelgen.eval.homography import HomographyProtocol
 from labelgen.eval.images import ImageItem
-from labelgen.train.export import export_features
 
 
 def _root(hpatches, tmp_path, name, pixels_of):

@@ -8,6 +8,7 @@ import pytest
 
 from labelgen.cli import main
 from labelgen.errors import InputError
+from labelgen.eval.export_features import export_features
 from labelgen.eval.extractors import OpenCVExtractor, PrecomputedFeatures, build_extractor
 from labelgen.eval.feature_layout import checked_features
 from labelgen.eval.feature_writer import feature_file
@@ -16,7 +17,6 @@ from labelgen.eval.images import ImageItem
 from labelgen.eval.matching import Matcher
 from labelgen.ops.camera import Camera
 from labelgen.testing.eval_scenes import texture
-from labelgen.train.export import export_features
 
 pycolmap = pytest.importorskip("pycolmap")
 

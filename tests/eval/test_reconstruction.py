@@ -137,7 +137,7 @@ def test_a_gess_checkpoint_and_its_exported_features_give_the_same_database(colm
     import pycolmap
 
     from labelgen.eval.colmap_models import posed_model
-    from labelgen.train.export import export_features
+    from labelgen.eval.export_features import export_features
 
     images, reference = tmp_path / "images", tmp_path / "reference"  # three views: GESS on CPU is the cost
     images.mkdir()

@@ -7,7 +7,14 @@ import stat
 import numpy as np
 import pytest
 
-from labelgen.files.atomic import TMP_MARK, atomic_open, atomic_path, atomic_write, temp_name, write_json_atomic
+from labelgen.files.atomic import (
+    TMP_MARK,
+    atomic_open,
+    atomic_path,
+    atomic_write,
+    temp_name,
+    write_json_atomic,
+)
 
 
 def test_writes_bytes_and_text_over_an_existing_file(tmp_path):

@@ -5,8 +5,8 @@ import pytest
 import torch
 
 from labelgen.errors import InputError
+from labelgen.eval.export_features import export_features
 from labelgen.train.export import (
-    export_features,
     extract,
     extract_batch,
     extract_images,
