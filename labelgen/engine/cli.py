@@ -31,13 +31,13 @@ def _run_overrides(args) -> dict:
     return {k: v for k, v in sections.items() if v}
 
 
-def _compiles_kernels(config) -> bool:
+def _compiles_kernels(config, executor) -> bool:
     """Whether this run's workers (local ones: they share this machine's numba cache) will compile kernels
     the cache lacks, which keeps them silent for tens of seconds."""
     from .stages.pack import KERNEL_MODULES, KEYPOINT_KERNEL_MODULES
     from .startup import uncached_kernel_modules
 
-    if config.engine.scheduler.startswith("tcp://") or config.engine.cluster.kind:
+    if not executor.runs_here:
         return False
     modules = KERNEL_MODULES + (KEYPOINT_KERNEL_MODULES if config.keypoints.enabled else ())
     return bool(uncached_kernel_modules(modules))
@@ -78,7 +78,7 @@ def _cmd_run(args) -> int:
 
 def _run_command(args) -> int:
     from .engine_section import peek_engine
-    from .scheduler import prestart_workers, startup_wait
+    from .executors import executor_for
     from .startup import loading_for_good
 
     recipe = Path(args.pipeline)
@@ -87,16 +87,17 @@ def _run_command(args) -> int:
     extra = _run_overrides(args)
     engine = peek_engine(recipe, args.set, extra)
     if engine is not None:  # first: the workers' imports overlap everything up to the cluster's start
-        prestart_workers(engine)
+        executor_for(engine, args.out).prestart_workers()
     with loading_for_good():  # the recipe's classes import the label stages: no collections inside
         from .run_recipe import load_run_config
 
         config = load_run_config(recipe, args.set, extra=extra)
         from .run import run
-    if _compiles_kernels(config):
+    executor = executor_for(config.engine, args.out)
+    if _compiles_kernels(config, executor):
         print("labelgen run: compiling labelgen's kernels for this machine, once (a minute or so; later runs "
               "load them in a second)", flush=True)
-    waits = startup_wait(config.engine)
+    waits = executor.startup_wait()
     if waits:
         print(f"labelgen run: {waits}", flush=True)
     result = run(config, args.out, overwrite=args.overwrite, progress=not args.no_progress, verbose=args.verbose,

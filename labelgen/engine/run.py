@@ -11,27 +11,19 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from .._version import __version__
-from ..device import resolve_device
-from ..errors import LabelgenError, OutputError
+from ..errors import OutputError
 from ..io.atomic import write_json_atomic
 from ..io.sfm_scale import model_points
 from ..progress import progress_bar
 from ..shards.index import SHARDS_DIR, dataset_meta
 from ..shards.schema import SCHEMA_VERSION
 from ..teachers.stage import TeacherStage, teacher_stage
+from .executors import Executor, executor_for
 from .interrupts import RunInterrupted
 from .output_folder import check_teacher_cache, exclusive, prepare_output, writing_into
 from .ownership import Superseded, claim, new_run_id, release, remove_temp_files, taken_over
 from .run_log import LOG_FILE, logging_into
 from .run_recipe import RunConfig
-from .scheduler import (
-    GPU_RESOURCE,
-    describe_slurm_jobs,
-    import_cluster_backend,
-    open_client,
-    prestart_workers,
-    wants_gpu,
-)
 from .stages.finalize import REPORT_FILE, build_report, finalize, misplaced_shards, samples_per_second
 from .stages.index import index_inputs
 from .stages.labels import LabelStageConfig
@@ -45,7 +37,8 @@ from .stages.pack import (
     written_marker,
 )
 from .startup import loading_for_good
-from .worker_watch import MissingWorkers, noting_missing_workers
+from .worker_device import GPU_RESOURCE
+from .worker_watch import noting_missing_workers
 
 log = logging.getLogger("labelgen.engine")
 
@@ -76,14 +69,6 @@ class RunStart:
         duplicates = f" and {self.pairs} pairs ({n} duplicate{'s' * (n != 1)} dropped)" if n else ""
         return (f"labelgen run: starting {self.samples} samples{duplicates} in {self.shards} shard(s) on "
                 f"{self.workers}, device {self.device} -> {self.out_dir}")
-
-
-def _workers(engine, gpu: bool) -> str:
-    if engine.scheduler.startswith("tcp://"):
-        return f"the dask cluster at {engine.scheduler}"
-    if engine.cluster.kind:
-        return describe_slurm_jobs(engine.cluster, gpu=gpu)
-    return f"{engine.workers} worker{'s' * (engine.workers != 1)} ({engine.scheduler})"
 
 
 def _tasks(config: RunConfig, indexed, out_dir: Path, meta: dict, device: str, fingerprint: str, run_id: str,
@@ -146,23 +131,15 @@ def parts_per_shard(n_shards: int, slots: int, shard_len: int, min_part: int = 1
     return max(1, min(wanted, shard_len // max(1, min_part)))
 
 
-def _slots(client, engine) -> int:
-    """Worker threads the plan is made for: from the config where it says (the embedded cluster; SLURM's
-    largest size, maximum_jobs x cores), so the same command splits shards the same way, and so writes the
-    same shard bytes, however many workers are up at submission; an external cluster's as connected."""
-    if engine.cluster.kind:
-        return engine.cluster.maximum_jobs * engine.cluster.cores
-    if not engine.scheduler.startswith("tcp://"):
-        return engine.workers
-    return max(1, sum(client.nthreads().values()))
-
-
-def _submit(client, tasks: list[ShardTask], config: RunConfig, gpu: bool) -> dict:
-    """Submit every shard, split into part tasks plus a merge when shards are few; returns future -> (task,
-    kind, samples it covers) with kind "shard" (whole shard or merge: gives the marker) or "part"."""
+def _submit(client, tasks: list[ShardTask], config: RunConfig, executor: Executor) -> dict:
+    """Submit every shard, split into part tasks plus a merge when shards are few (for the executor's slots:
+    from the config where it says, so the same command splits shards the same way, and so writes the same shard
+    bytes, however many workers are up at submission); returns future -> (task, kind, samples it covers) with
+    kind "shard" (whole shard or merge: gives the marker) or "part"."""
+    gpu = executor.gpu_tasks()
     options = {"retries": config.engine.retries, "pure": False, "resources": {GPU_RESOURCE: 1} if gpu else None}
     run_id = tasks[0].run_id if tasks else ""
-    slots = _slots(client, config.engine)
+    slots = executor.slots(client)
     futures = {}
     for task in tasks:
         # a GPU batch ("auto" on a remote CPU worker is 1), and the teachers' batch, which a part would cut short
@@ -195,7 +172,8 @@ def _final_error(record: dict, task: ShardTask) -> OutputError:
     return OutputError(record["message"], path=record.get("path"), kind=record["kind"], hint=record.get("hint"))
 
 
-def _schedule(client, tasks: list[ShardTask], config: RunConfig, gpu: bool, progress: bool, done: _Progress):
+def _schedule(client, tasks: list[ShardTask], config: RunConfig, executor: Executor, progress: bool,
+              done: _Progress):
     """Run the shard tasks; return (markers in shard order, shard errors, labelling wall time in s).
 
     The labelling time runs from the first submission to the last result; the bar shows the same
@@ -207,13 +185,13 @@ def _schedule(client, tasks: list[ShardTask], config: RunConfig, gpu: bool, prog
     markers, errors, written = {}, [], 0
     total = sum(len(t.records) for t in tasks)
     bar_format = "{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}<{remaining}{postfix}]"
-    address = config.engine.scheduler
-    watch = noting_missing_workers(client, address, lambda: len(tasks) - len(markers)) \
-        if address.startswith("tcp://") else contextlib.nullcontext()
+    missing = executor.missing_workers()
+    watch = noting_missing_workers(client, missing, lambda: len(tasks) - len(markers)) \
+        if missing is not None else contextlib.nullcontext()
     with progress_bar(total=total, unit="sample", desc="labelgen run", disable=not progress,
                       bar_format=bar_format) as bar, watch:
         start = time.perf_counter()
-        futures = _submit(client, tasks, config, gpu)
+        futures = _submit(client, tasks, config, executor)
         for future in as_completed(futures):
             task, kind, covered = futures.pop(future)  # released: a worker holding no result can retire
             try:
@@ -256,7 +234,8 @@ def run(config: RunConfig, out_dir, *, overwrite: bool = False, progress: bool =
     from ..taxonomy import load_taxonomy
 
     out_dir = Path(out_dir).absolute()  # workers of an external scheduler have another working directory
-    import_cluster_backend(config.engine)   # in this (main) thread: see its docstring
+    executor = executor_for(config.engine, out_dir)
+    executor.import_backend()   # in this (main) thread: see its docstring
     meta = dataset_meta(config.spec, config.to_dict(), load_taxonomy(config.semantics.tables).hash())
     provenance = {"taxonomy_hash": meta["taxonomy_hash"], "labelgen": __version__,
                   "spec_version": config.spec.version, "shard_schema": SCHEMA_VERSION}
@@ -274,7 +253,7 @@ def run(config: RunConfig, out_dir, *, overwrite: bool = False, progress: bool =
             stack.callback(_end_of_run, out_dir, run_id)
             claim(out_dir, run_id)
         try:
-            return _run(config, out_dir, meta, fingerprint, run_id, progress, verbose, on_start, done, teachers,
+            return _run(config, executor, meta, fingerprint, run_id, progress, verbose, on_start, done, teachers,
                         route_dask_logs)
         except RunInterrupted as stop:
             stop.shards_total = done.total
@@ -321,30 +300,29 @@ class _Workers:
     imports) while the caller indexes, and shut down while it writes the report. Both ends run in the same
     thread because dask keeps the current client in a context variable of the thread that entered it."""
 
-    def __init__(self, config: RunConfig, gpu: bool, start: float, log_file: str | None, route_dask_logs,
-                 setup: dict):
+    def __init__(self, executor: Executor, start: float, route_dask_logs, setup: dict):
+        """setup: the keywords of the WorkerSetup every worker runs (worker_setup.py)."""
         self._thread = ThreadPoolExecutor(1, thread_name_prefix="labelgen-workers")
         self._stack = contextlib.ExitStack()
         self._stopping = threading.Event()
-        self._starting = self._thread.submit(self._start, config, gpu, start, log_file, route_dask_logs, setup)
+        self._starting = self._thread.submit(self._start, executor, start, route_dask_logs, setup)
         self._closing = None
 
-    def _start(self, config: RunConfig, gpu: bool, start: float, log_file: str | None, route_dask_logs,
-               setup: dict):
+    def _start(self, executor: Executor, start: float, route_dask_logs, setup: dict):
         route_dask_logs()  # imports distributed here, alongside the indexing
         from .worker_setup import WorkerSetup
 
-        client = self._open(config, gpu)
-        self._wait_for_a_worker(client, config.engine.scheduler)
+        client = self._stack.enter_context(executor.open_client())
+        self._wait_for_a_worker(client, executor)
         log.info("first worker ready: %s", next(iter(client.scheduler_info()["workers"].values()))["name"])
-        client.register_plugin(WorkerSetup(config.keypoints.enabled, log_file, **setup))  # teachers loaded too
+        client.register_plugin(WorkerSetup(**setup))  # teachers loaded too
         return client, time.perf_counter() - start
 
-    def _wait_for_a_worker(self, client, scheduler: str) -> None:
+    def _wait_for_a_worker(self, client, executor: Executor) -> None:
         """Until the first worker is up: a SLURM job may wait in the queue for hours. A run stopped meanwhile
         (Ctrl-C, a failed index) stops waiting, so its jobs are cancelled at once rather than never. An external
         scheduler without workers is noted once a minute."""
-        missing = MissingWorkers(scheduler) if scheduler.startswith("tcp://") else None
+        missing = executor.missing_workers()
         while not self._stopping.is_set():
             try:
                 client.wait_for_workers(1, timeout=WORKER_POLL_S)
@@ -356,25 +334,6 @@ class _Workers:
                 missing.update(1, "")
             return
         raise _StoppedBeforeWorkers()
-
-    def _open(self, config: RunConfig, gpu: bool):
-        """Open the client; a local cluster that failed to start (its fork server killed, say) is tried once
-        more, then its failure is one LabelgenError."""
-        try:
-            return self._stack.enter_context(open_client(config.engine, gpu=gpu))
-        except LabelgenError:
-            raise
-        except Exception as err:
-            if config.engine.scheduler.startswith("tcp://") or config.engine.cluster.kind:
-                raise
-            log.warning("the local workers failed to start (%r); starting them again", err)
-        prestart_workers(config.engine)  # a fresh fork server if the old one is gone
-        try:
-            return self._stack.enter_context(open_client(config.engine, gpu=gpu))
-        except Exception as err:
-            log.exception("the local workers failed to start again")
-            raise LabelgenError(f"the local dask workers could not start: {err}", kind="workers_failed",
-                                hint=f"see {LOG_FILE} in the output folder; rerun the same command") from None
 
     def ready(self):
         """(client, seconds from the run's start until the first worker was ready); waits for it."""
@@ -404,20 +363,14 @@ class _Workers:
         return False
 
 
-def _local_log_file(config: RunConfig, out_dir: Path, verbose: bool) -> str | None:
-    """OUT/run.log for the dask lines of local worker processes (whose stderr is the console), else None."""
-    local_processes = config.engine.scheduler == "processes" and not config.engine.cluster.kind
-    return str(out_dir / LOG_FILE) if local_processes and not verbose else None
-
-
-def _run(config: RunConfig, out_dir: Path, meta: dict, fingerprint: str, run_id: str, progress: bool,
+def _run(config: RunConfig, executor: Executor, meta: dict, fingerprint: str, run_id: str, progress: bool,
          verbose: bool, on_start, done: _Progress, teachers: TeacherStage, route_dask_logs) -> RunResult:
     start = time.perf_counter()
-    local = not (config.engine.scheduler.startswith("tcp://") or config.engine.cluster.kind)
-    device = resolve_device(config.engine.device) if local else config.engine.device  # remote: on the worker
-    gpu = wants_gpu(config.engine, device)
-    setup = {"teachers": teachers, "device": device}
-    with _Workers(config, gpu, start, _local_log_file(config, out_dir, verbose), route_dask_logs, setup) as workers:
+    out_dir, device = executor.out_dir, executor.worker_device()
+    # OUT/run.log for the dask lines of local worker processes (whose stderr is the console)
+    log_file = str(out_dir / LOG_FILE) if executor.workers_log_to_console() and not verbose else None
+    setup = {"keypoints": config.keypoints.enabled, "log_file": log_file, "teachers": teachers, "device": device}
+    with _Workers(executor, start, route_dask_logs, setup) as workers:
         indexed = index_inputs(config.input, out_dir)
         index_s = time.perf_counter() - start
         log.info("indexed %d samples, %d pairs, %d problems", len(indexed.result.records),
@@ -429,13 +382,13 @@ def _run(config: RunConfig, out_dir: Path, meta: dict, fingerprint: str, run_id:
         plan_s = time.perf_counter() - start - index_s
         done.total = len(tasks)
         plan = RunStart(samples=sum(len(t.records) for t in tasks), shards=len(tasks),
-                        workers=_workers(config.engine, gpu), device=device, out_dir=out_dir,
+                        workers=executor.describe(), device=device, out_dir=out_dir,
                         pairs=len(indexed.result.pairs), duplicate_pairs=indexed.duplicate_pairs)
         log.info(plan.line())
         if on_start is not None:
             on_start(plan)
         client, start_up_s = workers.ready()
-        markers, shard_errors, labelling_s = _schedule(client, tasks, config, gpu, progress, done)
+        markers, shard_errors, labelling_s = _schedule(client, tasks, config, executor, progress, done)
         markers = sorted(markers + kept, key=lambda marker: marker["shard"])
         kept_samples = sum(len(marker["samples"]) + len(marker["failures"]) for marker in kept)
 

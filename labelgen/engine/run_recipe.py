@@ -13,7 +13,8 @@ from ..shards.schema import Compression
 from ..spec import LabelSpec
 from ..structured import load_structured, to_plain
 from ..teachers.teacher_section import TeachersConfig, validate_teachers
-from .engine_section import SCHEDULERS, EngineConfig
+from .engine_section import EngineConfig
+from .executors import scheduler_problem
 
 
 @dataclass(frozen=True)
@@ -58,14 +59,14 @@ def fingerprinted(config: dict, provenance: dict) -> dict:
 
 
 def validate(config: RunConfig) -> RunConfig:
+    where = scheduler_problem(config.engine)
     checks = [
         (config.input.max_pixels >= 1, "input.max_pixels must be >= 1"),
         (0 <= config.input.min_overlap < 1, "input.min_overlap must be in [0, 1)"),
         (config.output.long_side is None or config.output.long_side >= 16, "output.long_side must be >= 16 or null"),
         (config.output.shard_size >= 1, "output.shard_size must be >= 1"),
         (90 <= config.output.jpeg_quality <= 100, "output.jpeg_quality must be in [90, 100] (the read contract)"),
-        (config.engine.scheduler in SCHEDULERS or config.engine.scheduler.startswith("tcp://"),
-         "engine.scheduler must be threads, processes or tcp://HOST:PORT"),
+        (where is None, where),
         (config.engine.workers >= 1 and config.engine.batch_size >= 1 and config.engine.retries >= 0,
          "engine.workers and engine.batch_size must be >= 1, engine.retries >= 0"),
         (config.engine.device in ("auto", "cpu") or config.engine.device.startswith("cuda"),

@@ -1,7 +1,8 @@
-"""Imported once by the fork server that local worker processes are forked from (scheduler.prestart_workers):
-each worker then starts with dask, the shard task's modules and its numba kernels loaded, instead of
-spending CPU on importing and loading them itself. OpenCV is set to one thread before any of
-its calls: a forked child must not inherit a thread pool (shard tasks use one thread each anyway)."""
+"""Imported once by the fork server that local worker processes are forked from
+(executors/local.py: EmbeddedCluster.prestart_workers): each worker then starts with dask, the shard task's
+modules and its numba kernels loaded, instead of spending CPU on importing and loading them itself. OpenCV is
+set to one thread before any of its calls: a forked child must not inherit a thread pool (shard tasks use one
+thread each anyway)."""
 from .startup import loading_for_good
 
 # frozen, what is loaded here is never walked by a collection: not a worker's (which shares these pages

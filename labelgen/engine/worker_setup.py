@@ -42,7 +42,7 @@ class WorkerSetup(WorkerPlugin):
         """Each teacher's model, loaded into this process's registry (labelgen.teachers.registry) for the
         shard tasks to find; a load that fails is kept there and reported by them."""
         from ..teachers.registry import preload_teacher
-        from .scheduler import worker_device
+        from .worker_device import worker_device
 
         device = worker_device(self.device, worker_name)
         for teacher in self.teachers.teachers:

@@ -45,10 +45,10 @@ class MissingWorkers:
 
 
 @contextlib.contextmanager
-def noting_missing_workers(client, address: str, shards_left: Callable[[], int]):
-    """Watch `client`'s workers (in a thread of its own) for the duration of the block."""
+def noting_missing_workers(client, missing: MissingWorkers, shards_left: Callable[[], int]):
+    """Watch `client`'s workers (in a thread of its own) for the duration of the block, telling `missing`."""
     stop = threading.Event()
-    thread = threading.Thread(target=_watch, args=(client, address, shards_left, stop), daemon=True,
+    thread = threading.Thread(target=_watch, args=(client, missing, shards_left, stop), daemon=True,
                               name="labelgen-worker-watch")
     thread.start()
     try:
@@ -58,8 +58,7 @@ def noting_missing_workers(client, address: str, shards_left: Callable[[], int])
         thread.join()
 
 
-def _watch(client, address: str, shards_left: Callable[[], int], stop: threading.Event) -> None:
-    missing = MissingWorkers(address)
+def _watch(client, missing: MissingWorkers, shards_left: Callable[[], int], stop: threading.Event) -> None:
     while not stop.wait(POLL_S):
         try:
             connected = len(client.nthreads())

@@ -60,6 +60,24 @@ def test_a_slurm_run_gives_the_local_run_bit_for_bit_and_leaves_no_job(slurm_cle
     wait_until(lambda: not slurm_clean.jobs(), 30, "squeue to empty (a cancelled job is COMPLETING briefly)")
 
 
+def test_a_slurm_run_leaves_nothing_in_its_working_directory_and_its_job_logs_under_out(slurm_clean, tree, tmp_path):
+    """sbatch's default put a slurm-JOB.out per worker job into the directory `labelgen run` was started from."""
+    cwd, out = tmp_path / "cwd", tmp_path / "out"
+    cwd.mkdir()
+    extra = tmp_path / "slurm.yaml"
+    extra.write_text("interface: lo\n")   # no log_directory: the default place
+    args = [*command(tree, out, FAST), "--set", "engine.cluster.cores=1", "--set", "engine.cluster.memory=2GB",
+            "--set", "engine.cluster.maximum_jobs=1", "--cluster", "slurm", "--cluster-config", str(extra)]
+    code, _, err = finish(start(args, cwd))
+    assert code == 0, err
+    wait_until(lambda: not slurm_clean.jobs(), 30, "squeue to empty (a cancelled job is COMPLETING briefly)")
+    assert list(cwd.iterdir()) == []
+    logs = out / "logs" / "slurm"
+    assert {path.suffix for path in logs.iterdir()} == {".err", ".out"}   # each job's --error and --output
+    assert "Start worker at" in "".join(path.read_text() for path in logs.glob("*.err"))
+    assert verify_dataset(out) == []
+
+
 def test_a_job_slurm_refuses_is_one_line_at_once_and_no_job(slurm_clean, tree, tmp_path):
     # dask-jobqueue would only log each refused sbatch and try again: the run would wait for workers forever
     args = command(tree, tmp_path / "out", FAST, *slurm_args(tmp_path, "engine.cluster.queue=no_such_partition"))

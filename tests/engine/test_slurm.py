@@ -1,7 +1,8 @@
 import pytest
 
-from labelgen.engine.engine_section import ClusterConfig
-from labelgen.engine.scheduler import slurm_cluster
+from labelgen.engine import worker_device
+from labelgen.engine.engine_section import ClusterConfig, EngineConfig
+from labelgen.engine.executors.slurm import SlurmJobs
 
 pytest.importorskip("dask_jobqueue")
 
@@ -9,12 +10,17 @@ pytest.importorskip("dask_jobqueue")
 LOOPBACK = "scheduler_options: {host: 127.0.0.1}\n"  # the test scheduler listens on loopback only
 
 
+def slurm_cluster(cluster: ClusterConfig, out_dir):
+    """The SLURMCluster a run into out_dir would start (not scaled: no job is submitted)."""
+    return SlurmJobs(EngineConfig(cluster=cluster), out_dir).new_cluster()
+
+
 def test_slurm_job_script_has_gpu_lifetime_and_resources(tmp_path):
     extra = tmp_path / "slurm.yaml"
     extra.write_text(LOOPBACK)
     cluster = slurm_cluster(ClusterConfig(kind="slurm", queue="gpu", account="proj", cores=4, processes=1,
                                           memory="16GB", gpus_per_job=1, lifetime="1h", lifetime_stagger="2m",
-                                          job_extra_directives=["--exclusive"], config_file=str(extra)), gpu=True)
+                                          job_extra_directives=["--exclusive"], config_file=str(extra)), tmp_path)
     try:
         script = cluster.job_script()
     finally:
@@ -28,7 +34,7 @@ def test_cluster_yaml_wins_and_lifetime_follows_walltime(tmp_path):
     extra = tmp_path / "slurm.yaml"
     extra.write_text(LOOPBACK + "walltime: '02:00:00'\nmemory: 200GB\ncores: 32\n"
                      "job_extra_directives: ['--constraint=a100']\n")
-    cluster = slurm_cluster(ClusterConfig(kind="slurm", config_file=str(extra)), gpu=False)
+    cluster = slurm_cluster(ClusterConfig(kind="slurm", config_file=str(extra)), tmp_path)
     try:
         script = cluster.job_script()
     finally:
@@ -44,18 +50,16 @@ def test_each_worker_process_of_a_gpu_job_takes_its_own_gpu(tmp_path, monkeypatc
     whatever its job number (its name ends in the job's)."""
     import distributed
 
-    from labelgen.engine import scheduler
-
     extra = tmp_path / "slurm.yaml"
     extra.write_text(LOOPBACK)
     cluster = slurm_cluster(ClusterConfig(kind="slurm", cores=2, processes=2, gpus_per_job=2,
-                                          config_file=str(extra)), gpu=True)
+                                          config_file=str(extra)), tmp_path)
     try:
         script = cluster.job_script()
     finally:
         cluster.close()
     for expected in ("#SBATCH --gres=gpu:2", "--nworkers 2", "--resources GPU=1",
-                     f"export {scheduler.PROCESSES_PER_JOB_ENV}=2"):
+                     f"export {worker_device.PROCESSES_PER_JOB_ENV}=2"):
         assert expected in script, expected
 
     class Named:
@@ -65,17 +69,38 @@ def test_each_worker_process_of_a_gpu_job_takes_its_own_gpu(tmp_path, monkeypatc
                                   ("SLURMCluster-7", "1", 0), ("3", None, 3)):
         monkeypatch.setattr(distributed, "get_worker", lambda name=name: Named(name))
         if processes is None:
-            monkeypatch.delenv(scheduler.PROCESSES_PER_JOB_ENV, raising=False)
+            monkeypatch.delenv(worker_device.PROCESSES_PER_JOB_ENV, raising=False)
         else:
-            monkeypatch.setenv(scheduler.PROCESSES_PER_JOB_ENV, processes)
-        assert scheduler._worker_rank() == rank, name
+            monkeypatch.setenv(worker_device.PROCESSES_PER_JOB_ENV, processes)
+        assert worker_device._worker_rank() == rank, name
 
 
 def test_the_first_line_names_the_jobs_resources(tmp_path):
-    from labelgen.engine.scheduler import describe_slurm_jobs
-
     extra = tmp_path / "slurm.yaml"
     extra.write_text("memory: 64GB\n")
-    line = describe_slurm_jobs(ClusterConfig(kind="slurm", cores=8, processes=2, gpus_per_job=2, maximum_jobs=4,
-                                             config_file=str(extra)), gpu=True)
+    line = SlurmJobs(EngineConfig(cluster=ClusterConfig(kind="slurm", cores=8, processes=2, gpus_per_job=2,
+                                                        maximum_jobs=4, config_file=str(extra))), tmp_path).describe()
     assert line == ("slurm jobs (1 to 4; each 8 cores, 64GB, 2 GPUs, 2 worker processes, walltime 04:00:00)")
+
+
+def test_the_jobs_log_under_out_or_where_the_cluster_yaml_says(tmp_path):
+    """sbatch's default, slurm-JOB.out in the working directory, left the logs where the user does not look."""
+    extra = tmp_path / "slurm.yaml"
+    extra.write_text(LOOPBACK)
+    out = tmp_path / "out"
+    cluster = slurm_cluster(ClusterConfig(kind="slurm", config_file=str(extra)), out)
+    try:
+        script = cluster.job_script()
+    finally:
+        cluster.close()
+    logs = out / "logs" / "slurm"
+    for expected in (f"#SBATCH -o {logs}/dask-worker-%J.out", f"#SBATCH -e {logs}/dask-worker-%J.err"):
+        assert expected in script, expected
+    assert logs.is_dir()
+    extra.write_text(LOOPBACK + f"log_directory: {tmp_path / 'elsewhere'}\n")
+    cluster = slurm_cluster(ClusterConfig(kind="slurm", config_file=str(extra)), out)
+    try:
+        script = cluster.job_script()
+    finally:
+        cluster.close()
+    assert f"#SBATCH -o {tmp_path / 'elsewhere'}/dask-worker-%J.out" in script

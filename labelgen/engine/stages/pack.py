@@ -161,7 +161,7 @@ def warm_up(keypoints: bool = False) -> None:
 
 def _on_worker(task: ShardTask) -> ShardTask:
     """The task with its device resolved on this worker, thread pools set to one thread."""
-    from ..scheduler import worker_device
+    from ..worker_device import worker_device
 
     task = replace(task, labels=replace(task.labels, device=worker_device(task.labels.device)))
     _one_thread_per_task(task.labels.device)
