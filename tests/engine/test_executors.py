@@ -153,3 +153,16 @@ def test_an_external_scheduler_and_slurm_at_once_is_one_line(tmp_path, capsys):
     assert err.startswith("labelgen run: error: engine.cluster.kind=slurm starts its own dask scheduler") and \
         "\n" not in err
     assert not (tmp_path / "out").exists()
+
+
+def test_picking_the_executor_imports_nothing_heavy(tmp_path):
+    """The CLI picks one first thing, to start the local fork server: tqdm alone delayed that by 0.1 s."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from labelgen.engine.engine_section import EngineConfig; "
+            "from labelgen.engine.executors import executor_for; executor_for(EngineConfig(), 'out'); "
+            "print(sorted(m for m in ('tqdm', 'distributed', 'dask', 'dask_jobqueue', 'torch', 'h5py', 'cv2') "
+            "if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=tmp_path)
+    assert out.stdout.strip() == "[]"

@@ -5,9 +5,12 @@ import abc
 import contextlib
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ..engine_section import EngineConfig
-from ..worker_watch import MissingWorkers
+
+if TYPE_CHECKING:  # its tqdm import would delay the CLI's first step, the local fork server's start
+    from ..worker_watch import MissingWorkers
 
 
 class Executor(abc.ABC):

@@ -2,10 +2,13 @@
 from __future__ import annotations
 
 import contextlib
+from typing import TYPE_CHECKING
 
 from ...errors import ConfigError
-from ..worker_watch import MissingWorkers
 from .base import Executor
+
+if TYPE_CHECKING:
+    from ..worker_watch import MissingWorkers
 
 ADDRESS_PREFIX = "tcp://"
 SCHEDULER_CONNECT_S = 30   # how long a run waits for an external dask scheduler to answer
@@ -29,6 +32,8 @@ class ExternalScheduler(Executor):
                 "to answer)")
 
     def missing_workers(self) -> MissingWorkers:
+        from ..worker_watch import MissingWorkers  # tqdm: not on the CLI's early path (see base.py)
+
         return MissingWorkers(self.address)
 
     @contextlib.contextmanager
