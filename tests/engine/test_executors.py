@@ -137,8 +137,8 @@ def test_a_file_where_the_slurm_log_folder_goes_is_one_error_before_any_job(tmp_
     (EngineConfig(scheduler="threads", cluster=SLURM), None),  # the cluster's kind decides; as before
     (EngineConfig(scheduler="slurm"), "engine.scheduler must be threads, processes or tcp://HOST:PORT"),
     (EngineConfig(scheduler="tcp://h:1", cluster=SLURM),
-     "engine.cluster.kind=slurm starts its own dask scheduler, so engine.scheduler (--scheduler) tcp://h:1 would "
-     "go unused"),
+     ("engine.cluster.kind=slurm starts its own dask scheduler, so engine.scheduler (--scheduler) tcp://h:1 would "
+      "go unused")),
 ])
 def test_the_engine_section_names_one_place_to_run(engine, problem):
     assert scheduler_problem(engine) == problem
