@@ -7,7 +7,8 @@ Run: python benchmarks/keypoints.py [--homographies 16] [--repeats 3] [--baselin
   - the torch path on the CPU (labelgen.ops.keypoints_torch; on a GPU it is benchmarks/gpu_stages.py),
   - with --baseline REV: labelgen/ops/keypoints.py (and keypoint_kernels.py where REV has it) as of git revision
     REV (e.g. 07a6db1, the OpenCV-only path before the fused kernels), loaded from git for comparison only, timed
-    in turns with the CPU path,
+    in turns with the CPU path (from a revision where keypoints.py was split into keypoint_config, _responses
+    and _warps, only its aggregation and NMS: its imports of those resolve to this tree's),
 and how many of the CPU path's keypoints each other path finds within 1 px (both ways).
 The image is a demo view (labelgen.demo, rendered boxes with cell texture) written as JPEG and read back.
 """
@@ -26,7 +27,7 @@ import numpy as np
 import torch
 
 from labelgen.demo.dataset import make_demo_dataset
-from labelgen.ops import keypoints
+from labelgen.ops import keypoint_warps
 from labelgen.ops.keypoints import KeypointConfig, detect_keypoints
 from labelgen.ops.keypoints_torch import detect_keypoints_batch
 
@@ -86,8 +87,8 @@ def timed(fns: dict, repeats: int) -> dict:
 def new_size(detect):
     """``detect`` on an image of a size not seen before: the per-size caches emptied first."""
     def call():
-        keypoints.adaptation.cache_clear()
-        keypoints.coverage_weight.cache_clear()
+        keypoint_warps.adaptation.cache_clear()
+        keypoint_warps.coverage_weight.cache_clear()
         return detect()
     return call
 

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 from ..errors import ConfigError
 from ..input_kinds import default_input, input_config_class, input_kind
 from ..io.input_section import InputConfig
-from ..ops.keypoints import KeypointConfig
+from ..ops.keypoint_config import KeypointConfig
 from ..shards.schema import Compression
 from ..spec import LabelSpec
 from ..structured import load_structured, to_plain

@@ -1,8 +1,8 @@
 """Homographic adaptation as batched torch (the keypoint stage on a GPU).
 
 The same procedure as labelgen.ops.keypoints, with the same homographies (the same seed gives the same
-warps) and the same seen regions, on B same-size images at once: all N - 1 warps of all B images are one
-grid_sample, one teacher call (``teacher.response_torch``), one masked grid_sample back and a sum; NMS is a
+warps) and the same seen regions (keypoint_warps), on B same-size images at once: all N - 1 warps of all B images are one
+grid_sample, one response call (``detector.response_torch``), one masked grid_sample back and a sum; NMS is a
 max-pool and top-k is batched. Everything runs on the device and in the dtype of the input; the only
 host synchronisation is the final per-image keypoint count.
 
@@ -17,12 +17,15 @@ import torch
 import torch.nn.functional as F
 
 from ..errors import ConfigError
-from .keypoints import _MIN_RESPONSE, KeypointConfig, _gray, adaptation, get_teacher
+from .keypoint_config import KeypointConfig
+from .keypoint_responses import get_response
+from .keypoint_warps import adaptation
+from .keypoints import MIN_RESPONSE, rgb_to_gray
 
 
-def has_torch_response(teacher) -> bool:
-    """Whether a teacher offers ``response_torch(gray (B, 1, H, W)) -> (B, 1, H, W)`` (else: CPU path)."""
-    return callable(getattr(teacher, "response_torch", None))
+def has_torch_response(detector) -> bool:
+    """Whether a response function offers ``response_torch(gray (B, 1, H, W)) -> (B, 1, H, W)`` (else: CPU path)."""
+    return callable(getattr(detector, "response_torch", None))
 
 
 def _sample_grid(homographies: torch.Tensor, h: int, w: int, dtype) -> torch.Tensor:
@@ -48,12 +51,12 @@ def _inside(regions: torch.Tensor, h: int, w: int) -> torch.Tensor:
     return inside
 
 
-def aggregate_response_torch(gray: torch.Tensor, teacher, config: KeypointConfig) -> torch.Tensor:
-    """Mean teacher response over the config's warps of B images (B, 1, H, W) in [0, 1] (float): (B, H, W),
+def aggregate_response_torch(gray: torch.Tensor, detector, config: KeypointConfig) -> torch.Tensor:
+    """Mean response of ``detector`` over the config's warps of B images (B, 1, H, W) in [0, 1] (float): (B, H, W),
     on gray's device and in its dtype."""
     b, _, h, w = gray.shape
     warps = adaptation(config, (h, w))
-    total = teacher.response_torch(gray)[:, 0]
+    total = detector.response_torch(gray)[:, 0]
     if len(warps.seen) == 0:
         return total
     device, dtype = gray.device, gray.dtype
@@ -66,7 +69,7 @@ def aggregate_response_torch(gray: torch.Tensor, teacher, config: KeypointConfig
     # the B images ride as channels: one grid per warp serves all of them
     warped = F.grid_sample(gray[:, 0].expand(len(seen), b, h, w), forward, mode="bilinear", padding_mode="zeros",
                            align_corners=True)
-    response = teacher.response_torch(warped.reshape(-1, 1, h, w)).reshape(-1, b, h, w) * seen[:, None]
+    response = detector.response_torch(warped.reshape(-1, 1, h, w)).reshape(-1, b, h, w) * seen[:, None]
     total = total + F.grid_sample(response, back, mode="bilinear", padding_mode="zeros", align_corners=True).sum(0)
     count = 1.0 + F.grid_sample(seen[:, None], back, mode="bilinear", padding_mode="zeros",
                                 align_corners=True).sum(0)  # (1, H, W)
@@ -82,10 +85,10 @@ def nms_top_k_torch(response: torch.Tensor, *, radius: int, top_k: int, threshol
     if border * 2 < min(h, w):
         inner[:, border:h - border, border:w - border] = response[:, border:h - border, border:w - border]
     peak = inner.flatten(1).amax(dim=1)
-    floor = torch.clamp(threshold * peak, min=_MIN_RESPONSE)[:, None, None]
+    floor = torch.clamp(threshold * peak, min=MIN_RESPONSE)[:, None, None]
     size = 2 * radius + 1
     pooled = F.max_pool2d(inner[:, None], size, stride=1, padding=radius)[:, 0]
-    candidate = (inner >= pooled) & (inner > floor) & (peak > _MIN_RESPONSE)[:, None, None]
+    candidate = (inner >= pooled) & (inner > floor) & (peak > MIN_RESPONSE)[:, None, None]
     # candidates within each other's window have equal scores (a plateau): keep the first in raster order
     index = torch.arange(h * w, device=response.device, dtype=torch.float64).view(1, h, w)
     negative = torch.where(candidate, -index, torch.full_like(index, -np.inf))
@@ -109,19 +112,19 @@ def detect_keypoints_torch(gray: torch.Tensor, config: KeypointConfig | None = N
     """Keypoint targets of B same-size images (B, 1, H, W) float in [0, 1], H, W >= 2, on their device:
     per image xy (N, 2) f32 pixels and scores (N,) f32."""
     config = config or KeypointConfig()
-    teacher = get_teacher(config.detector)
-    if not has_torch_response(teacher):
+    detector = get_response(config.detector)
+    if not has_torch_response(detector):
         raise ConfigError(f"keypoints.detector={config.detector!r} has no torch response",
-                          hint="use the CPU path (labelgen.ops.keypoints.detect_keypoints) or give the teacher "
-                               "response_torch(gray (B, 1, H, W)) -> (B, 1, H, W)")
-    return nms_top_k_torch(aggregate_response_torch(gray, teacher, config), radius=config.nms_radius,
+                          hint="use the CPU path (labelgen.ops.keypoints.detect_keypoints) or give the response "
+                               "function response_torch(gray (B, 1, H, W)) -> (B, 1, H, W)")
+    return nms_top_k_torch(aggregate_response_torch(gray, detector, config), radius=config.nms_radius,
                            top_k=config.top_k, threshold=config.threshold, border=config.border)
 
 
 def detect_keypoints_batch(images: list[np.ndarray], config: KeypointConfig, device) -> list[tuple[np.ndarray, np.ndarray]]:
     """Keypoint targets of same-size RGB uint8 (H, W, 3) images, computed on ``device``: per image numpy
     xy (N, 2) f32 and scores (N,) f32."""
-    grays = np.stack([_gray(image) for image in images])
+    grays = np.stack([rgb_to_gray(image) for image in images])
     gray = torch.from_numpy(grays).to(device)[:, None].to(torch.float32) / 255.0
     found = detect_keypoints_torch(gray, config)
     counts = np.cumsum([len(scores) for _, scores in found])[:-1]

@@ -72,7 +72,7 @@ KEYPOINT_TICKS = ((0.0, "1/100"), (0.5, "1/10"), (1.0, "1"))   # (position on th
 
 def keypoint_positions(scores: np.ndarray) -> np.ndarray:
     """Keypoint scores (N,) -> their positions (N,) float32 in [0, 1] on the colour map: the one keypoint
-    colour scale of the preview and the report. Stored scores are the teacher's response in any range,
+    colour scale of the preview and the report. Stored scores are the detector's response in any range,
     mostly a few hundredths to a few tenths of the sample's highest, so the scale is that ratio on a log
     axis from KEYPOINT_FLOOR (0) to 1 (1)."""
     scores = np.nan_to_num(np.asarray(scores, np.float32))

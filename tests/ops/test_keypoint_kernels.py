@@ -3,7 +3,9 @@ import numpy as np
 import pytest
 
 from labelgen.ops import keypoint_kernels as kk
-from labelgen.ops.keypoints import KeypointConfig, _polygon_region, adaptation, sobel_gradients
+from labelgen.ops.keypoint_config import KeypointConfig
+from labelgen.ops.keypoint_responses import sobel_gradients
+from labelgen.ops.keypoint_warps import _polygon_region, adaptation
 
 WHOLE = np.zeros((0, 3))
 

@@ -3,18 +3,13 @@ import numpy as np
 import pytest
 
 from labelgen.demo.dataset import make_demo_dataset
-from labelgen.errors import ConfigError, ShapeError
-from labelgen.ops import keypoints as kp
-from labelgen.ops.keypoints import KeypointConfig, detect_keypoints, nms_top_k, register_teacher
-from labelgen.structured import build
+from labelgen.errors import ShapeError
+from labelgen.ops import keypoint_warps
+from labelgen.ops.keypoint_config import KeypointConfig
+from labelgen.ops.keypoint_responses import ShiTomasiResponse, get_response, register_response
+from labelgen.ops.keypoints import aggregate_response, detect_keypoints, nms_top_k
 
-SQUARE = 8
-
-
-def checkerboard(h=64, w=80, square=SQUARE):
-    yy, xx = np.mgrid[0:h, 0:w]
-    board = ((yy // square + xx // square) % 2 * 200 + 25).astype(np.uint8)
-    return np.dstack([board] * 3)
+from .keypoint_images import SQUARE, checkerboard
 
 
 def inner_corners(h=64, w=80, square=SQUARE):
@@ -64,8 +59,8 @@ def test_bit_identical_across_opencv_thread_counts(demo_images):
         results = []
         for threads in (1, 4):
             cv2.setNumThreads(threads)
-            kp.coverage_weight.cache_clear()
-            dense = kp.aggregate_response(gray, kp.get_teacher("shi_tomasi"), config)
+            keypoint_warps.coverage_weight.cache_clear()
+            dense = aggregate_response(gray, get_response("shi_tomasi"), config)
             results.append((dense, *detect_keypoints(image, config)))
     finally:
         cv2.setNumThreads(before)
@@ -73,27 +68,17 @@ def test_bit_identical_across_opencv_thread_counts(demo_images):
         np.testing.assert_array_equal(one, four)
 
 
-def test_teacher_without_fused_kernel_gives_the_same_keypoints(demo_images):
-    class PlainShiTomasi:  # a user teacher: numpy response only, so the generic warp path runs
+def test_response_without_fused_kernel_gives_the_same_keypoints(demo_images):
+    class PlainShiTomasi:  # a user response function: numpy only, so the generic warp path runs
         def response(self, gray):
-            return kp.ShiTomasiTeacher().response(gray)
+            return ShiTomasiResponse().response(gray)
 
-    register_teacher("test_plain_shi_tomasi", PlainShiTomasi)
+    register_response("test_plain_shi_tomasi", PlainShiTomasi)
     for image in demo_images:
         fused = detect_keypoints(image, KeypointConfig(num_homographies=5))
         plain = detect_keypoints(image, KeypointConfig(num_homographies=5, detector="test_plain_shi_tomasi"))
         np.testing.assert_array_equal(plain[0], fused[0])
         np.testing.assert_allclose(plain[1], fused[1], rtol=1e-5)
-
-
-def test_fast_teacher_runs_on_the_cpu_path():
-    image = np.full((64, 80, 3), 30, np.uint8)
-    image[16:40, 20:52] = 220  # a bright rectangle: FAST fires at its four corners
-    xy, scores = detect_keypoints(image, KeypointConfig(detector="fast", num_homographies=3))
-    corners = np.array([[20, 16], [51, 16], [51, 39], [20, 39]], np.float32)
-    dist = np.linalg.norm(corners[:, None] - xy[None], axis=-1)
-    assert len(xy) >= 4 and np.all(scores > 0)
-    assert dist.min(axis=1).max() <= 2.0, "a keypoint at every corner of the rectangle"
 
 
 def test_images_too_small_for_a_keypoint_give_none():
@@ -118,36 +103,8 @@ def test_nms_spacing_top_k_threshold_and_border():
     assert flat.shape == (0, 2)
 
 
-def test_plugged_teacher_by_name_and_import_path():
-    class Dot:
-        def response(self, gray):
-            out = np.zeros_like(gray)
-            out[11, 17] = 1.0
-            return out
-
-    register_teacher("test_dot", Dot)
-    xy, _ = detect_keypoints(checkerboard(), KeypointConfig(detector="test_dot", num_homographies=1))
-    np.testing.assert_array_equal(xy, [[17, 11]])
-    teacher = kp.get_teacher("labelgen.ops.keypoints:HarrisTeacher")
-    assert isinstance(teacher, kp.HarrisTeacher)
-
-
-def test_shi_tomasi_matches_opencv_up_to_scale():
-    gray = np.random.default_rng(2).random((30, 40)).astype(np.float32)
-    ratio = kp.ShiTomasiTeacher().response(gray)[4:-4, 4:-4] / cv2.cornerMinEigenVal(gray, 3, 3)[4:-4, 4:-4]
-    np.testing.assert_allclose(ratio, 288.0, rtol=1e-3)
-
-
-def test_bad_inputs_raise_typed_errors():
+def test_bad_images_raise_typed_errors():
     with pytest.raises(ShapeError):
         detect_keypoints(np.zeros((10, 10), np.uint8))
     with pytest.raises(ShapeError):
         detect_keypoints(np.zeros((10, 10, 3), np.float32))
-    with pytest.raises(ConfigError):
-        KeypointConfig(num_homographies=0)
-    with pytest.raises(ConfigError, match="valid keys"):
-        build(KeypointConfig, {"radius": 3}, "keypoints")
-    with pytest.raises(ConfigError, match="not a registered teacher"):
-        detect_keypoints(checkerboard(), KeypointConfig(detector="superpoint_nope"))
-    with pytest.raises(ConfigError, match="cannot be imported"):
-        detect_keypoints(checkerboard(), KeypointConfig(detector="no_such_module_xyz:Teacher"))

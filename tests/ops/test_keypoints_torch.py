@@ -5,8 +5,9 @@ import torch
 
 from labelgen.demo.dataset import make_demo_dataset
 from labelgen.errors import ConfigError
-from labelgen.ops import keypoints as kp
-from labelgen.ops.keypoints import KeypointConfig, detect_keypoints
+from labelgen.ops.keypoint_config import KeypointConfig
+from labelgen.ops.keypoint_responses import get_response
+from labelgen.ops.keypoints import detect_keypoints, nms_top_k
 from labelgen.ops.keypoints_torch import (
     aggregate_response_torch,
     detect_keypoints_batch,
@@ -15,13 +16,7 @@ from labelgen.ops.keypoints_torch import (
     nms_top_k_torch,
 )
 
-SQUARE = 8
-
-
-def checkerboard(h=64, w=80, square=SQUARE):
-    yy, xx = np.mgrid[0:h, 0:w]
-    board = ((yy // square + xx // square) % 2 * 200 + 25).astype(np.uint8)
-    return np.dstack([board] * 3)
+from .keypoint_images import checkerboard
 
 
 @pytest.fixture(scope="module")
@@ -75,9 +70,9 @@ def test_batched_equals_one_image_at_a_time(demo_images):
 
 def test_torch_path_keeps_the_input_dtype_and_device(demo_images):
     gray = as_gray_tensor(demo_images[:1], torch.float64)
-    response = aggregate_response_torch(gray, kp.get_teacher("shi_tomasi"), KeypointConfig(num_homographies=3))
+    response = aggregate_response_torch(gray, get_response("shi_tomasi"), KeypointConfig(num_homographies=3))
     assert response.dtype == torch.float64 and response.device == gray.device and response.shape == (1, 120, 160)
-    single = aggregate_response_torch(gray.float(), kp.get_teacher("shi_tomasi"), KeypointConfig(num_homographies=3))
+    single = aggregate_response_torch(gray.float(), get_response("shi_tomasi"), KeypointConfig(num_homographies=3))
     np.testing.assert_allclose(single.numpy(), response.numpy(), rtol=1e-3, atol=1e-6 * float(response.max()))
 
 
@@ -98,22 +93,22 @@ def test_torch_nms_spacing_top_k_threshold_border_and_plateaus():
     assert cheb.min() > 4
     assert xy.min() >= 3 and xy[:, 0].max() <= 50 - 1 - 3 and xy[:, 1].max() <= 40 - 1 - 3
     assert scores[0] == 2.0 and int((scores == 2.0).sum()) == 1 and xy[0].tolist() == [20.0, 10.0]
-    cpu_xy, cpu_scores = kp.nms_top_k(response[0].numpy(), radius=4, top_k=30, threshold=0.0, border=3)
+    cpu_xy, cpu_scores = nms_top_k(response[0].numpy(), radius=4, top_k=30, threshold=0.0, border=3)
     np.testing.assert_array_equal(xy.numpy(), cpu_xy)
     np.testing.assert_array_equal(scores.numpy(), cpu_scores)
 
 
-def test_opencv_only_teachers_have_no_torch_path():
-    assert has_torch_response(kp.get_teacher("shi_tomasi")) and has_torch_response(kp.get_teacher("harris"))
-    assert not has_torch_response(kp.get_teacher("fast"))
+def test_opencv_only_responses_have_no_torch_path():
+    assert has_torch_response(get_response("shi_tomasi")) and has_torch_response(get_response("harris"))
+    assert not has_torch_response(get_response("fast"))
     with pytest.raises(ConfigError, match="no torch response"):
         detect_keypoints_torch(torch.zeros(1, 1, 16, 16), KeypointConfig(detector="fast"))
 
 
-def test_torch_teacher_response_matches_the_numpy_one():
+def test_torch_response_matches_the_numpy_one():
     gray = np.random.default_rng(3).random((30, 40)).astype(np.float32)
     for name in ("shi_tomasi", "harris"):
-        teacher = kp.get_teacher(name)
-        ours = teacher.response_torch(torch.from_numpy(gray)[None, None])[0, 0].numpy()
-        reference = teacher.response(gray)
+        detector = get_response(name)
+        ours = detector.response_torch(torch.from_numpy(gray)[None, None])[0, 0].numpy()
+        reference = detector.response(gray)
         np.testing.assert_allclose(ours, reference, rtol=1e-4, atol=1e-5 * reference.max())

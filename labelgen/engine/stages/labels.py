@@ -7,7 +7,9 @@ from itertools import groupby
 from ...fields import stored_label_names
 from ...io.sample import RawSample
 from ...labels import compute_labels_batch
-from ...ops.keypoints import KeypointConfig, detect_keypoints, get_teacher
+from ...ops.keypoint_config import KeypointConfig
+from ...ops.keypoint_responses import get_response
+from ...ops.keypoints import detect_keypoints
 from ...ops.resize import resize_sample_arrays, stored_size
 from ...ops.stacking import stack_maps
 from ...spec import LabelSpec
@@ -71,12 +73,12 @@ def label_samples(raws: list[RawSample], cfg: LabelStageConfig) -> list[dict]:
 
 
 def _add_keypoints(samples: list[dict], cfg: LabelStageConfig) -> None:
-    """Keypoint targets of every sample: batched by image size on a CUDA device when the teacher has a torch
-    response, else one image at a time on the CPU (OpenCV-only teachers such as FAST)."""
+    """Keypoint targets of every sample: batched by image size on a CUDA device when the detector has a torch
+    response, else one image at a time on the CPU (OpenCV-only detectors such as FAST)."""
     if cfg.device.startswith("cuda"):  # keypoints_torch imports torch: only where the device is a GPU
         from ...ops.keypoints_torch import detect_keypoints_batch, has_torch_response
 
-        if has_torch_response(get_teacher(cfg.keypoints.detector)):
+        if has_torch_response(get_response(cfg.keypoints.detector)):
             for batch in _batches(samples, lambda sample: sample["image"].shape, cfg.batch_size):
                 found = detect_keypoints_batch([sample["image"] for sample in batch], cfg.keypoints, cfg.device)
                 for sample, (xy, scores) in zip(batch, found):

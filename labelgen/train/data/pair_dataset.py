@@ -6,7 +6,7 @@ import numpy as np
 import torch
 
 from ...errors import ConfigError, InputError
-from ...ops.keypoints import sample_homography
+from ...ops.homographies import sample_homography
 from .geometry import correspondences, grid_points, not_search_mask
 from .sampling import check_hw, check_range, item_rng, random_scale, random_window, source_size, window_about
 from .source import LazySource, windowed_view

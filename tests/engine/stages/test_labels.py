@@ -37,7 +37,7 @@ def test_cuda_workers_batch_keypoints_by_image_size(monkeypatch):
         assert (dist.min(axis=0) <= 1.0).mean() >= 0.95
 
 
-def test_opencv_only_teachers_stay_on_the_cpu_of_a_cuda_worker(monkeypatch):
+def test_opencv_only_detectors_stay_on_the_cpu_of_a_cuda_worker(monkeypatch):
     samples, batches, config = run_keypoints(monkeypatch, "fast")
     assert batches == []
     for sample in samples:
