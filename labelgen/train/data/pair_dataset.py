@@ -9,7 +9,7 @@ from ...errors import ConfigError, InputError
 from ...ops.homographies import sample_homography
 from .geometry import correspondences, grid_points, not_search_mask
 from .sampling import check_hw, check_range, item_rng, random_scale, random_window, source_size, window_about
-from .source import LazySource, windowed_view
+from .source import LazySource, PairedDataset, windowed_view
 from .transforms import apply_homography, crop_resize, hflip, warp_homography
 from .views import view_to_tensors
 
@@ -41,7 +41,7 @@ class PairDataset(torch.utils.data.Dataset):
     With dense=True also dense_pts1 (H, W, 2) f32 and dense_valid (H, W) bool: the match of every
     view0 pixel. With homography_prob > 0 also synthetic () bool: True for homography items.
 
-    source: labelgen output directory (opened lazily per worker) or a dataset object with pairs.
+    source: labelgen output directory (opened lazily per worker) or a PairedDataset object.
     overlap: keep pairs of ds.pairs with overlap in [low, high]. crop: (H, W) of both crops, each
     centred on the projection of one random shared point (MTLDesc), shifted to stay in the image;
     an image smaller than the crop is padded at the right / bottom (keypoint_valid and the *_valid
@@ -74,12 +74,12 @@ class PairDataset(torch.utils.data.Dataset):
         self.dense, self.covisible_stride = bool(dense), int(covisible_stride)
         self.seed, self.epoch = int(seed), 0
         self._source = LazySource(source)
-        dataset = self._source.get()
+        dataset = self._source.get_checked(PairedDataset)
         names = set(dataset.names)
         lo, hi = self.overlap
         every = list(dataset.pairs)
         self.pairs = [(i, j, float(o)) for i, j, o in every if lo <= o <= hi and i in names and j in names]
-        self.has_semantic_labels = getattr(dataset, "has_semantic_labels", lambda: None)()
+        self.has_semantic_labels = dataset.has_semantic_labels()
         self._source.release()
         if not self.pairs:
             raise ConfigError(f"{self._source.describe()}: none of its {len(every)} pairs has overlap in "

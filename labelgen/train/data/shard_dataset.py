@@ -5,7 +5,7 @@ import torch
 
 from ...errors import ConfigError
 from .sampling import check_hw, check_range, item_rng, random_scale, random_window, source_size
-from .source import LazySource, windowed_view
+from .source import LazySource, SampleDataset, windowed_view
 from .transforms import crop_resize, hflip
 from .views import view_to_tensors
 
@@ -13,7 +13,7 @@ from .views import view_to_tensors
 class ShardDataset(torch.utils.data.Dataset):
     """Map-style dataset of single views; an item is V (views.view_to_tensors) plus ``name``.
 
-    source: a labelgen output directory (opened lazily in each worker) or a dataset object.
+    source: a labelgen output directory (opened lazily in each worker) or a SampleDataset object.
     crop: (H, W) of every item, or None for the whole stored grid (then batch only equal sizes).
     scale_range: log-uniform resize factor before the crop (K follows exactly).
     flip_prob: chance of a left-right mirror (normals and V* negate x; see transforms.hflip).
@@ -29,7 +29,7 @@ class ShardDataset(torch.utils.data.Dataset):
         self.flip_prob = float(flip_prob)
         self.seed, self.epoch = int(seed), 0
         self._source = LazySource(source)
-        self._length = len(self._source.get())
+        self._length = len(self._source.get_checked(SampleDataset))
         self._source.release()
 
     def __len__(self) -> int:

@@ -1,14 +1,45 @@
 """The dataset a torch Dataset reads from: a labelgen output path (opened lazily, once per process)
-or any object with the same interface (len, names, index_of, pairs, read(key, window), read_geometry, shape_of),
-such as InMemoryDataset."""
+or any object with the same interface (SampleDataset, PairedDataset), such as InMemoryDataset."""
 from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
 from ...errors import ConfigError
+from ...spec import IGNORE_CLASS
+
+
+@runtime_checkable
+class SampleDataset(Protocol):
+    """What ShardDataset reads: labelgen.open_dataset's Dataset (shards/reader.py) and InMemoryDataset.
+    A key is a sample's index or name; a window is (y0, x0, h, w) on the stored grid."""
+
+    def __len__(self) -> int: ...
+
+    def shape_of(self, key) -> tuple[int, int]:
+        """(H, W) of the sample's stored grid."""
+
+    def read(self, key, window: tuple[int, int, int, int] | None = None) -> dict:
+        """The read-contract dict of the sample (labelgen/fields.py), or of its window: maps (h, w, ...), K
+        shifted, keypoints moved into the window."""
+
+
+@runtime_checkable
+class PairedDataset(SampleDataset, Protocol):
+    """What PairDataset reads as well: the names, the pair index and each sample's geometry."""
+
+    names: list[str]
+    pairs: list[tuple[str, str, float]]  # (name_i, name_j, overlap)
+
+    def read_geometry(self, key, stride: int = 1) -> dict:
+        """name, depth (H / stride, W / stride) f32 on every stride-th pixel, K (3, 3) of that grid, pose
+        (4, 4) or None."""
+
+    def has_semantic_labels(self) -> bool | None:
+        """Whether any sample has a pixel with a class (not 255); None when that is not known."""
 
 
 def open_path(path: Path):
@@ -40,6 +71,17 @@ class LazySource:
             self._dataset, self._pid = open_path(self._path), os.getpid()
         return self._dataset
 
+    def get_checked(self, interface: type):
+        """get(), refused with ConfigError unless it has the attributes of ``interface`` (SampleDataset or
+        PairedDataset): a wrong object fails here, not with an AttributeError deep in a DataLoader worker."""
+        dataset = self.get()
+        if not isinstance(dataset, interface):
+            raise ConfigError(f"a {type(dataset).__name__} is not a labelgen dataset: it lacks what "
+                              f"labelgen.train.data.source.{interface.__name__} declares", path=self._path,
+                              hint="pass a labelgen output folder, labelgen.open_dataset(path) or an "
+                                   "InMemoryDataset")
+        return dataset
+
     def release(self) -> None:
         """Close what ``get()`` opened from a path (call after reading metadata, before workers fork)."""
         if self._path is not None:
@@ -56,8 +98,8 @@ class LazySource:
 
 
 class InMemoryDataset:
-    """labelgen.open_dataset's interface over in-memory read-contract dicts (tests, small tools):
-    len, names, index_of, pairs, ds[key], read(key, window), read_geometry(key), shape_of(key)."""
+    """labelgen.open_dataset's interface (PairedDataset, and index_of, ds[key]) over in-memory read-contract
+    dicts (tests, small tools)."""
 
     def __init__(self, samples, pairs=()):
         self.samples = list(samples)
@@ -78,6 +120,10 @@ class InMemoryDataset:
 
     def shape_of(self, key) -> tuple[int, int]:
         return tuple(self._sample(key)["depth"].shape[:2])
+
+    def has_semantic_labels(self) -> bool:
+        """Whether any sample has a pixel with a class (not 255)."""
+        return any((np.asarray(s["semantic"]) != IGNORE_CLASS).any() for s in self.samples if "semantic" in s)
 
     def read_geometry(self, key, stride: int = 1) -> dict:
         from ...ops.camera import Camera
@@ -109,7 +155,7 @@ class InMemoryDataset:
         return out
 
 
-def windowed_view(dataset, key, x0: int, y0: int, size_hw: tuple[int, int]):
+def windowed_view(dataset: SampleDataset, key, x0: int, y0: int, size_hw: tuple[int, int]):
     """Read only the part of sample `key` that the window (x0, y0, size) covers, as a working view.
 
     Returns (view, x0', y0'): the window's origin relative to the part read, for transforms.crop_resize,
