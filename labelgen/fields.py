@@ -88,7 +88,9 @@ def _semantic(classes):
 NORMALS = LabelOp(("depth", "K", "normals"), ("normal",), _normals)
 NORMAL_VALID = LabelOp(("depth", "normals"), ("normal_valid",), _normal_valid)
 SEMANTIC = LabelOp(("classes",), ("semantic",), _semantic)
-STABILITY = LabelOp(("depth", "spec"), ("stability", "stability_valid"), depth_stability)
+# the stability mask: modules other than its op and the loss import this name rather than spell it
+STABILITY_VALID = "stability_valid"
+STABILITY = LabelOp(("depth", "spec"), ("stability", STABILITY_VALID), depth_stability)
 SEMANTIC_VECTOR = LabelOp(("semantic", "normal", "normal_valid", "spec"), ("semantic_weight", "sn_vector", "sn_valid"),
                           semantic_labels)
 
@@ -106,9 +108,9 @@ FIELDS: dict[str, Field] = {f.name: f for f in (
           valid="normal_valid", preview=("normals", "normals"),
           doc="unit, towards the camera; int8 on disk, or recomputed from depth when computed from it"),
     Field("normal_valid", "bool", "H x W", storage="flags[3]", op=NORMAL_VALID, fill=False, tensor="mask"),
-    Field("stability", "float32", "H x W", storage="unit_uint8", op=STABILITY, fill=0.0, valid="stability_valid",
+    Field("stability", "float32", "H x W", storage="unit_uint8", op=STABILITY, fill=0.0, valid=STABILITY_VALID,
           preview=("stability s*", "unit"), doc="s* in [eps, 1]; round(255 s*) on disk"),
-    Field("stability_valid", "bool", "H x W", storage="flags[4]", op=STABILITY, fill=False, tensor="mask"),
+    Field(STABILITY_VALID, "bool", "H x W", storage="flags[4]", op=STABILITY, fill=False, tensor="mask"),
     Field("semantic_weight", "float32", "H x W", op=SEMANTIC_VECTOR, fill=0.0, warp="nearest",
           doc="class_weights[semantic], 0 for 255"),
     Field("sn_vector", "float32", "H x W x 3", op=SEMANTIC_VECTOR, fill=0.0, flips_x=True, valid="sn_valid",

@@ -74,3 +74,17 @@ def test_register_field_refuses_duplicates_and_unknown_inputs():
         register_field(FIELDS["depth"])
     with pytest.raises(ValueError, match="neither inputs nor declared fields"):
         register_field(Field("bad", "float32", "H x W", op=LabelOp(("curvature",), ("bad",), _inverse_depth)))
+
+
+def test_the_stability_mask_is_named_only_by_its_op_the_table_and_the_loss():
+    from pathlib import Path
+
+    from labelgen.fields import STABILITY_VALID
+
+    repo = Path(__file__).resolve().parents[1]
+    allowed = {"labelgen/fields.py", "labelgen/train/losses.py"}  # ops/stability.py names it in prose only
+    quoted = (f'"{STABILITY_VALID}"', f"'{STABILITY_VALID}'")
+    naming = [str(path.relative_to(repo)) for folder in ("labelgen", "tests") for path in (repo / folder).rglob("*.py")
+              if any(q in path.read_text() for q in quoted)]
+    assert sorted(set(naming) - allowed) == [], "use labelgen.fields.STABILITY_VALID"
+    assert FIELDS["stability"].valid == STABILITY_VALID and STABILITY_VALID in FIELDS

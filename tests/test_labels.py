@@ -4,6 +4,7 @@ import torch
 
 import labelgen
 from labelgen import LABEL_KEYS, LabelSpec, ShapeError, compute_labels, compute_labels_batch
+from labelgen.fields import STABILITY_VALID
 
 K = np.array([[50.0, 0, 20], [0, 50.0, 15], [0, 0, 1]])
 
@@ -53,7 +54,7 @@ def test_mask_without_normals_equals_the_normals_mask(backend):
     depth, _ = scene()
     depth[10, 10], depth[20, 5], depth[15, 30] = np.nan, np.inf, -1.0   # invalid in every way, inside
     depth[29, 17] = 0
-    keys = ("normal_valid", "stability", "stability_valid")
+    keys = ("normal_valid", "stability", STABILITY_VALID)
     lean = compute_labels_batch(depth[None], K[None], keys=keys, backend=backend)
     full = compute_labels_batch(depth[None], K[None], backend=backend)
     assert "normal" not in lean
@@ -77,7 +78,7 @@ def test_batched_equals_per_image(device):
 def test_torch_input_and_spec_options():
     depth, _ = scene()
     out = compute_labels(torch.from_numpy(depth), torch.from_numpy(K), spec=LabelSpec(holes="unstable"))
-    assert out["stability_valid"].all()
+    assert out[STABILITY_VALID].all()
 
 
 @pytest.mark.parametrize("depth,k,match", [

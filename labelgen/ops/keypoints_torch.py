@@ -1,9 +1,9 @@
 """Homographic adaptation as batched torch (the keypoint stage on a GPU).
 
 The same procedure as labelgen.ops.keypoints, with the same homographies (the same seed gives the same
-warps) and the same seen regions (keypoint_warps), on B same-size images at once: all N - 1 warps of all B images are one
-grid_sample, one response call (``detector.response_torch``), one masked grid_sample back and a sum; NMS is a
-max-pool and top-k is batched. Everything runs on the device and in the dtype of the input; the only
+warps) and the same seen regions (keypoint_warps), on B same-size images at once: all N - 1 warps of all B
+images are one grid_sample, one response call (``detector.response_torch``), one masked grid_sample back and a
+sum; NMS is a max-pool and top-k is batched. Everything runs on the device and in the dtype of the input; the only
 host synchronisation is the final per-image keypoint count.
 
 Differences from the CPU path (both are within 1 px on real texture, see tests/ops/test_keypoints_torch.py):

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import torch
 
-from ..fields import map_fields
+from ..fields import STABILITY_VALID, map_fields
 from ..spec import DEFAULT_CLASS_WEIGHTS, IGNORE_CLASS
 
 TOP_NORMAL = (0.0, 0.0, -1.0)
@@ -36,7 +36,7 @@ def _view(image: torch.Tensor, keypoints: torch.Tensor, shift: tuple[int, int]) 
     view = {"image": image, "depth": torch.full((h, w), 5.0), "K": torch.tensor(
                 [[float(w), 0, w / 2], [0, float(w), h / 2], [0, 0, 1]]),
             "normal": normal, "normal_valid": torch.ones(h, w, dtype=torch.bool), "semantic": semantic,
-            "semantic_weight": weight, "stability": stability, "stability_valid": border,
+            "semantic_weight": weight, "stability": stability, STABILITY_VALID: border,
             "sn_vector": normal * weight, "sn_valid": sn_valid, "keypoint_heatmap": heat,
             "keypoint_valid": torch.ones(h, w, dtype=torch.bool)}
     for field in map_fields():  # labels added to the field table: present, at their fill value

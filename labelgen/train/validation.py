@@ -13,6 +13,7 @@ import torch
 from tqdm import tqdm
 
 from ..errors import InputError, record_line
+from ..fields import STABILITY_VALID
 from .export import extract_images, read_rgb, to_tensor
 from .losses import GESSLoss
 from .model.heads import split_vector_field
@@ -127,8 +128,8 @@ def _gray(x: torch.Tensor) -> torch.Tensor:
 
 def map_panel(outputs: dict, batch: dict) -> torch.Tensor | None:
     """(3,H,5W) image of the first view of a batch: the image, predicted reliability |V| and its label
-    (semantic_weight, black where not sn_valid), predicted stability and its label (black where not
-    stability_valid). None for a model without the aux heads."""
+    (semantic_weight, black where not sn_valid), predicted stability and its label (black where it is not
+    valid). None for a model without the aux heads."""
     if "sn_vector" not in outputs:
         return None
     view = batch["view0"]
@@ -137,7 +138,7 @@ def map_panel(outputs: dict, batch: dict) -> torch.Tensor | None:
         outputs["sn_vector"][:1].float(), size=size, mode="bilinear", align_corners=False))
     tiles = [view["image"][0].float(), _gray(magnitude[0, 0]),
              _gray(view["semantic_weight"][0] * view["sn_valid"][0]), _gray(outputs["stability"][0, 0]),
-             _gray(view["stability"][0] * view["stability_valid"][0])]
+             _gray(view["stability"][0] * view[STABILITY_VALID][0])]
     return torch.cat([tile.cpu() for tile in tiles], dim=2)
 
 

@@ -4,6 +4,7 @@ import json
 import numpy as np
 import pytest
 
+from labelgen.fields import STABILITY_VALID
 from labelgen.shards.index import write_dataset
 
 HW = (32, 48)
@@ -26,7 +27,7 @@ def make_sample(name: str, seed: int = 0, keypoints: bool = False, hw=HW) -> dic
         "name": name, "image": rng.integers(0, 256, hw + (3,), dtype=np.uint8),
         "depth": np.full(hw, 5.0, np.float32), "K": np.array([[40.0, 0, W / 2], [0, 40.0, H / 2], [0, 0, 1]]),
         "pose": None, "normal": normal, "normal_valid": border, "semantic": semantic,
-        "stability": np.tile(np.linspace(0.2, 1.0, W, dtype=np.float32), (H, 1)), "stability_valid": border,
+        "stability": np.tile(np.linspace(0.2, 1.0, W, dtype=np.float32), (H, 1)), STABILITY_VALID: border,
     }
     if keypoints:
         sample["keypoints"] = rng.uniform(0, [W - 1, H - 1], (20, 2)).astype(np.float32)

@@ -7,6 +7,7 @@ import pytest
 from PIL import Image
 
 from labelgen.errors import InputError
+from labelgen.fields import STABILITY_VALID
 from labelgen.report.preview import (
     COLUMN_INCHES,
     DPI,
@@ -38,7 +39,7 @@ def test_downsample_halves_maps_by_nearest_and_scales_keypoints():
     sample = _read_contract(make_sample("a", keypoints=True))
     small = downsample(sample, max_side=24)
     assert small["image"].shape == (16, 24, 3)
-    assert small["semantic"].shape == small["stability_valid"].shape == (16, 24)
+    assert small["semantic"].shape == small[STABILITY_VALID].shape == (16, 24)
     assert set(np.unique(small["semantic"])) == {0, 1, 2, 3, 255}
     assert small["normal_valid"].dtype == bool
     order = np.argsort(-sample["keypoint_scores"], kind="stable")

@@ -4,7 +4,7 @@ import re
 import cv2
 import numpy as np
 
-from labelgen.fields import Field, register_field, unregister_field
+from labelgen.fields import STABILITY_VALID, Field, register_field, unregister_field
 from labelgen.report.colours import CLASS_COLOURS, INVALID_GREY, heat_lut
 from labelgen.report.plots import class_fraction_svg, stability_histogram_svg
 from labelgen.report.sheet import contact_sheet, sheet_row
@@ -43,7 +43,7 @@ def test_cells_show_the_label_values_in_fixed_colours():
         np.testing.assert_array_equal(cells["reliability"][sample["semantic"] == class_id],
                                       np.broadcast_to(rgb, ((sample["semantic"] == class_id).sum(), 3)))
     stability = cells["stability s*"]
-    assert (stability[~sample["stability_valid"]] == INVALID_GREY).all()
+    assert (stability[~sample[STABILITY_VALID]] == INVALID_GREY).all()
     column = sample["stability"][5, 10]  # the ramp's value at one valid pixel
     np.testing.assert_array_equal(stability[5, 10], heat_lut("viridis")[round(column * 255)])
 

@@ -3,7 +3,7 @@ import h5py
 import numpy as np
 import pytest
 
-from labelgen.fields import FIELDS, Field, register_field, unregister_field
+from labelgen.fields import FIELDS, STABILITY_VALID, Field, register_field, unregister_field
 from labelgen.shards.codecs import SampleRead, flag_bits, storage_parts, stored_groups
 from labelgen.shards.writer import ShardWriter
 
@@ -36,7 +36,7 @@ def toy_fields():
 
 def test_storage_names_carry_their_parameters():
     assert storage_parts("flags[3]") == ("flags", "3") and storage_parts("float32") == ("float32", None)
-    flags = [FIELDS[name] for name in ("semantic", "normal_valid", "stability_valid")]
+    flags = [FIELDS[name] for name in ("semantic", "normal_valid", STABILITY_VALID)]
     assert flag_bits(flags) == [None, 3, 4]
     with pytest.raises(ValueError, match="NAME"):
         storage_parts("flags[3")
@@ -58,7 +58,7 @@ def test_new_fields_round_trip_through_the_table_alone(tmp_path, toy_fields):
         out = _reader(handle).all()
     np.testing.assert_array_equal(out["toy_mask"], sample["toy_mask"])
     assert np.abs(out["toy_unit"] - sample["toy_unit"]).max() <= 0.5 / 255 + 1e-7
-    for name in ("semantic", "normal_valid", "stability_valid"):  # the other flags keep their bits
+    for name in ("semantic", "normal_valid", STABILITY_VALID):  # the other flags keep their bits
         np.testing.assert_array_equal(out[name], sample[name])
 
 

@@ -7,6 +7,7 @@ import pytest
 
 import labelgen
 from labelgen.errors import SchemaError
+from labelgen.fields import STABILITY_VALID
 from labelgen.io.images import read_image_file
 from labelgen.shards.index import write_dataset
 from labelgen.shards.schema import SCHEMA_VERSION
@@ -32,11 +33,11 @@ def test_round_trip_meets_read_contract_tolerances(tmp_path, samples):
         np.testing.assert_array_equal(got["pose"], src["pose"])
         np.testing.assert_array_equal(got["semantic"], src["semantic"])
         np.testing.assert_allclose(got["semantic_weight"], src["semantic_weight"], atol=1e-6)
-        for key in ("normal_valid", "stability_valid", "sn_valid"):
+        for key in ("normal_valid", STABILITY_VALID, "sn_valid"):
             np.testing.assert_array_equal(got[key], src[key])
         valid = src["normal_valid"]
         assert angle_deg(got["normal"][valid], src["normal"][valid]).max() <= 1.0
-        sv = src["stability_valid"]
+        sv = src[STABILITY_VALID]
         assert np.abs(got["stability"][sv] - src["stability"][sv]).max() <= 1 / 255 + 1e-3
         assert np.abs(got["sn_vector"] - src["sn_vector"]).max() <= 2 / 255
         assert got["image"].shape == src["image"].shape and got["image"].dtype == np.uint8

@@ -1,11 +1,12 @@
 """Fixtures shared by the training tests."""
 import pytest
 
+from labelgen.fields import STABILITY_VALID
 from labelgen.shards.index import write_dataset
 
 from .test_cli import _sample
 
-KEYS = ("name", "image", "depth", "K", "pose", "normal", "normal_valid", "semantic", "stability", "stability_valid",
+KEYS = ("name", "image", "depth", "K", "pose", "normal", "normal_valid", "semantic", "stability", STABILITY_VALID,
         "keypoints", "keypoint_scores")
 
 

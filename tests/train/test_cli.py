@@ -8,6 +8,7 @@ import pytest
 
 import labelgen
 from labelgen.cli import main
+from labelgen.fields import STABILITY_VALID
 from labelgen.train.data.source import InMemoryDataset
 from labelgen.train.log import RowLog
 
@@ -27,7 +28,7 @@ def _sample(name, seed):
             "depth": np.full((H, W), 4.0, np.float32), "K": np.array([[30.0, 0, 15.5], [0, 30.0, 11.5], [0, 0, 1]]),
             "pose": np.eye(4), "normal": normal, "normal_valid": np.ones((H, W), bool), "semantic": semantic,
             "semantic_weight": np.ones((H, W), np.float32), "stability": np.ones((H, W), np.float32),
-            "stability_valid": np.ones((H, W), bool), "sn_vector": normal.copy(), "sn_valid": np.ones((H, W), bool),
+            STABILITY_VALID: np.ones((H, W), bool), "sn_vector": normal.copy(), "sn_valid": np.ones((H, W), bool),
             "keypoints": rng.uniform(0, [W - 1, H - 1], (6, 2)).astype(np.float32),
             "keypoint_scores": np.ones(6, np.float32)}
 
@@ -115,7 +116,7 @@ def _shard_dataset(out):
 
     samples = [_sample(f"s/{i}", i) for i in range(4)]
     keys = ("name", "image", "depth", "K", "pose", "normal", "normal_valid", "semantic", "stability",
-            "stability_valid", "keypoints", "keypoint_scores")
+            STABILITY_VALID, "keypoints", "keypoint_scores")
     write_dataset(out, [{k: s[k] for k in keys} for s in samples], shard_size=2,
                   pairs=[("s/0", "s/1", 0.9), ("s/2", "s/3", 0.8)])
 

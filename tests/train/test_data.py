@@ -6,6 +6,7 @@ import torch
 
 import labelgen
 from labelgen.errors import ConfigError, SchemaError, ShapeError
+from labelgen.fields import STABILITY_VALID
 from labelgen.train import ShardDataset, make_loader
 from labelgen.train.data import crop_resize, hflip, view_from_sample, view_to_tensors
 from labelgen.train.data.source import InMemoryDataset
@@ -26,7 +27,7 @@ def make_sample(name="s/0", keypoints=True, seed=0):
         "name": name, "image": rng.integers(0, 256, (H, W, 3)).astype(np.uint8),
         "depth": rng.uniform(1, 5, (H, W)).astype(np.float32), "K": K.copy(), "pose": np.eye(4),
         "normal": normal, "normal_valid": np.ones((H, W), bool), "semantic": semantic, "semantic_weight": weight,
-        "stability": rng.uniform(0.2, 1, (H, W)).astype(np.float32), "stability_valid": np.ones((H, W), bool),
+        "stability": rng.uniform(0.2, 1, (H, W)).astype(np.float32), STABILITY_VALID: np.ones((H, W), bool),
         "sn_vector": normal * weight[..., None], "sn_valid": np.ones((H, W), bool),
     }
     if keypoints:
@@ -40,9 +41,9 @@ def make_sample(name="s/0", keypoints=True, seed=0):
 def test_item_follows_the_view_contract():
     item = ShardDataset(InMemoryDataset([make_sample()]), crop=(16, 20), flip_prob=0.0)[0]
     shapes = {"image": (3, 16, 20), "depth": (16, 20), "K": (3, 3), "normal": (3, 16, 20), "normal_valid": (16, 20),
-              "semantic": (16, 20), "semantic_weight": (16, 20), "stability": (16, 20), "stability_valid": (16, 20),
+              "semantic": (16, 20), "semantic_weight": (16, 20), "stability": (16, 20), STABILITY_VALID: (16, 20),
               "sn_vector": (3, 16, 20), "sn_valid": (16, 20), "keypoint_heatmap": (16, 20), "keypoint_valid": (16, 20)}
-    dtypes = {"semantic": torch.int64, "normal_valid": torch.bool, "stability_valid": torch.bool,
+    dtypes = {"semantic": torch.int64, "normal_valid": torch.bool, STABILITY_VALID: torch.bool,
               "sn_valid": torch.bool, "keypoint_valid": torch.bool}
     assert set(item) == set(shapes) | {"name"} and item["name"] == "s/0"
     for key, shape in shapes.items():

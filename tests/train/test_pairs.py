@@ -3,6 +3,7 @@ import pytest
 import torch
 
 from labelgen.errors import ConfigError, InputError
+from labelgen.fields import STABILITY_VALID
 from labelgen.train import PairDataset, make_loader
 from labelgen.train.data import correspondences, not_search_mask
 from labelgen.train.data.source import InMemoryDataset
@@ -67,7 +68,7 @@ def render(name, T):
     ones = np.ones((H, W), bool)
     return {"name": name, "image": image, "depth": depth, "K": K.copy(), "pose": T, "normal": normal,
             "normal_valid": ones, "semantic": np.ones((H, W), np.uint8), "semantic_weight": ones.astype(np.float32),
-            "stability": ones.astype(np.float32), "stability_valid": ones, "sn_vector": normal, "sn_valid": ones,
+            "stability": ones.astype(np.float32), STABILITY_VALID: ones, "sn_vector": normal, "sn_valid": ones,
             "keypoints": np.array([[10, 10], [40, 30]], np.float32), "keypoint_scores": np.ones(2, np.float32)}
 
 
@@ -196,7 +197,7 @@ def test_synthetic_homography_items(scene):
     item = dataset[1]
     view0, view1, corr = item["view0"], item["view1"], item["corr"]
     assert corr["synthetic"].item() is True
-    assert not view1["normal_valid"].any() and not view1["stability_valid"].any() and not view1["sn_valid"].any()
+    assert not view1["normal_valid"].any() and not view1[STABILITY_VALID].any() and not view1["sn_valid"].any()
     assert (view1["depth"] == 0).all() and view0["normal_valid"].any()
     valid = corr["valid"]
     assert valid.sum() > 20
