@@ -7,6 +7,7 @@ from collections.abc import Callable
 
 import torch
 
+from ..fields import STABILITY_VALID
 from .losses import GESSLoss
 from .model.heads import split_vector_field
 from .train_recipe import Config
@@ -19,8 +20,8 @@ def _gray(x: torch.Tensor) -> torch.Tensor:
 
 def map_panel(outputs: dict, batch: dict) -> torch.Tensor | None:
     """(3,H,5W) image of the first view of a batch: the image, predicted reliability |V| and its label
-    (semantic_weight, black where not sn_valid), predicted stability and its label (black where not
-    stability_valid). None for a model without the aux heads."""
+    (semantic_weight, black where not sn_valid), predicted stability and its label (black where it is not
+    valid). None for a model without the aux heads."""
     if "sn_vector" not in outputs:
         return None
     view = batch["view0"]
@@ -29,7 +30,7 @@ def map_panel(outputs: dict, batch: dict) -> torch.Tensor | None:
         outputs["sn_vector"][:1].float(), size=size, mode="bilinear", align_corners=False))
     tiles = [view["image"][0].float(), _gray(magnitude[0, 0]),
              _gray(view["semantic_weight"][0] * view["sn_valid"][0]), _gray(outputs["stability"][0, 0]),
-             _gray(view["stability"][0] * view["stability_valid"][0])]
+             _gray(view["stability"][0] * view[STABILITY_VALID][0])]
     return torch.cat([tile.cpu() for tile in tiles], dim=2)
 
 
