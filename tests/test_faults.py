@@ -300,7 +300,7 @@ def finalize_checks_shards(data):
     def then_lose(real):
         def write_then_lose(task, *args):
             marker = real(task, *args)
-            (Path(task.out_dir) / marker["file"]).unlink()
+            (Path(task.out_dir) / marker.file).unlink()
             return marker
         return write_then_lose
 

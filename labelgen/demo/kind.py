@@ -6,8 +6,7 @@ from pathlib import Path
 
 from ..io.indexing import IndexResult
 from ..io.input_section import InputConfig
-
-DEMO_DATA_DIR = "demo_data"
+from ..output_layout import DEMO_DATA_DIR
 
 
 @dataclass(frozen=True)

@@ -5,6 +5,7 @@ import sys
 from pathlib import Path
 
 from ..errors import ConfigError
+from ..output_layout import LOG_FILE, REPORT_FILE, TEACHER_CACHE_DIR
 from .problems import failures_words, hint_lines, problem_line, split_index_problems
 
 
@@ -34,8 +35,7 @@ def _run_overrides(args) -> dict:
 def _compiles_kernels(config) -> bool:
     """Whether this run's workers (local ones: they share this machine's numba cache) will compile kernels
     the cache lacks, which keeps them silent for tens of seconds."""
-    from .stages.pack import KERNEL_MODULES, KEYPOINT_KERNEL_MODULES
-    from .startup import uncached_kernel_modules
+    from .startup import KERNEL_MODULES, KEYPOINT_KERNEL_MODULES, uncached_kernel_modules
 
     if config.engine.scheduler.startswith("tcp://") or config.engine.cluster.kind:
         return False
@@ -107,7 +107,7 @@ def _run_command(args) -> int:
     if report.get("depth_scale"):
         from ..io.sfm_scale import scale_line
 
-        print(f"  depth scale: {scale_line(report['depth_scale'])} (report.json depth_scale)")
+        print(f"  depth scale: {scale_line(report['depth_scale'])} ({REPORT_FILE} depth_scale)")
     shown = [*other, *left_out, *report["failures"]][:10]  # a whole file refused first: it costs most
     for line in [*map(problem_line, shown), *hint_lines(shown)]:
         print(f"  {line}")
@@ -116,7 +116,7 @@ def _run_command(args) -> int:
         return 1
     if report["samples_total"] == 0:
         source = config.input.manifest or report["data_root"]
-        found = ("; see the index problems above and OUT/report.json" if other else
+        found = (f"; see the index problems above and OUT/{REPORT_FILE}" if other else
                  " (an empty manifest, a scene_info folder without npz files, or every scene filtered out)")
         print(f"labelgen run: no sample to label: {source} names none{found}", file=sys.stderr)
         return 1
@@ -125,7 +125,7 @@ def _run_command(args) -> int:
         if config.input.manifest and not config.input.root:
             root += " (the manifest's folder: pass --root DIR if the manifest's paths are relative to another)"
         print(f"labelgen run: no sample could be labelled; the samples' paths were read under {root}; see the "
-              "failures above and OUT/report.json", file=sys.stderr)
+              f"failures above and OUT/{REPORT_FILE}", file=sys.stderr)
         return 1
     return 0
 
@@ -162,10 +162,10 @@ def register(subparsers) -> None:
     p.add_argument("--workers", type=int)
     p.add_argument("--device", help="auto | cpu | cuda")
     p.add_argument("--teacher-cache", metavar="DIR",
-                   help="cache of teacher outputs (teachers.cache; default OUT/teacher_cache), shared by runs")
+                   help=f"cache of teacher outputs (teachers.cache; default OUT/{TEACHER_CACHE_DIR}), shared by runs")
     p.add_argument("--overwrite", action="store_true", help="replace outputs made with another config")
     p.add_argument("--no-progress", action="store_true")
-    p.add_argument("--verbose", action="store_true", help="dask's log lines on the console too (always in OUT/run.log)")
+    p.add_argument("--verbose", action="store_true", help=f"dask's log lines on the console too (always in OUT/{LOG_FILE})")
     p.set_defaults(func=_cmd_run)
     v = subparsers.add_parser("verify", help="check a dataset's schema, counts and checksums")
     v.add_argument("out")

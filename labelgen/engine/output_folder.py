@@ -15,17 +15,21 @@ from pathlib import Path
 
 from ..errors import ConfigError, OutputError
 from ..io.atomic import write_json_atomic
-from ..report.run_report import REPORT_HTML_FILE
-from ..shards.index import PAIRS_FILE, SHARDS_DIR
-from ..shards.reader import INDEX_FILE
+from ..output_layout import (
+    INDEX_FILE,
+    LOCK_FILE,
+    PAIRS_FILE,
+    REPORT_FILE,
+    REPORT_HTML_FILE,
+    RUN_FILE,
+    SHARD_OR_MARKER,
+    SHARDS_DIR,
+)
 from ..spec import SPEC_VERSION
-from .ownership import RUN_FILE, remove_temp_files
+from .ownership import remove_temp_files
 from .run_recipe import RunConfig, fingerprinted
-from .stages.finalize import REPORT_FILE
 
-LOCK_FILE = ".lock"
 OUTPUTS = (SHARDS_DIR, INDEX_FILE, PAIRS_FILE, REPORT_FILE, REPORT_HTML_FILE)   # what a changed config clears
-SHARD_OR_MARKER = re.compile(r"shard-\d+\.(h5|json)")   # not a part file or a temp file
 MAX_LISTED = 8
 NOT_RECORDED = "(not recorded)"
 HOLDER = re.compile(r"labelgen [a-z-]+ \(pid \d+\)")   # what a lock holder writes into OUT/.lock

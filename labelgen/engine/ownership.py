@@ -14,9 +14,7 @@ from pathlib import Path
 
 from ..errors import OutputError
 from ..io.atomic import TMP_MARK, atomic_write
-
-RUN_FILE = "run.json"
-OWNER_FILE = ".run-id"
+from ..output_layout import OWNER_FILE, RUN_FILE, SHARDS_DIR
 
 
 def new_run_id() -> str:
@@ -52,7 +50,7 @@ def check_owner(out_dir, run_id: str) -> None:
         return
     out_dir = Path(out_dir)
     if not (out_dir / RUN_FILE).is_file():
-        raise OutputError("this worker does not see the run's output folder (its run.json is not there)",
+        raise OutputError(f"this worker does not see the run's output folder (its {RUN_FILE} is not there)",
                           path=out_dir, kind="output_not_visible",
                           hint="every worker must see the output folder at the same absolute path: put --out on a "
                                "file system shared by all nodes")
@@ -83,8 +81,6 @@ def taken_over(out_dir: Path, run_id: str) -> OutputError:
 
 def temp_files(out_dir: Path) -> list[Path]:
     """Every temp file labelgen writes in OUT and OUT/shards."""
-    from ..shards.index import SHARDS_DIR
-
     return [*out_dir.glob(f"*{TMP_MARK}*"), *(out_dir / SHARDS_DIR).glob(f"*{TMP_MARK}*")]
 
 

@@ -15,14 +15,16 @@ from ..device import resolve_device
 from ..errors import LabelgenError, OutputError
 from ..io.atomic import write_json_atomic
 from ..io.sfm_scale import model_points
+from ..output_layout import LOG_FILE, MARKER_GLOB, REPORT_FILE, SHARDS_DIR, shard_filename
 from ..progress import progress_bar
-from ..shards.index import SHARDS_DIR, dataset_meta
+from ..shards.index import dataset_meta
 from ..shards.schema import SCHEMA_VERSION
 from ..teachers.stage import TeacherStage, teacher_stage
 from .interrupts import RunInterrupted
 from .output_folder import check_teacher_cache, exclusive, prepare_output, writing_into
 from .ownership import Superseded, claim, new_run_id, release, remove_temp_files, taken_over
-from .run_log import LOG_FILE, logging_into
+from .records import Failure, FinalError, Marker
+from .run_log import logging_into
 from .run_recipe import RunConfig
 from .scheduler import (
     GPU_RESOURCE,
@@ -32,9 +34,10 @@ from .scheduler import (
     prestart_workers,
     wants_gpu,
 )
-from .stages.finalize import REPORT_FILE, build_report, finalize, misplaced_shards, samples_per_second
+from .stages.finalize import build_report, finalize, misplaced_shards, samples_per_second
 from .stages.index import index_inputs
-from .stages.labels import LabelStageConfig
+from .stages.labels import LabelStageConfig, images_per_call
+from .stages.markers import read_marker, written_marker
 from .stages.pack import (
     PackConfig,
     ShardTask,
@@ -42,7 +45,6 @@ from .stages.pack import (
     pack_part,
     pack_shard,
     part_records,
-    written_marker,
 )
 from .startup import loading_for_good
 from .worker_watch import MissingWorkers, noting_missing_workers
@@ -106,7 +108,7 @@ def _tasks(config: RunConfig, indexed, out_dir: Path, meta: dict, device: str, f
     return [task(k, records[start:start + size]) for k, start in enumerate(range(0, len(records), size))]
 
 
-def limited_plan(tasks: list[ShardTask], limit: int | None) -> tuple[list[ShardTask], list[dict]]:
+def limited_plan(tasks: list[ShardTask], limit: int | None) -> tuple[list[ShardTask], list[Marker]]:
     """--limit N: (the tasks to run, markers kept). The tasks cover the first N samples, the last one cut at N;
     a shard beyond the limit (or the one it cuts) that an earlier run wrote in full is kept as it is, its marker
     marked resumed, so a limited rerun never shrinks a dataset's index nor rewrites a shard smaller."""
@@ -121,7 +123,7 @@ def limited_plan(tasks: list[ShardTask], limit: int | None) -> tuple[list[ShardT
             continue
         written = written_marker(task)
         if written is not None:
-            kept.append({**written, "resumed": True})
+            kept.append(replace(written, resumed=True))
         elif take:
             planned.append(replace(task, records=task.records[:take]))
     return planned, kept
@@ -166,7 +168,7 @@ def _submit(client, tasks: list[ShardTask], config: RunConfig, gpu: bool) -> dic
     futures = {}
     for task in tasks:
         # a GPU batch ("auto" on a remote CPU worker is 1), and the teachers' batch, which a part would cut short
-        min_part = max(task.labels.batch_size if gpu else 1, task.teachers.batch_size)
+        min_part = max(images_per_call(task.labels.batch_size, gpu=gpu), task.teachers.batch_size)
         count = parts_per_shard(len(tasks), slots, len(task.records), min_part)
         key = f"labelgen-shard-{task.shard_no:05d}-{run_id}"
         if count == 1:
@@ -188,11 +190,11 @@ class _Progress:
     complete: set = field(default_factory=set)
 
 
-def _final_error(record: dict, task: ShardTask) -> OutputError:
-    """The run's error from a task's final record; a task superseded under this live run: its folder taken over."""
-    if record["kind"] == Superseded.default_kind:
+def _final_error(final: FinalError, task: ShardTask) -> OutputError:
+    """The run's error from a task's final error; a task superseded under this live run: its folder taken over."""
+    if final.kind == Superseded.default_kind:
         return taken_over(Path(task.out_dir), task.run_id)
-    return OutputError(record["message"], path=record.get("path"), kind=record["kind"], hint=record.get("hint"))
+    return OutputError(final.message, path=final.path, kind=final.kind, hint=final.hint)
 
 
 def _schedule(client, tasks: list[ShardTask], config: RunConfig, gpu: bool, progress: bool, done: _Progress):
@@ -221,24 +223,24 @@ def _schedule(client, tasks: list[ShardTask], config: RunConfig, gpu: bool, prog
             except Exception as err:  # noqa: BLE001 - a shard that failed all its retries is reported
                 if kind == "shard":
                     log.error("shard %d failed after %d retries: %r", task.shard_no, config.engine.retries, err)
-                    errors.append({"kind": "shard_failed", "error": type(err).__name__, "message": str(err),
-                                   "path": f"{SHARDS_DIR}/shard-{task.shard_no:05d}.h5", "hint": "rerun to retry it",
-                                   "name": None, "shard": task.shard_no})
+                    errors.append(Failure(kind="shard_failed", error=type(err).__name__, message=str(err),
+                                          path=shard_filename(task.shard_no), hint="rerun to retry it", name=None,
+                                          shard=task.shard_no))
                 continue
-            if "final" in result:
+            if isinstance(result, FinalError):
                 client.cancel(list(futures))
-                raise _final_error(result["final"], task)
+                raise _final_error(result, task)
             if kind == "shard":
                 markers[task.shard_no] = result
                 done.complete.add(task.shard_no)
-                log.info("shard %d: %d samples, %d failures%s", task.shard_no, len(result["samples"]),
-                         len(result["failures"]), " (already complete)" if result["resumed"] else "")
-            if covered and not result["resumed"]:
-                written += len(result["samples"])
+                log.info("shard %d: %d samples, %d failures%s", task.shard_no, len(result.labelled.samples),
+                         len(result.labelled.failures), " (already complete)" if result.resumed else "")
+            if covered and not result.resumed:
+                written += len(result.labelled.samples)
             bar.set_postfix_str(_rate(written, time.perf_counter() - start), refresh=False)
             bar.update(covered)
         labelling_s = time.perf_counter() - start
-        fresh = sum(len(m["samples"]) for m in markers.values() if not m["resumed"])
+        fresh = sum(len(m.labelled.samples) for m in markers.values() if not m.resumed)
         bar.set_postfix_str(_rate(fresh, labelling_s), refresh=False)
     return [markers[k] for k in sorted(markers)], errors, labelling_s
 
@@ -285,18 +287,11 @@ def run(config: RunConfig, out_dir, *, overwrite: bool = False, progress: bool =
 
 def _markers_on_disk(out_dir: Path, fingerprint: str) -> set[int]:
     """Shards whose marker of this configuration and file are in OUT (also those whose result the run had not
-    received yet when it stopped; cheap: no checksum is computed)."""
-    import json
-
-    found = set()
-    for path in (out_dir / SHARDS_DIR).glob("shard-*.json"):
-        try:
-            marker = json.loads(path.read_text())
-        except (OSError, ValueError):  # unreadable: that shard is not complete (a rerun rebuilds it)
-            continue
-        if marker.get("fingerprint") == fingerprint and (out_dir / marker.get("file", "")).is_file():
-            found.add(marker.get("shard"))
-    return found
+    received yet when it stopped; cheap: no checksum is computed). An unreadable marker's shard is not complete
+    (a rerun rebuilds it)."""
+    markers = (read_marker(path) for path in (out_dir / SHARDS_DIR).glob(MARKER_GLOB))
+    return {marker.shard for marker in markers
+            if marker is not None and marker.fingerprint == fingerprint and (out_dir / marker.file).is_file()}
 
 
 def _end_of_run(out_dir: Path, run_id: str) -> None:
@@ -436,8 +431,8 @@ def _run(config: RunConfig, out_dir: Path, meta: dict, fingerprint: str, run_id:
             on_start(plan)
         client, start_up_s = workers.ready()
         markers, shard_errors, labelling_s = _schedule(client, tasks, config, gpu, progress, done)
-        markers = sorted(markers + kept, key=lambda marker: marker["shard"])
-        kept_samples = sum(len(marker["samples"]) + len(marker["failures"]) for marker in kept)
+        markers = sorted(markers + kept, key=lambda marker: marker.shard)
+        kept_samples = sum(len(marker.labelled.samples) + len(marker.labelled.failures) for marker in kept)
 
         def rows_on_the_workers(indices: list[int]) -> list:
             """The report's preview rows, drawn where the reader's kernels are loaded; then the workers go."""
@@ -453,8 +448,8 @@ def _run(config: RunConfig, out_dir: Path, meta: dict, fingerprint: str, run_id:
             return rows if rows is not None else [read_sheet_row(str(out_dir), i) for i in indices]
         missing = misplaced_shards(out_dir, markers)
         if missing:  # the summary counts what is in OUT
-            gone = {error["shard"] for error in missing}
-            markers = [m for m in markers if m["shard"] not in gone]
+            gone = {error.shard for error in missing}
+            markers = [m for m in markers if m.shard not in gone]
             done.complete -= gone
         shard_errors += missing
         timings = {"index_s": index_s, "plan_s": plan_s, "start_up_s": start_up_s, "labelling_s": labelling_s,

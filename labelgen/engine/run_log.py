@@ -8,7 +8,8 @@ import contextlib
 import logging
 from pathlib import Path
 
-LOG_FILE = "run.log"
+from ..output_layout import LOG_FILE
+
 # and every logger under these that distributed's logging config gave a console handler of its own
 # (distributed.client, tornado.application, bokeh, ...); "py.warnings": Python's warnings, once
 # logging.captureWarnings is on

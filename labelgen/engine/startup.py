@@ -4,6 +4,10 @@ from __future__ import annotations
 import contextlib
 import gc
 
+# the modules of the numba kernels worker_setup.warm_up compiles (without and with the keypoint stage)
+KERNEL_MODULES = ("labelgen.ops.cpu_kernels", "labelgen.shards.encoding", "labelgen.engine.stats")
+KEYPOINT_KERNEL_MODULES = ("labelgen.ops.keypoint_kernels",)
+
 
 @contextlib.contextmanager
 def loading_for_good():

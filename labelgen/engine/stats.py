@@ -29,18 +29,19 @@ class ShardStats:
         for name, pixels in sample["unmapped"].items():
             self.unmapped[name] = self.unmapped.get(name, 0) + int(pixels)
 
-    def merge(self, marker: dict) -> None:
-        """Add the statistics of another part of the shard (a marker's fields, see to_marker)."""
-        for key, pixels in marker["class_pixels"].items():
+    def merge(self, labelled) -> None:
+        """Add the statistics of other samples: a records.Labelled (of another part of the shard, or another
+        shard's marker), whose fields to_marker made."""
+        for key, pixels in labelled.class_pixels.items():
             self.class_pixels[key] += pixels
-        for name, pixels in marker["unmapped"].items():
+        for name, pixels in labelled.unmapped.items():
             self.unmapped[name] = self.unmapped.get(name, 0) + pixels
-        self.stability += np.asarray(marker["stability_counts"], np.int64)
+        self.stability += np.asarray(labelled.stability_counts, np.int64)
 
     def to_marker(self) -> dict:
-        """The marker's statistics fields."""
+        """The statistics fields of a records.Labelled."""
         return {"class_pixels": dict(self.class_pixels), "unmapped": dict(self.unmapped),
-                "stability_counts": self.stability.tolist()}
+                "stability_counts": tuple(self.stability.tolist())}
 
 
 @numba.njit(cache=True, nogil=True)

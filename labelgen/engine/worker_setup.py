@@ -1,20 +1,78 @@
 """What every worker of a run does once when it joins, before its first shard: load the shard task's kernels
-and the run's teacher models (on the worker's device), and, on the embedded cluster's worker processes, log
-dask's lines into OUT/run.log. A dask WorkerPlugin, so workers that join later (SLURM jobs that start late or
-replace others) get it too; the run submits its shards once the workers up have set up."""
+(warm_up) and the run's teacher models (on the device the worker labels on, worker_process_device), and, on the
+embedded cluster's worker processes, log dask's lines into OUT/run.log. A dask WorkerPlugin, so workers that
+join later (SLURM jobs that start late or replace others) get it too; the run submits its shards once the
+workers up have set up. Each shard task takes the same device and sets its thread pools here
+(stages/pack.py)."""
 from __future__ import annotations
 
 import asyncio
 import logging
+import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 
+import numpy as np
 from distributed.diagnostics.plugin import WorkerPlugin
 
 from ..teachers.stage import TeacherStage
 
 log = logging.getLogger("labelgen.engine")
 LOAD_THREAD = "labelgen-teacher-load"
+_DEVICES: dict[str, str] = {}   # the device a run asked for -> the one this worker process labels on
+
+
+def worker_process_device(requested: str, worker_name: str | None = None) -> str:
+    """The device this worker process labels on for a run that asked for `requested` (scheduler.worker_device:
+    plain 'cuda' on a multi-GPU node is the GPU of the worker's rank). Decided once per process, at the worker's
+    setup or else at its first task, so its teachers and every shard task of it use the same device.
+    worker_name: the worker's dask name, where get_worker() does not know it (outside a task)."""
+    if requested not in _DEVICES:
+        from .scheduler import worker_device
+
+        _DEVICES[requested] = worker_device(requested, worker_name)
+    return _DEVICES[requested]
+
+
+def one_thread_per_task(device: str) -> None:
+    """Each dask worker thread runs one shard; nested OpenCV/torch thread pools would oversubscribe. Called by
+    every task: torch may have been imported since the last (a CPU run of the label ops does not import it;
+    nor does this unless something else did)."""
+    import cv2
+
+    cv2.setNumThreads(1)
+    if device != "cpu" or "torch" in sys.modules:
+        import torch
+
+        torch.set_num_threads(1)
+
+
+def warm_up(keypoints: bool = False) -> None:
+    """Load (or compile, the first time on a machine) the numba kernels a shard uses (startup.KERNEL_MODULES), so
+    a worker's first shard is not charged them (the first numba call of a process loads them); run once per
+    worker. keypoints: also those of the keypoint stage (compiled once per machine, loaded once per process)."""
+    import tempfile
+
+    from ..fields import stored_label_names
+    from ..labels import compute_labels_batch
+    from ..shards.writer import ShardWriter
+    from .stats import ShardStats
+
+    if keypoints:
+        from ..ops.keypoints import KeypointConfig, detect_keypoints
+
+        board = np.repeat(np.kron(np.indices((4, 4)).sum(axis=0) % 2 * 200, np.ones((6, 6))), 3).reshape(24, 24, 3)
+        detect_keypoints(board.astype(np.uint8), KeypointConfig(num_homographies=2))
+
+    depth, K = np.full((1, 8, 8), 2.0, np.float32), np.array([[[8.0, 0, 4], [0, 8.0, 4], [0, 0, 1]]])
+    labels = {key: value[0] for key, value in compute_labels_batch(
+        depth, K, classes=np.zeros((1, 8, 8), np.uint8), keys=stored_label_names()).items()}
+    sample = {"name": "warm-up", "image": np.zeros((8, 8, 3), np.uint8), "depth": depth[0], "K": K[0], **labels}
+    with ShardWriter(Path(tempfile.gettempdir()) / "labelgen-warm-up.h5", {}) as writer:  # in memory only
+        writer.add(sample)  # every codec's encoder
+        writer.abort()
+    ShardStats().add({**labels, "unmapped": {}})
 
 
 class WorkerSetup(WorkerPlugin):
@@ -25,11 +83,10 @@ class WorkerSetup(WorkerPlugin):
         self.keypoints = keypoints
         self.log_file = log_file        # set for local worker processes only (their stderr is the console)
         self.teachers = teachers or TeacherStage()
-        self.device = device            # the shard tasks' device, resolved on the worker as they resolve it
+        self.device = device            # the device the run asked for (worker_process_device decides it here)
 
     async def setup(self, worker) -> None:
         from .run_log import worker_logs_into
-        from .stages.pack import warm_up
 
         if self.log_file:
             worker_logs_into(self.log_file)
@@ -42,9 +99,8 @@ class WorkerSetup(WorkerPlugin):
         """Each teacher's model, loaded into this process's registry (labelgen.teachers.registry) for the
         shard tasks to find; a load that fails is kept there and reported by them."""
         from ..teachers.registry import preload_teacher
-        from .scheduler import worker_device
 
-        device = worker_device(self.device, worker_name)
+        device = worker_process_device(self.device, worker_name)
         for teacher in self.teachers.teachers:
             start = time.perf_counter()
             ok = preload_teacher(teacher, device)

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..output_layout import MANIFEST_FILE
 from .atomic import atomic_open
 from .depth import DEPTH_FORMATS
 from .grid import validate_K, validate_pose
@@ -23,7 +24,6 @@ from .policy import regular_file
 from .segmentation import SEGMENTATION_FORMATS
 
 REQUIRED_KEYS = ("name", "image", "K")
-RUN_MANIFEST = "manifest.jsonl"     # the manifest `labelgen run` indexes into its output folder
 ZIP_MAGIC = b"PK\x03\x04"          # an npz: a scene_info / MegaDepth-1500 index handed in as a manifest
 PICKLE_MAGIC = b"\x80"              # a pickle (protocol 2+): LoFTR's scene_info files are pickled dicts
 NPZ_HINT = ("index it first: labelgen index megadepth --root ROOT --scene-info FILE --trust-pickle --out M.jsonl, "
@@ -122,11 +122,11 @@ def _read_lines(path: Path, what: str):
     """(line number, parsed JSON) for each non-blank line of a JSON-lines file; InputError on a missing file,
     a folder or bad JSON."""
     if path.is_dir():
-        inside = path / RUN_MANIFEST
+        inside = path / MANIFEST_FILE
         raise InputError(f"a {what} is a .jsonl file, not a folder", path=path, kind="not_a_file",
                          hint=f"did you mean {inside}? `labelgen run` keeps the manifest it indexed as "
-                              f"OUT/{RUN_MANIFEST}" if inside.is_file() else
-                              f"give the .jsonl file: `labelgen run` keeps the manifest it indexed as OUT/{RUN_MANIFEST}, "
+                              f"OUT/{MANIFEST_FILE}" if inside.is_file() else
+                              f"give the .jsonl file: `labelgen run` keeps the manifest it indexed as OUT/{MANIFEST_FILE}, "
                               "`labelgen index` writes it where --out says")
     regular_file(path, what=what, missing_kind="missing_manifest")
     try:

@@ -14,10 +14,11 @@ from pathlib import Path
 from ..errors import InputError, LabelgenError
 from ..io.atomic import atomic_write
 from ..io.sfm_scale import scale_line
-from ..shards.reader import INDEX_FILE, open_dataset
+from ..output_layout import INDEX_FILE, REPORT_FILE, REPORT_HTML_FILE
+from ..shards.reader import open_dataset
 from .plots import CLASS_ORDER, class_fraction_svg, stability_histogram_svg
 from .preview import choose_indices
-from .run_report import REPORT_HTML_FILE, RUN_REPORT_FILE, read_run_report
+from .run_report import read_run_report
 from .sheet import SheetRow, contact_sheet, sheet_row
 from .timings import phases, worker_stages
 
@@ -240,7 +241,7 @@ def render_report(report: dict, dataset, *, title: str, dataset_problem: str | N
     sections = [summary_section(report, index), failures_section(report), classes_section(report),
                 stability_section(report), unmapped_section(report),
                 preview_section(dataset, dataset_problem, preview_rows, row_reader), settings_section(report, index)]
-    missing = "" if report else _note(f"This run wrote no {RUN_REPORT_FILE}; only what index.json holds is shown.")
+    missing = "" if report else _note(f"This run wrote no {REPORT_FILE}; only what {INDEX_FILE} holds is shown.")
     return (f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
             f'<meta http-equiv="Content-Security-Policy" content="{_CSP}">'
             f'<meta name="viewport" content="width=device-width, initial-scale=1">'
@@ -260,7 +261,7 @@ def write_report(out_dir, *, preview_rows: int = PREVIEW_ROWS, row_reader: RowRe
     except LabelgenError as err:
         dataset_problem = str(err)
     if not report and dataset is None:
-        raise InputError(f"neither {RUN_REPORT_FILE} nor a readable {INDEX_FILE}: not a labelgen output folder",
+        raise InputError(f"neither {REPORT_FILE} nor a readable {INDEX_FILE}: not a labelgen output folder",
                          path=out_dir, kind="not_a_run", hint=f"{dataset_problem}; run `labelgen run` first")
     try:
         page = render_report(report, dataset, title=str(out_dir.resolve()), dataset_problem=dataset_problem,

@@ -7,18 +7,11 @@ import numpy as np
 
 from .._version import __version__
 from ..io.atomic import atomic_open, write_json_atomic
+from ..output_layout import INDEX_FILE, PAIRS_FILE, shard_filename
 from ..spec import LabelSpec
 from ..structured import to_plain
-from .reader import INDEX_FILE
 from .schema import SCHEMA_VERSION
 from .writer import ShardWriter, file_sha256
-
-SHARDS_DIR = "shards"
-PAIRS_FILE = "pairs.npz"
-
-
-def shard_filename(shard_no: int) -> str:
-    return f"{SHARDS_DIR}/shard-{shard_no:05d}.h5"
 
 
 def dataset_meta(spec: LabelSpec, config: dict, taxonomy_hash: str) -> dict:

@@ -20,14 +20,13 @@ from ..errors import SchemaError
 from ..fields import FIELDS, derived_ops
 from ..io.jsonfile import read_json
 from ..ops.camera import Camera
+from ..output_layout import INDEX_FILE, PAIRS_FILE
 from ..spec import LabelSpec
 from ..structured import build
 from .coarse import coarse_grid
 from .codecs import SampleRead, stored_groups
 from .integrity import attrs_crc32
 from .schema import COARSE_STRIDE, SAMPLES_GROUP, SCHEMA_VERSION
-
-INDEX_FILE = "index.json"
 
 
 def read_index(out_dir) -> dict:
@@ -89,7 +88,7 @@ class Dataset:
     def pairs(self) -> list[tuple[str, str, float]]:
         """(name_i, name_j, overlap) of the stored pair index (from scene_info), loaded on first use."""
         if self._pairs is None:
-            path = self.root / self.index.get("pairs_file", "pairs.npz")
+            path = self.root / self.index.get("pairs_file", PAIRS_FILE)
             hint = "run `labelgen verify`; rerun `labelgen run` to rewrite it"
             try:
                 data = path.read_bytes()

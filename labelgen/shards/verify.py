@@ -6,6 +6,7 @@ from pathlib import Path
 import h5py
 
 from ..fields import FIELDS
+from ..output_layout import PAIRS_FILE
 from .codecs import stored_groups
 from .integrity import attrs_crc32
 from .reader import read_index
@@ -43,7 +44,7 @@ def verify_dataset(out_dir, *, deep: bool = False) -> list[str]:
                 problems.extend(_check_shard(handle, shard, path, deep))
         except OSError as err:
             problems.append(f"{path}: unreadable HDF5: {err}")
-    pairs = out_dir / index.get("pairs_file", "pairs.npz")
+    pairs = out_dir / index.get("pairs_file", PAIRS_FILE)
     if not pairs.is_file():
         problems.append(f"{pairs}: missing pair index")
     elif file_sha256(pairs) != index.get("pairs_sha256"):

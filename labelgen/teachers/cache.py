@@ -18,8 +18,8 @@ import numpy as np
 
 from ..errors import one_line
 from ..io.atomic import atomic_write
+from ..output_layout import TEACHER_CACHE_DIR as DEFAULT_CACHE_DIR  # noqa: F401  (teachers.stage imports it)
 
-DEFAULT_CACHE_DIR = "teacher_cache"
 CHECKSUM_KEY = "_sha256"
 KEY_KEY = "_key"
 

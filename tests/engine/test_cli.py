@@ -245,12 +245,12 @@ def test_a_folder_given_as_the_manifest_points_to_the_manifest_inside(demo_tree,
 def test_a_run_that_will_compile_kernels_says_so_first(demo_tree, tmp_path, capsys, monkeypatch):
     import sys
 
-    from labelgen.engine.stages import pack
+    from labelgen.engine import startup
 
     kernels = tmp_path / "kernels_first_run.py"
     kernels.write_text("import numba\n\n\n@numba.njit(cache=True)\ndef twice(x):\n    return 2 * x\n")
     monkeypatch.syspath_prepend(str(tmp_path))
-    monkeypatch.setattr(pack, "KERNEL_MODULES", (kernels.stem,))   # a fresh module: nothing cached for it
+    monkeypatch.setattr(startup, "KERNEL_MODULES", (kernels.stem,))   # a fresh module: nothing cached for it
     root, manifest = demo_tree
     args = ["run", str(RECIPE), "--manifest", str(manifest), "--root", str(root), "--scheduler", "threads",
             "--set", "keypoints.enabled=false", "--no-progress"]

@@ -215,15 +215,15 @@ def test_second_run_into_the_same_folder_is_refused(demo_tree, tmp_path):
 
 
 def test_internal_errors_are_recorded_and_redone_by_a_rerun(demo_tree, tmp_path, monkeypatch):
-    from labelgen.engine.stages import pack
+    from labelgen.engine.stages import loading
 
     root, manifest = demo_tree
     out = tmp_path / "out"
-    real = pack.label_samples
-    monkeypatch.setattr(pack, "label_samples", lambda raws, cfg: (_ for _ in ()).throw(MemoryError("boom")))
+    real = loading.label_samples
+    monkeypatch.setattr(loading, "label_samples", lambda raws, cfg: (_ for _ in ()).throw(MemoryError("boom")))
     first = run(config(manifest, root, "engine.limit=2"), out, progress=False)
     assert {f["kind"] for f in first.report["failures"]} == {"internal_error"}
-    monkeypatch.setattr(pack, "label_samples", real)
+    monkeypatch.setattr(loading, "label_samples", real)
     second = run(config(manifest, root, "engine.limit=2"), out, progress=False)
     assert second.report["samples_written"] == 2 and not second.report["failures"]
 

@@ -10,7 +10,7 @@ import sys
 import psutil
 import pytest
 
-from labelgen.engine.ownership import OWNER_FILE
+from labelgen.output_layout import OWNER_FILE
 from labelgen.shards.verify import verify_dataset
 
 from ..services import dask_cluster, unavailable, wait_until

@@ -6,7 +6,7 @@ import sys
 import numpy as np
 import pytest
 
-from labelgen.engine.stages.pack import _failure
+from labelgen.engine.records import Failure
 
 from .test_stage import raws, stage, teach
 
@@ -59,12 +59,12 @@ def failures_of(module, role: str, output, tmp_path=None):
 def assert_bad_output(failures, n: int, *words):
     assert len(failures) == n
     for _name, error in failures:
-        record = _failure(error, {"name": "s", "image": "s.jpg"}, 0)
-        assert record["kind"] == "bad_teacher_output", record
-        assert "teachers." in record["message"] and "bad_teachers_mod:Returns" in record["message"]
-        assert "\n" not in record["message"]
+        record = Failure.of(error, "s", "s.jpg", 0)
+        assert record.kind == "bad_teacher_output", record
+        assert "teachers." in record.message and "bad_teachers_mod:Returns" in record.message
+        assert "\n" not in record.message
         for word in words:
-            assert word in record["message"], record["message"]
+            assert word in record.message, record.message
 
 
 @pytest.mark.parametrize("output, words", [
@@ -137,7 +137,7 @@ def test_running_out_of_memory_is_not_blamed_on_the_teacher(bad_teacher):
         raise MemoryError("cannot allocate")
 
     _, failures = failures_of(bad_teacher, "normals", out_of_memory)
-    assert [_failure(err, {"name": "s", "image": "s.jpg"}, 0)["kind"] for _, err in failures] == ["internal_error"] * 2
+    assert [Failure.of(err, "s", "s.jpg", 0).kind for _, err in failures] == ["internal_error"] * 2
 
 
 def test_a_built_in_teacher_that_raises_is_labelgen_s_error_not_bad_output(moge_checkpoint, monkeypatch):
@@ -153,5 +153,5 @@ def test_a_built_in_teacher_that_raises_is_labelgen_s_error_not_bad_output(moge_
 
     monkeypatch.setattr(loaded_teacher(teacher, "cpu"), "predict", broken)
     _, _, failures = teach(raws((0, 0)), TeacherStage((teacher,)))
-    records = [_failure(err, {"name": "s", "image": "s.jpg"}, 0) for _, err in failures]
-    assert [(r["kind"], r["message"]) for r in records] == [("internal_error", "a labelgen bug")] * 2
+    records = [Failure.of(err, "s", "s.jpg", 0) for _, err in failures]
+    assert [(r.kind, r.message) for r in records] == [("internal_error", "a labelgen bug")] * 2

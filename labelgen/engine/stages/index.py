@@ -7,7 +7,7 @@ from pathlib import Path
 from ...input_kinds import input_kind, read_manifest_input
 from ...io.indexing import IndexResult
 from ...io.input_section import InputConfig
-from ...io.manifest import RUN_MANIFEST as MANIFEST_FILE
+from ...output_layout import MANIFEST_FILE
 from ..output_folder import writing_into
 
 

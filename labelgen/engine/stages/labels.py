@@ -1,7 +1,7 @@
 """Stage 2, labels: raw samples on their native grid -> every label on the stored grid (+ keypoints)."""
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from itertools import groupby
 
 from ...fields import stored_label_names
@@ -19,7 +19,17 @@ class LabelStageConfig:
     long_side: int | None = 1024
     keypoints: KeypointConfig = field(default_factory=KeypointConfig)
     device: str = "cpu"          # a resolved torch device name
-    batch_size: int = 8
+    batch_size: int = 8          # images per labelling call (on_device: 1 on the CPU)
+
+    def on_device(self, device: str) -> LabelStageConfig:
+        """This stage on a resolved device, labelling as many images per call as the device takes."""
+        return replace(self, device=device, batch_size=images_per_call(self.batch_size, gpu=device != "cpu"))
+
+
+def images_per_call(batch_size: int, *, gpu: bool) -> int:
+    """How many images one labelling call takes: batch_size on a GPU; one on the CPU, whose kernels loop over
+    a batch's images anyway (stacking them would only copy every map)."""
+    return batch_size if gpu else 1
 
 
 def _on_stored_grid(raw: RawSample, long_side: int | None) -> dict:
@@ -53,10 +63,9 @@ def _batches(samples: list[dict], key, size: int):
 
 def label_samples(raws: list[RawSample], cfg: LabelStageConfig) -> list[dict]:
     """Samples ready for the shard writer, in input order. Same-size samples with the same inputs are
-    labelled together (one batched call on the GPU; the CPU kernel loops inside)."""
+    labelled together, cfg.batch_size at a time (LabelStageConfig.on_device: one at a time on the CPU)."""
     samples = [_on_stored_grid(raw, cfg.long_side) for raw in raws]
-    # the CPU kernels loop over a batch's images: stacking them would only copy every map
-    for batch in _batches(samples, _batch_key, cfg.batch_size if cfg.device != "cpu" else 1):
+    for batch in _batches(samples, _batch_key, cfg.batch_size):
         first = batch[0]
         labels = compute_labels_batch(
             stack_maps([s["depth"] for s in batch]), stack_maps([s["K"] for s in batch]),

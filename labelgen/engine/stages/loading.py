@@ -1,0 +1,112 @@
+"""The samples of a shard task, loaded and labelled into its writer: manifest lines -> raw samples (io.sample)
+-> the teachers' outputs (teachers.stage) -> labels (stages/labels.py) -> ShardWriter.add.
+
+A reader thread loads a batch (and runs the teachers on it) while the batch before is labelled and written:
+decoding, the teachers' forwards and the numba kernels release the GIL. A sample that fails is recorded
+(records.Failure) and the shard goes on; a batch whose labelling fails is labelled again one sample at a time,
+so only the bad sample is lost.
+"""
+from __future__ import annotations
+
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from ...io.manifest import SampleRecord
+from ...io.sample import load_sample
+from ...shards.writer import ShardWriter
+from ...teachers.stage import TeacherReport, run_teachers
+from ..records import Failure, Labelled, StageTimings
+from ..stats import ShardStats
+from .labels import label_samples
+
+if TYPE_CHECKING:
+    from .pack import ShardTask
+
+
+def label_into(writer: ShardWriter, task: ShardTask, records) -> Labelled:
+    """Load, label and add `records` (manifest lines) to `writer`, in batches of the label stage's size (on
+    the task's device) or the teachers' batch, whichever is larger; load_s overlaps the other stages."""
+    from ...taxonomy import load_taxonomy
+
+    taxonomy = load_taxonomy(task.pack.taxonomy_tables)
+    failures, names, stats, teachers, scales = [], [], ShardStats(), TeacherReport(), {}
+    timings = StageTimings()
+    size = max(task.labels.batch_size, task.teachers.batch_size)
+    batches = [records[start:start + size] for start in range(0, len(records), size)]
+    with ThreadPoolExecutor(1, thread_name_prefix="labelgen-read") as reader:
+        ahead = [reader.submit(_load_batch, batch, task, taxonomy) for batch in batches[:1]]
+        for k in range(len(batches)):
+            raws, failed, load_s, taught, scaled = ahead.pop().result()
+            teachers.merge(taught)
+            scales.update(scaled)
+            if k + 1 < len(batches):
+                ahead.append(reader.submit(_load_batch, batches[k + 1], task, taxonomy))
+            failures.extend(failed)
+            t1 = time.perf_counter()
+            samples = _label_isolating(raws, task, failures)
+            t2 = time.perf_counter()
+            for sample in samples:
+                writer.add(sample)
+                stats.add(sample)
+                names.append(sample["name"])
+            timings += StageTimings(load_s=load_s, teacher_s=taught.seconds, label_s=t2 - t1,
+                                    write_s=time.perf_counter() - t2)
+    return Labelled(samples=tuple(names), failures=tuple(failures), **stats.to_marker(), timings=timings,
+                    teachers=teachers.counts, depth_scale={name: scales[name] for name in names if name in scales})
+
+
+def _load_batch(lines, task: ShardTask, taxonomy) -> tuple[list, list[Failure], float, TeacherReport, dict]:
+    """(raw samples, failures, seconds, teacher report, depth scales) of reading manifest lines and running the
+    teachers on them (in the reader thread: a batch's forward overlaps the labelling and writing of the one
+    before); depth scales: name -> io.sfm_scale.depth_scale of each sample given the teacher's depth that has
+    COLMAP points."""
+    start = time.perf_counter()
+    raws, failures = [], []
+    for line in lines:
+        try:
+            record = task.teachers.without_teacher_inputs(SampleRecord.from_json(line))
+            raws.append(load_sample(record, Path(task.root), taxonomy=taxonomy, spec=task.labels.spec,
+                                    policy=task.policy, depth_optional=task.teachers.depth is not None))
+        except Exception as err:  # noqa: BLE001 - recorded in the report, the shard goes on
+            failures.append(Failure.of(err, line["name"], line.get("image", ""), task.shard_no))
+    load_s = time.perf_counter() - start
+    if not task.teachers.teachers:
+        return raws, failures, load_s, TeacherReport(), {}
+    from ..output_folder import writing_into
+
+    given_depth = {raw.name for raw in raws if raw.depth is None}  # the teacher's depth, or none
+    with writing_into(task.teachers.cache_dir, "writing a teacher's outputs into it", option="--teacher-cache",
+                      what="the teacher cache"):
+        raws, report = run_teachers(
+            raws, task.teachers, task.labels.device, taxonomy=taxonomy,
+            unknown_class=task.labels.spec.unknown_class,
+            fail=lambda err, raw: failures.append(Failure.of(err, raw.name, raw.sources["image"], task.shard_no)))
+    return raws, failures, load_s, report, _depth_scales(raws, given_depth, task.sfm_points)
+
+
+def _depth_scales(raws, given_depth: set[str], sfm_points: dict) -> dict:
+    from ...io.sfm_scale import depth_scale
+
+    scales = {}
+    for raw in raws:
+        if raw.name in given_depth and raw.name in sfm_points and raw.depth is not None:
+            scale = depth_scale(raw.depth, sfm_points[raw.name])
+            if scale is not None:
+                scales[raw.name] = scale
+    return scales
+
+
+def _label_isolating(raws, task: ShardTask, failures: list[Failure]) -> list[dict]:
+    """Label a batch; if it fails as a whole, label one by one so only the bad sample is lost."""
+    try:
+        return label_samples(raws, task.labels)
+    except Exception:  # noqa: BLE001 - narrowed below, sample by sample
+        samples = []
+        for raw in raws:
+            try:
+                samples.extend(label_samples([raw], task.labels))
+            except Exception as err:  # noqa: BLE001 - recorded in the report
+                failures.append(Failure.of(err, raw.name, raw.sources.get("image", ""), task.shard_no))
+        return samples
