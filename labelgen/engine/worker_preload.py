@@ -19,7 +19,6 @@ with loading_for_good():
 
     import distributed  # noqa: F401  (what every worker imports first)
 
-    from .stages import pack  # noqa: F401  (the shard task's modules)
     from .worker_setup import warm_up
 
     warm_up()

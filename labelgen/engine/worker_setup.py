@@ -49,14 +49,16 @@ def one_thread_per_task(device: str) -> None:
 
 
 def warm_up(keypoints: bool = False) -> None:
-    """Load (or compile, the first time on a machine) the numba kernels a shard uses (startup.KERNEL_MODULES), so
-    a worker's first shard is not charged them (the first numba call of a process loads them); run once per
-    worker. keypoints: also those of the keypoint stage (compiled once per machine, loaded once per process)."""
+    """Import the shard task's modules and load (or compile, the first time on a machine) the numba kernels a
+    shard uses (startup.KERNEL_MODULES), so a worker's first shard is not charged them (the first numba call of
+    a process loads them); run once per worker. keypoints: also those of the keypoint stage (compiled once per
+    machine, loaded once per process)."""
     import tempfile
 
     from ..fields import stored_label_names
     from ..labels import compute_labels_batch
     from ..shards.writer import ShardWriter
+    from .stages import pack  # noqa: F401  (the shard task: its loading, teachers and markers too)
     from .stats import ShardStats
 
     if keypoints:
