@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import os
-import re
 import shutil
 import tempfile
 from pathlib import Path
@@ -13,16 +12,20 @@ from pathlib import Path
 from ..errors import ConfigError, OutputError
 from ..files.atomic import write_json_atomic
 from ..files.writing import writing_into
-from ..report.run_report import REPORT_HTML_FILE
-from ..shards.index import PAIRS_FILE, SHARDS_DIR
-from ..shards.reader import INDEX_FILE
+from ..output_layout import (
+    INDEX_FILE,
+    PAIRS_FILE,
+    REPORT_FILE,
+    REPORT_HTML_FILE,
+    RUN_FILE,
+    SHARD_OR_MARKER,
+    SHARDS_DIR,
+)
 from ..spec import SPEC_VERSION
-from .ownership import RUN_FILE, remove_temp_files
+from .ownership import remove_temp_files
 from .run_recipe import RunConfig, fingerprinted
-from .stages.finalize import REPORT_FILE
 
 OUTPUTS = (SHARDS_DIR, INDEX_FILE, PAIRS_FILE, REPORT_FILE, REPORT_HTML_FILE)   # what a changed config clears
-SHARD_OR_MARKER = re.compile(r"shard-\d+\.(h5|json)")   # not a part file or a temp file
 MAX_LISTED = 8
 NOT_RECORDED = "(not recorded)"
 

@@ -20,6 +20,6 @@ with loading_for_good():
 
     import distributed  # noqa: F401  (what every worker imports first)
 
-    from .stages.pack import warm_up
+    from .worker_setup import warm_up
 
     warm_up()

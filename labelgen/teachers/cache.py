@@ -19,7 +19,6 @@ import numpy as np
 from ..errors import one_line
 from ..files.atomic import atomic_write
 
-DEFAULT_CACHE_DIR = "teacher_cache"
 CHECKSUM_KEY = "_sha256"
 KEY_KEY = "_key"
 

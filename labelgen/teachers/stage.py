@@ -23,7 +23,8 @@ from ..io.depth import sanitize_depth
 from ..io.manifest import SampleRecord
 from ..io.moge import MIN_NORMAL_NORM, unit_normals
 from ..io.sample import RawSample
-from .cache import DEFAULT_CACHE_DIR, CacheRead, TeacherCache, image_digest
+from ..output_layout import TEACHER_CACHE_DIR
+from .cache import CacheRead, TeacherCache, image_digest
 from .device import peak_memory
 from .registry import BUILTIN_TEACHERS, ResolvedTeacher, loaded_teacher, resolve_teachers
 from .teacher_section import TeachersConfig
@@ -345,7 +346,7 @@ def teacher_stage(cfg: TeachersConfig, out_dir) -> TeacherStage:
     teachers = tuple(resolve_teachers(cfg).values())
     if not teachers:
         return TeacherStage()
-    cache_dir = Path(cfg.cache).expanduser() if cfg.cache else Path(out_dir) / DEFAULT_CACHE_DIR
+    cache_dir = Path(cfg.cache).expanduser() if cfg.cache else Path(out_dir) / TEACHER_CACHE_DIR
     depth = None
     if cfg.normals.model == "moge":
         depth = "every" if cfg.depth == "moge" else "missing"

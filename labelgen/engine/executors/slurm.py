@@ -8,6 +8,7 @@ from pathlib import Path
 
 from ...errors import ConfigError
 from ...files.writing import writing_into
+from ...output_layout import SLURM_LOGS_DIR
 from ...structured import read_yaml
 from ..engine_section import ClusterConfig
 from ..worker_device import GPU_RESOURCE, PROCESSES_PER_JOB_ENV
@@ -15,7 +16,7 @@ from .base import Executor, in_process_scheduler
 
 log = logging.getLogger("labelgen.engine")
 SBATCH_CHECK_S = 30   # sbatch retries an unreachable controller for 60 s before it gives up
-LOGS_DIR = Path("logs") / "slurm"   # under OUT: the jobs' --output and --error files
+LOGS_DIR = Path(SLURM_LOGS_DIR)
 LOG_DIRECTORY_KEY = "log_directory"
 
 
