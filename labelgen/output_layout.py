@@ -2,7 +2,8 @@
 place. Imports nothing from labelgen, so any module may name OUT's files without importing what writes them.
 
     OUT/run.json                      the run's configuration and fingerprint (a resume checks it first)
-    OUT/.lock                         held by the command writing the folder (engine.output_folder.exclusive)
+    OUT/.lock                         held by the command writing the folder (files.lock: any folder a command
+                                      writes has one, so its name lives there)
     OUT/.run-id                       the run that owns the folder now (engine.ownership)
     OUT/run.log                       labelgen's log and dask's
     OUT/logs/slurm/                   the SLURM jobs' --output/--error files (engine.executors.slurm)
@@ -19,7 +20,6 @@ from __future__ import annotations
 import re
 
 RUN_FILE = "run.json"
-LOCK_FILE = ".lock"
 OWNER_FILE = ".run-id"
 LOG_FILE = "run.log"
 SLURM_LOGS_DIR = "logs/slurm"

@@ -18,7 +18,7 @@ ROOT = Path(__file__).resolve().parents[1] / "labelgen"
 CLI = "cli"
 # bottom first; a package imports only packages of lower layers
 LAYERS = (
-    ("errors", "_version"),
+    ("errors", "_version", "output_layout"),
     ("spec", "structured", "device", "progress", "files"),
     ("ops", "labelgen"),
     ("fields", "taxonomy"),

@@ -32,14 +32,8 @@ from .stages.finalize import build_report, finalize, misplaced_shards, samples_p
 from .stages.index import index_inputs
 from .stages.labels import LabelStageConfig, images_per_call
 from .stages.markers import read_marker, written_marker
-from .stages.pack import (
-    PackConfig,
-    ShardTask,
-    merge_parts,
-    pack_part,
-    pack_shard,
-    part_records,
-)
+from .stages.pack import merge_parts, pack_part, pack_shard, part_records
+from .stages.task import PackConfig, ShardTask
 from .startup import loading_for_good
 from .worker_device import GPU_RESOURCE
 from .worker_watch import noting_missing_workers

@@ -1,14 +1,13 @@
 """What every worker of a run does once when it joins, before its first shard: load the shard task's kernels
-(warm_up) and the run's teacher models (on the device the worker labels on, worker_process_device), and, on the
-embedded cluster's worker processes, log dask's lines into OUT/run.log. A dask WorkerPlugin, so workers that
-join later (SLURM jobs that start late or replace others) get it too; the run submits its shards once the
-workers up have set up. Each shard task takes the same device and sets its thread pools here
-(stages/pack.py)."""
+(warm_up) and the run's teacher models (on the device the worker labels on,
+worker_device.worker_process_device), and, on the embedded cluster's worker processes, log dask's lines into
+OUT/run.log. A dask WorkerPlugin, so workers that join later (SLURM jobs that start late or replace others) get
+it too; the run submits its shards once the workers up have set up. Each shard task takes the same device and
+sets its thread pools (worker_device.py)."""
 from __future__ import annotations
 
 import asyncio
 import logging
-import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -17,37 +16,10 @@ import numpy as np
 from distributed.diagnostics.plugin import WorkerPlugin
 
 from ..teachers.stage import TeacherStage
+from .worker_device import worker_process_device
 
 log = logging.getLogger("labelgen.engine")
 LOAD_THREAD = "labelgen-teacher-load"
-_DEVICES: dict[str, str] = {}   # the device a run asked for -> the one this worker process labels on
-
-
-def worker_process_device(requested: str, worker_name: str | None = None) -> str:
-    """The device this worker process labels on for a run that asked for `requested` (engine.worker_device:
-    plain 'cuda' on a multi-GPU node is the GPU of the worker's rank). Decided once per process, at the worker's
-    setup or else at its first task, so its teachers and every shard task of it use the same device.
-    worker_name: the worker's dask name, where get_worker() does not know it (outside a task)."""
-    if requested not in _DEVICES:
-        from .worker_device import worker_device
-
-        _DEVICES[requested] = worker_device(requested, worker_name)
-    return _DEVICES[requested]
-
-
-def one_thread_per_task(device: str) -> None:
-    """Each dask worker thread runs one shard; nested OpenCV/torch thread pools would oversubscribe. Called by
-    every task: torch may have been imported since the last (a CPU run of the label ops does not import it;
-    nor does this unless something else did)."""
-    import cv2
-
-    cv2.setNumThreads(1)
-    if device != "cpu" or "torch" in sys.modules:
-        import torch
-
-        torch.set_num_threads(1)
-
-
 def warm_up(keypoints: bool = False) -> None:
     """Import the shard task's modules and load (or compile, the first time on a machine) the numba kernels a
     shard uses (startup.KERNEL_MODULES), so a worker's first shard is not charged them (the first numba call of

@@ -6,7 +6,8 @@ import numpy as np
 import labelgen
 from labelgen.engine.stages.labels import LabelStageConfig
 from labelgen.engine.stages.markers import completed_marker, marker_path
-from labelgen.engine.stages.pack import PackConfig, ShardTask, pack_part, pack_shard
+from labelgen.engine.stages.pack import pack_part, pack_shard
+from labelgen.engine.stages.task import PackConfig, ShardTask
 from labelgen.ops.keypoints import KeypointConfig
 from labelgen.shards.index import dataset_meta, write_index
 from labelgen.spec import LabelSpec

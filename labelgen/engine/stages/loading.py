@@ -11,7 +11,6 @@ from __future__ import annotations
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from ...files.writing import writing_into
 from ...io.manifest import SampleRecord
@@ -21,9 +20,7 @@ from ...teachers.stage import TeacherReport, run_teachers
 from ..records import Failure, Labelled, StageTimings
 from ..stats import ShardStats
 from .labels import label_samples
-
-if TYPE_CHECKING:
-    from .pack import ShardTask
+from .task import ShardTask
 
 
 def label_into(writer: ShardWriter, task: ShardTask, records) -> Labelled:

@@ -5,15 +5,12 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from ...files.atomic import write_json_atomic
 from ...files.digest import file_sha256
 from ...output_layout import marker_filename
 from ..records import Marker
-
-if TYPE_CHECKING:
-    from .pack import ShardTask
+from .task import ShardTask
 
 
 def marker_path(out_dir, shard_no: int) -> Path:

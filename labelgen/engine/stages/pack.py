@@ -18,49 +18,23 @@ from __future__ import annotations
 import functools
 import logging
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
 
 from ...errors import LabelgenError, TeacherError
 from ...files.writing import writing_into
-from ...io.policy import InputPolicy
 from ...output_layout import part_filename, shard_filename
 from ...shards.writer import ShardWriter
-from ...teachers.stage import TeacherReport, TeacherStage
+from ...teachers.stage import TeacherReport
 from ..ownership import Superseded, check_owner
 from ..records import FinalError, Labelled, Marker, PartResult, StageTimings
 from ..stats import ShardStats
-from .labels import LabelStageConfig
+from ..worker_device import one_thread_per_task, worker_process_device
 from .loading import label_into
 from .markers import completed_marker, write_marker
+from .task import ShardTask
 
 log = logging.getLogger("labelgen.engine")
-
-
-@dataclass(frozen=True)
-class PackConfig:
-    jpeg_quality: int = 95
-    compression: str = "zstd"
-    taxonomy_tables: tuple[str, ...] = ()
-
-
-@dataclass(frozen=True)
-class ShardTask:
-    """Everything one shard needs; picklable so it travels to any dask worker, and small (its COLMAP points,
-    when MoGe-2's depth is checked, take 12 bytes per observation)."""
-
-    shard_no: int
-    records: tuple[dict, ...]      # manifest lines
-    root: str
-    out_dir: str
-    meta: dict                     # dataset_meta(): versions, spec, config, taxonomy hash
-    fingerprint: str
-    labels: LabelStageConfig
-    pack: PackConfig
-    policy: InputPolicy = field(default_factory=InputPolicy)   # which input files may be read (root, pixels)
-    run_id: str = ""               # the invocation that submitted it (ownership.check_owner)
-    teachers: TeacherStage = field(default_factory=TeacherStage)  # models computing normals / segmentations
-    sfm_points: dict = field(default_factory=dict)  # name -> COLMAP points it sees (io.sfm_scale): MoGe's depth check
 
 
 # errors about the output folder that no retry can fix: the task returns them, so dask does not retry it, and
@@ -175,8 +149,6 @@ def _merge(task: ShardTask, parts: tuple[PartResult, ...]) -> Marker:
 def _on_worker(task: ShardTask) -> ShardTask:
     """The task as this worker runs it: on the device the worker labels on (decided once per worker process),
     labelling as many images per call as that device takes, thread pools of one thread."""
-    from ..worker_setup import one_thread_per_task, worker_process_device
-
     device = worker_process_device(task.labels.device)
     one_thread_per_task(device)
     return replace(task, labels=task.labels.on_device(device))

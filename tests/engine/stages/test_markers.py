@@ -8,7 +8,7 @@ import pytest
 from labelgen.engine.records import Marker
 from labelgen.engine.stages.labels import LabelStageConfig
 from labelgen.engine.stages.markers import marker_path, read_marker, write_marker, written_marker
-from labelgen.engine.stages.pack import PackConfig, ShardTask
+from labelgen.engine.stages.task import PackConfig, ShardTask
 
 # markers labelgen 0.1.0 wrote before its records were typed (stages/pack.py's dicts): a shard labelled whole,
 # and one merged from two parts, each with a sample whose depth file was damaged

@@ -2,20 +2,20 @@
 images per labelling call as that device takes."""
 import pytest
 
-from labelgen.engine import scheduler, worker_setup
+from labelgen.engine import worker_device
 from labelgen.engine.stages import pack
 from labelgen.engine.stages.labels import LabelStageConfig
-from labelgen.engine.stages.pack import PackConfig, ShardTask
+from labelgen.engine.stages.task import PackConfig, ShardTask
 
 
 @pytest.fixture
 def resolutions(monkeypatch):
     """The worker_device calls made (a fresh process: nothing decided yet); the k-th resolves to cuda:k."""
     calls = []
-    monkeypatch.setattr(worker_setup, "_DEVICES", {})
-    monkeypatch.setattr(scheduler, "worker_device",
+    monkeypatch.setattr(worker_device, "_DEVICES", {})
+    monkeypatch.setattr(worker_device, "worker_device",
                         lambda name, worker_name=None: calls.append((name, worker_name)) or f"cuda:{len(calls)}")
-    monkeypatch.setattr(worker_setup, "one_thread_per_task", lambda device: None)  # leave this process's pools
+    monkeypatch.setattr(pack, "one_thread_per_task", lambda device: None)  # leave this process's pools
     return calls
 
 
@@ -25,7 +25,7 @@ def _task(device: str) -> ShardTask:
 
 
 def test_the_device_the_setup_decided_is_every_task_s(resolutions):
-    assert worker_setup.worker_process_device("cuda", "job-7-1") == "cuda:1"
+    assert worker_device.worker_process_device("cuda", "job-7-1") == "cuda:1"
     for _ in range(2):
         labels = pack._on_worker(_task("cuda")).labels
         assert (labels.device, labels.batch_size) == ("cuda:1", 4)
@@ -33,7 +33,7 @@ def test_the_device_the_setup_decided_is_every_task_s(resolutions):
 
 
 def test_the_cpu_labels_one_image_per_call(resolutions, monkeypatch):
-    monkeypatch.setattr(scheduler, "worker_device", lambda name, worker_name=None: "cpu")
+    monkeypatch.setattr(worker_device, "worker_device", lambda name, worker_name=None: "cpu")
     labels = pack._on_worker(_task("auto")).labels
     assert (labels.device, labels.batch_size) == ("cpu", 1)
     assert LabelStageConfig(batch_size=8).on_device("cuda:0").batch_size == 8
