@@ -181,16 +181,22 @@ def _sample_positions(H, y, lo, n, ww, wh, index, ax, ay):
 
 
 @numba.njit(**_JIT)
-def _add_samples(flat, ww, index, ax, ay, n, total, start):
-    """total[start + t] += the bilinear sample t of ``flat``, t < n (offsets unsigned: no wrap-around code)."""
-    one, right, below = np.uint64(1), np.uint64(ww), np.uint64(ww + 1)
-    start = np.uint64(start)
+def _add_samples(flat, ww, index, ax, ay, n, total, start, corners):
+    """total[start + t] += the bilinear sample t of ``flat``, t < n. The neighbour pairs (left, right) above and
+    below are copied into the f32 (2, 2 n) scratch ``corners`` first, one 8-byte load and store each (scalar,
+    no SIMD gather pays on most x86), so that the arithmetic loop vectorises."""
+    one, below = np.uint64(1), np.uint64(ww)
+    above, under = corners[0], corners[1]
+    for t in range(n):  # offsets unsigned: no wrap-around code
+        i, k = np.uint64(index[t]), 2 * t
+        above[k], above[k + 1] = flat[i], flat[i + one]
+        under[k], under[k + 1] = flat[i + below], flat[i + below + one]
+    out = total[start:start + n]
     for t in range(n):
-        i = np.uint64(index[t])
-        top_left, top_right, bottom_left, bottom_right = flat[i], flat[i + one], flat[i + right], flat[i + below]
-        upper = top_left + ax[t] * (top_right - top_left)
-        lower = bottom_left + ax[t] * (bottom_right - bottom_left)
-        total[start + np.uint64(t)] += upper + ay[t] * (lower - upper)
+        k = 2 * t
+        upper = above[k] + ax[t] * (above[k + 1] - above[k])
+        lower = under[k] + ax[t] * (under[k + 1] - under[k])
+        out[t] += upper + ay[t] * (lower - upper)
 
 
 @numba.njit(**_JIT)
@@ -210,6 +216,7 @@ def add_warped_back(warped, H, span, total, tile_rows=16, tile_cols=64):
     ay = np.empty(tile_cols, np.float32)
     los = np.empty(tile_rows, np.int64)
     his = np.empty(tile_rows, np.int64)
+    corners = np.empty((2, 2 * tile_cols), np.float32)
     for top in range(0, h, tile_rows):
         rows = min(tile_rows, h - top)
         for r in range(rows):
@@ -219,7 +226,7 @@ def add_warped_back(warped, H, span, total, tile_rows=16, tile_cols=64):
                 lo, hi = max(los[r], left), min(his[r], left + tile_cols)
                 if lo < hi:
                     _sample_positions(H, top + r, lo, hi - lo, ww, wh, index, ax, ay)
-                    _add_samples(flat, ww, index, ax, ay, hi - lo, out, (top + r) * w + lo)
+                    _add_samples(flat, ww, index, ax, ay, hi - lo, out, (top + r) * w + lo, corners)
 
 
 @numba.njit(**_JIT)

@@ -1,3 +1,5 @@
+import hashlib
+
 import cv2
 import numpy as np
 import pytest
@@ -117,6 +119,19 @@ def test_add_warped_back_matches_opencv_and_its_span_and_tiles_change_no_bit():
         np.testing.assert_allclose(everywhere, warped_back_reference(array, H, start), atol=2e-3)
         np.testing.assert_array_equal(spanned, everywhere)
         np.testing.assert_array_equal(tiled, everywhere)
+
+
+# add_warped_back's output below as a5e6d77's kernel computed it (issue 32.3: speed-ups keep every bit)
+ADD_WARPED_BACK_SHA256 = "a7eca06dd6e550cf8190e0b2b658784814fba27b6a696629159028d18bdad375"
+
+
+def test_add_warped_back_keeps_its_bits():
+    """Plain IEEE f32 without fast-math or fused multiply-adds: the digest holds on any machine."""
+    array, total = ringed(70, 90, seed=7), np.random.default_rng(8).random((70, 90)).astype(np.float32)
+    for H in (np.array([[0.93, -0.31, 12.5], [0.28, 0.97, -6.25], [1.1e-4, -2.3e-4, 1.0]]),
+              np.array([[1.21, 0.05, -9.0], [-0.07, 1.18, -4.5], [-3.1e-4, 1.7e-4, 1.02]])):
+        kk.add_warped_back(array, H, WHOLE, total)
+    assert hashlib.sha256(total.tobytes()).hexdigest() == ADD_WARPED_BACK_SHA256
 
 
 def test_kernels_do_not_depend_on_memory_alignment():
