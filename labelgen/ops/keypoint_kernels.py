@@ -171,7 +171,7 @@ def _sample_positions(H, y, lo, n, ww, wh, index, ax, ay):
     right, bottom = np.float32(ww - 1), np.float32(wh - 1)
     first, last_i, last_j, width = np.int32(lo), np.int32(ww - 2), np.int32(wh - 2), np.int32(ww)
     for t in range(n):
-        x = np.float32(first + np.int32(t))  # exact: columns are < 2^24
+        x = np.float32(np.int32(first + np.int32(t)))  # exact: columns are < 2^24; int32 + int32 is int64 in numba
         inverse = np.float32(1.0) / (m20 * x + bw)
         sx = min(max((m00 * x + bx) * inverse, np.float32(0.0)), right)
         sy = min(max((m10 * x + by) * inverse, np.float32(0.0)), bottom)
