@@ -13,6 +13,8 @@ import math
 
 import numba
 import numpy as np
+from llvmlite import ir
+from numba.extending import intrinsic
 
 _JIT = {"cache": True, "nogil": True, "fastmath": False, "error_model": "numpy", "boundscheck": False}
 
@@ -199,6 +201,32 @@ def _add_samples(flat, ww, index, ax, ay, n, total, start, corners):
         out[t] += upper + ay[t] * (lower - upper)
 
 
+@intrinsic
+def _prefetch(typingctx, array, index):
+    """Hint the CPU to fetch the cache line of array[index] (a 1-D array) into every cache level; no effect on any
+    value, and never faults. numba has no prefetch of its own: this emits LLVM's llvm.prefetch."""
+    def codegen(context, builder, signature, args):
+        data = context.make_array(signature.args[0])(context, builder, args[0]).data
+        byte_pointer = ir.IntType(8).as_pointer()
+        int32 = ir.IntType(32)
+        function = builder.module.declare_intrinsic(
+            "llvm.prefetch", [byte_pointer], ir.FunctionType(ir.VoidType(), [byte_pointer, int32, int32, int32]))
+        read, keep_in_all_caches, data_cache = ir.Constant(int32, 0), ir.Constant(int32, 3), ir.Constant(int32, 1)
+        builder.call(function, [builder.bitcast(builder.gep(data, [args[1]]), byte_pointer), read,
+                                keep_in_all_caches, data_cache])
+        return context.get_dummy_value()
+    return numba.types.void(array, index), codegen
+
+
+@numba.njit(**_JIT)
+def _prefetch_next_tile(flat, ww, index, n):
+    """Prefetch the samples of the tile right of this tile row (its n positions ``index`` moved by their own span
+    and one row down): a rotated warp reads ``flat`` across its rows, where the hardware prefetcher cannot follow."""
+    ahead, last = np.int64(index[n - 1]) - np.int64(index[0]) + ww, flat.size - 1
+    for t in range(0, n, 8):  # a cache line is 16 f32; the samples move about a pixel per pixel
+        _prefetch(flat, min(max(np.int64(index[t]) + ahead, 0), last))
+
+
 @numba.njit(**_JIT)
 def add_warped_back(warped, H, span, total, tile_rows=16, tile_cols=64):
     """total[y, x] += bilinear(warped, H @ (x, y, 1)), for (H, W) f32 arrays, in place.
@@ -206,7 +234,8 @@ def add_warped_back(warped, H, span, total, tile_rows=16, tile_cols=64):
     ``warped`` (at least 2x2) is given in the frame that H maps to and must be 0 on its outermost pixel
     ring (positions are clamped to the image); only pixels of total inside the region ``span`` are visited,
     so ``span`` must contain every pixel whose sample can be non-zero. Tiles of tile_rows x tile_cols keep
-    the samples of a rotated warp in cache; no result depends on them.
+    the samples of a rotated warp in cache, and each tile row prefetches the next tile's; no result depends on
+    them.
     """
     h, w = total.shape
     wh, ww = warped.shape
@@ -226,6 +255,7 @@ def add_warped_back(warped, H, span, total, tile_rows=16, tile_cols=64):
                 lo, hi = max(los[r], left), min(his[r], left + tile_cols)
                 if lo < hi:
                     _sample_positions(H, top + r, lo, hi - lo, ww, wh, index, ax, ay)
+                    _prefetch_next_tile(flat, ww, index, hi - lo)
                     _add_samples(flat, ww, index, ax, ay, hi - lo, out, (top + r) * w + lo, corners)
 
 
