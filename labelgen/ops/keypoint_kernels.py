@@ -203,8 +203,8 @@ def _add_samples(flat, ww, index, ax, ay, n, total, start, corners):
 
 @intrinsic
 def _prefetch(typingctx, array, index):
-    """Hint the CPU to fetch the cache line of array[index] (a 1-D array) into every cache level; no effect on any
-    value, and never faults. numba has no prefetch of its own: this emits LLVM's llvm.prefetch."""
+    """Hint the CPU to fetch the cache line of array[index] (a contiguous 1-D array) into every cache level;
+    no effect on any value, and never faults. numba has no prefetch of its own: this emits llvm.prefetch."""
     def codegen(context, builder, signature, args):
         data = context.make_array(signature.args[0])(context, builder, args[0]).data
         byte_pointer = ir.IntType(8).as_pointer()
