@@ -13,6 +13,8 @@ import math
 
 import numba
 import numpy as np
+from llvmlite import ir
+from numba.extending import intrinsic
 
 _JIT = {"cache": True, "nogil": True, "fastmath": False, "error_model": "numpy", "boundscheck": False}
 
@@ -171,7 +173,7 @@ def _sample_positions(H, y, lo, n, ww, wh, index, ax, ay):
     right, bottom = np.float32(ww - 1), np.float32(wh - 1)
     first, last_i, last_j, width = np.int32(lo), np.int32(ww - 2), np.int32(wh - 2), np.int32(ww)
     for t in range(n):
-        x = np.float32(first + np.int32(t))  # exact: columns are < 2^24
+        x = np.float32(np.int32(first + np.int32(t)))  # exact: columns are < 2^24; int32 + int32 is int64 in numba
         inverse = np.float32(1.0) / (m20 * x + bw)
         sx = min(max((m00 * x + bx) * inverse, np.float32(0.0)), right)
         sy = min(max((m10 * x + by) * inverse, np.float32(0.0)), bottom)
@@ -181,16 +183,48 @@ def _sample_positions(H, y, lo, n, ww, wh, index, ax, ay):
 
 
 @numba.njit(**_JIT)
-def _add_samples(flat, ww, index, ax, ay, n, total, start):
-    """total[start + t] += the bilinear sample t of ``flat``, t < n (offsets unsigned: no wrap-around code)."""
-    one, right, below = np.uint64(1), np.uint64(ww), np.uint64(ww + 1)
-    start = np.uint64(start)
+def _add_samples(flat, ww, index, ax, ay, n, total, start, corners):
+    """total[start + t] += the bilinear sample t of ``flat``, t < n. The neighbour pairs (left, right) above and
+    below are copied into the f32 (2, 2 n) scratch ``corners`` first, one 8-byte load and store each (scalar,
+    no SIMD gather pays on most x86), so that the arithmetic loop vectorises."""
+    one, below = np.uint64(1), np.uint64(ww)
+    above, under = corners[0], corners[1]
+    for t in range(n):  # offsets unsigned: no wrap-around code
+        i, k = np.uint64(index[t]), 2 * t
+        above[k], above[k + 1] = flat[i], flat[i + one]
+        under[k], under[k + 1] = flat[i + below], flat[i + below + one]
+    out = total[start:start + n]
     for t in range(n):
-        i = np.uint64(index[t])
-        top_left, top_right, bottom_left, bottom_right = flat[i], flat[i + one], flat[i + right], flat[i + below]
-        upper = top_left + ax[t] * (top_right - top_left)
-        lower = bottom_left + ax[t] * (bottom_right - bottom_left)
-        total[start + np.uint64(t)] += upper + ay[t] * (lower - upper)
+        k = 2 * t
+        upper = above[k] + ax[t] * (above[k + 1] - above[k])
+        lower = under[k] + ax[t] * (under[k + 1] - under[k])
+        out[t] += upper + ay[t] * (lower - upper)
+
+
+@intrinsic
+def _prefetch(typingctx, array, index):
+    """Hint the CPU to fetch the cache line of array[index] (a contiguous 1-D array) into every cache level;
+    no effect on any value, and never faults. numba has no prefetch of its own: this emits llvm.prefetch."""
+    def codegen(context, builder, signature, args):
+        data = context.make_array(signature.args[0])(context, builder, args[0]).data
+        byte_pointer = ir.IntType(8).as_pointer()
+        int32 = ir.IntType(32)
+        function = builder.module.declare_intrinsic(
+            "llvm.prefetch", [byte_pointer], ir.FunctionType(ir.VoidType(), [byte_pointer, int32, int32, int32]))
+        read, keep_in_all_caches, data_cache = ir.Constant(int32, 0), ir.Constant(int32, 3), ir.Constant(int32, 1)
+        builder.call(function, [builder.bitcast(builder.gep(data, [args[1]]), byte_pointer), read,
+                                keep_in_all_caches, data_cache])
+        return context.get_dummy_value()
+    return numba.types.void(array, index), codegen
+
+
+@numba.njit(**_JIT)
+def _prefetch_next_tile(flat, ww, index, n):
+    """Prefetch the samples of the tile right of this tile row (its n positions ``index`` moved by their own span
+    and one row down): a rotated warp reads ``flat`` across its rows, where the hardware prefetcher cannot follow."""
+    ahead, last = np.int64(index[n - 1]) - np.int64(index[0]) + ww, flat.size - 1
+    for t in range(0, n, 8):  # a cache line is 16 f32; the samples move about a pixel per pixel
+        _prefetch(flat, min(max(np.int64(index[t]) + ahead, 0), last))
 
 
 @numba.njit(**_JIT)
@@ -200,7 +234,8 @@ def add_warped_back(warped, H, span, total, tile_rows=16, tile_cols=64):
     ``warped`` (at least 2x2) is given in the frame that H maps to and must be 0 on its outermost pixel
     ring (positions are clamped to the image); only pixels of total inside the region ``span`` are visited,
     so ``span`` must contain every pixel whose sample can be non-zero. Tiles of tile_rows x tile_cols keep
-    the samples of a rotated warp in cache; no result depends on them.
+    the samples of a rotated warp in cache, and each tile row prefetches the next tile's; no result depends on
+    them.
     """
     h, w = total.shape
     wh, ww = warped.shape
@@ -210,6 +245,7 @@ def add_warped_back(warped, H, span, total, tile_rows=16, tile_cols=64):
     ay = np.empty(tile_cols, np.float32)
     los = np.empty(tile_rows, np.int64)
     his = np.empty(tile_rows, np.int64)
+    corners = np.empty((2, 2 * tile_cols), np.float32)
     for top in range(0, h, tile_rows):
         rows = min(tile_rows, h - top)
         for r in range(rows):
@@ -219,7 +255,8 @@ def add_warped_back(warped, H, span, total, tile_rows=16, tile_cols=64):
                 lo, hi = max(los[r], left), min(his[r], left + tile_cols)
                 if lo < hi:
                     _sample_positions(H, top + r, lo, hi - lo, ww, wh, index, ax, ay)
-                    _add_samples(flat, ww, index, ax, ay, hi - lo, out, (top + r) * w + lo)
+                    _prefetch_next_tile(flat, ww, index, hi - lo)
+                    _add_samples(flat, ww, index, ax, ay, hi - lo, out, (top + r) * w + lo, corners)
 
 
 @numba.njit(**_JIT)
