@@ -1,7 +1,8 @@
 """teachers.segmentation: mask2former, a panoptic Mask2Former through `transformers` (stands in for ODISE).
 
-The image processor (transformers' PIL one) prepares the inputs; the panoptic post-processing is labelgen's
-(panoptic.py: transformers' algorithm, vectorised on the model's device). Its segments' label ids are the
+The inputs are prepared on the model's device in torch (preprocess.py), as the checkpoint's image processor
+config says and equal to transformers' PIL processor within 1/255 per pixel; the panoptic post-processing is
+labelgen's (panoptic.py: transformers' algorithm, vectorised on the model's device). Its segments' label ids are the
 contiguous index into the checkpoint's config.id2label (not COCO category ids).
 """
 from __future__ import annotations
@@ -12,14 +13,16 @@ import numpy as np
 
 from ..errors import ConfigError, one_line
 from .checkpoints import key_mismatch
-from .device import autocast, to_device
+from .device import autocast
 from .panoptic import Panoptic, PanopticSettings, panoptic_segments
+from .preprocess import image_preprocess
 from .teacher_section import SegmentationTeacherConfig
 
 
 def load_mask2former(checkpoint: Path, device: str):
     """(model, image processor) from a save_pretrained folder; missing or unexpected weights are a
-    ConfigError naming them. The processor is transformers' PIL one: its default backend needs torchvision."""
+    ConfigError naming them. The processor is transformers' PIL one (its config read; its post-processing
+    serves benchmarks/teachers.py): its default backend needs torchvision."""
     from transformers import Mask2FormerForUniversalSegmentation
     from transformers.models.mask2former.image_processing_pil_mask2former import Mask2FormerImageProcessorPil
     from transformers.utils import logging as transformers_logging
@@ -53,20 +56,29 @@ class Mask2FormerSegmentation:
                                    "facebook/mask2former-swin-large-coco-panoptic")
         self.cfg, self.device = cfg, device
         self.model, self.processor = load_mask2former(checkpoint, device)
+        self.preprocess = image_preprocess(self.processor, checkpoint)
         self.id2label = {int(k): v for k, v in self.model.config.id2label.items()}
         self.settings = PanopticSettings(cfg.threshold, cfg.mask_threshold, cfg.overlap_mask_area_threshold)
 
-    def panoptic(self, images: np.ndarray) -> list[Panoptic]:
-        """The panoptic results (segment ids, their label ids) of same-size images (B, H, W, 3) at their size."""
+    def prepare_inputs(self, images: np.ndarray) -> dict:
+        """The model's inputs (pixel_values, pixel_mask) on its device of same-size images (B, H, W, 3); the
+        teacher stage prepares the next forward's in a background thread while this one runs (stage.py)."""
         import torch
 
-        inputs = {key: to_device(value, self.device)
-                  for key, value in self.processor(images=list(images), return_tensors="pt").items()}
+        with torch.inference_mode():
+            return self.preprocess(images, self.device)
+
+    def panoptic(self, images: np.ndarray, inputs: dict | None = None) -> list[Panoptic]:
+        """The panoptic results (segment ids, their label ids) of same-size images (B, H, W, 3) at their size;
+        inputs: prepare_inputs(images), when already made."""
+        import torch
+
+        inputs = self.prepare_inputs(images) if inputs is None else inputs
         with torch.inference_mode(), autocast(self.device, self.cfg.precision):
             outputs = self.model(**inputs)
         return panoptic_segments(outputs.class_queries_logits, outputs.masks_queries_logits, images.shape[1:3],
                                  self.settings)
 
-    def predict(self, images: np.ndarray) -> list[dict]:
+    def predict(self, images: np.ndarray, inputs: dict | None = None) -> list[dict]:
         return [{"ids": result.ids, "names": {k: str(self.id2label[label]) for k, label in result.segments.items()}}
-                for result in self.panoptic(images)]
+                for result in self.panoptic(images, inputs)]

@@ -25,6 +25,7 @@ from ..io.moge import MIN_NORMAL_NORM, unit_normals
 from ..io.sample import RawSample
 from .cache import DEFAULT_CACHE_DIR, CacheRead, TeacherCache, image_digest
 from .device import peak_memory
+from .prefetch import Prefetch
 from .registry import BUILTIN_TEACHERS, ResolvedTeacher, loaded_teacher, resolve_teachers
 from .teacher_section import TeachersConfig
 
@@ -208,12 +209,16 @@ def _batches(raws: list[RawSample], size: int, with_depth: dict[int, bool]):
             yield depth, [raws[i] for i in members[start:start + size]]
 
 
-def _call(model, teacher: ResolvedTeacher, images: np.ndarray, K: np.ndarray | None) -> list[dict]:
-    """model.predict(images[, K]) checked to be one dict per image; a user teacher that raises or anything
-    that returns something else is bad_teacher_output naming it (its traceback in run.log). A built-in's raise
-    (labelgen's bug) and running out of memory (a rerun may have the memory) propagate: internal_error, retried."""
+def _call(model, teacher: ResolvedTeacher, images: np.ndarray, K: np.ndarray | None, inputs=None) -> list[dict]:
+    """model.predict(images[, K]) checked to be one dict per image (inputs: a built-in's prepared inputs of
+    them, passed on); a user teacher that raises or anything that returns something else is bad_teacher_output
+    naming it (its traceback in run.log). A built-in's raise (labelgen's bug) and running out of memory (a
+    rerun may have the memory) propagate: internal_error, retried."""
     try:
-        outputs = model.predict(images) if K is None else model.predict(images, K=K)
+        if inputs is not None:
+            outputs = model.predict(images, inputs=inputs)
+        else:
+            outputs = model.predict(images) if K is None else model.predict(images, K=K)
     except Exception as err:  # a user teacher's own failure, recorded for its samples
         torch = sys.modules.get("torch")
         if (isinstance(err, MemoryError) or (torch is not None and isinstance(err, torch.cuda.OutOfMemoryError))
@@ -232,23 +237,32 @@ def _call(model, teacher: ResolvedTeacher, images: np.ndarray, K: np.ndarray | N
     return list(outputs)
 
 
-def _predict(model, teacher: ResolvedTeacher, images: np.ndarray, K: np.ndarray | None) -> list[dict]:
-    """The outputs of a same-size batch (B, H, W, 3), one forward per image unless the model declares
-    batch_invariant: a forward's float reductions depend on how many images it holds, and an image's outputs
-    must not depend on the batch it fell into (batch_size, a shard's last batch, a cache entry redone alone)."""
-    if getattr(model, "batch_invariant", False):
-        return _call(model, teacher, images, K)
-    return [output for k in range(len(images))
-            for output in _call(model, teacher, images[k:k + 1], None if K is None else K[k:k + 1])]
+def _chunks(model, batch: list[RawSample]) -> list[list[RawSample]]:
+    """The samples of each forward of a batch: one per image unless the model declares batch_invariant: a
+    forward's float reductions depend on how many images it holds, and an image's outputs must not depend on
+    the batch it fell into (batch_size, a shard's last batch, a cache entry redone alone)."""
+    return [batch] if getattr(model, "batch_invariant", False) else [[raw] for raw in batch]
+
+
+def _predict(model, teacher: ResolvedTeacher, batch: list[RawSample], K: np.ndarray | None,
+             prefetch: Prefetch | None) -> list[dict]:
+    """The outputs of a same-size batch, forward by forward (_chunks); a built-in's inputs from the prefetch."""
+    outputs, start = [], 0
+    for chunk in _chunks(model, batch):
+        images = np.stack([raw.image for raw in chunk])
+        inputs = prefetch.take(chunk) if prefetch else None
+        outputs += _call(model, teacher, images, None if K is None else K[start:start + len(chunk)], inputs)
+        start += len(chunk)
+    return outputs
 
 
 def _forward(model, teacher: ResolvedTeacher, batch: list[RawSample], device: str, report: TeacherReport,
-             with_depth: bool) -> list[dict]:
+             with_depth: bool, prefetch: Prefetch | None = None) -> list[dict]:
     """The teacher's encoded outputs of one same-size batch (with depth: predict(images, K) and its "depth");
     its peak GPU memory into the report."""
-    images = np.stack([raw.image for raw in batch])
     with peak_memory(device) as peak:
-        outputs = _predict(model, teacher, images, np.stack([raw.K for raw in batch]) if with_depth else None)
+        outputs = _predict(model, teacher, batch, np.stack([raw.K for raw in batch]) if with_depth else None,
+                           prefetch)
     report.peak(teacher.role, peak["mib"])
     encoded = []
     for raw, output in zip(batch, outputs):
@@ -257,10 +271,12 @@ def _forward(model, teacher: ResolvedTeacher, batch: list[RawSample], device: st
     return encoded
 
 
-def _forward_isolating(model, teacher, batch, device, fail, report, with_depth) -> list[tuple[RawSample, dict]]:
-    """(sample, encoded output) of a batch; if the batch fails as a whole, one by one, failing only the bad."""
+def _forward_isolating(model, teacher, batch, device, fail, report, with_depth,
+                       prefetch: Prefetch | None) -> list[tuple[RawSample, dict]]:
+    """(sample, encoded output) of a batch; if the batch fails as a whole, one by one, failing only the bad
+    (their inputs prepared anew, in this thread)."""
     try:
-        return list(zip(batch, _forward(model, teacher, batch, device, report, with_depth)))
+        return list(zip(batch, _forward(model, teacher, batch, device, report, with_depth, prefetch)))
     except Exception as err:  # noqa: BLE001 - narrowed below, sample by sample
         if len(batch) == 1:
             fail(err, batch[0])
@@ -315,12 +331,15 @@ def run_teachers(raws: list[RawSample], stage: TeacherStage, device: str, *, tax
             report.count(teacher.role, "cached")
         # a teacher that cannot load (TeacherError) stops here, not sample by sample
         model = loaded_teacher(teacher, device) if todo else None
-        for with_depth, batch in _batches(todo, teacher.config.batch_size, wants):
-            for raw, arrays in _forward_isolating(model, teacher, batch, device, failing, report, with_depth):
-                if cache:
-                    cache.put(*keys[id(raw)], arrays)
-                _apply(role, raw, arrays, context, teacher, failing, report)
-                report.count(teacher.role, "computed")
+        batches = list(_batches(todo, teacher.config.batch_size, wants))
+        with Prefetch.of(model, teacher, [chunk for _, batch in batches for chunk in _chunks(model, batch)]) as prefetch:
+            for with_depth, batch in batches:
+                for raw, arrays in _forward_isolating(model, teacher, batch, device, failing, report, with_depth,
+                                                      prefetch):
+                    if cache:
+                        cache.put(*keys[id(raw)], arrays)
+                    _apply(role, raw, arrays, context, teacher, failing, report)
+                    report.count(teacher.role, "computed")
     report.seconds = time.perf_counter() - start
     return [raw for raw in raws if id(raw) not in failed], report
 
