@@ -1,24 +1,29 @@
 """Each teacher stage inside `labelgen run` against the bare model call on the same batches, same process.
 
 Run: python benchmarks/teachers.py [--arch moge-vits m2f-swin-t] [--size 240 320] [--images 4] [--batch 2 [4 ...]]
-     [--tokens 600] [--homographies 8] [--device cpu] [--m2f-head random|confident]
+     [--tokens 600] [--homographies 8] [--device cpu] [--m2f-head random|confident] [--repeats 3]
 Real-size architectures with random weights (the FLOPs of the trained ones): MoGe-2 ViT-S / ViT-L
 (moge-vits, moge-vitl) and Mask2Former Swin-T / Swin-L with 200 queries over COCO's 133 classes (m2f-swin-t,
 m2f-swin-l), saved as checkpoints and loaded through labelgen's checkpoint path. For each architecture:
-  - bare: the model call alone (MoGe infer() / Mask2Former forward) on device-resident same-size batches,
-    timed before and after the run (the two bound the machine's drift during it);
+  - bare: the model call alone (MoGe infer() / Mask2Former forward) on device-resident inputs, forward by
+    forward as the run makes them (one image each: the built-in teachers are not batch-invariant), timed
+    before and after the run (the two bound the machine's drift during it);
   - run: `labelgen run` (threads scheduler, one worker, a fresh teacher cache) over a demo scene of the
     same images with only that teacher on: decode, batching, transfer, post-processing, labels (keypoints
-    with --homographies), shard writing around the same forwards, which take one image at a time (the
-    built-in teachers are not batch-invariant, teachers/stage.py): the bare batch of B against the run at
-    batch B is what that costs, the bare batch 1 against batch B (--batch 1 B) the same without the run;
-and prints s/image of both, the stage's own time (report timings.teacher_s), the model calls' time inside the
+    with --homographies), shard writing around the same forwards;
+and prints s/image of both, the parts of the run (decode: timings.load_s; preprocessing, host-to-device copy,
+forward and post-processing: timed around the teacher's own calls; labels, write: timings.label_s, write_s;
+Mask2Former's preprocessing runs in the prefetch thread, beside the forward; MoGe-2's resize is inside its
+infer, so in its forward), the stage's own time (report timings.teacher_s), the model calls' time inside the
 run (timed around the same call), the overhead (run - forward in the run) / forward in the run (the machine's
-drift cancels: the goal's measure) and (run - bare) / bare against the mean bare and, on CUDA, the peak GPU memory per batch (torch.cuda.max_memory_allocated
-of each bare batch, and the run report's teachers.<role>.peak_gpu_mib). For Mask2Former it also times the panoptic
+drift cancels) and (run - bare) / bare against the mean bare (the figure a user compares with) and, on CUDA,
+the peak GPU memory per bare forward (torch.cuda.max_memory_allocated) and the run report's
+teachers.<role>.peak_gpu_mib. For Mask2Former it also times the panoptic
 post-processing alone on the same outputs: labelgen's (teachers/panoptic.py) and transformers'. --m2f-head
 confident makes every query claim a class (random weights keep none above the 0.8 threshold): the
-post-processing's worst case, all 200 queries kept. Goal: overhead at most 10 % of the forward.
+post-processing's worst case, all 200 queries kept. Goal: overhead at most 10 % of the forward. With
+--repeats N the bare / run / bare measure is made N times: each figure is the median of the N, with its
+spread (max - min) beside it.
 MegaDepth sizes on CUDA: --size 768 1024 --tokens 1200 --images 32 --batch 4 (benchmarks/device_teachers.sh).
 """
 from __future__ import annotations
@@ -117,32 +122,70 @@ def bare_seconds(teacher, images: np.ndarray, batch: int, device: str, tokens: i
     return seconds, peaks
 
 
-class TimedCalls:
-    """Wraps the teacher's model call (MoGe infer / Mask2Former forward) for the run, adding up its seconds:
-    the forward inside the run, measured on the run's own batches (the machine's drift cancels)."""
+class TimedParts:
+    """Wraps the calls each part of a teacher's work goes through, adding up their seconds per part (each
+    synchronised on CUDA): "forward" (MoGe infer / Mask2Former forward: the forward inside the run, on the
+    run's own batches, so the machine's drift cancels), "copy" (host-to-device), "prepare" (Mask2Former's
+    preprocessing, copy included), "predict" (the teacher's whole call, copy and forward included: MoGe-2's
+    post-processing is what is left) and "panoptic" (Mask2Former's post-processing)."""
 
     def __init__(self, teacher, device: str):
-        self.module, self.name = teacher.model, "infer" if hasattr(teacher, "infer") else "forward"
-        self.original, self.seconds = getattr(self.module, self.name), 0.0
-        self.sync = torch.cuda.synchronize if device.startswith("cuda") else (lambda: None)
+        import labelgen.teachers.mask2former as mask2former_module
+        import labelgen.teachers.moge as moge_module
 
-    def __call__(self, *args, **kwargs):
-        self.sync()
-        start = time.perf_counter()
-        result = self.original(*args, **kwargs)
-        self.sync()
-        self.seconds += time.perf_counter() - start
-        return result
+        moge = hasattr(teacher, "infer")
+        # in torch on the device (teachers/preprocess.py, copy inside), or transformers' processor before it
+        self.torch_preprocess = not moge and hasattr(teacher, "preprocess")
+        copy_in = moge_module if moge else mask2former_module
+        if self.torch_preprocess:
+            import labelgen.teachers.preprocess as copy_in
+        targets = [("forward", teacher.model, "infer" if moge else "forward"), ("predict", teacher, "predict"),
+                   ("copy", copy_in, "to_device")]
+        if not moge:
+            targets += [("prepare", teacher, "preprocess" if self.torch_preprocess else "processor"),
+                        ("panoptic", mask2former_module, "panoptic_segments")]
+        self.targets = [(part, owner, name) for part, owner, name in targets if hasattr(owner, name)]
+        self.seconds = {part: 0.0 for part, _, _ in targets}
+        self.sync = torch.cuda.synchronize if device.startswith("cuda") else (lambda: None)
+        self.patched = []
+
+    def _timed(self, part: str, original):
+        def call(*args, **kwargs):
+            self.sync()
+            start = time.perf_counter()
+            result = original(*args, **kwargs)
+            self.sync()
+            self.seconds[part] += time.perf_counter() - start
+            return result
+        return call
 
     def __enter__(self):
-        setattr(self.module, self.name, self)
+        for part, owner, name in self.targets:
+            original = getattr(owner, name)
+            self.patched.append((owner, name, original, name in vars(owner)))
+            setattr(owner, name, self._timed(part, original))
         return self
 
     def __exit__(self, *exc):
-        delattr(self.module, self.name)
+        for owner, name, original, own in reversed(self.patched):
+            setattr(owner, name, original) if own else delattr(owner, name)
+        self.patched.clear()
+
+    def parts(self) -> dict[str, float]:
+        """Seconds of preprocessing, copy, forward, post-processing (the teacher's calls only)."""
+        s = self.seconds
+        if "prepare" in s:  # Mask2Former
+            return {"preprocess": s["prepare"] - (s["copy"] if self.torch_preprocess else 0.0), "copy": s["copy"],
+                    "forward": s["forward"],
+                    "post": s["panoptic"]}
+        return {"preprocess": 0.0, "copy": s["copy"], "forward": s["forward"],
+                "post": s["predict"] - s["forward"] - s["copy"]}
 
 
 def mask2former_inputs(teacher, images: np.ndarray) -> dict:
+    """The inputs the run gives the model (labelgen's torch preprocessing, or the processor's before it)."""
+    if hasattr(teacher, "prepare_inputs"):
+        return teacher.prepare_inputs(images)
     return {k: v.to(teacher.device) for k, v in teacher.processor(images=list(images), return_tensors="pt").items()}
 
 
@@ -183,6 +226,7 @@ def main():
     parser.add_argument("--homographies", type=int, default=8)
     parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     parser.add_argument("--m2f-head", choices=["random", "confident"], default="random")
+    parser.add_argument("--repeats", type=int, default=3, help="bare / run / bare measures; the median is shown")
     args = parser.parse_args()
     warnings.filterwarnings("ignore", "In CPU autocast", UserWarning)  # MoGe's fp32 autocast, declined on the CPU
     torch.set_num_threads(1)  # as in a shard task (labelgen.engine.stages.pack: one thread per task)
@@ -202,8 +246,42 @@ def main():
     sys.stdout.flush()
 
 
+FIGURES = [("bare before", "bare_before"), ("bare after", "bare_after"), ("run", "run"),
+           ("  decode", "load_s"), ("  preprocessing", "preprocess"), ("  host-to-device copy", "copy"),
+           ("  forward (in the run)", "forward"), ("  post-processing", "post"), ("  labels", "label_s"),
+           ("  write", "write_s"), ("teacher stage", "teacher_s")]
+
+
+def one_measure(teacher, role: str, section: dict, batch: int, images: np.ndarray, data: Path, out: Path,
+                args) -> tuple[dict, dict]:
+    """(s/image of the bare forward before and after, the run and its parts; the run's report) of one
+    bare / run / bare measure. The bare forwards are the run's: one image each unless the teacher is
+    batch_invariant (teachers/stage.py)."""
+    per_forward = batch if getattr(teacher, "batch_invariant", False) else 1
+    before, peaks = bare_seconds(teacher, images, per_forward, args.device, args.tokens)
+    overrides = [f"input.manifest={data / 'manifest.jsonl'}", f"input.root={data}", "input.kind=manifest",
+                 "engine.scheduler=threads", "engine.workers=1", f"engine.device={args.device}",
+                 f"engine.batch_size={batch}", f"output.shard_size={args.images}",
+                 f"keypoints.num_homographies={args.homographies}", f"teachers.cache={out / 'cache'}",
+                 *[f"teachers.{role}.{key}={value}" for key, value in section.items()]]
+    with TimedParts(teacher, args.device) as parts:
+        report = run(load_run_config(None, overrides), out / "run", progress=False).report
+    after, _ = bare_seconds(teacher, images, per_forward, args.device, args.tokens)
+    assert report["teachers"][role]["computed"] == args.images, json.dumps(report["teachers"])
+    timings, n = report["timings"], args.images
+    seconds = {"bare_before": before, "bare_after": after, "run": timings["labelling_s"], **parts.parts(),
+               **{key: timings[key] for key in ("load_s", "label_s", "write_s", "teacher_s")}}
+    figures = {key: value / n for key, value in seconds.items()}
+    bare = (before + after) / 2
+    figures["vs_forward"] = 100 * (seconds["run"] - seconds["forward"]) / seconds["forward"]
+    figures["vs_bare"] = 100 * (seconds["run"] - bare) / bare
+    figures["peaks"] = peaks
+    return figures, report
+
+
 def measure(arch: str, checkpoint: Path, batch: int, images: np.ndarray, data: Path, work: Path, args) -> None:
-    """One architecture at one batch size: bare, the run, post-processing; prints its lines."""
+    """One architecture at one batch size: --repeats bare / run / bare measures, post-processing; prints the
+    median of each figure and its spread (max - min)."""
     moge = arch in MOGE_ARCHS
     role = "normals" if moge else "segmentation"
     section = {"model": "moge" if moge else "mask2former", "checkpoint": str(checkpoint), "batch_size": batch}
@@ -211,28 +289,29 @@ def measure(arch: str, checkpoint: Path, batch: int, images: np.ndarray, data: P
         section["num_tokens"] = args.tokens
     cfg = (NormalsTeacherConfig if moge else SegmentationTeacherConfig)(**section)
     teacher = loaded_teacher(resolve_teacher(role, cfg, allow_download=False), args.device)  # kept for the run
-    before, peaks = bare_seconds(teacher, images, batch, args.device, args.tokens)
-    overrides = [f"input.manifest={data / 'manifest.jsonl'}", f"input.root={data}", "input.kind=manifest",
-                 "engine.scheduler=threads", "engine.workers=1", f"engine.device={args.device}",
-                 f"engine.batch_size={batch}", f"output.shard_size={args.images}",
-                 f"keypoints.num_homographies={args.homographies}", f"teachers.cache={work / f'cache-{arch}-{batch}'}",
-                 *[f"teachers.{role}.{key}={value}" for key, value in section.items()]]
-    with TimedCalls(teacher, args.device) as forward:
-        report = run(load_run_config(None, overrides), work / f"out-{arch}-{batch}", progress=False).report
-    after, _ = bare_seconds(teacher, images, batch, args.device, args.tokens)
-    assert report["teachers"][role]["computed"] == args.images, json.dumps(report["teachers"])
-    bare, labelling, timings, n = (before + after) / 2, report["timings"]["labelling_s"], report["timings"], args.images
-    print(f"{arch:11s} batch {batch}: bare {before / n:7.3f} / {after / n:.3f} s/image (before / after the run) | run "
-          f"{labelling / n:7.3f} s/image (teacher stage {timings['teacher_s'] / n:.3f}, labels "
-          f"{timings['label_s'] / n:.3f}, write {timings['write_s'] / n:.3f}; forward "
-          f"{forward.seconds / n:.3f}) | overhead {100 * (labelling - forward.seconds) / forward.seconds:+.1f} % of "
-          f"the run's forward, {100 * (labelling - bare) / bare:+.1f} % of the mean bare")
+    measures = [one_measure(teacher, role, section, batch, images, data, work / f"{arch}-{batch}-{k}", args)
+                for k in range(args.repeats)]
+    figures = [figures for figures, _ in measures]
+
+    def stat(key: str) -> tuple[float, float]:
+        values = [f[key] for f in figures]
+        return float(np.median(values)), max(values) - min(values)
+
+    print(f"\n{arch} batch {batch}: median of {args.repeats} (spread = max - min), s/image")
+    print("| figure | median | spread |\n|---|---|---|")
+    for label, key in FIGURES:
+        print(f"| {label} | {stat(key)[0]:.4f} | {stat(key)[1]:.4f} |")
+    for label, key in (("run vs the mean bare", "vs_bare"), ("run vs its own forward", "vs_forward")):
+        median, spread = stat(key)
+        print(f"| {label} | {median:+.1f} % | {spread:.1f} points ({', '.join(f'{f[key]:+.1f}' for f in figures)}) |")
     if args.device.startswith("cuda"):
-        print(f"{'':11s} peak GPU MiB per bare batch of {batch}: {', '.join(f'{p:.0f}' for p in peaks)}; "
-              f"in the run: {report['teachers'][role].get('peak_gpu_mib', 0):.0f}")
+        peak_run = measures[-1][1]["teachers"][role].get("peak_gpu_mib", 0)
+        print(f"peak GPU MiB per bare batch of {batch}: {', '.join(f'{p:.0f}' for p in figures[-1]['peaks'])}; "
+              f"in the run: {peak_run:.0f}")
     if not moge:
         ours, theirs, found = post_processing_seconds(teacher, images, batch, args.device)
-        print(f"{'':11s} panoptic post-processing {ours / n:.4f} s/image (labelgen) against {theirs / n:.4f} "
+        n = args.images
+        print(f"panoptic post-processing {ours / n:.4f} s/image (labelgen) against {theirs / n:.4f} "
               f"(transformers), {found} segments")
 
 
