@@ -18,16 +18,19 @@ INSTALL_HINT = "pip install 'labelgen[teachers]' && pip install --no-deps dlr-mo
 
 @dataclass(frozen=True)
 class Builtin:
-    """A built-in teacher: its class as "module:attr" and the file a hub id's checkpoint is (None: the
-    whole snapshot folder)."""
+    """A built-in teacher: its class as "module:attr", the file a hub id's checkpoint is (None: the
+    whole snapshot folder) and how it prepares its inputs where that moved its outputs (recorded in the
+    provenance, so the run fingerprint and the cache keep outputs of the earlier inputs apart)."""
 
     factory: str
     hub_file: str | None
+    inputs: str | None = None
 
 
 BUILTIN_TEACHERS = {
     "normals": {"moge": Builtin("labelgen.teachers.moge:MoGeNormals", "model.pt")},
-    "segmentation": {"mask2former": Builtin("labelgen.teachers.mask2former:Mask2FormerSegmentation", None)},
+    "segmentation": {"mask2former": Builtin("labelgen.teachers.mask2former:Mask2FormerSegmentation", None,
+                                                "torch on the worker's device (teachers/preprocess.py)")},
 }
 
 
@@ -43,8 +46,12 @@ class ResolvedTeacher:
 
     def provenance(self) -> dict:
         """What the shards and the run fingerprint record of this teacher."""
-        return {"model": self.config.model, "checkpoint": self.config.checkpoint,
-                "checkpoint_sha256": self.checkpoint_sha256, "settings": settings(self.config)}
+        recorded = {"model": self.config.model, "checkpoint": self.config.checkpoint,
+                    "checkpoint_sha256": self.checkpoint_sha256, "settings": settings(self.config)}
+        builtin = BUILTIN_TEACHERS[self.role].get(self.config.model)
+        if builtin is not None and builtin.inputs:
+            recorded["inputs"] = builtin.inputs
+        return recorded
 
     @property
     def fingerprint(self) -> str:

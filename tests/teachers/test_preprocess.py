@@ -61,3 +61,21 @@ def test_a_resample_without_a_torch_twin_is_a_config_error_naming_the_folder(tmp
     with pytest.raises(ConfigError, match="lanczos has no torch equivalent") as err:
         image_preprocess(processor(resample=1), tmp_path)
     assert err.value.kind == "bad_checkpoint" and str(tmp_path) in str(err.value)
+
+
+def test_the_torch_inputs_are_in_mask2former_s_provenance_so_earlier_cache_entries_are_not_reused(
+        mask2former_checkpoint):
+    """Outputs of the PIL processor's inputs (cached, or in a half-done run) differ a little: the fingerprint
+    that names the cache entries and the run's provenance change with the inputs."""
+    import hashlib
+    import json
+
+    from labelgen.teachers.registry import resolve_teacher
+    from labelgen.teachers.teacher_section import SegmentationTeacherConfig
+
+    cfg = SegmentationTeacherConfig(model="mask2former", checkpoint=str(mask2former_checkpoint[0]))
+    teacher = resolve_teacher("segmentation", cfg, allow_download=False)
+    provenance = teacher.provenance()
+    assert "preprocess.py" in provenance["inputs"]
+    earlier = {k: v for k, v in provenance.items() if k not in ("checkpoint", "inputs")}
+    assert teacher.fingerprint != hashlib.sha256(json.dumps(earlier, sort_keys=True).encode()).hexdigest()[:20]
