@@ -19,7 +19,8 @@ run (timed around the same call), the overhead (run - forward in the run) / forw
 drift cancels) and (run - bare) / bare against the mean bare (the figure a user compares with) and, on CUDA,
 the peak GPU memory per bare forward (torch.cuda.max_memory_allocated) and the run report's
 teachers.<role>.peak_gpu_mib. For Mask2Former it also times the panoptic
-post-processing alone on the same outputs: labelgen's (teachers/panoptic.py) and transformers'. --m2f-head
+post-processing alone on the same outputs, labelgen's (teachers/panoptic.py) and transformers', and the
+preprocessing alone, labelgen's (teachers/preprocess.py) and transformers' PIL processor. --m2f-head
 confident makes every query claim a class (random weights keep none above the 0.8 threshold): the
 post-processing's worst case, all 200 queries kept. Goal: overhead at most 10 % of the forward. With
 --repeats N the bare / run / bare measure is made N times: each figure is the median of the N, with its
@@ -189,6 +190,24 @@ def mask2former_inputs(teacher, images: np.ndarray) -> dict:
     return {k: v.to(teacher.device) for k, v in teacher.processor(images=list(images), return_tensors="pt").items()}
 
 
+def preprocessing_seconds(teacher, images: np.ndarray, batch: int, device: str) -> tuple[float | None, float]:
+    """(labelgen's torch preprocessing seconds, or None before it; transformers' PIL processor seconds) over
+    the images in batches of `batch`, inputs on the device (synchronised on CUDA)."""
+    sync = torch.cuda.synchronize if device.startswith("cuda") else (lambda: None)
+    ours = None
+    if hasattr(teacher, "prepare_inputs"):
+        start = time.perf_counter()
+        for k in range(0, len(images), batch):
+            teacher.prepare_inputs(images[k:k + batch])
+        sync()
+        ours = time.perf_counter() - start
+    start = time.perf_counter()
+    for k in range(0, len(images), batch):
+        {key: v.to(device) for key, v in teacher.processor(images=list(images[k:k + batch]), return_tensors="pt").items()}
+    sync()
+    return ours, time.perf_counter() - start
+
+
 def post_processing_seconds(teacher, images: np.ndarray, batch: int, device: str) -> tuple[float, float, int]:
     """(labelgen's, transformers' panoptic post-processing seconds over the batches' outputs, segments found)."""
     sync = torch.cuda.synchronize if device.startswith("cuda") else (lambda: None)
@@ -309,8 +328,11 @@ def measure(arch: str, checkpoint: Path, batch: int, images: np.ndarray, data: P
         print(f"peak GPU MiB per bare batch of {batch}: {', '.join(f'{p:.0f}' for p in figures[-1]['peaks'])}; "
               f"in the run: {peak_run:.0f}")
     if not moge:
-        ours, theirs, found = post_processing_seconds(teacher, images, batch, args.device)
         n = args.images
+        ours, theirs = preprocessing_seconds(teacher, images, batch, args.device)
+        print(f"preprocessing alone {'-' if ours is None else f'{ours / n:.4f}'} s/image (labelgen, torch on "
+              f"{args.device}) against {theirs / n:.4f} (transformers' PIL processor)")
+        ours, theirs, found = post_processing_seconds(teacher, images, batch, args.device)
         print(f"panoptic post-processing {ours / n:.4f} s/image (labelgen) against {theirs / n:.4f} "
               f"(transformers), {found} segments")
 
