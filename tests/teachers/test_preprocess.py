@@ -6,6 +6,8 @@ import torch
 from labelgen.errors import ConfigError
 from labelgen.teachers.preprocess import image_preprocess
 
+DEVICES = ["cpu", pytest.param("cuda", marks=pytest.mark.skipif(not torch.cuda.is_available(),
+                                                                  reason="needs a CUDA device"))]
 SIZES = [(48, 64), (64, 48), (37, 101), (120, 90), (827, 1242), (300, 300)]
 
 
@@ -32,11 +34,12 @@ def images(hw, n=2, seed=0):
     {"size": {"shortest_edge": 384, "longest_edge": 1333}, "do_normalize": False, "resample": 0},
 ], ids=["384", "800", "tiny", "bicubic-no-divisor", "fixed-size", "nearest-unnormalised"])
 @pytest.mark.parametrize("hw", SIZES, ids=[f"{h}x{w}" for h, w in SIZES])
-def test_equal_to_transformers_processor_within_one_level(config, hw, tmp_path):
+@pytest.mark.parametrize("device", DEVICES)
+def test_equal_to_transformers_processor_within_one_level(config, hw, device, tmp_path):
     theirs_processor = processor(**config)
     batch = images(hw)
     theirs = theirs_processor(images=list(batch), return_tensors="pt")
-    ours = image_preprocess(theirs_processor, tmp_path)(batch, "cpu")
+    ours = {key: value.cpu() for key, value in image_preprocess(theirs_processor, tmp_path)(batch, device).items()}
     assert ours["pixel_values"].shape == theirs["pixel_values"].shape
     assert ours["pixel_values"].dtype == torch.float32
     torch.testing.assert_close(ours["pixel_mask"], theirs["pixel_mask"], rtol=0, atol=0)
