@@ -95,9 +95,9 @@ def mask2former_checkpoint(arch: str, folder: Path, hw: tuple[int, int], confide
     return path
 
 
-def bare_seconds(teacher, images: np.ndarray, batch: int, device: str, tokens: int) -> tuple[float, list]:
+def bare_seconds(teacher, images: np.ndarray, batch: int, device: str, tokens: int) -> tuple[float, float, list]:
     """(seconds of the model calls alone over `images` in batches, inputs already on the device (one warm-up),
-    the peak GPU MiB of each batch (None on the CPU))."""
+    their CPU seconds (this thread's), the peak GPU MiB of each batch (None on the CPU))."""
     sync = torch.cuda.synchronize if device.startswith("cuda") else (lambda: None)
     if hasattr(teacher, "infer"):    # MoGe-2
         fp16 = device.startswith("cuda")
@@ -112,15 +112,16 @@ def bare_seconds(teacher, images: np.ndarray, batch: int, device: str, tokens: i
                 return teacher.model(**inputs)
     call(batches[0])
     sync()
-    seconds, peaks = 0.0, []
+    seconds, cpu, peaks = 0.0, 0.0, []
     for x in batches:
         with peak_memory(device) as peak:
-            start = time.perf_counter()
+            start, start_cpu = time.perf_counter(), time.thread_time()
             call(x)
             sync()
             seconds += time.perf_counter() - start
+            cpu += time.thread_time() - start_cpu
         peaks.append(peak["mib"])
-    return seconds, peaks
+    return seconds, cpu, peaks
 
 
 class TimedParts:
@@ -147,16 +148,18 @@ class TimedParts:
                         ("panoptic", mask2former_module, "panoptic_segments")]
         self.targets = [(part, owner, name) for part, owner, name in targets if hasattr(owner, name)]
         self.seconds = {part: 0.0 for part, _, _ in targets}
+        self.cpu_seconds = {part: 0.0 for part, _, _ in targets}   # of the calling thread
         self.sync = torch.cuda.synchronize if device.startswith("cuda") else (lambda: None)
         self.patched = []
 
     def _timed(self, part: str, original):
         def call(*args, **kwargs):
             self.sync()
-            start = time.perf_counter()
+            start, start_cpu = time.perf_counter(), time.thread_time()
             result = original(*args, **kwargs)
             self.sync()
             self.seconds[part] += time.perf_counter() - start
+            self.cpu_seconds[part] += time.thread_time() - start_cpu
             return result
         return call
 
@@ -181,6 +184,65 @@ class TimedParts:
                     "post": s["panoptic"]}
         return {"preprocess": 0.0, "copy": s["copy"], "forward": s["forward"],
                 "post": s["predict"] - s["forward"] - s["copy"]}
+
+
+class LabellingCpu:
+    """The process's CPU seconds (every thread's: the shard task's, its reader's and prefetch's, dask's) while
+    `labelgen run` labels (engine.run._schedule, the span of timings.labelling_s): what the run costs the CPU,
+    overlapped or not, beside the forward's CPU seconds; other processes on the machine do not move it."""
+
+    def __init__(self):
+        import labelgen.engine.run as run_module
+
+        self.module, self.seconds = run_module, 0.0
+
+    def __enter__(self):
+        original = self.module._schedule
+
+        def schedule(*args, **kwargs):
+            start = time.process_time()
+            try:
+                return original(*args, **kwargs)
+            finally:
+                self.seconds += time.process_time() - start
+        self.module._schedule = schedule
+        self.original = original
+        return self
+
+    def __exit__(self, *exc):
+        self.module._schedule = self.original
+
+
+class ForwardEvents:
+    """CUDA events recorded around each model call (MoGe infer / Mask2Former forward) on the calling thread's
+    stream, without synchronising, so the run is left as it is: busy_seconds() after the run is the GPU's time
+    from each call's first kernel to its last, summed (gaps inside a call, where the GPU waits for the CPU to
+    launch, count as busy; the preprocessing and post-processing kernels outside the calls do not)."""
+
+    def __init__(self, teacher):
+        self.module = teacher.model
+        self.name = "infer" if hasattr(teacher, "infer") else "forward"
+        self.events = []
+
+    def __enter__(self):
+        original = getattr(self.module, self.name)
+
+        def call(*args, **kwargs):
+            start, end = torch.cuda.Event(enable_timing=True), torch.cuda.Event(enable_timing=True)
+            start.record()
+            result = original(*args, **kwargs)
+            end.record()
+            self.events.append((start, end))
+            return result
+        setattr(self.module, self.name, call)
+        return self
+
+    def __exit__(self, *exc):
+        delattr(self.module, self.name)
+
+    def busy_seconds(self) -> float:
+        torch.cuda.synchronize()
+        return sum(start.elapsed_time(end) for start, end in self.events) / 1000
 
 
 def mask2former_inputs(teacher, images: np.ndarray) -> dict:
@@ -268,7 +330,18 @@ def main():
 FIGURES = [("bare before", "bare_before"), ("bare after", "bare_after"), ("run", "run"),
            ("  decode", "load_s"), ("  preprocessing", "preprocess"), ("  host-to-device copy", "copy"),
            ("  forward (in the run)", "forward"), ("  post-processing", "post"), ("  labels", "label_s"),
-           ("  write", "write_s"), ("teacher stage", "teacher_s")]
+           ("  write", "write_s"), ("teacher stage", "teacher_s"), ("CPU seconds: bare (mean)", "bare_cpu"),
+           ("CPU seconds: forward in the run", "forward_cpu"), ("CPU seconds: run, all threads", "run_cpu")]
+
+
+def labelgen_run(role: str, section: dict, batch: int, data: Path, out: Path, args) -> dict:
+    """The report of `labelgen run` over the demo scene into out, only that teacher on, a fresh teacher cache."""
+    overrides = [f"input.manifest={data / 'manifest.jsonl'}", f"input.root={data}", "input.kind=manifest",
+                 "engine.scheduler=threads", "engine.workers=1", f"engine.device={args.device}",
+                 f"engine.batch_size={batch}", f"output.shard_size={args.images}",
+                 f"keypoints.num_homographies={args.homographies}", f"teachers.cache={out / 'cache'}",
+                 *[f"teachers.{role}.{key}={value}" for key, value in section.items()]]
+    return run(load_run_config(None, overrides), out / "out", progress=False).report
 
 
 def one_measure(teacher, role: str, section: dict, batch: int, images: np.ndarray, data: Path, out: Path,
@@ -277,15 +350,10 @@ def one_measure(teacher, role: str, section: dict, batch: int, images: np.ndarra
     bare / run / bare measure. The bare forwards are the run's: one image each unless the teacher is
     batch_invariant (teachers/stage.py)."""
     per_forward = batch if getattr(teacher, "batch_invariant", False) else 1
-    before, peaks = bare_seconds(teacher, images, per_forward, args.device, args.tokens)
-    overrides = [f"input.manifest={data / 'manifest.jsonl'}", f"input.root={data}", "input.kind=manifest",
-                 "engine.scheduler=threads", "engine.workers=1", f"engine.device={args.device}",
-                 f"engine.batch_size={batch}", f"output.shard_size={args.images}",
-                 f"keypoints.num_homographies={args.homographies}", f"teachers.cache={out / 'cache'}",
-                 *[f"teachers.{role}.{key}={value}" for key, value in section.items()]]
-    with TimedParts(teacher, args.device) as parts:
-        report = run(load_run_config(None, overrides), out / "run", progress=False).report
-    after, _ = bare_seconds(teacher, images, per_forward, args.device, args.tokens)
+    before, before_cpu, peaks = bare_seconds(teacher, images, per_forward, args.device, args.tokens)
+    with TimedParts(teacher, args.device) as parts, LabellingCpu() as labelling:
+        report = labelgen_run(role, section, batch, data, out / "run", args)
+    after, after_cpu, _ = bare_seconds(teacher, images, per_forward, args.device, args.tokens)
     assert report["teachers"][role]["computed"] == args.images, json.dumps(report["teachers"])
     timings, n = report["timings"], args.images
     seconds = {"bare_before": before, "bare_after": after, "run": timings["labelling_s"], **parts.parts(),
@@ -294,7 +362,15 @@ def one_measure(teacher, role: str, section: dict, batch: int, images: np.ndarra
     bare = (before + after) / 2
     figures["vs_forward"] = 100 * (seconds["run"] - seconds["forward"]) / seconds["forward"]
     figures["vs_bare"] = 100 * (seconds["run"] - bare) / bare
+    figures["forward_vs_bare"] = 100 * (seconds["forward"] - bare) / bare
+    bare_cpu, forward_cpu = (before_cpu + after_cpu) / 2, parts.cpu_seconds["forward"]
+    figures.update(bare_cpu=bare_cpu / n, forward_cpu=forward_cpu / n, run_cpu=labelling.seconds / n,
+                   cpu_vs_bare=100 * (labelling.seconds - bare_cpu) / bare_cpu)
     figures["peaks"] = peaks
+    if args.device.startswith("cuda"):  # a second run, unsynchronised: TimedParts' synchronising moves the GPU's idle time
+        with ForwardEvents(teacher) as events:
+            busy_report = labelgen_run(role, section, batch, data, out / "run-busy", args)
+        figures["gpu_busy"] = 100 * events.busy_seconds() / busy_report["timings"]["teacher_s"]
     return figures, report
 
 
@@ -320,7 +396,12 @@ def measure(arch: str, checkpoint: Path, batch: int, images: np.ndarray, data: P
     print("| figure | median | spread |\n|---|---|---|")
     for label, key in FIGURES:
         print(f"| {label} | {stat(key)[0]:.4f} | {stat(key)[1]:.4f} |")
-    for label, key in (("run vs the mean bare", "vs_bare"), ("run vs its own forward", "vs_forward")):
+    percents = [("run vs the mean bare", "vs_bare"), ("run vs its own forward", "vs_forward"),
+                ("forward in the run vs the mean bare", "forward_vs_bare"),
+                ("run's CPU seconds vs the bare's", "cpu_vs_bare")]
+    if args.device.startswith("cuda"):
+        percents.append(("GPU busy (CUDA events) of the teacher stage's wall time (goal >= 90 %)", "gpu_busy"))
+    for label, key in percents:
         median, spread = stat(key)
         print(f"| {label} | {median:+.1f} % | {spread:.1f} points ({', '.join(f'{f[key]:+.1f}' for f in figures)}) |")
     if args.device.startswith("cuda"):
