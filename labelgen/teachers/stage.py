@@ -25,7 +25,7 @@ from ..io.moge import MIN_NORMAL_NORM, unit_normals
 from ..io.sample import RawSample
 from .cache import DEFAULT_CACHE_DIR, CacheRead, TeacherCache, image_digest
 from .device import peak_memory
-from .prefetch import Prefetch
+from .prefetch import Prefetch, stacked
 from .registry import BUILTIN_TEACHERS, ResolvedTeacher, loaded_teacher, resolve_teachers
 from .teacher_section import TeachersConfig
 
@@ -249,7 +249,8 @@ def _predict(model, teacher: ResolvedTeacher, batch: list[RawSample], K: np.ndar
     """The outputs of a same-size batch, forward by forward (_chunks); a built-in's inputs from the prefetch."""
     outputs, start = [], 0
     for chunk in _chunks(model, batch):
-        images = np.stack([raw.image for raw in chunk])
+        # a user teacher gets a copy it may write into; a built-in's (prefetched) reads the samples' own images
+        images = stacked(chunk) if prefetch else np.stack([raw.image for raw in chunk])
         inputs = prefetch.take(chunk) if prefetch else None
         outputs += _call(model, teacher, images, None if K is None else K[start:start + len(chunk)], inputs)
         start += len(chunk)
@@ -332,7 +333,8 @@ def run_teachers(raws: list[RawSample], stage: TeacherStage, device: str, *, tax
         # a teacher that cannot load (TeacherError) stops here, not sample by sample
         model = loaded_teacher(teacher, device) if todo else None
         batches = list(_batches(todo, teacher.config.batch_size, wants))
-        with Prefetch.of(model, teacher, [chunk for _, batch in batches for chunk in _chunks(model, batch)]) as prefetch:
+        plan = [chunk for _, batch in batches for chunk in _chunks(model, batch)]
+        with Prefetch.of(model, teacher, plan, device) as prefetch:
             for with_depth, batch in batches:
                 for raw, arrays in _forward_isolating(model, teacher, batch, device, failing, report, with_depth,
                                                       prefetch):

@@ -5,6 +5,7 @@ import threading
 
 import numpy as np
 import pytest
+import torch
 
 from labelgen.io.sample import RawSample
 from labelgen.taxonomy import default_taxonomy
@@ -52,6 +53,38 @@ def test_a_chunk_out_of_plan_is_prepared_in_the_calling_thread_and_the_plan_goes
         assert prefetch.take([raw(np.zeros((2, 2, 3), np.uint8))]) == 1   # not planned: prepared here
         assert threads[-1] == threading.current_thread().name
         assert prefetch.take(planned[0]) == 1 and prefetch.take(planned[1]) == 1
+
+
+def test_after_forwards_made_without_it_the_prefetch_goes_on_from_the_next_planned_chunk():
+    """A batch that failed as a whole is retried sample by sample without the prefetch: the forwards after it
+    are still prepared ahead, in the prefetch's thread (not one by one in the forward's)."""
+    threads = {}
+
+    def prepare(images):
+        threads.setdefault(int(images[0, 0, 0, 0]), []).append(threading.current_thread().name)
+        return int(images[0, 0, 0, 0])
+
+    plan = [[raw(np.full((2, 2, 3), k, np.uint8))] for k in range(5)]
+    with Prefetch(prepare, plan) as prefetch:
+        assert prefetch.take(plan[0]) == 0          # batch (0, 1) fails in its first forward: 1 is passed over
+        assert [prefetch.take(chunk) for chunk in plan[2:]] == [2, 3, 4]
+    here = threading.current_thread().name
+    assert all(names == ["labelgen-teacher-prefetch_0"] for k, names in threads.items() if k != 1), threads
+    assert here not in sum(threads.values(), [])
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_on_cuda_the_inputs_are_prepared_on_the_stream_of_the_forwards_thread():
+    seen = []
+
+    def prepare(images):
+        seen.append(torch.cuda.current_stream())
+        return torch.from_numpy(images).cuda(non_blocking=True).float().sum()
+
+    stream, chunks = torch.cuda.Stream(), [[raw(np.full((64, 64, 3), k, np.uint8))] for k in (3, 5)]
+    with torch.cuda.stream(stream), Prefetch(prepare, chunks, "cuda") as prefetch:
+        assert [prefetch.take(chunk).item() for chunk in chunks] == [k * 64 * 64 * 3 for k in (3, 5)]
+    assert len(seen) == 2 and all(s == stream for s in seen)
 
 
 def test_a_preparation_s_error_is_raised_by_take():
