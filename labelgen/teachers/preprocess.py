@@ -21,14 +21,19 @@ RESAMPLE_MODES = {0: "nearest-exact", 2: "bilinear", 3: "bicubic"}
 RESAMPLE_NAMES = {1: "lanczos", 4: "box", 5: "hamming"}
 
 
+# the processor's size forms (transformers' order of precedence) -> how each turns an image's size into its new one
+SIZE_RULES = (("shortest_edge", "longest_edge"), ("max_height", "max_width"), ("height", "width"))
+
+
 @dataclass(frozen=True)
 class ImagePreprocess:
-    """What the checkpoint's processor config asks of an image. size: (shortest_edge, longest_edge) or the
-    fixed (height, width) (fixed=True); pad_size: (height, width) to pad to, or None for the batch's largest."""
+    """What the checkpoint's processor config asks of an image. size: the two numbers of its size form `rule`
+    (one of SIZE_RULES: (shortest_edge, longest_edge), (max_height, max_width) or the fixed (height, width));
+    pad_size: (height, width) to pad to, or None for the batch's largest."""
 
     do_resize: bool
     size: tuple[int, int]
-    fixed: bool
+    rule: tuple[str, str]
     size_divisor: int
     mode: str
     do_rescale: bool
@@ -37,14 +42,21 @@ class ImagePreprocess:
     mean: tuple[float, float, float]
     std: tuple[float, float, float]
     pad_size: tuple[int, int] | None
+    path: Path | None = None     # the checkpoint folder, named by a pad_size smaller than an image
 
     def resized_hw(self, hw: tuple[int, int]) -> tuple[int, int]:
         """The (height, width) an image of `hw` is resized to (transformers' rule, size_divisor rounding up)."""
         from transformers.image_transforms import get_size_with_aspect_ratio
+        from transformers.image_utils import get_image_size_for_max_height_width
 
         if not self.do_resize:
             return tuple(hw)
-        new = self.size if self.fixed else get_size_with_aspect_ratio(tuple(hw), *self.size)
+        if self.rule == SIZE_RULES[0]:
+            new = get_size_with_aspect_ratio(tuple(hw), *self.size)
+        elif self.rule == SIZE_RULES[1]:
+            new = get_image_size_for_max_height_width(tuple(hw), *self.size)
+        else:
+            new = self.size
         if self.size_divisor > 0:
             new = tuple(int(math.ceil(edge / self.size_divisor) * self.size_divisor) for edge in new)
         return tuple(new)
@@ -55,17 +67,22 @@ class ImagePreprocess:
         import torch
         import torch.nn.functional as F
 
-        x = to_device(torch.from_numpy(np.ascontiguousarray(images)), device).permute(0, 3, 1, 2).float()
         hw = self.resized_hw(images.shape[1:3])
+        padded = self.pad_size or hw
+        if padded[0] < hw[0] or padded[1] < hw[1]:
+            raise ConfigError(f"image processor pad_size {padded[0]}x{padded[1]} is smaller than an image resized "
+                              f"to {hw[0]}x{hw[1]}", path=self.path, kind="bad_checkpoint",
+                              hint="raise pad_size in preprocessor_config.json, or remove it")
+        # uint8 crosses to the device (4x fewer bytes than float); the float copy is this call's own
+        x = to_device(torch.from_numpy(np.ascontiguousarray(images)), device).permute(0, 3, 1, 2)
+        x = x.to(torch.float32, copy=True)
         if hw != tuple(images.shape[1:3]):
             x = self._resize(x, hw)
-        if self.do_rescale:
-            x = x * self.rescale_factor
+        if self.do_rescale:   # in place (x is this call's own): transformers' float32 arithmetic, no copies
+            x.mul_(self.rescale_factor)
         if self.do_normalize:
-            mean = torch.tensor(self.mean, device=x.device).view(1, 3, 1, 1)
-            std = torch.tensor(self.std, device=x.device).view(1, 3, 1, 1)
-            x = (x - mean) / std
-        padded = self.pad_size or hw
+            x.sub_(torch.tensor(self.mean, device=x.device).view(1, 3, 1, 1))
+            x.div_(torch.tensor(self.std, device=x.device).view(1, 3, 1, 1))
         mask = torch.zeros((len(images), *padded), dtype=torch.int64, device=x.device)
         mask[:, :hw[0], :hw[1]] = 1
         if tuple(padded) != hw:
@@ -100,16 +117,12 @@ def image_preprocess(processor, path: Path) -> ImagePreprocess:
     """The ImagePreprocess of a loaded transformers Mask2Former image processor; a size or resample this
     does not reproduce is a ConfigError naming the checkpoint folder."""
     size = processor.size
-    if getattr(size, "shortest_edge", None) and getattr(size, "longest_edge", None):
-        edges, fixed = (int(size.shortest_edge), int(size.longest_edge)), False
-    elif getattr(size, "height", None) and getattr(size, "width", None):
-        edges, fixed = (int(size.height), int(size.width)), True
-    elif processor.do_resize:
+    rule = next((rule for rule in SIZE_RULES if all(getattr(size, key, None) for key in rule)), None)
+    if rule is None and processor.do_resize:
         raise ConfigError(f"image processor size {dict(size.__dict__) if hasattr(size, '__dict__') else size} "
-                          "is neither shortest_edge+longest_edge nor height+width", path=path,
+                          "is none of " + ", ".join("+".join(rule) for rule in SIZE_RULES), path=path,
                           kind="bad_checkpoint", hint="fix size in preprocessor_config.json")
-    else:
-        edges, fixed = (0, 0), False
+    edges = (0, 0) if rule is None else tuple(int(getattr(size, key)) for key in rule)
     resample = int(processor.resample if processor.resample is not None else 2)
     if resample not in RESAMPLE_MODES:
         raise ConfigError(f"image processor resample {RESAMPLE_NAMES.get(resample, resample)} has no torch "
@@ -117,8 +130,9 @@ def image_preprocess(processor, path: Path) -> ImagePreprocess:
                           hint="set resample to 2 (bilinear), 3 (bicubic) or 0 (nearest) in preprocessor_config.json")
     pad = getattr(processor, "pad_size", None)
     return ImagePreprocess(
-        do_resize=bool(processor.do_resize), size=edges, fixed=fixed, size_divisor=int(processor.size_divisor or 0),
+        do_resize=bool(processor.do_resize), size=edges, rule=rule or SIZE_RULES[0], size_divisor=int(processor.size_divisor or 0),
         mode=RESAMPLE_MODES[resample], do_rescale=bool(processor.do_rescale),
         rescale_factor=float(processor.rescale_factor), do_normalize=bool(processor.do_normalize),
         mean=_pair(processor.image_mean, path), std=_pair(processor.image_std, path),
-        pad_size=(int(pad.height), int(pad.width)) if pad is not None and getattr(pad, "height", None) else None)
+        pad_size=(int(pad.height), int(pad.width)) if pad is not None and getattr(pad, "height", None) else None,
+        path=path)

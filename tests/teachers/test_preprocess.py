@@ -32,7 +32,8 @@ def images(hw, n=2, seed=0):
     {"size": {"shortest_edge": 384, "longest_edge": 512}, "size_divisor": 0, "resample": 3},
     {"size": {"height": 96, "width": 128}, "image_mean": [0.5, 0.5, 0.5], "image_std": [0.25, 0.5, 1.0]},
     {"size": {"shortest_edge": 384, "longest_edge": 1333}, "do_normalize": False, "resample": 0},
-], ids=["384", "800", "tiny", "bicubic-no-divisor", "fixed-size", "nearest-unnormalised"])
+    {"size": {"max_height": 100, "max_width": 90}},
+], ids=["384", "800", "tiny", "bicubic-no-divisor", "fixed-size", "nearest-unnormalised", "max-height-width"])
 @pytest.mark.parametrize("hw", SIZES, ids=[f"{h}x{w}" for h, w in SIZES])
 @pytest.mark.parametrize("device", DEVICES)
 def test_equal_to_transformers_processor_within_one_level(config, hw, device, tmp_path):
@@ -58,6 +59,14 @@ def test_padding_to_a_pad_size_marks_the_image_in_the_pixel_mask(tmp_path):
     assert ours["pixel_values"].shape == theirs["pixel_values"].shape == (2, 3, 100, 128)
     torch.testing.assert_close(ours["pixel_mask"], theirs["pixel_mask"], rtol=0, atol=0)
     assert (ours["pixel_values"][:, :, 64:] == 0).all()
+
+
+def test_a_pad_size_smaller_than_the_resized_image_is_a_config_error_naming_the_folder(tmp_path):
+    """transformers' processor refuses it (negative padding); cropping the image to it would be silent."""
+    small = processor(size={"shortest_edge": 64, "longest_edge": 96}, pad_size={"height": 60, "width": 128})
+    with pytest.raises(ConfigError, match="pad_size 60x128 is smaller than an image resized to 64x96") as err:
+        image_preprocess(small, tmp_path)(images((48, 64)), "cpu")
+    assert err.value.kind == "bad_checkpoint" and str(tmp_path) in str(err.value)
 
 
 def test_a_resample_without_a_torch_twin_is_a_config_error_naming_the_folder(tmp_path):
