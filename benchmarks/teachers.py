@@ -365,7 +365,10 @@ def one_measure(teacher, role: str, section: dict, batch: int, images: np.ndarra
     figures["forward_vs_bare"] = 100 * (seconds["forward"] - bare) / bare
     bare_cpu, forward_cpu = (before_cpu + after_cpu) / 2, parts.cpu_seconds["forward"]
     figures.update(bare_cpu=bare_cpu / n, forward_cpu=forward_cpu / n, run_cpu=labelling.seconds / n,
-                   cpu_vs_bare=100 * (labelling.seconds - bare_cpu) / bare_cpu)
+                   cpu_vs_bare=100 * (labelling.seconds - bare_cpu) / bare_cpu,
+                   forward_cpu_vs_bare=100 * (forward_cpu - bare_cpu) / bare_cpu)
+    # the run over its own forward (wall: drift cancels) times its forward over the bare (CPU: waiting cancels)
+    figures["vs_bare_steady"] = 100 * (seconds["run"] / seconds["forward"] * forward_cpu / bare_cpu - 1)
     figures["peaks"] = peaks
     if args.device.startswith("cuda"):  # a second run, unsynchronised: TimedParts' synchronising moves the GPU's idle time
         with ForwardEvents(teacher) as events:
@@ -398,7 +401,10 @@ def measure(arch: str, checkpoint: Path, batch: int, images: np.ndarray, data: P
         print(f"| {label} | {stat(key)[0]:.4f} | {stat(key)[1]:.4f} |")
     percents = [("run vs the mean bare", "vs_bare"), ("run vs its own forward", "vs_forward"),
                 ("forward in the run vs the mean bare", "forward_vs_bare"),
-                ("run's CPU seconds vs the bare's", "cpu_vs_bare")]
+                ("run's CPU seconds vs the bare's", "cpu_vs_bare"),
+                ("forward in the run vs the bare, CPU seconds", "forward_cpu_vs_bare"),
+                ("run vs the bare on a steady machine: (run / its forward, wall) x (its forward / bare, CPU)",
+                 "vs_bare_steady")]
     if args.device.startswith("cuda"):
         percents.append(("GPU busy (CUDA events) of the teacher stage's wall time (goal >= 90 %)", "gpu_busy"))
     for label, key in percents:
