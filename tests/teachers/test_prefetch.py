@@ -70,7 +70,7 @@ def test_after_forwards_made_without_it_the_prefetch_goes_on_from_the_next_plann
         assert [prefetch.take(chunk) for chunk in plan[2:]] == [2, 3, 4]
     here = threading.current_thread().name
     assert all(names == ["labelgen-teacher-prefetch_0"] for k, names in threads.items() if k != 1), threads
-    assert here not in sum(threads.values(), [])
+    assert all(here not in names for names in threads.values())
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
