@@ -1,15 +1,16 @@
 """The samples of a shard task, loaded and labelled into its writer: manifest lines -> raw samples (io.sample)
 -> the teachers' outputs (teachers.stage) -> labels (stages/labels.py) -> ShardWriter.add.
 
-A reader thread loads a batch (and runs the teachers on it) while the batch before is labelled and written:
-decoding, the teachers' forwards and the numba kernels release the GIL. A sample that fails is recorded
+Three batches are in flight: a reader thread decodes one, a teacher thread runs the teachers on the one before
+(so a forward never waits for a decode), and this thread labels and writes the one before that; decoding, the
+teachers' forwards and the numba kernels release the GIL. At most three batches' raw samples are in memory. A sample that fails is recorded
 (records.Failure) and the shard goes on; a batch whose labelling fails is labelled again one sample at a time,
 so only the bad sample is lost.
 """
 from __future__ import annotations
 
 import time
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
 from ...files.writing import writing_into
@@ -33,14 +34,19 @@ def label_into(writer: ShardWriter, task: ShardTask, records) -> Labelled:
     timings = StageTimings()
     size = max(task.labels.batch_size, task.teachers.batch_size)
     batches = [records[start:start + size] for start in range(0, len(records), size)]
-    with ThreadPoolExecutor(1, thread_name_prefix="labelgen-read") as reader:
-        ahead = [reader.submit(_load_batch, batch, task, taxonomy) for batch in batches[:1]]
+    with ThreadPoolExecutor(1, thread_name_prefix="labelgen-read") as reader, \
+            ThreadPoolExecutor(1, thread_name_prefix="labelgen-teach") as teacher:
+        reads = [reader.submit(_read_batch, batch, task, taxonomy) for batch in batches[:2]]
+        taught = [teacher.submit(_teach_batch, read, task, taxonomy) for read in reads[:1]]
         for k in range(len(batches)):
-            raws, failed, load_s, taught, scaled = ahead.pop().result()
-            teachers.merge(taught)
-            scales.update(scaled)
+            if k + 2 < len(batches):
+                reads.append(reader.submit(_read_batch, batches[k + 2], task, taxonomy))
             if k + 1 < len(batches):
-                ahead.append(reader.submit(_load_batch, batches[k + 1], task, taxonomy))
+                taught.append(teacher.submit(_teach_batch, reads[k + 1], task, taxonomy))
+            raws, failed, load_s, taught_report, scaled = taught[k].result()
+            reads[k] = taught[k] = None   # this batch's samples are freed once written
+            teachers.merge(taught_report)
+            scales.update(scaled)
             failures.extend(failed)
             t1 = time.perf_counter()
             samples = _label_isolating(raws, task, failures)
@@ -49,17 +55,14 @@ def label_into(writer: ShardWriter, task: ShardTask, records) -> Labelled:
                 writer.add(sample)
                 stats.add(sample)
                 names.append(sample["name"])
-            timings += StageTimings(load_s=load_s, teacher_s=taught.seconds, label_s=t2 - t1,
+            timings += StageTimings(load_s=load_s, teacher_s=taught_report.seconds, label_s=t2 - t1,
                                     write_s=time.perf_counter() - t2)
     return Labelled(samples=tuple(names), failures=tuple(failures), **stats.to_marker(), timings=timings,
                     teachers=teachers.counts, depth_scale={name: scales[name] for name in names if name in scales})
 
 
-def _load_batch(lines, task: ShardTask, taxonomy) -> tuple[list, list[Failure], float, TeacherReport, dict]:
-    """(raw samples, failures, seconds, teacher report, depth scales) of reading manifest lines and running the
-    teachers on them (in the reader thread: a batch's forward overlaps the labelling and writing of the one
-    before); depth scales: name -> io.sfm_scale.depth_scale of each sample given the teacher's depth that has
-    COLMAP points."""
+def _read_batch(lines, task: ShardTask, taxonomy) -> tuple[list, list[Failure], float]:
+    """(raw samples, failures, seconds) of reading manifest lines (in the reader thread)."""
     start = time.perf_counter()
     raws, failures = [], []
     for line in lines:
@@ -69,7 +72,15 @@ def _load_batch(lines, task: ShardTask, taxonomy) -> tuple[list, list[Failure], 
                                     policy=task.policy, depth_optional=task.teachers.depth is not None))
         except Exception as err:  # noqa: BLE001 - recorded in the report, the shard goes on
             failures.append(Failure.of(err, line["name"], line.get("image", ""), task.shard_no))
-    load_s = time.perf_counter() - start
+    return raws, failures, time.perf_counter() - start
+
+
+def _teach_batch(read: Future, task: ShardTask, taxonomy) -> tuple[list, list[Failure], float, TeacherReport, dict]:
+    """(raw samples, failures, read seconds, teacher report, depth scales) of a read batch once the teachers ran
+    on it (in the teacher thread: its forward overlaps the next batch's read and the labelling and writing of
+    the one before); depth scales: name -> io.sfm_scale.depth_scale of each sample given the teacher's depth
+    that has COLMAP points."""
+    raws, failures, load_s = read.result()
     if not task.teachers.teachers:
         return raws, failures, load_s, TeacherReport(), {}
     given_depth = {raw.name for raw in raws if raw.depth is None}  # the teacher's depth, or none
