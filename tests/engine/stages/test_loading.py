@@ -21,7 +21,7 @@ def test_the_next_batch_is_read_while_the_teachers_run_on_this_one(demo_tree, tm
         return read(lines, *args)
 
     def teaching(future, *args):
-        raws, failures, load_s = future.result()
+        raws = future.result()[0]
         if raws[0].name == task.records[0]["name"]:  # the first batch's "forward" waits for the second read
             seen.append(second_read.wait(WAIT_S))
         return teach(future, *args)
