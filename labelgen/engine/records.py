@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import logging
 import traceback
-from dataclasses import dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 from ..errors import RETRIED_KINDS, LabelgenError
@@ -39,7 +39,7 @@ class StageTimings:
         return self + StageTimings(write_s=seconds)
 
     def to_json(self) -> dict:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        return asdict(self)
 
     @classmethod
     def from_json(cls, data: dict) -> StageTimings:
@@ -74,7 +74,7 @@ class Failure:
         return cls(**entry, name=name, shard=shard)
 
     def to_json(self) -> dict:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        return asdict(self)
 
     @classmethod
     def from_json(cls, data: dict) -> Failure:

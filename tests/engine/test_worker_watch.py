@@ -22,6 +22,12 @@ def _start_worker(cluster, log_path) -> None:
                       "--dashboard-address", ":0"), stdout=log, stderr=subprocess.STDOUT, start_new_session=True))
 
 
+def _no_worker_notes(capfd) -> tuple[str, list[str]]:
+    """The run's stderr and its lines noting that no worker is connected."""
+    err = capfd.readouterr().err
+    return err, [line for line in err.splitlines() if "no dask worker connected to" in line]
+
+
 def test_a_run_whose_workers_are_all_gone_says_so_and_resumes_when_one_comes_back(tree, tmp_path, monkeypatch,
                                                                                   capfd):
     monkeypatch.setattr(worker_watch, "NO_WORKER_NOTE_S", 1.0)
@@ -39,8 +45,7 @@ def test_a_run_whose_workers_are_all_gone_says_so_and_resumes_when_one_comes_bac
         code = main(command(tree, out, TWELVE, "--scheduler", cluster.address)[3:])
         helper.join()
     assert code == 0
-    err = capfd.readouterr().err
-    notes = [line for line in err.splitlines() if "no dask worker connected to" in line]
+    err, notes = _no_worker_notes(capfd)
     assert len(notes) >= 2 and all(cluster.address in line and "shard(s) wait for one" in line for line in notes)
     assert "dask worker(s) connected to" in err and "now; the run goes on" in err
     assert verify_dataset(out) == []
@@ -55,7 +60,6 @@ def test_a_run_on_a_scheduler_without_workers_says_so_until_one_connects(tree, t
         code = main(command(tree, out, FAST, "--scheduler", cluster.address)[3:])
         helper.join()
     assert code == 0
-    err = capfd.readouterr().err
-    notes = [line for line in err.splitlines() if "no dask worker connected to" in line]
+    err, notes = _no_worker_notes(capfd)
     assert notes and all("the run starts when one connects" in line for line in notes)
     assert "now; the run goes on" in err and verify_dataset(out) == []
