@@ -5,9 +5,10 @@ Run: python benchmarks/teachers.py [--arch moge-vits m2f-swin-t] [--size 240 320
 Real-size architectures with random weights (the FLOPs of the trained ones): MoGe-2 ViT-S / ViT-L
 (moge-vits, moge-vitl) and Mask2Former Swin-T / Swin-L with 200 queries over COCO's 133 classes (m2f-swin-t,
 m2f-swin-l), saved as checkpoints and loaded through labelgen's checkpoint path. For each architecture:
-  - bare: the model call alone (MoGe infer() / Mask2Former forward) on device-resident inputs, forward by
-    forward as the run makes them (one image each: the built-in teachers are not batch-invariant), timed
-    before and after the run (the two bound the machine's drift during it);
+  - bare: the model call alone (MoGe infer() told the cameras' FoV / Mask2Former forward) on device-resident
+    inputs, forward by forward as the run makes them (one image each: the built-in teachers are not
+    batch-invariant), timed before and after the run (the two bound the machine's drift during it), in this
+    process, whose malloc has the workers' settings (engine/worker_memory.py) from the start;
   - run: `labelgen run` (threads scheduler, one worker, a fresh teacher cache) over a demo scene of the
     same images with only that teacher on: decode, batching, transfer, post-processing, labels (keypoints
     with --homographies), shard writing around the same forwards;
@@ -16,9 +17,10 @@ forward and post-processing: timed around the teacher's own calls; labels, write
 Mask2Former's preprocessing runs in the prefetch thread, beside the forward; MoGe-2's resize is inside its
 infer, so in its forward), the stage's own time (report timings.teacher_s), the model calls' time inside the
 run (timed around the same call), the overhead (run - forward in the run) / forward in the run (the machine's
-drift cancels) and (run - bare) / bare against the mean bare (the figure a user compares with) and, on CUDA,
-the peak GPU memory per bare forward (torch.cuda.max_memory_allocated) and the run report's
-teachers.<role>.peak_gpu_mib. For Mask2Former it also times the panoptic
+drift cancels) and (run - bare) / bare against the mean bare (the figure a user compares with), the minor page
+faults per image of the bare forward and of the forward in the run (each thread's: memory the allocator gave
+back to the OS and took again) and, on CUDA, the peak GPU memory per bare forward
+(torch.cuda.max_memory_allocated) and the run report's teachers.<role>.peak_gpu_mib. For Mask2Former it also times the panoptic
 post-processing alone on the same outputs, labelgen's (teachers/panoptic.py) and transformers', and the
 preprocessing alone, labelgen's (teachers/preprocess.py) and transformers' PIL processor. --m2f-head
 confident makes every query claim a class (random weights keep none above the 0.8 threshold): the
@@ -31,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import resource
 import sys
 import tempfile
 import time
@@ -43,9 +46,11 @@ import torch
 from labelgen.demo.dataset import SCENE_INFO_DIR, make_demo_dataset
 from labelgen.engine.run import run
 from labelgen.engine.run_recipe import load_run_config
+from labelgen.engine.worker_memory import tune_malloc
 from labelgen.io.images import read_image_file
 from labelgen.io.megadepth import index_megadepth
 from labelgen.teachers.device import autocast, peak_memory
+from labelgen.teachers.moge import fov_x_degrees
 from labelgen.teachers.panoptic import panoptic_segments
 from labelgen.teachers.registry import loaded_teacher, resolve_teacher
 from labelgen.teachers.teacher_section import NormalsTeacherConfig, SegmentationTeacherConfig
@@ -95,15 +100,18 @@ def mask2former_checkpoint(arch: str, folder: Path, hw: tuple[int, int], confide
     return path
 
 
-def bare_seconds(teacher, images: np.ndarray, batch: int, device: str, tokens: int) -> tuple[float, float, list]:
+def bare_seconds(teacher, images: np.ndarray, Ks: np.ndarray, batch: int, device: str,
+                 tokens: int) -> tuple[float, float, int, list]:
     """(seconds of the model calls alone over `images` in batches, inputs already on the device (one warm-up),
-    their CPU seconds (this thread's), the peak GPU MiB of each batch (None on the CPU))."""
+    their CPU seconds and minor page faults (this thread's), the peak GPU MiB of each batch (None on the CPU)). MoGe-2 is told each
+    camera's FoV from Ks (B, 3, 3), as the run's teacher is (teachers/moge.py: predict with K)."""
     sync = torch.cuda.synchronize if device.startswith("cuda") else (lambda: None)
     if hasattr(teacher, "infer"):    # MoGe-2
         fp16 = device.startswith("cuda")
-        batches = [torch.from_numpy(images[k:k + batch]).to(device).permute(0, 3, 1, 2).float() / 255
+        batches = [(torch.from_numpy(images[k:k + batch]).to(device).permute(0, 3, 1, 2).float() / 255,
+                    torch.as_tensor(fov_x_degrees(Ks[k:k + batch], images.shape[2]), device=device))
                    for k in range(0, len(images), batch)]
-        call = lambda x: teacher.model.infer(x, num_tokens=tokens, use_fp16=fp16)
+        call = lambda x: teacher.model.infer(x[0], num_tokens=tokens, use_fp16=fp16, fov_x=x[1])
     else:                             # Mask2Former
         batches = [mask2former_inputs(teacher, images[k:k + batch]) for k in range(0, len(images), batch)]
 
@@ -112,16 +120,22 @@ def bare_seconds(teacher, images: np.ndarray, batch: int, device: str, tokens: i
                 return teacher.model(**inputs)
     call(batches[0])
     sync()
-    seconds, cpu, peaks = 0.0, 0.0, []
+    seconds, cpu, faults, peaks = 0.0, 0.0, 0, []
     for x in batches:
         with peak_memory(device) as peak:
-            start, start_cpu = time.perf_counter(), time.thread_time()
+            start, start_cpu, start_faults = time.perf_counter(), time.thread_time(), thread_faults()
             call(x)
             sync()
             seconds += time.perf_counter() - start
             cpu += time.thread_time() - start_cpu
+            faults += thread_faults() - start_faults
         peaks.append(peak["mib"])
-    return seconds, cpu, peaks
+    return seconds, cpu, faults, peaks
+
+
+def thread_faults() -> int:
+    """This thread's minor page faults so far (pages the kernel mapped in on first touch)."""
+    return resource.getrusage(resource.RUSAGE_THREAD).ru_minflt
 
 
 class TimedParts:
@@ -149,17 +163,19 @@ class TimedParts:
         self.targets = [(part, owner, name) for part, owner, name in targets if hasattr(owner, name)]
         self.seconds = {part: 0.0 for part, _, _ in targets}
         self.cpu_seconds = {part: 0.0 for part, _, _ in targets}   # of the calling thread
+        self.faults = {part: 0 for part, _, _ in targets}          # minor page faults, of the calling thread
         self.sync = torch.cuda.synchronize if device.startswith("cuda") else (lambda: None)
         self.patched = []
 
     def _timed(self, part: str, original):
         def call(*args, **kwargs):
             self.sync()
-            start, start_cpu = time.perf_counter(), time.thread_time()
+            start, start_cpu, start_faults = time.perf_counter(), time.thread_time(), thread_faults()
             result = original(*args, **kwargs)
             self.sync()
             self.seconds[part] += time.perf_counter() - start
             self.cpu_seconds[part] += time.thread_time() - start_cpu
+            self.faults[part] += thread_faults() - start_faults
             return result
         return call
 
@@ -311,19 +327,23 @@ def main():
     args = parser.parse_args()
     warnings.filterwarnings("ignore", "In CPU autocast", UserWarning)  # MoGe's fp32 autocast, declined on the CPU
     torch.set_num_threads(1)  # as in a shard task (labelgen.engine.stages.pack: one thread per task)
+    # the run's in-process worker tunes this process's malloc (engine/worker_memory.py): the bare forwards get the
+    # same settings from the start, before and after the run alike (the faster, stricter baseline)
+    tune_malloc()
     work = Path(tempfile.mkdtemp(prefix="labelgen-teachers-bench-"))
     data = work / "data"
     make_demo_dataset(data, n_scenes=1, n_images=args.images, size=tuple(args.size))
     indexed = index_megadepth(data, scene_info=SCENE_INFO_DIR, trust_pickle=True)
     indexed.write(data / "manifest.jsonl")
     images = np.stack([read_image_file(data / r.image)[0] for r in indexed.records])
+    Ks = np.stack([r.K for r in indexed.records])
     print(f"{args.images} images {args.size[1]}x{args.size[0]}, device {args.device}, one torch thread, "
           f"Mask2Former head {args.m2f_head}")
     for arch in args.arch:
         checkpoint = (moge_checkpoint(arch, work) if arch in MOGE_ARCHS else
                       mask2former_checkpoint(arch, work, tuple(args.size), args.m2f_head == "confident"))
         for batch in args.batch:
-            measure(arch, checkpoint, batch, images, data, work, args)
+            measure(arch, checkpoint, batch, images, Ks, data, work, args)
     sys.stdout.flush()
 
 
@@ -331,7 +351,8 @@ FIGURES = [("bare before", "bare_before"), ("bare after", "bare_after"), ("run",
            ("  decode", "load_s"), ("  preprocessing", "preprocess"), ("  host-to-device copy", "copy"),
            ("  forward (in the run)", "forward"), ("  post-processing", "post"), ("  labels", "label_s"),
            ("  write", "write_s"), ("teacher stage", "teacher_s"), ("CPU seconds: bare (mean)", "bare_cpu"),
-           ("CPU seconds: forward in the run", "forward_cpu"), ("CPU seconds: run, all threads", "run_cpu")]
+           ("CPU seconds: forward in the run", "forward_cpu"), ("CPU seconds: run, all threads", "run_cpu"),
+           ("minor page faults: bare (mean)", "bare_faults"), ("minor page faults: forward in the run", "forward_faults")]
 
 
 def labelgen_run(role: str, section: dict, batch: int, data: Path, out: Path, args) -> dict:
@@ -344,16 +365,16 @@ def labelgen_run(role: str, section: dict, batch: int, data: Path, out: Path, ar
     return run(load_run_config(None, overrides), out / "out", progress=False).report
 
 
-def one_measure(teacher, role: str, section: dict, batch: int, images: np.ndarray, data: Path, out: Path,
-                args) -> tuple[dict, dict]:
+def one_measure(teacher, role: str, section: dict, batch: int, images: np.ndarray, Ks: np.ndarray, data: Path,
+                out: Path, args) -> tuple[dict, dict]:
     """(s/image of the bare forward before and after, the run and its parts; the run's report) of one
     bare / run / bare measure. The bare forwards are the run's: one image each unless the teacher is
     batch_invariant (teachers/stage.py)."""
     per_forward = batch if getattr(teacher, "batch_invariant", False) else 1
-    before, before_cpu, peaks = bare_seconds(teacher, images, per_forward, args.device, args.tokens)
+    before, before_cpu, before_faults, peaks = bare_seconds(teacher, images, Ks, per_forward, args.device, args.tokens)
     with TimedParts(teacher, args.device) as parts, LabellingCpu() as labelling:
         report = labelgen_run(role, section, batch, data, out / "run", args)
-    after, after_cpu, _ = bare_seconds(teacher, images, per_forward, args.device, args.tokens)
+    after, after_cpu, after_faults, _ = bare_seconds(teacher, images, Ks, per_forward, args.device, args.tokens)
     assert report["teachers"][role]["computed"] == args.images, json.dumps(report["teachers"])
     timings, n = report["timings"], args.images
     seconds = {"bare_before": before, "bare_after": after, "run": timings["labelling_s"], **parts.parts(),
@@ -365,6 +386,7 @@ def one_measure(teacher, role: str, section: dict, batch: int, images: np.ndarra
     figures["forward_vs_bare"] = 100 * (seconds["forward"] - bare) / bare
     bare_cpu, forward_cpu = (before_cpu + after_cpu) / 2, parts.cpu_seconds["forward"]
     figures.update(bare_cpu=bare_cpu / n, forward_cpu=forward_cpu / n, run_cpu=labelling.seconds / n,
+                   bare_faults=(before_faults + after_faults) / 2 / n, forward_faults=parts.faults["forward"] / n,
                    cpu_vs_bare=100 * (labelling.seconds - bare_cpu) / bare_cpu,
                    forward_cpu_vs_bare=100 * (forward_cpu - bare_cpu) / bare_cpu)
     # the run over its own forward (wall: drift cancels) times its forward over the bare (CPU: waiting cancels)
@@ -377,7 +399,8 @@ def one_measure(teacher, role: str, section: dict, batch: int, images: np.ndarra
     return figures, report
 
 
-def measure(arch: str, checkpoint: Path, batch: int, images: np.ndarray, data: Path, work: Path, args) -> None:
+def measure(arch: str, checkpoint: Path, batch: int, images: np.ndarray, Ks: np.ndarray, data: Path, work: Path,
+            args) -> None:
     """One architecture at one batch size: --repeats bare / run / bare measures, post-processing; prints the
     median of each figure and its spread (max - min)."""
     moge = arch in MOGE_ARCHS
@@ -387,7 +410,7 @@ def measure(arch: str, checkpoint: Path, batch: int, images: np.ndarray, data: P
         section["num_tokens"] = args.tokens
     cfg = (NormalsTeacherConfig if moge else SegmentationTeacherConfig)(**section)
     teacher = loaded_teacher(resolve_teacher(role, cfg, allow_download=False), args.device)  # kept for the run
-    measures = [one_measure(teacher, role, section, batch, images, data, work / f"{arch}-{batch}-{k}", args)
+    measures = [one_measure(teacher, role, section, batch, images, Ks, data, work / f"{arch}-{batch}-{k}", args)
                 for k in range(args.repeats)]
     figures = [figures for figures, _ in measures]
 
@@ -398,7 +421,8 @@ def measure(arch: str, checkpoint: Path, batch: int, images: np.ndarray, data: P
     print(f"\n{arch} batch {batch}: median of {args.repeats} (spread = max - min), s/image")
     print("| figure | median | spread |\n|---|---|---|")
     for label, key in FIGURES:
-        print(f"| {label} | {stat(key)[0]:.4f} | {stat(key)[1]:.4f} |")
+        digits = 0 if key.endswith("faults") else 4   # counts per image, else seconds per image
+        print(f"| {label} | {stat(key)[0]:.{digits}f} | {stat(key)[1]:.{digits}f} |")
     percents = [("run vs the mean bare", "vs_bare"), ("run vs its own forward", "vs_forward"),
                 ("forward in the run vs the mean bare", "forward_vs_bare"),
                 ("run's CPU seconds vs the bare's", "cpu_vs_bare"),
