@@ -14,7 +14,8 @@ import yaml
 from labelgen.cli import main
 from labelgen.engine.engine_section import ClusterConfig, EngineConfig
 from labelgen.engine.executors.slurm import SlurmJobs
-from labelgen.engine.worker_memory import ENVIRONMENT, glibc
+from labelgen.engine.worker_memory import ENVIRONMENT
+from labelgen.process_memory import glibc
 
 pytestmark = pytest.mark.skipif(glibc() is None, reason="the settings are glibc's")
 
@@ -65,7 +66,8 @@ def test_a_tuned_process_gives_a_thread_its_large_blocks_again_without_page_faul
 def test_free_memory_goes_back_to_the_os_when_a_shard_task_ends():
     rss = run_python('''
         import numpy as np
-        from labelgen.engine.worker_memory import releasing_free_memory, tune_malloc
+        from labelgen.engine.worker_memory import tune_malloc
+        from labelgen.process_memory import releasing_free_memory
 
         def rss_mib():
             return int(open("/proc/self/statm").read().split()[1]) * 4096 // 2**20

@@ -9,7 +9,7 @@ writes the shard from them. A task, in order:
 3. takes this worker's device, and the images one labelling call takes there (worker_setup.py);
 4. loads, labels and writes the samples (stages/loading.py): a sample that fails is recorded, the shard goes on;
 5. commits the shard file (an atomic rename), then writes its marker (records.Marker), which vouches for it;
-   the heap's free pages go back to the OS (worker_memory.py).
+   the heap's free pages go back to the OS (process_memory.py; the settings: worker_memory.py).
 
 An error about OUT that no retry can fix, a teacher that cannot load, or a run superseded, is returned as a
 records.FinalError instead of raised (dask would retry it): the run stops with it.
@@ -25,13 +25,13 @@ from pathlib import Path
 from ...errors import LabelgenError, TeacherError
 from ...files.writing import writing_into
 from ...output_layout import part_filename, shard_filename
+from ...process_memory import releasing_free_memory
 from ...shards.writer import ShardWriter
 from ...teachers.stage import TeacherReport
 from ..ownership import Superseded, check_owner
 from ..records import FinalError, Labelled, Marker, PartResult, StageTimings
 from ..stats import ShardStats
 from ..worker_device import one_thread_per_task, worker_process_device
-from ..worker_memory import releasing_free_memory
 from .loading import label_into
 from .markers import completed_marker, write_marker
 from .task import ShardTask
