@@ -15,7 +15,7 @@ from ..process_memory import M_ARENA_MAX, M_MMAP_MAX, M_TRIM_THRESHOLD, apply_ma
 
 NO_AUTOMATIC_TRIM = 2**31 - 1    # bytes free at the heap's top before glibc trims on its own (an int's maximum)
 SETTINGS = ((M_ARENA_MAX, 1), (M_MMAP_MAX, 0), (M_TRIM_THRESHOLD, NO_AUTOMATIC_TRIM))
-# the same settings for a process about to start (glibc reads them at its start): SLURM jobs, spawned workers
+# the same settings for processes about to start (glibc reads them at its start): a SLURM job's
 ENVIRONMENT = {"MALLOC_ARENA_MAX": "1", "MALLOC_MMAP_MAX_": "0", "MALLOC_TRIM_THRESHOLD_": str(NO_AUTOMATIC_TRIM)}
 
 

@@ -31,7 +31,8 @@ print(default, faults(), applied)
 
 @pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="mallopt is glibc's")
 def test_keep_freed_memory_stops_page_faults_on_allocation_churn():
-    out = subprocess.run([sys.executable, "-c", CHURN], capture_output=True, text=True, check=True).stdout
+    env = {key: value for key, value in os.environ.items() if not key.startswith("MALLOC_")}  # glibc's defaults
+    out = subprocess.run([sys.executable, "-c", CHURN], capture_output=True, text=True, check=True, env=env).stdout
     default, kept, applied = out.split()
     assert applied == "True" and int(default) > 1000 and int(kept) < int(default) / 100
 

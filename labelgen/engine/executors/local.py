@@ -11,7 +11,6 @@ from ...device import resolve_device
 from ...errors import LabelgenError
 from ..run_log import LOG_FILE
 from ..worker_device import GPU_RESOURCE
-from ..worker_memory import ENVIRONMENT as MALLOC_ENVIRONMENT
 from ..worker_memory import tune_malloc
 from .base import Executor, in_process_scheduler
 
@@ -66,12 +65,7 @@ class EmbeddedCluster(Executor):
                                 hint=f"see {LOG_FILE} in the output folder; rerun the same command") from None
 
     def _client(self):
-        import dask
-
-        # worker processes spawned (a restart without the fork server; platforms without one) start tuned; dask's
-        # own MALLOC_TRIM_THRESHOLD_ would fix the mmap threshold at 128 KiB (worker_memory.py)
-        settings = {"distributed.nanny.pre-spawn-environ": {**dask.config.get("distributed.nanny.pre-spawn-environ"),
-                                                            **MALLOC_ENVIRONMENT}}
+        settings = {}
         if self._forks_workers():
             self.prestart_workers()  # a no-op when the caller started it earlier
             settings["distributed.worker.multiprocessing-method"] = "forkserver"
