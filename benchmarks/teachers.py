@@ -7,8 +7,7 @@ Real-size architectures with random weights (the FLOPs of the trained ones): MoG
 m2f-swin-l), saved as checkpoints and loaded through labelgen's checkpoint path. For each architecture:
   - bare: the model call alone (MoGe infer() told the cameras' FoV / Mask2Former forward) on device-resident
     inputs, forward by forward as the run makes them (one image each: the built-in teachers are not
-    batch-invariant), timed before and after the run (the two bound the machine's drift during it), in this
-    process, whose malloc has the workers' settings (engine/worker_memory.py) from the start;
+    batch-invariant), timed before and after the run (the two bound the machine's drift during it);
   - run: `labelgen run` (threads scheduler, one worker, a fresh teacher cache) over a demo scene of the
     same images with only that teacher on: decode, batching, transfer, post-processing, labels (keypoints
     with --homographies), shard writing around the same forwards;
@@ -46,7 +45,6 @@ import torch
 from labelgen.demo.dataset import SCENE_INFO_DIR, make_demo_dataset
 from labelgen.engine.run import run
 from labelgen.engine.run_recipe import load_run_config
-from labelgen.engine.worker_memory import tune_malloc
 from labelgen.io.images import read_image_file
 from labelgen.io.megadepth import index_megadepth
 from labelgen.teachers.device import autocast, peak_memory
@@ -327,9 +325,6 @@ def main():
     args = parser.parse_args()
     warnings.filterwarnings("ignore", "In CPU autocast", UserWarning)  # MoGe's fp32 autocast, declined on the CPU
     torch.set_num_threads(1)  # as in a shard task (labelgen.engine.stages.pack: one thread per task)
-    # the run's in-process worker tunes this process's malloc (engine/worker_memory.py): the bare forwards get the
-    # same settings from the start, before and after the run alike (the faster, stricter baseline)
-    tune_malloc()
     work = Path(tempfile.mkdtemp(prefix="labelgen-teachers-bench-"))
     data = work / "data"
     make_demo_dataset(data, n_scenes=1, n_images=args.images, size=tuple(args.size))

@@ -19,7 +19,7 @@ CLI = "cli"
 # bottom first; a package imports only packages of lower layers
 LAYERS = (
     ("errors", "_version", "output_layout"),
-    ("spec", "structured", "device", "progress", "files", "process_memory"),
+    ("spec", "structured", "device", "progress", "files"),
     ("ops", "labelgen"),
     ("fields", "taxonomy"),
     ("labels", "io", "testing"),

@@ -233,7 +233,7 @@ def run(config: RunConfig, out_dir, *, overwrite: bool = False, progress: bool =
 
     out_dir = Path(out_dir).absolute()  # workers of an external scheduler have another working directory
     executor = executor_for(config.engine, out_dir)
-    executor.prepare_main_thread()   # in this (main) thread: see its docstring
+    executor.import_backend()   # in this (main) thread: see its docstring
     meta = dataset_meta(config.spec, config.to_dict(), load_taxonomy(config.semantics.tables).hash())
     provenance = {"taxonomy_hash": meta["taxonomy_hash"], "labelgen": __version__,
                   "spec_version": config.spec.version, "shard_schema": SCHEMA_VERSION}

@@ -2,12 +2,8 @@
 (executors/local.py: EmbeddedCluster.prestart_workers): each worker then starts with dask, the shard task's
 modules and its numba kernels loaded, instead of spending CPU on importing and loading them itself. OpenCV is
 set to one thread before any of its calls: a forked child must not inherit a thread pool (shard tasks use one
-thread each anyway). malloc is tuned first (worker_memory.py), before any thread exists: every worker forked
-from here inherits it."""
+thread each anyway)."""
 from .startup import loading_for_good
-from .worker_memory import tune_malloc
-
-tune_malloc()
 
 # frozen, what is loaded here is never walked by a collection: not a worker's (which shares these pages
 # copy-on-write with the server) nor the server's at its exit (during which it kept the run's output pipe open

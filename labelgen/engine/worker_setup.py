@@ -1,7 +1,7 @@
 """What every worker of a run does once when it joins, before its first shard: load the shard task's kernels
 (warm_up) and the run's teacher models (on the device the worker labels on,
-worker_device.worker_process_device), tune its malloc (worker_memory.py: the workers of an external cluster
-or a respawned one), and, on the embedded cluster's worker processes, log dask's lines into OUT/run.log. A dask WorkerPlugin, so workers that join later (SLURM jobs that start late or replace others) get
+worker_device.worker_process_device), and, on the embedded cluster's worker processes, log dask's lines into
+OUT/run.log. A dask WorkerPlugin, so workers that join later (SLURM jobs that start late or replace others) get
 it too; the run submits its shards once the workers up have set up. Each shard task takes the same device and
 sets its thread pools (worker_device.py)."""
 from __future__ import annotations
@@ -17,7 +17,6 @@ from distributed.diagnostics.plugin import WorkerPlugin
 
 from ..teachers.stage import TeacherStage
 from .worker_device import worker_process_device
-from .worker_memory import tune_malloc
 
 log = logging.getLogger("labelgen.engine")
 LOAD_THREAD = "labelgen-teacher-load"
@@ -63,7 +62,6 @@ class WorkerSetup(WorkerPlugin):
     async def setup(self, worker) -> None:
         from .run_log import worker_logs_into
 
-        tune_malloc()   # before the task threads and the teachers' loading thread get arenas
         if self.log_file:
             worker_logs_into(self.log_file)
         warm_up(self.keypoints)

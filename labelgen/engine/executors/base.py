@@ -57,9 +57,8 @@ class Executor(abc.ABC):
         """What notes a time without any connected worker; None where the run's own workers are awaited."""
         return None
 
-    def prepare_main_thread(self) -> None:
-        """What must be done in the caller's main thread before the run starts a thread of its own (called
-        there): an import that must happen there, the settings of a worker that runs in this process."""
+    def import_backend(self) -> None:
+        """Import what the executor needs that must be imported in the main thread (called there)."""
 
     def prestart_workers(self) -> None:
         """Start what the workers are started from ahead of open_client, so their start overlaps the caller's

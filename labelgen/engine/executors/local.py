@@ -11,7 +11,6 @@ from ...device import resolve_device
 from ...errors import LabelgenError
 from ..run_log import LOG_FILE
 from ..worker_device import GPU_RESOURCE
-from ..worker_memory import tune_malloc
 from .base import Executor, in_process_scheduler
 
 log = logging.getLogger("labelgen.engine")
@@ -70,12 +69,6 @@ class EmbeddedCluster(Executor):
             self.prestart_workers()  # a no-op when the caller started it earlier
             settings["distributed.worker.multiprocessing-method"] = "forkserver"
         return in_process_scheduler(self.engine, self._start_cluster, settings)
-
-    def prepare_main_thread(self) -> None:
-        """With the threads scheduler this process is the worker: its malloc is tuned (worker_memory.py) before
-        the run's threads get arenas of their own."""
-        if self.engine.scheduler == "threads":
-            tune_malloc()
 
     def _start_cluster(self):
         from distributed import LocalCluster

@@ -12,7 +12,6 @@ from ...output_layout import SLURM_LOGS_DIR
 from ...structured import read_yaml
 from ..engine_section import ClusterConfig
 from ..worker_device import GPU_RESOURCE, PROCESSES_PER_JOB_ENV
-from ..worker_memory import ENVIRONMENT as MALLOC_ENVIRONMENT
 from .base import Executor, in_process_scheduler
 
 log = logging.getLogger("labelgen.engine")
@@ -49,7 +48,7 @@ class SlurmJobs(Executor):
         return (f"asking the SLURM controller to accept the worker job (`sbatch --test-only`, up to {SBATCH_CHECK_S} "
                 "s), then waiting for the first job to start (as long as the queue holds it; Ctrl-C cancels)")
 
-    def prepare_main_thread(self) -> None:
+    def import_backend(self) -> None:
         """Import dask_jobqueue now, in the calling (main) thread: it installs a SIGINT handler at import, which
         fails in any other thread (the workers start in a helper thread) and would replace the run's own. Its
         handlers are put back as they were."""
@@ -83,10 +82,6 @@ class SlurmJobs(Executor):
             extra_args += ["--resources", f"{GPU_RESOURCE}=1"]
         # the job's worker processes share CUDA_VISIBLE_DEVICES; each takes the GPU of its rank (worker_device)
         prologue.append(f"export {PROCESSES_PER_JOB_ENV}={kwargs['processes']}")
-        # read by glibc as the job's processes start (worker_memory.py), first so that the cluster YAML's own
-        # prologue can change them; the nanny exports its own trim threshold to the worker, which WorkerSetup
-        # sets again at run time
-        prologue.insert(0, "export " + " ".join(f"{key}={value}" for key, value in MALLOC_ENVIRONMENT.items()))
         kwargs.update(job_extra_directives=directives, worker_extra_args=extra_args, job_script_prologue=prologue)
         return kwargs
 

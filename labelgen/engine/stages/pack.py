@@ -8,8 +8,7 @@ writes the shard from them. A task, in order:
 2. returns the shard's marker if an earlier run completed the shard (stages/markers.py: resume);
 3. takes this worker's device, and the images one labelling call takes there (worker_setup.py);
 4. loads, labels and writes the samples (stages/loading.py): a sample that fails is recorded, the shard goes on;
-5. commits the shard file (an atomic rename), then writes its marker (records.Marker), which vouches for it;
-   the heap's free pages go back to the OS (process_memory.py; the settings: worker_memory.py).
+5. commits the shard file (an atomic rename), then writes its marker (records.Marker), which vouches for it.
 
 An error about OUT that no retry can fix, a teacher that cannot load, or a run superseded, is returned as a
 records.FinalError instead of raised (dask would retry it): the run stops with it.
@@ -25,7 +24,6 @@ from pathlib import Path
 from ...errors import LabelgenError, TeacherError
 from ...files.writing import writing_into
 from ...output_layout import part_filename, shard_filename
-from ...process_memory import releasing_free_memory
 from ...shards.writer import ShardWriter
 from ...teachers.stage import TeacherReport
 from ..ownership import Superseded, check_owner
@@ -74,7 +72,7 @@ def pack_shard(task: ShardTask) -> Marker | FinalError:
     if done is not None:
         return replace(done, resumed=True)
     task = _on_worker(task)
-    with releasing_free_memory(), _writer(task, Path(task.out_dir) / shard_filename(task.shard_no)) as writer:
+    with _writer(task, Path(task.out_dir) / shard_filename(task.shard_no)) as writer:
         return _commit(task, writer, label_into(writer, task, task.records), parts=1)
 
 
@@ -94,7 +92,7 @@ def pack_part(task: ShardTask, index: int, count: int) -> PartResult | FinalErro
     if completed_marker(task) is not None:
         return PartResult(resumed=True)
     task = _on_worker(task)
-    with releasing_free_memory(), _writer(task, Path(task.out_dir) / part_filename(task.shard_no, index)) as writer:
+    with _writer(task, Path(task.out_dir) / part_filename(task.shard_no, index)) as writer:
         labelled = label_into(writer, task, part_records(task.records, index, count))
         t0 = time.perf_counter()
         part = writer.detach()
