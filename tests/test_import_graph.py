@@ -19,7 +19,7 @@ CLI = "cli"
 # bottom first; a package imports only packages of lower layers
 LAYERS = (
     ("errors", "_version", "output_layout"),
-    ("spec", "structured", "device", "progress", "files"),
+    ("spec", "structured", "device", "progress", "files", "process_memory"),
     ("ops", "labelgen"),
     ("fields", "taxonomy"),
     ("labels", "io", "testing"),

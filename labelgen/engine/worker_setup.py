@@ -1,7 +1,7 @@
 """What every worker of a run does once when it joins, before its first shard: load the shard task's kernels
 (warm_up) and the run's teacher models (on the device the worker labels on,
-worker_device.worker_process_device), and, on the embedded cluster's worker processes, log dask's lines into
-OUT/run.log. A dask WorkerPlugin, so workers that join later (SLURM jobs that start late or replace others) get
+worker_device.worker_process_device), tune its malloc when it runs them on its CPU (worker_memory.py), and,
+on the embedded cluster's worker processes, log dask's lines into OUT/run.log. A dask WorkerPlugin, so workers that join later (SLURM jobs that start late or replace others) get
 it too; the run submits its shards once the workers up have set up. Each shard task takes the same device and
 sets its thread pools (worker_device.py)."""
 from __future__ import annotations
@@ -17,6 +17,7 @@ from distributed.diagnostics.plugin import WorkerPlugin
 
 from ..teachers.stage import TeacherStage
 from .worker_device import worker_process_device
+from .worker_memory import tune_malloc
 
 log = logging.getLogger("labelgen.engine")
 LOAD_THREAD = "labelgen-teacher-load"
@@ -62,12 +63,18 @@ class WorkerSetup(WorkerPlugin):
     async def setup(self, worker) -> None:
         from .run_log import worker_logs_into
 
+        if self.forwards_on_cpu(str(worker.name)):
+            tune_malloc()
         if self.log_file:
             worker_logs_into(self.log_file)
         warm_up(self.keypoints)
         if self.teachers.teachers:  # off the worker's event loop: a large checkpoint takes a while to load
             with ThreadPoolExecutor(1, thread_name_prefix=LOAD_THREAD) as thread:
                 await asyncio.get_running_loop().run_in_executor(thread, self.load_teachers, str(worker.name))
+
+    def forwards_on_cpu(self, worker_name: str) -> bool:
+        """Whether this worker runs teacher forwards on its CPU: what its malloc settings are for."""
+        return bool(self.teachers.teachers) and worker_process_device(self.device, worker_name) == "cpu"
 
     def load_teachers(self, worker_name: str) -> None:
         """Each teacher's model, loaded into this process's registry (labelgen.teachers.registry) for the

@@ -8,7 +8,8 @@ writes the shard from them. A task, in order:
 2. returns the shard's marker if an earlier run completed the shard (stages/markers.py: resume);
 3. takes this worker's device, and the images one labelling call takes there (worker_setup.py);
 4. loads, labels and writes the samples (stages/loading.py): a sample that fails is recorded, the shard goes on;
-5. commits the shard file (an atomic rename), then writes its marker (records.Marker), which vouches for it.
+5. commits the shard file (an atomic rename), then writes its marker (records.Marker), which vouches for it;
+   a worker whose malloc is tuned for CPU forwards hands its free pages back (worker_memory.py).
 
 An error about OUT that no retry can fix, a teacher that cannot load, or a run superseded, is returned as a
 records.FinalError instead of raised (dask would retry it): the run stops with it.
@@ -30,6 +31,7 @@ from ..ownership import Superseded, check_owner
 from ..records import FinalError, Labelled, Marker, PartResult, StageTimings
 from ..stats import ShardStats
 from ..worker_device import one_thread_per_task, worker_process_device
+from ..worker_memory import after_shard_task
 from .loading import label_into
 from .markers import completed_marker, write_marker
 from .task import ShardTask
@@ -72,7 +74,7 @@ def pack_shard(task: ShardTask) -> Marker | FinalError:
     if done is not None:
         return replace(done, resumed=True)
     task = _on_worker(task)
-    with _writer(task, Path(task.out_dir) / shard_filename(task.shard_no)) as writer:
+    with after_shard_task(), _writer(task, Path(task.out_dir) / shard_filename(task.shard_no)) as writer:
         return _commit(task, writer, label_into(writer, task, task.records), parts=1)
 
 
@@ -92,7 +94,7 @@ def pack_part(task: ShardTask, index: int, count: int) -> PartResult | FinalErro
     if completed_marker(task) is not None:
         return PartResult(resumed=True)
     task = _on_worker(task)
-    with _writer(task, Path(task.out_dir) / part_filename(task.shard_no, index)) as writer:
+    with after_shard_task(), _writer(task, Path(task.out_dir) / part_filename(task.shard_no, index)) as writer:
         labelled = label_into(writer, task, part_records(task.records, index, count))
         t0 = time.perf_counter()
         part = writer.detach()
@@ -130,7 +132,7 @@ def merge_parts(task: ShardTask, *parts: PartResult | FinalError) -> Marker | Fi
 
 def _merge(task: ShardTask, parts: tuple[PartResult, ...]) -> Marker:
     stats, teachers, timings = ShardStats(), TeacherReport(), StageTimings()
-    with _writer(task, Path(task.out_dir) / shard_filename(task.shard_no)) as writer:
+    with after_shard_task(), _writer(task, Path(task.out_dir) / shard_filename(task.shard_no)) as writer:
         t0 = time.perf_counter()
         for part in parts:
             writer.copy_samples(part.file)

@@ -2,7 +2,6 @@
 the one DataLoader factory of training (resumable passes, persistent workers)."""
 from __future__ import annotations
 
-import ctypes
 import random
 
 import numpy as np
@@ -10,9 +9,8 @@ import torch
 from torch.utils.data import DataLoader, default_collate
 
 from ...errors import ShapeError
+from ...process_memory import M_MMAP_THRESHOLD, M_TRIM_THRESHOLD, MMAP_THRESHOLD_MAX, apply_malloc_settings
 
-M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3     # glibc <malloc.h> mallopt parameters
-MMAP_THRESHOLD = 32 << 20                        # glibc's largest (DEFAULT_MMAP_THRESHOLD_MAX on 64-bit)
 TRIM_THRESHOLD = 512 << 20
 
 
@@ -20,12 +18,9 @@ def keep_freed_memory() -> bool:
     """Let glibc's malloc reuse freed blocks instead of handing them back to the kernel. A loader item allocates
     and frees maps of tens of MB per pair; with glibc's defaults much of it is returned (trimmed or unmapped)
     and faulted in again, zeroed, on the next item (benchmarks/pair_loading.py; benchmarks/NOTES.md). Blocks up to
-    MMAP_THRESHOLD now come from the heap, which keeps up to TRIM_THRESHOLD free. Returns False where the C
-    library has no mallopt (not glibc): nothing to tune there."""
-    mallopt = getattr(ctypes.CDLL(None), "mallopt", None)
-    if mallopt is None:
-        return False
-    return bool(mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD)) and bool(mallopt(M_TRIM_THRESHOLD, TRIM_THRESHOLD))
+    glibc's largest mmap threshold (32 MiB) now come from the heap, which keeps up to TRIM_THRESHOLD free. Returns
+    False where the C library is not glibc: nothing to tune there."""
+    return apply_malloc_settings(((M_MMAP_THRESHOLD, MMAP_THRESHOLD_MAX), (M_TRIM_THRESHOLD, TRIM_THRESHOLD)))
 
 
 def seed_worker(worker_id: int) -> None:
