@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
-import ctypes.util
 import functools
 import logging
 
@@ -20,7 +19,7 @@ MMAP_THRESHOLD_MAX = 32 << 20    # the largest mmap threshold glibc takes (DEFAU
 @functools.cache
 def glibc():
     """glibc's handle, or None (another C library: its malloc is left as it is)."""
-    libc = ctypes.CDLL(ctypes.util.find_library("c") or None)
+    libc = ctypes.CDLL(None)   # the C library the interpreter runs on (find_library would spawn ldconfig)
     if not hasattr(libc, "gnu_get_libc_version"):
         return None
     libc.mallopt.argtypes, libc.mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int

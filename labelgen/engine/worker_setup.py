@@ -1,9 +1,9 @@
 """What every worker of a run does once when it joins, before its first shard: load the shard task's kernels
 (warm_up) and the run's teacher models (on the device the worker labels on,
 worker_device.worker_process_device), tune its malloc when it runs them on its CPU (worker_memory.py), and,
-on the embedded cluster's worker processes, log dask's lines into OUT/run.log. A dask WorkerPlugin, so workers that join later (SLURM jobs that start late or replace others) get
-it too; the run submits its shards once the workers up have set up. Each shard task takes the same device and
-sets its thread pools (worker_device.py)."""
+on the embedded cluster's worker processes, log dask's lines into OUT/run.log. A dask WorkerPlugin, so workers
+that join later (SLURM jobs that start late or replace others) get it too; the run submits its shards once the
+workers up have set up. Each shard task takes the same device and sets its thread pools (worker_device.py)."""
 from __future__ import annotations
 
 import asyncio

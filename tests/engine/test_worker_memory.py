@@ -46,8 +46,8 @@ def run_python(code: str) -> str:
     """stdout of code run by a fresh interpreter with glibc's defaults (dask's nannies export their workers'
     settings into the process that starts them: an earlier run in this one may have left some)."""
     env = {key: value for key, value in os.environ.items() if not key.startswith("MALLOC_")}
-    done = subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True, timeout=120, check=False,
-                          env=env)
+    done = subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True,
+                          timeout=120, check=False, env=env)
     assert done.returncode == 0, done.stderr
     return done.stdout.strip()
 
@@ -128,7 +128,7 @@ def test_a_dask_spawned_worker_is_tuned_when_it_joins_a_run_with_cpu_forwards_an
     """dask's nanny exports MALLOC_TRIM_THRESHOLD_=65536 to the workers it spawns (an external cluster's, a SLURM
     job's): WorkerSetup sets the settings at run time where the worker runs teacher forwards on its CPU; without
     teachers (the label and keypoint path) it leaves glibc's."""
-    found = run_python(ROUNDS + '''
+    found = run_python(ROUNDS + textwrap.dedent('''
         from distributed import Client, LocalCluster
         from labelgen.engine.worker_setup import WorkerSetup
 
@@ -149,6 +149,6 @@ def test_a_dask_spawned_worker_is_tuned_when_it_joins_a_run_with_cpu_forwards_an
                     client.register_plugin(setup)
                     found.append(list(client.run(main_thread_rounds).values())[0])
                 print(found)
-    '''.replace("\n        ", "\n"))
+    '''))
     untouched, tuned = eval(found)
     assert max(tuned) <= 8 and min(untouched) > 8 * max(max(tuned), 1), (untouched, tuned)
