@@ -1,7 +1,7 @@
 """Each teacher stage inside `labelgen run` against the bare model call on the same batches, same process.
 
 Run: python benchmarks/teachers.py [--arch moge-vits m2f-swin-t] [--size 240 320] [--images 4] [--batch 2 [4 ...]]
-     [--tokens 600] [--homographies 8] [--device cpu] [--m2f-head random|confident] [--repeats 3]
+     [--tokens 600] [--homographies 8] [--device cpu] [--m2f-head random|confident] [--repeats 3] [--seed 1]
 Real-size architectures with random weights (the FLOPs of the trained ones): MoGe-2 ViT-S / ViT-L
 (moge-vits, moge-vitl) and Mask2Former Swin-T / Swin-L with 200 queries over COCO's 133 classes (m2f-swin-t,
 m2f-swin-l), saved as checkpoints and loaded through labelgen's checkpoint path. For each architecture:
@@ -60,7 +60,7 @@ MOGE_ARCHS = {"moge-vits": ("dinov2_vits14", [384, 192, 96, 64, 32]),
 SWIN_ARCHS = {"m2f-swin-t": (96, [2, 2, 6, 2], [3, 6, 12, 24], 7), "m2f-swin-l": (192, [2, 2, 18, 2], [6, 12, 24, 48], 12)}
 
 
-def moge_checkpoint(arch: str, folder: Path) -> Path:
+def moge_checkpoint(arch: str, folder: Path, seed: int = 1) -> Path:
     from moge.model.v2 import MoGeModel
 
     backbone, widths = MOGE_ARCHS[arch]
@@ -72,11 +72,13 @@ def moge_checkpoint(arch: str, folder: Path) -> Path:
               "mask_head": {**head, "dim_out": [None] * 4 + [1]}, "scale_head": {"dims": [dim, dim, 1]},
               "remap_output": "exp", "num_tokens_range": [1200, 3600]}
     path = folder / f"{arch}.pt"
+    torch.manual_seed(seed)
     torch.save({"model_config": config, "model": MoGeModel(**config).state_dict()}, path)
     return path
 
 
-def mask2former_checkpoint(arch: str, folder: Path, hw: tuple[int, int], confident: bool = False) -> Path:
+def mask2former_checkpoint(arch: str, folder: Path, hw: tuple[int, int], confident: bool = False,
+                           seed: int = 1) -> Path:
     from transformers import Mask2FormerConfig, Mask2FormerForUniversalSegmentation, SwinConfig
     from transformers.models.mask2former.image_processing_pil_mask2former import Mask2FormerImageProcessorPil
 
@@ -87,6 +89,7 @@ def mask2former_checkpoint(arch: str, folder: Path, hw: tuple[int, int], confide
     config = Mask2FormerConfig(backbone_config=swin, num_queries=200, use_pretrained_backbone=False, id2label=names,
                                label2id={v: k for k, v in names.items()})
     path = folder / (arch + ("-confident" if confident else ""))
+    torch.manual_seed(seed)
     model = Mask2FormerForUniversalSegmentation(config)
     if confident:  # as tests/teachers/tiny.py: each query's top class far above the others and "no object"
         with torch.no_grad():
@@ -162,6 +165,7 @@ class TimedParts:
         self.seconds = {part: 0.0 for part, _, _ in targets}
         self.cpu_seconds = {part: 0.0 for part, _, _ in targets}   # of the calling thread
         self.faults = {part: 0 for part, _, _ in targets}          # minor page faults, of the calling thread
+        self.images = 0                                            # given to predict: one forward each
         self.sync = torch.cuda.synchronize if device.startswith("cuda") else (lambda: None)
         self.patched = []
 
@@ -171,6 +175,7 @@ class TimedParts:
             start, start_cpu, start_faults = time.perf_counter(), time.thread_time(), thread_faults()
             result = original(*args, **kwargs)
             self.sync()
+            self.images += len(args[0]) if part == "predict" else 0
             self.seconds[part] += time.perf_counter() - start
             self.cpu_seconds[part] += time.thread_time() - start_cpu
             self.faults[part] += thread_faults() - start_faults
@@ -322,10 +327,19 @@ def main():
     parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     parser.add_argument("--m2f-head", choices=["random", "confident"], default="random")
     parser.add_argument("--repeats", type=int, default=3, help="bare / run / bare measures; the median is shown")
+    parser.add_argument("--seed", type=int, default=1,
+                        help="of the random weights (MoGe-2 ViT-S's outputs of seed 0 are refused by the run)")
     args = parser.parse_args()
     warnings.filterwarnings("ignore", "In CPU autocast", UserWarning)  # MoGe's fp32 autocast, declined on the CPU
     torch.set_num_threads(1)  # as in a shard task (labelgen.engine.stages.pack: one thread per task)
-    work = Path(tempfile.mkdtemp(prefix="labelgen-teachers-bench-"))
+    # the checkpoints are GBs at real size: the folder goes when the benchmark ends, however it ends
+    with tempfile.TemporaryDirectory(prefix="labelgen-teachers-bench-") as work:
+        benchmark(args, Path(work))
+    sys.stdout.flush()
+
+
+def benchmark(args, work: Path) -> None:
+    """Every --arch at every --batch, with the demo scene and checkpoints made in work."""
     data = work / "data"
     make_demo_dataset(data, n_scenes=1, n_images=args.images, size=tuple(args.size))
     indexed = index_megadepth(data, scene_info=SCENE_INFO_DIR, trust_pickle=True)
@@ -335,11 +349,10 @@ def main():
     print(f"{args.images} images {args.size[1]}x{args.size[0]}, device {args.device}, one torch thread, "
           f"Mask2Former head {args.m2f_head}")
     for arch in args.arch:
-        checkpoint = (moge_checkpoint(arch, work) if arch in MOGE_ARCHS else
-                      mask2former_checkpoint(arch, work, tuple(args.size), args.m2f_head == "confident"))
+        checkpoint = (moge_checkpoint(arch, work, seed=args.seed) if arch in MOGE_ARCHS else
+                      mask2former_checkpoint(arch, work, tuple(args.size), args.m2f_head == "confident", args.seed))
         for batch in args.batch:
             measure(arch, checkpoint, batch, images, Ks, data, work, args)
-    sys.stdout.flush()
 
 
 FIGURES = [("bare before", "bare_before"), ("bare after", "bare_after"), ("run", "run"),
@@ -370,7 +383,11 @@ def one_measure(teacher, role: str, section: dict, batch: int, images: np.ndarra
     with TimedParts(teacher, args.device) as parts, LabellingCpu() as labelling:
         report = labelgen_run(role, section, batch, data, out / "run", args)
     after, after_cpu, after_faults, _ = bare_seconds(teacher, images, Ks, per_forward, args.device, args.tokens)
-    assert report["teachers"][role]["computed"] == args.images, json.dumps(report["teachers"])
+    # every image had its forward; random weights may make outputs the run refuses (counted, still timed)
+    if parts.images != args.images:
+        raise SystemExit(f"the run made forwards of {parts.images} images for {args.images} (a batch redone image by "
+                         f"image: the random weights' outputs refused?), not comparable with the bare; try another "
+                         f"--seed. Teachers: {json.dumps(report['teachers'])}")
     timings, n = report["timings"], args.images
     seconds = {"bare_before": before, "bare_after": after, "run": timings["labelling_s"], **parts.parts(),
                **{key: timings[key] for key in ("load_s", "label_s", "write_s", "teacher_s")}}
@@ -387,6 +404,7 @@ def one_measure(teacher, role: str, section: dict, batch: int, images: np.ndarra
     # the run over its own forward (wall: drift cancels) times its forward over the bare (CPU: waiting cancels)
     figures["vs_bare_steady"] = 100 * (seconds["run"] / seconds["forward"] * forward_cpu / bare_cpu - 1)
     figures["peaks"] = peaks
+    figures["refused"] = n - report["teachers"].get(role, {}).get("computed", 0)
     if args.device.startswith("cuda"):  # a second run, unsynchronised: TimedParts' synchronising moves the GPU's idle time
         with ForwardEvents(teacher) as events:
             busy_report = labelgen_run(role, section, batch, data, out / "run-busy", args)
@@ -413,7 +431,10 @@ def measure(arch: str, checkpoint: Path, batch: int, images: np.ndarray, Ks: np.
         values = [f[key] for f in figures]
         return float(np.median(values)), max(values) - min(values)
 
-    print(f"\n{arch} batch {batch}: median of {args.repeats} (spread = max - min), s/image")
+    refused = max(f["refused"] for f in figures)
+    print(f"\n{arch} batch {batch}: median of {args.repeats} (spread = max - min), s/image"
+          + (f"; the run refused up to {refused} of {args.images} outputs of the random weights (timed all the same)"
+             if refused else ""))
     print("| figure | median | spread |\n|---|---|---|")
     for label, key in FIGURES:
         digits = 0 if key.endswith("faults") else 4   # counts per image, else seconds per image
