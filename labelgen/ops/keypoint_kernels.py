@@ -219,44 +219,55 @@ def _prefetch(typingctx, array, index):
 
 
 @numba.njit(**_JIT)
-def _prefetch_next_tile(flat, ww, index, n):
-    """Prefetch the samples of the tile right of this tile row (its n positions ``index`` moved by their own span
-    and one row down): a rotated warp reads ``flat`` across its rows, where the hardware prefetcher cannot follow."""
-    ahead, last = np.int64(index[n - 1]) - np.int64(index[0]) + ww, flat.size - 1
+def _prefetch_samples(flat, ww, index, n):
+    """Prefetch the cache lines of the n bilinear samples at ``index`` (both rows each reads): a rotated warp
+    reads ``flat`` across its rows, where the hardware prefetcher cannot follow."""
+    last = flat.size - 1
     for t in range(0, n, 8):  # a cache line is 16 f32; the samples move about a pixel per pixel
-        _prefetch(flat, min(max(np.int64(index[t]) + ahead, 0), last))
+        i = np.int64(index[t])
+        _prefetch(flat, i)
+        _prefetch(flat, min(i + ww, last))
 
 
 @numba.njit(**_JIT)
-def add_warped_back(warped, H, span, total, tile_rows=16, tile_cols=64):
+def add_warped_back(warped, H, span, total, segment=2048, ahead=4):
     """total[y, x] += bilinear(warped, H @ (x, y, 1)), for (H, W) f32 arrays, in place.
 
     ``warped`` (at least 2x2) is given in the frame that H maps to and must be 0 on its outermost pixel
     ring (positions are clamped to the image); only pixels of total inside the region ``span`` are visited,
-    so ``span`` must contain every pixel whose sample can be non-zero. Tiles of tile_rows x tile_cols keep
-    the samples of a rotated warp in cache, and each tile row prefetches the next tile's; no result depends on
-    them.
+    so ``span`` must contain every pixel whose sample can be non-zero. Row by row, in segments of at most
+    ``segment`` pixels; the sample positions of each segment are made ``ahead`` segments before its samples are
+    added, and prefetched then. No result depends on segment or ahead (full rows ran the 15 warps of a
+    1600x1194 image some 15 % faster than tiles of 16 x 64 pixels did: benchmarks/NOTES.md).
     """
     h, w = total.shape
     wh, ww = warped.shape
     flat, out = warped.reshape(-1), total.reshape(-1)
-    index = np.empty(tile_cols, np.int32)
-    ax = np.empty(tile_cols, np.float32)
-    ay = np.empty(tile_cols, np.float32)
-    los = np.empty(tile_rows, np.int64)
-    his = np.empty(tile_rows, np.int64)
-    corners = np.empty((2, 2 * tile_cols), np.float32)
-    for top in range(0, h, tile_rows):
-        rows = min(tile_rows, h - top)
-        for r in range(rows):
-            los[r], his[r] = _row_span(span, top + r, 0, w)
-        for left in range(los[:rows].min(), his[:rows].max(), tile_cols):
-            for r in range(rows):
-                lo, hi = max(los[r], left), min(his[r], left + tile_cols)
-                if lo < hi:
-                    _sample_positions(H, top + r, lo, hi - lo, ww, wh, index, ax, ay)
-                    _prefetch_next_tile(flat, ww, index, hi - lo)
-                    _add_samples(flat, ww, index, ax, ay, hi - lo, out, (top + r) * w + lo, corners)
+    slots = ahead + 1
+    index = np.empty((slots, segment), np.int32)
+    ax = np.empty((slots, segment), np.float32)
+    ay = np.empty((slots, segment), np.float32)
+    starts, counts = np.zeros(slots, np.int64), np.zeros(slots, np.int64)  # of each slot's segment in total
+    corners = np.empty((2, 2 * segment), np.float32)
+    made = 0
+    for y in range(h):
+        lo, hi = _row_span(span, y, 0, w)
+        for left in range(lo, hi, segment):
+            k = made % slots
+            counts[k], starts[k] = min(segment, hi - left), y * w + left
+            _sample_positions(H, y, left, counts[k], ww, wh, index[k], ax[k], ay[k])
+            _prefetch_samples(flat, ww, index[k], counts[k])
+            made += 1
+            if made > ahead:
+                _add_segment(flat, ww, index, ax, ay, counts, starts, (made - 1 - ahead) % slots, out, corners)
+    for m in range(max(made - ahead, 0), made):
+        _add_segment(flat, ww, index, ax, ay, counts, starts, m % slots, out, corners)
+
+
+@numba.njit(**_JIT)
+def _add_segment(flat, ww, index, ax, ay, counts, starts, k, out, corners):
+    """The samples of the segment in slot k added into ``out`` (add_warped_back)."""
+    _add_samples(flat, ww, index[k], ax[k], ay[k], counts[k], out, starts[k], corners)
 
 
 @numba.njit(**_JIT)

@@ -107,20 +107,22 @@ def ringed(h, w, seed=0):
     return array
 
 
-def test_add_warped_back_matches_opencv_and_its_span_and_tiles_change_no_bit():
+def test_add_warped_back_matches_opencv_and_its_span_and_segments_change_no_bit():
     h, w = 90, 120
     config = KeypointConfig(num_homographies=6, seed=2)
     warps = adaptation(config, (h, w))
     array = ringed(h, w)
     for H, span in zip(warps.homographies[1:], warps.spans):
         start = np.random.default_rng(1).random((h, w)).astype(np.float32)
-        everywhere, spanned, tiled = start.copy(), start.copy(), start.copy()
+        everywhere, spanned = start.copy(), start.copy()
         kk.add_warped_back(array, H, WHOLE, everywhere)
         kk.add_warped_back(array, H, span, spanned)
-        kk.add_warped_back(array, H, span, tiled, 5, 7)
         np.testing.assert_allclose(everywhere, warped_back_reference(array, H, start), atol=2e-3)
         np.testing.assert_array_equal(spanned, everywhere)
-        np.testing.assert_array_equal(tiled, everywhere)
+        for segment, ahead in ((7, 0), (5, 3), (1, 1), (64, 200)):  # a row in pieces; more ahead than segments
+            segmented = start.copy()
+            kk.add_warped_back(array, H, span, segmented, segment, ahead)
+            np.testing.assert_array_equal(segmented, everywhere)
 
 
 # add_warped_back's output below as a5e6d77's kernel computed it (issue 32.3: speed-ups keep every bit)
