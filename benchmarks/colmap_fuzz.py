@@ -70,7 +70,12 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--trials", type=int, default=400)
     args = parser.parse_args()
-    root = write_scene(Path(tempfile.mkdtemp()) / "scene", build_model())
+    with tempfile.TemporaryDirectory(prefix="labelgen-colmap-fuzz-") as tmp:
+        fuzz(write_scene(Path(tmp) / "scene", build_model()), args)
+
+
+def fuzz(root: Path, args) -> None:
+    """--trials random damages of the model's files under root, each restored after its trial; prints the outcomes."""
     originals = {name: (root / "sparse" / f"{name}.bin").read_bytes() for name in FILES}
     rng, outcomes, bad = random.Random(args.seed), collections.Counter(), []
 
