@@ -33,6 +33,7 @@ from __future__ import annotations
 import argparse
 import json
 import resource
+import signal
 import sys
 import tempfile
 import time
@@ -332,7 +333,9 @@ def main():
     args = parser.parse_args()
     warnings.filterwarnings("ignore", "In CPU autocast", UserWarning)  # MoGe's fp32 autocast, declined on the CPU
     torch.set_num_threads(1)  # as in a shard task (labelgen.engine.stages.pack: one thread per task)
-    # the checkpoints are GBs at real size: the folder goes when the benchmark ends, however it ends
+    # the checkpoints are GBs at real size: the folder goes when the benchmark ends, also when a time limit
+    # stops it (timeout's SIGTERM, as in benchmarks/device_teachers.sh, then unwinds like an exception)
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     with tempfile.TemporaryDirectory(prefix="labelgen-teachers-bench-") as work:
         benchmark(args, Path(work))
     sys.stdout.flush()
