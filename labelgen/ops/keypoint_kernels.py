@@ -14,7 +14,8 @@ import math
 import numba
 import numpy as np
 from llvmlite import ir
-from numba.extending import intrinsic
+from numba import types
+from numba.extending import intrinsic, overload
 
 _JIT = {"cache": True, "nogil": True, "fastmath": False, "error_model": "numpy", "boundscheck": False}
 
@@ -91,12 +92,31 @@ def sobel_gradients(gray, gx, gy):
                         + (np.float32(down[right]) - np.float32(up[right])))
 
 
-@numba.njit(**_JIT)
 def _vertical_sum(p0, p1, p2, q0, q1, q2, dst):
-    """dst[x] = p0 q0 + p1 q1 + p2 q2 in f32, summed in that order (the gradient products of three rows)."""
-    for x in range(dst.size):
-        dst[x] = (np.float32(p0[x]) * np.float32(q0[x]) + np.float32(p1[x]) * np.float32(q1[x])
-                  + np.float32(p2[x]) * np.float32(q2[x]))
+    """dst[x] = p0 q0 + p1 q1 + p2 q2 as f32 (the gradient products of three rows); numba only, compiled per
+    gradient dtype (_vertical_sum_typed)."""
+    raise TypeError("_vertical_sum is compiled by numba only")
+
+
+@overload(_vertical_sum, jit_options=_JIT)
+def _vertical_sum_typed(p0, p1, p2, q0, q1, q2, dst):
+    """Integer gradients (int16 Sobel of a uint8 image) sum in int32, exact, and convert once: the same f32 as
+    the f32 sum, whose every term and partial sum is an exact integer below 2^24, but ~10 % faster over a
+    structure response, as each gradient is widened once per product instead of converted to f32. Float
+    gradients sum in f32 in the order written."""
+    if isinstance(p0.dtype, types.Integer):
+        def exact(p0, p1, p2, q0, q1, q2, dst):
+            for x in range(dst.size):
+                # int32 * int32 is int64 in numba; the cast back lets LLVM keep the loop in 32-bit lanes
+                dst[x] = np.float32(np.int32(np.int32(p0[x]) * np.int32(q0[x]) + np.int32(p1[x]) * np.int32(q1[x])
+                                             + np.int32(p2[x]) * np.int32(q2[x])))
+        return exact
+
+    def ordered(p0, p1, p2, q0, q1, q2, dst):
+        for x in range(dst.size):
+            dst[x] = (np.float32(p0[x]) * np.float32(q0[x]) + np.float32(p1[x]) * np.float32(q1[x])
+                      + np.float32(p2[x]) * np.float32(q2[x]))
+    return ordered
 
 
 @numba.njit(**_JIT)
@@ -109,7 +129,7 @@ def structure_response(gx, gy, kind, scale, region, box, out):
     get a response; it reads the gradients up to 1 px beyond the box (they need be valid nowhere else). Every other
     pixel of ``out`` is set to 0. The 3x3 sums reflect-101 at the image border, as OpenCV's boxFilter. For
     gradients of a uint8 image every tensor entry is an exact integer (below 2^24): no result depends on the order
-    of the sums.
+    of the sums, and int16 ones (|g| <= 1020 there) are summed in int32.
     """
     h, w = gx.shape
     y0, y1, x0, x1 = box

@@ -47,10 +47,16 @@ def test_sobel_gradients_are_opencvs_and_exact_for_uint8():
     np.testing.assert_allclose(fy, cv2.Sobel(gray.astype(np.float32) / 255.0, cv2.CV_32F, 0, 1), atol=1e-5)
 
 
-def test_int16_and_float_gradients_of_a_uint8_image_give_the_same_bits():
-    gray = random_gray()
+@pytest.mark.parametrize("pattern", ["random", "extreme"])
+def test_int16_and_float_gradients_of_a_uint8_image_give_the_same_bits(pattern):
+    # int16 gradients are summed in int32 and f32 ones in f32: equal while every sum is exact. "extreme" is 2x2
+    # blocks of 0 and 255, whose gradients reach +-1020 and tensor sums 9 * 1020^2, the most a uint8 image has
+    blocks = np.random.default_rng(3).integers(0, 2, (19, 27)).astype(np.uint8) * 255
+    gray = random_gray() if pattern == "random" else np.kron(blocks, np.ones((2, 2), np.uint8))
     gx, gy = np.empty(gray.shape, np.float32), np.empty(gray.shape, np.float32)
     kk.sobel_gradients(gray, gx, gy)
+    if pattern == "extreme":
+        assert np.abs(gx).max() == np.abs(gy).max() == 1020
     for kind in (kk.MIN_EIGENVALUE, kk.HARRIS):
         from_float = np.empty(gray.shape, np.float32)
         kk.structure_response(gx, gy, kind, 1.0, WHOLE, full_box(gray), from_float)
