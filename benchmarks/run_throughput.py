@@ -12,6 +12,8 @@ shorter than the last of its kind, as undistorted MegaDepth images mostly differ
     (unless --keypoints): ms/image over its labelling wall time (report.json, the run's samples/s), and
     apart from it the command's fixed cost (imports, index, start-up, finalize, report).
 Prints ms/image, the ratios labelgen/floor and script/labelgen, and the run's worker-time breakdown.
+--baseline B also runs checkout B's labelgen on the same data in each repeat (the two take turns going first,
+each between two floors) and prints its ratio to the floor beside this checkout's.
 """
 from __future__ import annotations
 
@@ -233,6 +235,9 @@ def summarise(rows: list[dict]) -> None:
     print(f"fixed cost of the command (s): {spread([r['fixed_s'] for r in rows], 2)}; first line (s): "
           f"{spread([r['first_line_s'] for r in rows], 2)}")
     if "baseline_command_s" in rows[0]:
+        print(f"baseline / floor: {spread([r['baseline_ms'] / r['baseline_floor_ms'] for r in rows], 2)}; "
+              f"labelling ms/image, baseline / this checkout: "
+              f"{spread([r['baseline_ms'] / r['labelgen_ms'] for r in rows], 2)}")
         print(f"whole command, baseline / this checkout: "
               f"{spread([r['baseline_command_s'] / r['command_s'] for r in rows], 2)}")
         print(f"baseline's fixed cost (s): {spread([r['baseline_fixed_s'] for r in rows], 2)}; first line (s): "
@@ -267,19 +272,28 @@ def main():
         with context.Pool(FLOOR_PROCESSES, initializer=_floor_init) as pool:
             pool.map(_floor_one, [(str(root), items[-1])] * FLOOR_PROCESSES)  # imports and caches warm
             for repeat in range(args.repeats):
-                # the floor right before and right after labelgen: the machine's load drifts between them
-                floor_before = floor_ms(pool, root, items)
-                run = labelgen_run(root, work / "out", args)
-                floor = (floor_before + floor_ms(pool, root, items)) / 2
+                # each run between two floors (the machine's load drifts); with a baseline, the two trees take
+                # turns going first, so neither always runs on the warmer or the busier side
+                floors = [floor_ms(pool, root, items)]
+                trees = [None, args.baseline.resolve()] if args.baseline else [None]
+                runs = {}
+                for tree in trees if repeat % 2 == 0 else trees[::-1]:
+                    runs[tree] = labelgen_run(root, work / "out", args, repo=tree or REPO)
+                    floors.append(floor_ms(pool, root, items))
+                    runs[tree]["floor_ms"] = (floors[-2] + floors[-1]) / 2
+                run = runs[None]
                 script = None if args.no_script else plain_script_ms(root, items, work / "script")
-                rows.append(report_repeat(repeat, n, floor, script, run))
+                rows.append(report_repeat(repeat, n, run["floor_ms"], script, run))
                 if args.baseline:
-                    baseline = labelgen_run(root, work / "baseline", args, repo=args.baseline.resolve())
+                    baseline = runs[trees[1]]
                     fixed = baseline["command_s"] - baseline["timings"]["labelling_s"]
+                    ms = baseline["timings"]["labelling_s"] / n * 1e3
                     rows[-1].update(baseline_command_s=baseline["command_s"], baseline_fixed_s=fixed,
-                                    baseline_first_line_s=baseline["first_line"][0])
-                    print(f"  baseline {args.baseline}: command {baseline['command_s']:.2f} s "
-                          f"({baseline['command_s'] / run['command_s']:.2f}x this checkout's) = labelling "
+                                    baseline_first_line_s=baseline["first_line"][0], baseline_ms=ms,
+                                    baseline_floor_ms=baseline["floor_ms"])
+                    print(f"  baseline {args.baseline}: {ms:.0f} ms/image ({ms / baseline['floor_ms']:.2f}x its floor "
+                          f"{baseline['floor_ms']:.0f}; {ms / rows[-1]['labelgen_ms']:.2f}x this checkout's), command "
+                          f"{baseline['command_s']:.2f} s ({baseline['command_s'] / run['command_s']:.2f}x) = labelling "
                           f"{baseline['timings']['labelling_s']:.2f} s + fixed {fixed:.2f} s; first line after "
                           f"{baseline['first_line'][0]:.2f} s")
         summarise(rows)
