@@ -101,9 +101,8 @@ def _vertical_sum(p0, p1, p2, q0, q1, q2, dst):
 @overload(_vertical_sum, jit_options=_JIT)
 def _vertical_sum_typed(p0, p1, p2, q0, q1, q2, dst):
     """Integer gradients (int16 Sobel of a uint8 image) sum in int32, exact, and convert once: the same f32 as
-    the f32 sum, whose every term and partial sum is an exact integer below 2^24, but ~10 % faster over a
-    structure response, as each gradient is widened once per product instead of converted to f32. Float
-    gradients sum in f32 in the order written."""
+    the f32 sum, whose every term and partial sum is an exact integer below 2^24, but faster, as integer widening
+    is cheaper than conversion to f32 (benchmarks/NOTES.md). Float gradients sum in f32 in the order written."""
     if isinstance(p0.dtype, types.Integer):
         def exact(p0, p1, p2, q0, q1, q2, dst):
             for x in range(dst.size):
