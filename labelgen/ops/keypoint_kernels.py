@@ -182,23 +182,30 @@ def zero_outside(array, region):
 
 
 @numba.njit(**_JIT)
-def _sample_positions(H, y, lo, n, ww, wh, index, ax, ay):
-    """Bilinear sample positions of the n pixels lo, lo + 1, ... of row y under H, clamped to the
-    (wh, ww) image: flat index of the top-left neighbour and the two weights. In f32 with one division
-    per pixel (positions are good to ~1e-4 px). Vectorised because every integer in the loop is int32: AVX2 has
-    no int64 <-> f32 conversion, and with int64 ones the loop ran scalar, ~8x slower (images are < 2^31 px)."""
+def _sample_positions(H, y, columns, ww, wh, index, ax, ay):
+    """Bilinear sample positions of the pixels of row y at ``columns`` (f32, exact: columns are < 2^24) under H,
+    clamped to the (wh, ww) image: flat index of the top-left neighbour and the two weights. In f32 with one
+    division per pixel (positions are good to ~1e-4 px). Vectorised because every integer in the loop is int32:
+    AVX2 has no int64 <-> f32 conversion, and with int64 ones the loop ran scalar, ~8x slower (images are < 2^31
+    px); the columns are read, not made from the loop's int64 counter, for the same reason."""
     m00, m10, m20 = np.float32(H[0, 0]), np.float32(H[1, 0]), np.float32(H[2, 0])
     bx, by, bw = np.float32(H[0, 1] * y + H[0, 2]), np.float32(H[1, 1] * y + H[1, 2]), np.float32(H[2, 1] * y + H[2, 2])
     right, bottom = np.float32(ww - 1), np.float32(wh - 1)
-    first, last_i, last_j, width = np.int32(lo), np.int32(ww - 2), np.int32(wh - 2), np.int32(ww)
-    for t in range(n):
-        x = np.float32(np.int32(first + np.int32(t)))  # exact: columns are < 2^24; int32 + int32 is int64 in numba
+    last_i, last_j, width = np.int32(ww - 2), np.int32(wh - 2), np.int32(ww)
+    for t in range(columns.size):
+        x = columns[t]
         inverse = np.float32(1.0) / (m20 * x + bw)
         sx = min(max((m00 * x + bx) * inverse, np.float32(0.0)), right)
         sy = min(max((m10 * x + by) * inverse, np.float32(0.0)), bottom)
         i, j = min(np.int32(sx), last_i), min(np.int32(sy), last_j)  # sx, sy >= 0: the cast is floor
         index[t] = j * width + i
         ax[t], ay[t] = sx - np.float32(i), sy - np.float32(j)
+
+
+@numba.njit(**_JIT)
+def _columns(w):
+    """(w,) f32: 0, 1, ..., w - 1 (exact below 2^24), the x of each pixel of a row."""
+    return np.arange(w).astype(np.float32)
 
 
 @numba.njit(**_JIT)
@@ -262,6 +269,7 @@ def add_warped_back(warped, H, span, total, segment=2048, ahead=4):
     h, w = total.shape
     wh, ww = warped.shape
     flat, out = warped.reshape(-1), total.reshape(-1)
+    columns = _columns(w)
     slots = ahead + 1
     index = np.empty((slots, segment), np.int32)
     ax = np.empty((slots, segment), np.float32)
@@ -274,7 +282,7 @@ def add_warped_back(warped, H, span, total, segment=2048, ahead=4):
         for left in range(lo, hi, segment):
             k = made % slots
             counts[k], starts[k] = min(segment, hi - left), y * w + left
-            _sample_positions(H, y, left, counts[k], ww, wh, index[k], ax[k], ay[k])
+            _sample_positions(H, y, columns[left:left + counts[k]], ww, wh, index[k], ax[k], ay[k])
             _prefetch_samples(flat, ww, index[k], counts[k])
             made += 1
             if made > ahead:
@@ -331,6 +339,7 @@ def add_coverage(seen, H, span, total):
     for j in range(h):
         mask_lo[j], mask_hi[j] = _row_inside(seen, j, 0, w)
     inner, outer = _moved(seen, 1.5), _moved(seen, -1.5)
+    columns = _columns(w)
     index = np.empty(w, np.int32)
     ax = np.empty(w, np.float32)
     ay = np.empty(w, np.float32)
@@ -354,7 +363,7 @@ def add_coverage(seen, H, span, total):
         for start, stop in segments:
             if start >= stop:
                 continue
-            _sample_positions(H, y, start, stop - start, w, h, index, ax, ay)
+            _sample_positions(H, y, columns[start:stop], w, h, index, ax, ay)
             for t in range(stop - start):
                 i, j = index[t] % w, index[t] // w
                 top_left = np.float32(mask_lo[j] <= i < mask_hi[j])
