@@ -275,17 +275,17 @@ def main():
                 # each run between two floors (the machine's load drifts); with a baseline, the two trees take
                 # turns going first, so neither always runs on the warmer or the busier side
                 floors = [floor_ms(pool, root, items)]
-                trees = [None, args.baseline.resolve()] if args.baseline else [None]
-                runs = {}
-                for tree in trees if repeat % 2 == 0 else trees[::-1]:
-                    runs[tree] = labelgen_run(root, work / "out", args, repo=tree or REPO)
+                trees = [REPO, args.baseline.resolve()] if args.baseline else [REPO]
+                runs = [None] * len(trees)
+                for k in range(len(trees)) if repeat % 2 == 0 else reversed(range(len(trees))):
+                    runs[k] = labelgen_run(root, work / "out", args, repo=trees[k])
                     floors.append(floor_ms(pool, root, items))
-                    runs[tree]["floor_ms"] = (floors[-2] + floors[-1]) / 2
-                run = runs[None]
+                    runs[k]["floor_ms"] = (floors[-2] + floors[-1]) / 2
+                run = runs[0]
                 script = None if args.no_script else plain_script_ms(root, items, work / "script")
                 rows.append(report_repeat(repeat, n, run["floor_ms"], script, run))
                 if args.baseline:
-                    baseline = runs[trees[1]]
+                    baseline = runs[1]
                     fixed = baseline["command_s"] - baseline["timings"]["labelling_s"]
                     ms = baseline["timings"]["labelling_s"] / n * 1e3
                     rows[-1].update(baseline_command_s=baseline["command_s"], baseline_fixed_s=fixed,
